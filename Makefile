@@ -1,0 +1,43 @@
+# Two commands do all the set-up on a fresh machine:
+#   make demo   set up .venv, run the headless simulated walk, write out/demo/
+#   make test   set up .venv, lint, run the test suite
+PYTHON ?= python3.11
+VENV := .venv
+BIN := $(VENV)/bin
+STAMP := $(VENV)/.installed
+# DDS stays on loopback; each run gets its own domain unless the caller chose one.
+export ROS_AUTOMATIC_DISCOVERY_RANGE := LOCALHOST
+export ROS_DOMAIN_ID ?= $(shell echo $$(( $$$$ % 100 + 101 )))
+export AMENT_PREFIX_PATH := $(abspath $(VENV))
+export MPLBACKEND := Agg
+
+.PHONY: setup test lint format demo bench experiments clean
+
+setup: $(STAMP)
+
+$(STAMP): requirements.txt requirements-dev.txt setup.py setup.cfg
+	test -x $(BIN)/python || $(PYTHON) -m venv $(VENV)
+	$(BIN)/python -m pip install --quiet --upgrade pip
+	$(BIN)/python -m pip install --quiet -r requirements-dev.txt
+	$(BIN)/python -m pip install --quiet --no-deps --no-build-isolation -e .
+	touch $(STAMP)
+
+lint: setup
+	$(BIN)/ruff check .
+	$(BIN)/ruff format --check .
+
+format: setup
+	$(BIN)/ruff format .
+	$(BIN)/ruff check --fix .
+
+test: lint
+	$(BIN)/python -m pytest -q -rs --durations=15 test
+
+demo: setup
+	$(BIN)/nao-walk demo --out out/demo
+
+bench: setup
+	$(BIN)/nao-walk bench
+
+clean:
+	rm -rf build install log out *.egg-info

@@ -1,0 +1,1 @@
+"""The simulated Nao: PyBullet world and sensors (no rclpy) plus its ROS node (``node``)."""

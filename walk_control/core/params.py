@@ -1,0 +1,194 @@
+"""Parameter files in ROS 2 parameter-file format, read by the ROS-free core.
+
+A file looks like::
+
+    /**:                      # shared by every node
+      ros__parameters:
+        dt: 0.01
+    zmp_controller:
+      ros__parameters:
+        preview_samples: 100
+
+The same file serves ``--ros-args --params-file`` and :func:`load_section`, which
+merges the ``/**`` section with the node's own (the node's keys win), exactly as
+rclpy would. Failures are loud: the file and the key are named.
+"""
+
+from __future__ import annotations
+
+import dataclasses
+import math
+import types
+import typing
+from collections.abc import Mapping
+from pathlib import Path
+from typing import Any, TypeVar
+
+import yaml
+
+T = TypeVar("T")
+
+CONFIG_DIR = Path(__file__).resolve().parents[2] / "config"
+
+
+class ParameterError(ValueError):
+    """A parameter file or value is invalid; the message names the file/parameter and rule."""
+
+
+def config_path(name: str) -> Path:
+    """Path of a shipped parameter file, e.g. ``config_path("controller.yaml")``.
+
+    Looks in the source tree first, then in an installed ``share/walk_control/config``.
+    """
+    candidates = [CONFIG_DIR / name]
+    try:  # installed with colcon / ament: share/walk_control/config
+        from ament_index_python.packages import get_package_share_directory
+
+        candidates.append(Path(get_package_share_directory("walk_control")) / "config" / name)
+    except Exception:  # ament index absent or package not installed
+        pass
+    for path in candidates:
+        if path.is_file():
+            return path
+    raise ParameterError(f"parameter file {name!r} not found (looked in {candidates})")
+
+
+def load_file(path: str | Path) -> dict[str, Any]:
+    """Load a ROS parameter file as a dict ``{node_name: {param: value}}``."""
+    path = Path(path)
+    try:
+        raw = yaml.safe_load(path.read_text())
+    except FileNotFoundError as exc:
+        raise ParameterError(f"{path}: parameter file does not exist") from exc
+    except yaml.YAMLError as exc:
+        raise ParameterError(f"{path}: not valid YAML: {exc}") from exc
+    if raw is None:
+        return {}
+    if not isinstance(raw, dict):
+        raise ParameterError(f"{path}: top level must map node names to sections")
+    out: dict[str, Any] = {}
+    for node, section in raw.items():
+        if not isinstance(section, dict) or "ros__parameters" not in section:
+            raise ParameterError(f"{path}: section {node!r} has no 'ros__parameters' key")
+        params = section["ros__parameters"] or {}
+        if not isinstance(params, dict):
+            raise ParameterError(f"{path}: {node}.ros__parameters must be a mapping")
+        out[str(node)] = _flatten(params)
+    return out
+
+
+def _flatten(d: Mapping[str, Any], prefix: str = "") -> dict[str, Any]:
+    """ROS nests parameter names with dots: ``{a: {b: 1}}`` is parameter ``a.b``."""
+    out: dict[str, Any] = {}
+    for key, value in d.items():
+        name = f"{prefix}{key}"
+        if isinstance(value, dict):
+            out.update(_flatten(value, name + "."))
+        else:
+            out[name] = value
+    return out
+
+
+def load_section(path: str | Path, node: str) -> dict[str, Any]:
+    """Parameters that node ``node`` gets from ``path``: ``/**`` merged with its own section."""
+    sections = load_file(path)
+    merged: dict[str, Any] = {}
+    merged.update(sections.get("/**", {}))
+    merged.update(sections.get(node, {}))
+    merged.update(sections.get("/" + node, {}))
+    return merged
+
+
+def _is_float_type(tp: Any) -> bool:
+    return tp is float or tp == "float"
+
+
+def from_mapping(
+    cls: type[T],
+    values: Mapping[str, Any],
+    *,
+    source: str = "parameters",
+    prefix: str = "",
+    strict: bool = False,
+) -> T:
+    """Build frozen dataclass ``cls`` from ``values`` (keys ``prefix + field``).
+
+    Ints are accepted for float fields, lists for tuple fields. With ``strict``, keys with the
+    prefix that are not fields raise. The dataclass's own ``__post_init__`` validates values.
+    """
+    hints = typing.get_type_hints(cls)
+    kwargs: dict[str, Any] = {}
+    field_names = {f.name for f in dataclasses.fields(cls)}  # type: ignore[arg-type]
+    for f in dataclasses.fields(cls):  # type: ignore[arg-type]
+        key = prefix + f.name
+        if key not in values:
+            continue
+        value = values[key]
+        tp = hints.get(f.name)
+        origin = typing.get_origin(tp)
+        if tp is float and isinstance(value, int) and not isinstance(value, bool):
+            value = float(value)
+        elif origin is tuple or (isinstance(tp, types.GenericAlias) and origin is tuple):
+            if not isinstance(value, list | tuple):
+                raise ParameterError(f"{source}: {key} must be a list, got {value!r}")
+            args = typing.get_args(tp)
+            if args and args[0] is float:
+                value = tuple(float(v) for v in value)
+            else:
+                value = tuple(value)
+        kwargs[f.name] = value
+    if strict:
+        unknown = [
+            k for k in values if k.startswith(prefix) and k[len(prefix) :] not in field_names
+        ]
+        if unknown:
+            raise ParameterError(
+                f"{source}: unknown parameter(s) {sorted(unknown)} for {cls.__name__}; "
+                f"known: {sorted(prefix + n for n in field_names)}"
+            )
+    try:
+        return cls(**kwargs)
+    except ParameterError:
+        raise
+    except (TypeError, ValueError) as exc:
+        raise ParameterError(f"{source}: {exc}") from exc
+
+
+def require_positive(name: str, value: float) -> None:
+    """Raise unless ``value`` is a finite number > 0 (NaN fails: written as ``not (v > 0)``)."""
+    if (
+        isinstance(value, bool)
+        or not isinstance(value, int | float)
+        or not math.isfinite(value)
+        or not (value > 0)
+    ):
+        raise ParameterError(f"{name} must be a finite number > 0, got {value!r}")
+
+
+def require_nonnegative(name: str, value: float) -> None:
+    """Raise unless ``value`` is a finite number >= 0."""
+    if (
+        isinstance(value, bool)
+        or not isinstance(value, int | float)
+        or not math.isfinite(value)
+        or not (value >= 0)
+    ):
+        raise ParameterError(f"{name} must be a finite number >= 0, got {value!r}")
+
+
+def require_int_at_least(name: str, value: int, lo: int) -> None:
+    """Raise unless ``value`` is an int >= ``lo``."""
+    if isinstance(value, bool) or not isinstance(value, int) or value < lo:
+        raise ParameterError(f"{name} must be an integer >= {lo}, got {value!r}")
+
+
+def require_finite(name: str, value: Any) -> None:
+    """Raise unless every entry of ``value`` (scalar or sequence) is a finite number."""
+    import numpy as np
+
+    try:
+        arr = np.asarray(value, dtype=float)
+    except (TypeError, ValueError) as exc:
+        raise ParameterError(f"{name} must be numeric, got {value!r}") from exc
+    if not np.all(np.isfinite(arr)):
+        raise ParameterError(f"{name} must be finite, got {value!r}")

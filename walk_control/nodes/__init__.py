@@ -1,0 +1,1 @@
+"""Thin rclpy nodes around :mod:`walk_control.core` (message conversion, parameters, timing)."""

@@ -1,0 +1,1 @@
+"""Command-line tools behind ``nao-walk`` (gains, figures, benchmarks, demo, bags)."""
