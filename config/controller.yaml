@@ -1,0 +1,15 @@
+# ZMP/IP controller (preview control, Sec. 3.2), observer (4.2) and step-modification gains (4.3).
+# Reference design of the dissertation's author (SPEC §1). ROS 2 parameter-file format.
+/**:
+  ros__parameters:
+    dt: 0.01               # [s] control period, shared by every node
+    com_height: 0.26       # [m] c_z of the 3D-LIPM (eq. 2.1)
+    gravity: 9.8           # [m/s^2]
+    preview_samples: 100   # N, preview horizon [samples]
+zmp_controller:
+  ros__parameters:
+    q_e: 10.0              # Q_e, ZMP error weight (eq. 3.37)
+    q_x: 1.0e-10           # Q_x on the ZMP increment, blkdiag(Q_e, C^T Q_x C) (eq. 3.43)
+    r: 1.0e-10             # R, input increment weight (eq. 3.37)
+    observer_q: [1.0, 1.0, 1.0]   # Q_L: diagonal (3) or row-major 3x3 (9)
+    observer_r: [1.0, 1.0]        # R_L: diagonal (2) or row-major 2x2 (4)
