@@ -180,7 +180,7 @@ def _hip_yaw_pitch(xp: Any, g: _LegGeometry, T: tuple) -> Any:
     ankle roll ``q5``; then the y-column of ``R·Rx(-q5)`` (independent of the pitch joints)
     equals ``Rot(a, q0)·Rx(q1)·e_y``, whose ZXY decomposition gives ``q0``.
     """
-    r00, r01, r02, r10, r11, r12, r20, r21, r22, px, py, pz = T
+    _r00, r01, r02, _r10, r11, r12, _r20, r21, r22, px, py, pz = T
     f = g.foot
     mx = px + f * r02 - g.hip[0]
     my = py + f * r12 - g.hip[1]
@@ -204,7 +204,7 @@ def _leg_fixed_yaw(xp: Any, g: _LegGeometry, T: tuple, q0: Any) -> tuple:
 
     Returns ``(q0..q5 clipped, raw q1..q5, leg_too_long, leg_too_short, yaw_residual)``.
     """
-    r00, r01, r02, r10, r11, r12, r20, r21, r22, px, py, pz = T
+    r00, _r01, r02, r10, _r11, r12, r20, _r21, r22, px, py, pz = T
     f = g.foot
     mx = px + f * r02 - g.hip[0]
     my = py + f * r12 - g.hip[1]
