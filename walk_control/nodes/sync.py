@@ -1,0 +1,138 @@
+"""Stamp synchronizer for the lockstep graph: fire when every required topic of a tick is in.
+
+The walk nodes run in lockstep with the bridge (DESIGN.md, Time): tick k's sensors, the ZMP
+reference for tick k, ... all carry ``header.stamp = t_k``. A node that needs several of
+them (the controller needs the sensors *and* the reference of tick k) feeds every message
+into a :class:`StampSynchronizer`, which calls back once per complete stamp, in stamp order.
+
+Pure Python on ``(stamp, topic, msg)``; no rclpy, so it is unit-tested without a graph.
+"""
+
+from __future__ import annotations
+
+from collections.abc import Callable, Iterable, Mapping
+from dataclasses import dataclass
+from typing import Any
+
+Stamp = int  # nanoseconds since the (sim) epoch
+
+
+def stamp_to_ns(stamp: Any) -> Stamp:
+    """``builtin_interfaces/Time`` (or anything with ``sec``/``nanosec``) → int nanoseconds."""
+    return int(stamp.sec) * 1_000_000_000 + int(stamp.nanosec)
+
+
+def ns_to_sec(ns: Stamp) -> float:
+    return ns * 1e-9
+
+
+@dataclass
+class SyncCounters:
+    """What the synchronizer did with its input (exposed for diagnostics and tests)."""
+
+    received: int = 0  # add() calls for known topics
+    fired: int = 0  # callbacks made (complete stamps)
+    refired: int = 0  # callbacks made again for the last stamp (refire=True)
+    dropped_stale: int = 0  # incomplete stamps discarded because a newer one completed
+    dropped_late: int = 0  # messages for a stamp at or before the last fired one
+    dropped_overflow: int = 0  # incomplete stamps discarded to keep max_pending
+    duplicates: int = 0  # a second message for the same (stamp, topic): the newer one wins
+    unknown_topic: int = 0  # add() for a topic that is neither required nor optional
+
+
+class StampSynchronizer:
+    """Collect messages by stamp; call ``callback(stamp, msgs)`` when all required are present.
+
+    - ``msgs`` maps topic → message for every required topic and for the optional topics that
+      arrived for that stamp (before it completed).
+    - When stamp s completes, every pending stamp older than s is dropped (counted as stale):
+      in lockstep they can no longer complete in order.
+    - A message for a stamp at or before the last fired one is late and dropped (counted),
+      unless ``refire`` is set: then a message for exactly the last fired stamp replaces the
+      stored one and the callback runs again with the updated set (the bridge re-publishes a
+      tick whose command was lost).
+    - At most ``max_pending`` incomplete stamps are kept; the oldest go first.
+    """
+
+    def __init__(
+        self,
+        required: Iterable[str],
+        callback: Callable[[Stamp, dict[str, Any]], None],
+        *,
+        optional: Iterable[str] = (),
+        max_pending: int = 50,
+        refire: bool = False,
+    ) -> None:
+        self.required = tuple(required)
+        self.optional = tuple(optional)
+        if not self.required:
+            raise ValueError("StampSynchronizer needs at least one required topic")
+        overlap = set(self.required) & set(self.optional)
+        if overlap:
+            raise ValueError(f"topics both required and optional: {sorted(overlap)}")
+        if not (isinstance(max_pending, int) and max_pending >= 1):
+            raise ValueError(f"max_pending must be an integer >= 1, got {max_pending!r}")
+        self._topics = frozenset(self.required) | frozenset(self.optional)
+        self._callback = callback
+        self._max_pending = max_pending
+        self._refire = refire
+        self._pending: dict[Stamp, dict[str, Any]] = {}
+        self._last_fired: Stamp | None = None
+        self._last_msgs: dict[str, Any] = {}
+        self.counters = SyncCounters()
+
+    @property
+    def last_fired(self) -> Stamp | None:
+        """Stamp of the last callback, or None."""
+        return self._last_fired
+
+    @property
+    def pending(self) -> Mapping[Stamp, Mapping[str, Any]]:
+        """Incomplete stamps (read-only view), oldest first."""
+        return dict(sorted(self._pending.items()))
+
+    def add(self, stamp: Stamp, topic: str, msg: Any) -> bool:
+        """Take one message; returns True if it completed a stamp (the callback ran)."""
+        c = self.counters
+        if topic not in self._topics:
+            c.unknown_topic += 1
+            return False
+        c.received += 1
+        stamp = int(stamp)
+        if self._last_fired is not None and stamp <= self._last_fired:
+            if self._refire and stamp == self._last_fired:
+                self._last_msgs[topic] = msg
+                c.refired += 1
+                self._callback(stamp, dict(self._last_msgs))
+                return True
+            c.dropped_late += 1
+            return False
+        slot = self._pending.setdefault(stamp, {})
+        if topic in slot:
+            c.duplicates += 1
+        slot[topic] = msg
+        if all(t in slot for t in self.required):
+            return self._fire(stamp)
+        if len(self._pending) > self._max_pending:
+            oldest = min(self._pending)
+            del self._pending[oldest]
+            c.dropped_overflow += 1
+        return False
+
+    def _fire(self, stamp: Stamp) -> bool:
+        msgs = self._pending.pop(stamp)
+        stale = [s for s in self._pending if s < stamp]
+        for s in stale:
+            del self._pending[s]
+        self.counters.dropped_stale += len(stale)
+        self._last_fired = stamp
+        self._last_msgs = msgs
+        self.counters.fired += 1
+        self._callback(stamp, dict(msgs))
+        return True
+
+    def reset(self) -> None:
+        """Forget everything pending and the last fired stamp (counters are kept)."""
+        self._pending.clear()
+        self._last_fired = None
+        self._last_msgs = {}
