@@ -1,0 +1,544 @@
+"""Pattern generator (dissertation 5.1): velocity command → 2-D world footsteps with timing.
+
+The walk is a sequence of *segments*, the dissertation's "step" (5.2): a double-support phase
+(DS, both feet on the ground, weight moves to the new stance foot) followed by a single-support
+phase (SS) on that foot while the other foot swings to its next footstep. The cycle of all four
+phases (DS, SS left, DS, SS right) takes ``2 (T_ss + T_ds)``. Special segments:
+
+- ``STAND``: both feet side by side, ZMP reference at rest (start state, and after a stop),
+- ``START``: weight shift in DS from the rest point onto the first stance foot, then its SS,
+- ``STOP``: DS after the closing step (feet side by side) back to the rest point, then ``STAND``.
+
+Footstep rule (per step, ``T = T_ss + T_ds``, ``σ = +1`` left / ``−1`` right foot): the walk's
+"centre" pose of the stance foot (the foot moved by ``−σ w/2`` sideways) advances by
+``(v_x T, dy, dθ)`` in its own frame and the swing foot lands at ``σ w/2`` from the new centre:
+
+- sagittal: step length relative to the stance foot ``v_x T``, stride ``2 v_x T`` per cycle
+  ``2 T`` (mean speed ``v_x``),
+- lateral / turning: only the *outer* foot (the one on the side of motion, ``σ v_y > 0`` or
+  ``σ ω > 0``) moves sideways / turns, by ``2 v_y T`` / ``2 ω T``; the inner foot follows
+  back to the nominal width and parallel, so the feet never cross,
+- each axis is limited per step (``max_step_*``), and the planned velocity approaches the
+  command with at most ``max_acc_* · T`` per step (5.1, "einstellbare Beschleunigung"),
+- a zero command makes the next *newly planned* step the closing step (feet side by side at the
+  nominal width) with no deceleration limit (5.1, "Stoppen ist jederzeit möglich").
+
+Incremental and deterministic: a segment is *committed* when it begins (its swing target is
+then fixed, except by step modification); the segments after it are a forecast re-planned from
+the latest command every cycle, long enough to cover the preview horizon. Time is counted in
+integer samples ``k`` (``t = k dt``) so that phase boundaries never suffer rounding.
+"""
+
+from __future__ import annotations
+
+import enum
+import math
+from dataclasses import dataclass, field, replace
+from pathlib import Path
+
+import numpy as np
+
+from walk_control.core.params import (
+    ParameterError,
+    config_path,
+    from_mapping,
+    load_file,
+    require_int_at_least,
+    require_nonnegative,
+    require_positive,
+)
+
+SECTION = "pattern_generator"
+#: Sentinel "end" of an open segment (``STAND``) in samples.
+OPEN_END = 2**62
+
+
+class Side(enum.IntEnum):
+    """Foot side; the value is the lateral sign ``σ`` (left foot at ``+y``)."""
+
+    LEFT = 1
+    RIGHT = -1
+
+    @property
+    def other(self) -> Side:
+        return Side.RIGHT if self is Side.LEFT else Side.LEFT
+
+
+class SupportPhase(enum.IntEnum):
+    """Support phase of a sample (5.1: SS left / SS right / DS)."""
+
+    DOUBLE = 0
+    LEFT = 1  # single support on the left foot (right foot swings)
+    RIGHT = 2  # single support on the right foot (left foot swings)
+
+
+class SegmentKind(enum.Enum):
+    STAND = "stand"
+    START = "start"
+    STEP = "step"
+    STOP = "stop"
+
+
+def _steps_of(name: str, value: float, dt: float) -> int:
+    n = round(value / dt)
+    if n < 1 or abs(n * dt - value) > 1e-9:
+        raise ParameterError(f"{name} must be a positive multiple of dt={dt}, got {value!r}")
+    return n
+
+
+@dataclass(frozen=True)
+class PatternParams:
+    """Gait timing and step limits (5.1). Units in brackets."""
+
+    dt: float = 0.01  # [s] control period (shared, config/controller.yaml /**)
+    t_ss: float = 0.30  # [s] T_ss, single-support duration
+    t_ds: float = 0.08  # [s] T_ds, double-support duration
+    start_ds_duration: float = 0.30  # [s] weight shift in DS before the first step
+    stop_ds_duration: float = 0.30  # [s] DS after the closing step, ZMP back to the rest point
+    foot_width: float = 0.10  # [m] nominal lateral distance between the sole origins
+    max_step_x: float = 0.06  # [m] forward step relative to the stance foot, per step
+    max_step_x_backward: float = 0.04  # [m] backward step, per step
+    max_step_y: float = 0.04  # [m] extra lateral opening of the outer foot, per step
+    max_step_yaw: float = 0.5  # [rad] opening of the outer foot, per step
+    max_acc_x: float = 0.3  # [m/s²] limit of the planned v_x change
+    max_acc_y: float = 0.2  # [m/s²]
+    max_acc_yaw: float = 1.0  # [rad/s²]
+    stop_threshold: float = 1e-4  # commands with all |v| below this mean "stop"
+    horizon_samples: int = 101  # plan at least this far ahead (N + 1, preview horizon)
+    margin_samples: int = 20  # ... plus this margin
+
+    def __post_init__(self) -> None:
+        for name in ("dt", "t_ss", "t_ds", "start_ds_duration", "stop_ds_duration"):
+            require_positive(name, getattr(self, name))
+        for name in ("t_ss", "t_ds", "start_ds_duration", "stop_ds_duration"):
+            _steps_of(name, getattr(self, name), self.dt)
+        for name in (
+            "foot_width",
+            "max_acc_x",
+            "max_acc_y",
+            "max_acc_yaw",
+            "stop_threshold",
+        ):
+            require_positive(name, getattr(self, name))
+        for name in ("max_step_x", "max_step_x_backward", "max_step_y", "max_step_yaw"):
+            require_nonnegative(name, getattr(self, name))
+        if not (self.max_step_yaw < math.pi / 2):
+            raise ParameterError(f"max_step_yaw must be < pi/2, got {self.max_step_yaw!r}")
+        require_int_at_least("horizon_samples", self.horizon_samples, 1)
+        require_int_at_least("margin_samples", self.margin_samples, 0)
+
+    @property
+    def n_ss(self) -> int:
+        return round(self.t_ss / self.dt)
+
+    @property
+    def n_ds(self) -> int:
+        return round(self.t_ds / self.dt)
+
+    @property
+    def step_period(self) -> float:
+        """``T = T_ss + T_ds``: time between two footsteps (half the cycle of 5.1)."""
+        return (self.n_ss + self.n_ds) * self.dt
+
+    @property
+    def max_velocity(self) -> tuple[float, float, float, float]:
+        """Velocity bounds implied by the per-step limits: (v_x+, v_x−, |v_y|, |ω|)."""
+        T = self.step_period
+        return (
+            self.max_step_x / T,
+            self.max_step_x_backward / T,
+            self.max_step_y / (2 * T),
+            self.max_step_yaw / (2 * T),
+        )
+
+
+@dataclass(frozen=True)
+class Footstep:
+    """A footprint in the world (x, y, yaw) [m, m, rad]; ``index`` counts footsteps.
+
+    ``mod`` is the accumulated step modification ``s_i`` (4.3, Fig. 5.5) already contained in
+    ``x, y``; ``k_land`` is the touchdown sample (``None`` for the initial feet).
+    """
+
+    index: int
+    side: Side
+    x: float
+    y: float
+    yaw: float
+    k_land: int | None = None
+    mod: tuple[float, float] = (0.0, 0.0)
+
+    @property
+    def xy(self) -> np.ndarray:
+        return np.array([self.x, self.y])
+
+    def to_world(self, local_xy: np.ndarray) -> np.ndarray:
+        """Points ``(..., 2)`` in this foot's frame → world."""
+        c, s = math.cos(self.yaw), math.sin(self.yaw)
+        local_xy = np.asarray(local_xy, dtype=float)
+        return np.stack(
+            [
+                self.x + c * local_xy[..., 0] - s * local_xy[..., 1],
+                self.y + s * local_xy[..., 0] + c * local_xy[..., 1],
+            ],
+            axis=-1,
+        )
+
+    def to_local(self, world_xy: np.ndarray) -> np.ndarray:
+        """Points ``(..., 2)`` in the world → this foot's frame."""
+        c, s = math.cos(self.yaw), math.sin(self.yaw)
+        d = np.asarray(world_xy, dtype=float) - self.xy
+        return np.stack([c * d[..., 0] + s * d[..., 1], -s * d[..., 0] + c * d[..., 1]], axis=-1)
+
+    def shifted(self, offset: np.ndarray) -> Footstep:
+        return replace(
+            self,
+            x=self.x + float(offset[0]),
+            y=self.y + float(offset[1]),
+            mod=(self.mod[0] + float(offset[0]), self.mod[1] + float(offset[1])),
+        )
+
+
+@dataclass(frozen=True)
+class Segment:
+    """One DS (+ SS) of the walk, samples ``[k_start, k_ss)`` DS and ``[k_ss, k_end)`` SS.
+
+    ``left``/``right``: the feet on the ground at ``k_start``. ``landed``: the footstep whose
+    touchdown began this segment (``None`` for STAND/START). ``stance``: SS stance foot,
+    ``swing_from``/``swing_to``: the other foot's lift-off and touchdown footprints.
+    ``velocity``: planned (acceleration-limited) velocity of the swing step (robot frame).
+    ``rest``: the ZMP rest point (STAND; START begins and STOP ends there).
+    """
+
+    kind: SegmentKind
+    k_start: int
+    k_ss: int
+    k_end: int
+    left: Footstep
+    right: Footstep
+    velocity: tuple[float, float, float] = (0.0, 0.0, 0.0)
+    landed: Footstep | None = None
+    stance: Footstep | None = None
+    swing_from: Footstep | None = None
+    swing_to: Footstep | None = None
+    closing: bool = False
+    rest: tuple[float, float] = (0.0, 0.0)
+    prev_vx: float = 0.0  # v_x of the previous segment's SS (its p4, 5.2)
+    committed: bool = field(default=False, compare=False)
+
+    def phase(self, k: int) -> SupportPhase:
+        if k < self.k_ss or self.stance is None:
+            return SupportPhase.DOUBLE
+        return SupportPhase.LEFT if self.stance.side is Side.LEFT else SupportPhase.RIGHT
+
+    def foot(self, side: Side) -> Footstep:
+        return self.left if side is Side.LEFT else self.right
+
+
+@dataclass(frozen=True)
+class Plan:
+    """Committed segments (from the one containing ``k_now``) followed by the forecast."""
+
+    k_now: int
+    segments: tuple[Segment, ...]
+    dt: float
+
+    def segment_at(self, k: int) -> Segment:
+        for seg in self.segments:
+            if seg.k_start <= k < seg.k_end:
+                return seg
+        if k >= self.segments[-1].k_end:
+            raise ValueError(f"sample {k} is beyond the plan (ends at {self.segments[-1].k_end})")
+        raise ValueError(f"sample {k} is before the plan (starts {self.segments[0].k_start})")
+
+    def phase(self, k: int) -> SupportPhase:
+        return self.segment_at(k).phase(k)
+
+    def footsteps(self) -> list[Footstep]:
+        """Future touchdowns in order (the swing targets of the plan's segments)."""
+        return [s.swing_to for s in self.segments if s.swing_to is not None]
+
+    @property
+    def current(self) -> Segment:
+        return self.segment_at(self.k_now)
+
+
+def _pose_compose(
+    x: float, y: float, yaw: float, dx: float, dy: float, dyaw: float
+) -> tuple[float, float, float]:
+    c, s = math.cos(yaw), math.sin(yaw)
+    return x + c * dx - s * dy, y + s * dx + c * dy, yaw + dyaw
+
+
+class PatternGenerator:
+    """Incremental footstep planner (5.1). Call :meth:`update` once per control cycle.
+
+    ``update(k, command)`` commits the segments that begin at or before sample ``k`` using
+    ``command`` (robot-frame ``(v_x, v_y, ω)``), then returns a :class:`Plan` whose forecast
+    covers ``k + horizon_samples + margin_samples``. Deterministic given the same inputs.
+    """
+
+    def __init__(self, params: PatternParams | None = None, k0: int = 0) -> None:
+        self.params = params or PatternParams()
+        p = self.params
+        half = p.foot_width / 2
+        left = Footstep(index=1, side=Side.LEFT, x=0.0, y=half, yaw=0.0)
+        right = Footstep(index=0, side=Side.RIGHT, x=0.0, y=-half, yaw=0.0)
+        stand = Segment(SegmentKind.STAND, k0, OPEN_END, OPEN_END, left, right, committed=True)
+        self._committed: list[Segment] = [stand]
+        self._mods: dict[int, np.ndarray] = {}
+        self._k_last: int | None = None
+        self._plan: Plan | None = None
+
+    # -- command handling ------------------------------------------------------------------
+    def _is_stop(self, cmd: np.ndarray) -> bool:
+        return bool(np.all(np.abs(cmd) < self.params.stop_threshold))
+
+    def _clamp(self, cmd: np.ndarray) -> np.ndarray:
+        vx_f, vx_b, vy, w = self.params.max_velocity
+        return np.array(
+            [np.clip(cmd[0], -vx_b, vx_f), np.clip(cmd[1], -vy, vy), np.clip(cmd[2], -w, w)]
+        )
+
+    def _accelerate(self, v_prev: tuple[float, float, float], cmd: np.ndarray) -> np.ndarray:
+        """One step of the acceleration limit: ``|Δv| <= a_max T`` per axis (5.1)."""
+        p = self.params
+        T = p.step_period
+        lim = np.array([p.max_acc_x, p.max_acc_y, p.max_acc_yaw]) * T
+        v = np.asarray(v_prev, dtype=float)
+        return v + np.clip(self._clamp(cmd) - v, -lim, lim)
+
+    # -- footstep rule -----------------------------------------------------------------------
+    def _target(
+        self,
+        stance: Footstep,
+        index: int,
+        v: np.ndarray,
+        closing: bool,
+        k_land: int,
+    ) -> Footstep:
+        """Swing-foot footprint from the stance foot (module docstring's footstep rule)."""
+        p = self.params
+        T = p.step_period
+        half = p.foot_width / 2
+        swing = stance.side.other
+        sigma = int(swing)
+        cx, cy, cyaw = _pose_compose(
+            stance.x, stance.y, stance.yaw, 0.0, -int(stance.side) * half, 0
+        )
+        if closing:
+            dx = dy = dyaw = 0.0
+        else:
+            dx = float(v[0]) * T
+            dy = 2.0 * float(v[1]) * T if sigma * v[1] > 0 else 0.0
+            dyaw = 2.0 * float(v[2]) * T if sigma * v[2] > 0 else 0.0
+        nx, ny, nyaw = _pose_compose(cx, cy, cyaw, dx, dy, dyaw)
+        fx, fy, fyaw = _pose_compose(nx, ny, nyaw, 0.0, sigma * half, 0.0)
+        foot = Footstep(index=index, side=swing, x=fx, y=fy, yaw=fyaw, k_land=k_land)
+        m = self._mods.get(index)
+        return foot.shifted(m) if m is not None else foot
+
+    # -- segment sequence --------------------------------------------------------------------
+    def _next(self, prev: Segment, cmd: np.ndarray) -> Segment:
+        """The segment following ``prev`` under ``cmd`` (``prev`` must have a finite end)."""
+        p = self.params
+        n_ss, n_ds = p.n_ss, p.n_ds
+        k0 = prev.k_end
+        if prev.kind is SegmentKind.STOP:
+            return Segment(
+                SegmentKind.STAND, k0, OPEN_END, OPEN_END, prev.left, prev.right, rest=prev.rest
+            )
+        assert prev.swing_to is not None and prev.stance is not None
+        landed = prev.swing_to
+        left = landed if landed.side is Side.LEFT else prev.left
+        right = landed if landed.side is Side.RIGHT else prev.right
+        if prev.closing:
+            n = round(p.stop_ds_duration / p.dt)
+            # rest point shifted by half the closing step's own modification: the STOP reference is
+            # then the unmodified one + mod (see zmp_reference)
+            mid = tuple(0.5 * (left.xy + right.xy + np.asarray(landed.mod)))
+            return Segment(
+                SegmentKind.STOP,
+                k0,
+                k0 + n,
+                k0 + n,
+                left,
+                right,
+                landed=landed,
+                rest=mid,
+                prev_vx=prev.velocity[0],
+            )
+        stop = self._is_stop(cmd)
+        v = np.zeros(3) if stop else self._accelerate(prev.velocity, cmd)
+        k_ss, k_end = k0 + n_ds, k0 + n_ds + n_ss
+        swing_from = prev.stance
+        target = self._target(landed, landed.index + 1, v, stop, k_end)
+        return Segment(
+            SegmentKind.STEP,
+            k0,
+            k_ss,
+            k_end,
+            left,
+            right,
+            velocity=(float(v[0]), float(v[1]), float(v[2])),
+            landed=landed,
+            stance=landed,
+            swing_from=swing_from,
+            swing_to=target,
+            closing=stop,
+            prev_vx=prev.velocity[0],
+        )
+
+    def _start(self, stand: Segment, k: int, cmd: np.ndarray) -> Segment:
+        """Leave STAND at sample ``k``: weight shift, then the first step (outer foot first)."""
+        p = self.params
+        c = self._clamp(cmd)
+        swing = Side.RIGHT if (c[1] < 0 or (c[1] == 0 and c[2] < 0)) else Side.LEFT
+        stance = stand.foot(swing.other)
+        v = self._accelerate((0.0, 0.0, 0.0), cmd)
+        k_ss = k + round(p.start_ds_duration / p.dt)
+        k_end = k_ss + p.n_ss
+        index = max(stand.left.index, stand.right.index) + 1
+        target = self._target(stance, index, v, False, k_end)
+        return Segment(
+            SegmentKind.START,
+            k,
+            k_ss,
+            k_end,
+            stand.left,
+            stand.right,
+            velocity=(float(v[0]), float(v[1]), float(v[2])),
+            stance=stance,
+            swing_from=stand.foot(swing),
+            swing_to=target,
+            rest=stand.rest,
+        )
+
+    def update(self, k: int | float, command: np.ndarray | tuple[float, float, float]) -> Plan:
+        """Advance to sample ``k`` (int, or time [s] as float) with ``command = (v_x, v_y, ω)``.
+
+        Non-finite commands raise ``ValueError`` (the velocity filter stops them before).
+        """
+        k = self._to_sample(k)
+        cmd = np.asarray(command, dtype=float).reshape(3)
+        if not np.all(np.isfinite(cmd)):
+            raise ValueError(f"command must be finite, got {cmd}")
+        if self._k_last is not None and k < self._k_last:
+            raise ValueError(f"time went backwards: sample {k} < {self._k_last}")
+        self._k_last = k
+        stop = self._is_stop(cmd)
+        # commit every segment that has begun
+        while True:
+            cur = self._committed[-1]
+            if cur.kind is SegmentKind.STAND and cur.k_start <= k:
+                if stop:
+                    break
+                self._committed[-1] = replace(cur, k_ss=k, k_end=k, committed=True)
+                self._committed.append(replace(self._start(cur, k, cmd), committed=True))
+                continue
+            if cur.k_end > k:
+                break
+            self._committed.append(replace(self._next(cur, cmd), committed=True))
+        # drop segments that ended (keep the current one)
+        while len(self._committed) > 1 and self._committed[0].k_end <= k:
+            self._committed.pop(0)
+        old = [i for i in self._mods if i < self._committed[0].left.index - 2]
+        for i in old:
+            del self._mods[i]
+        self._plan = self._forecast(k, cmd)
+        return self._plan
+
+    def _forecast(self, k: int, cmd: np.ndarray) -> Plan:
+        segs = list(self._committed)
+        need = k + self.params.horizon_samples + self.params.margin_samples
+        while segs[-1].k_end <= need:
+            segs.append(self._next(segs[-1], cmd))
+        return Plan(k_now=k, segments=tuple(segs), dt=self.params.dt)
+
+    def _to_sample(self, k: int | float) -> int:
+        if isinstance(k, bool):
+            raise TypeError("sample index must be int or float time")
+        if isinstance(k, int | np.integer):
+            return int(k)
+        kf = float(k) / self.params.dt
+        if not math.isfinite(kf):
+            raise ValueError(f"time must be finite, got {k!r}")
+        return round(kf)
+
+    # -- step modification -------------------------------------------------------------------
+    @property
+    def plan(self) -> Plan:
+        if self._plan is None:
+            raise RuntimeError("call update() first")
+        return self._plan
+
+    def modification_of(self, footstep_index: int) -> np.ndarray:
+        """Accumulated modification ``s_i`` of footstep ``footstep_index`` (Fig. 5.5)."""
+        return self._mods.get(footstep_index, np.zeros(2)).copy()
+
+    def apply_modification(self, footstep_index: int, offset_xy: np.ndarray) -> Plan:
+        """Move footstep ``footstep_index`` and every later footstep by ``offset_xy`` (4.3).
+
+        The ZMP reference of the segment in which that footstep lands, and of all later ones,
+        shifts by exactly ``offset_xy`` from that segment's first sample on (eq. 4.9/4.10),
+        see :mod:`walk_control.core.zmp_reference`. A footstep that has already landed cannot
+        be modified (``ValueError``).
+        """
+        off = np.asarray(offset_xy, dtype=float).reshape(2)
+        if not np.all(np.isfinite(off)):
+            raise ValueError(f"offset must be finite, got {off}")
+        for seg in self._committed:
+            if seg.landed is not None and seg.landed.index == footstep_index:
+                raise ValueError(f"footstep {footstep_index} has already landed")
+        self._mods[footstep_index] = self._mods.get(footstep_index, np.zeros(2)) + off
+        for j, seg in enumerate(self._committed):
+            if seg.swing_to is not None and seg.swing_to.index == footstep_index:
+                self._committed[j] = replace(seg, swing_to=seg.swing_to.shifted(off))
+        if self._plan is not None:
+            cmd_plan = self._plan
+            # re-forecast with the velocities the forecast had (same command as last update)
+            self._plan = self._reforecast(cmd_plan)
+        return self.plan
+
+    def _reforecast(self, old: Plan) -> Plan:
+        """Rebuild the forecast after a modification, keeping the forecast's velocities."""
+        segs = list(self._committed)
+        for seg in old.segments[len(self._committed) :]:
+            prev = segs[-1]
+            nxt = self._next_like(prev, seg)
+            segs.append(nxt)
+        return Plan(k_now=old.k_now, segments=tuple(segs), dt=self.params.dt)
+
+    def _next_like(self, prev: Segment, like: Segment) -> Segment:
+        """``_next`` reproducing ``like``'s decision (stop or velocity) after ``prev`` moved."""
+        if like.kind is not SegmentKind.STEP:
+            return self._next(prev, np.zeros(3))
+        seg = self._next(prev, np.zeros(3))
+        if like.closing or seg.kind is not SegmentKind.STEP:
+            return seg
+        v = np.asarray(like.velocity)
+        assert seg.landed is not None
+        target = self._target(seg.landed, seg.landed.index + 1, v, False, seg.k_end)
+        return replace(seg, velocity=like.velocity, swing_to=target, closing=False)
+
+
+def load_pattern_params(
+    path: str | Path | None = None, controller_path: str | Path | None = None
+) -> PatternParams:
+    """PatternParams from ``config/walk.yaml`` (section ``pattern_generator``), with ``dt``
+    from the ``/**`` section of ``config/controller.yaml`` (the walk file's keys win)."""
+    values = _merged(path, controller_path, SECTION)
+    return from_mapping(PatternParams, values, source=str(path or "walk.yaml"))
+
+
+def _merged(
+    path: str | Path | None, controller_path: str | Path | None, section: str
+) -> dict[str, object]:
+    """``/**`` of controller.yaml, then ``/**`` and ``section`` of walk.yaml."""
+    ctrl = load_file(controller_path or config_path("controller.yaml"))
+    walk = load_file(path or config_path("walk.yaml"))
+    values: dict[str, object] = {}
+    values.update(ctrl.get("/**", {}))
+    values.update(walk.get("/**", {}))
+    values.update(walk.get(section, {}))
+    return values
