@@ -1,0 +1,217 @@
+"""World targets → robot coordinates (eq. 5.1), arm swing (§5.6) and the initial walking pose.
+
+Eq. 5.1, ``RF = c_b − c + WF``: the torso is placed so that the CoM measured in robot
+coordinates ``c_b`` (FK of the *previous cycle's measured* joint angles, which avoids
+iterating IK and FK) sits on the world CoM target ``c``. With the torso rotation ``R_t``
+(upright, yaw = circular mean of the feet's yaws unless given) the torso pose in the world
+is ``(R_t, c − R_t c_b)`` and each foot in robot coordinates is ``T_torso⁻¹ · WF``; for
+``R_t = I`` this is exactly ``c_b − c + WF``.
+"""
+
+from __future__ import annotations
+
+import math
+from collections.abc import Mapping
+from dataclasses import dataclass
+from pathlib import Path
+
+import numpy as np
+
+from walk_control.core.kinematics import NaoKinematics, check_pose, pose_inverse
+from walk_control.core.params import (
+    ParameterError,
+    config_path,
+    from_mapping,
+    load_section,
+    require_nonnegative,
+    require_positive,
+)
+from walk_control.core.robot_model import BODY_JOINTS, HEAD_JOINTS
+
+
+def yaw_of(T: np.ndarray) -> float:
+    """Yaw (rotation about world z) of a pose's x-axis."""
+    return math.atan2(float(T[1, 0]), float(T[0, 0]))
+
+
+def rot_z(yaw: float) -> np.ndarray:
+    c, s = math.cos(yaw), math.sin(yaw)
+    return np.array([[c, -s, 0.0], [s, c, 0.0], [0.0, 0.0, 1.0]])
+
+
+def mean_yaw(a: float, b: float) -> float:
+    """Circular mean of two angles (robust across ±π)."""
+    return math.atan2(math.sin(a) + math.sin(b), math.cos(a) + math.cos(b))
+
+
+def feet_in_robot_frame(
+    com_target_world: np.ndarray,
+    left_world: np.ndarray,
+    right_world: np.ndarray,
+    com_in_robot_measured: np.ndarray,
+    torso_yaw: float | None = None,
+    torso_rotation_world: np.ndarray | None = None,
+) -> tuple[np.ndarray, np.ndarray]:
+    """Foot poses in robot coordinates, eq. 5.1: ``RF = c_b − c + WF`` (4×4 each).
+
+    ``com_target_world`` (3,): the controller's CoM (x, y and height above the world
+    origin's ground); ``left_world`` / ``right_world``: planned sole poses (4×4);
+    ``com_in_robot_measured`` (3,): ``c_b`` from the previous cycle's measured joints. The
+    torso is upright with yaw = mean of the feet's yaws, or ``torso_yaw``, or the full
+    ``torso_rotation_world`` (e.g. from the orientation controller, §5.5) if given.
+    Raises ``ValueError`` for non-finite input (never hands NaN on to the IK).
+    """
+    c = np.asarray(com_target_world, dtype=float)
+    c_b = np.asarray(com_in_robot_measured, dtype=float)
+    TL = check_pose("left_world", left_world)
+    TR = check_pose("right_world", right_world)
+    if c.shape != (3,) or c_b.shape != (3,):
+        raise ValueError(f"CoM vectors must have shape (3,), got {c.shape} and {c_b.shape}")
+    if torso_rotation_world is not None:
+        R_t = np.asarray(torso_rotation_world, dtype=float)
+        if R_t.shape != (3, 3):
+            raise ValueError(f"torso_rotation_world must be 3x3, got {R_t.shape}")
+    else:
+        yaw = mean_yaw(yaw_of(TL), yaw_of(TR)) if torso_yaw is None else float(torso_yaw)
+        R_t = rot_z(yaw)
+    for name, v in (("com_target_world", c), ("com_in_robot_measured", c_b), ("left", TL)):
+        if not np.all(np.isfinite(v)):
+            raise ValueError(f"{name} is not finite: {v}")
+    if not (np.all(np.isfinite(TR)) and np.all(np.isfinite(R_t))):
+        raise ValueError("right_world / torso rotation not finite")
+    torso = np.eye(4)
+    torso[:3, :3] = R_t
+    torso[:3, 3] = c - R_t @ c_b
+    inv = pose_inverse(torso)
+    return inv @ TL, inv @ TR
+
+
+@dataclass(frozen=True)
+class ArmSwingParams:
+    """Arms (§5.6): a base pose plus a ShoulderPitch swing opposite to the feet.
+
+    Section ``arm_swing`` of ``config/kinematics.yaml``. Angles are the left arm's; the right
+    arm mirrors them (roll and yaw signs flipped).
+    """
+
+    gain: float = 2.0  # [rad/m] ShoulderPitch change per metre of opposite-foot x
+    max_swing: float = 0.35  # [rad] bound of the ShoulderPitch offset
+    shoulder_pitch: float = 1.5  # [rad] base pose, ~arm hanging (π/2 = straight down)
+    shoulder_roll: float = 0.15  # [rad] left arm outwards (right: −)
+    elbow_yaw: float = -1.2  # [rad] left (right: −)
+    elbow_roll: float = -0.4  # [rad] left (right: −)
+    wrist_yaw: float = 0.0  # [rad] left (right: −)
+
+    def __post_init__(self) -> None:
+        require_nonnegative("arm_swing.gain", self.gain)
+        require_nonnegative("arm_swing.max_swing", self.max_swing)
+        for name in ("shoulder_pitch", "shoulder_roll", "elbow_yaw", "elbow_roll", "wrist_yaw"):
+            v = getattr(self, name)
+            if isinstance(v, bool) or not isinstance(v, int | float) or not math.isfinite(v):
+                raise ParameterError(f"arm_swing.{name} must be a finite number, got {v!r}")
+
+    @classmethod
+    def from_file(cls, path: str | Path | None = None, node: str = "arm_swing") -> ArmSwingParams:
+        path = config_path("kinematics.yaml") if path is None else Path(path)
+        return from_mapping(cls, load_section(path, node), source=str(path), strict=False)
+
+
+def arm_swing(
+    left_in_robot: np.ndarray,
+    right_in_robot: np.ndarray,
+    params: ArmSwingParams | None = None,
+) -> dict[str, float]:
+    """Arm joint angles, swinging opposite to the feet in joint space (§5.6).
+
+    ``LShoulderPitch = base − gain · (x_R − x̄)`` and ``RShoulderPitch = base − gain ·
+    (x_L − x̄)``, ``x̄`` the mean of the two feet's x in robot coordinates, offsets bounded
+    by ``max_swing``: when the right foot is ahead the left arm swings forward (ShoulderPitch
+    decreases: Nao's positive pitch moves the arm down/back). Non-finite feet → base pose.
+    """
+    p = params if params is not None else ArmSwingParams()
+    xl, xr = float(left_in_robot[0, 3]), float(right_in_robot[0, 3])
+    if not (math.isfinite(xl) and math.isfinite(xr)):
+        xl = xr = 0.0
+    mean = 0.5 * (xl + xr)
+    off_l = max(-p.max_swing, min(p.max_swing, -p.gain * (xr - mean)))
+    off_r = max(-p.max_swing, min(p.max_swing, -p.gain * (xl - mean)))
+    return {
+        "LShoulderPitch": p.shoulder_pitch + off_l,
+        "LShoulderRoll": p.shoulder_roll,
+        "LElbowYaw": p.elbow_yaw,
+        "LElbowRoll": p.elbow_roll,
+        "LWristYaw": p.wrist_yaw,
+        "RShoulderPitch": p.shoulder_pitch + off_r,
+        "RShoulderRoll": -p.shoulder_roll,
+        "RElbowYaw": -p.elbow_yaw,
+        "RElbowRoll": -p.elbow_roll,
+        "RWristYaw": -p.wrist_yaw,
+    }
+
+
+def initial_walking_pose(
+    com_height: float = 0.26,
+    foot_y: float = 0.05,
+    kinematics: NaoKinematics | None = None,
+    arms: ArmSwingParams | None = None,
+    com_over_feet: bool = True,
+    iterations: int = 30,
+) -> dict[str, float]:
+    """Joint angles of the Nao's initial walking pose (all BODY_JOINTS; head 0).
+
+    Torso upright, soles flat at ``y = ±foot_y`` in robot coordinates, the torso at the
+    height that puts the CoM ``com_height`` above the soles; with ``com_over_feet`` the feet
+    are shifted in x so the CoM is above the middle between them (the controller's initial
+    state ``c = p``), else they are straight below the hips. Arms in the ``arms`` base pose.
+    Fixed-point iteration on the torso height (the CoM moves with the knees); raises
+    ``ValueError`` if the pose is out of reach.
+    """
+    from walk_control.core.leg_ik import LegIK
+
+    require_positive("com_height", com_height)
+    require_positive("foot_y", foot_y)
+    kin = kinematics if kinematics is not None else NaoKinematics()
+    ik = LegIK(kin)
+    angles: dict[str, float] = dict.fromkeys(BODY_JOINTS, 0.0)
+    angles.update(arm_swing(np.eye(4), np.eye(4), arms))
+    for name in HEAD_JOINTS:
+        angles[name] = 0.0
+    h, x = 0.3, 0.0
+    result = None
+    for _ in range(iterations):
+        left, right = np.eye(4), np.eye(4)
+        left[:3, 3] = (x, foot_y, -h)
+        right[:3, 3] = (x, -foot_y, -h)
+        result = ik.solve(left, right)
+        angles.update(result.angles)
+        com = kin.com_in_torso(angles)
+        h_new = com_height - float(com[2])
+        x_new = float(com[0]) if com_over_feet else 0.0
+        if abs(h_new - h) < 1e-10 and abs(x_new - x) < 1e-10:
+            break
+        h, x = h_new, x_new
+    if result is None or not result.reachable:
+        reasons = result.reasons if result is not None else ()
+        raise ValueError(
+            f"initial pose with com_height={com_height} m unreachable {reasons}: with straight "
+            f"legs this model's CoM is {max_com_height(kin, arms):.4f} m above the soles"
+        )
+    return {name: float(angles[name]) for name in BODY_JOINTS}
+
+
+def max_com_height(kinematics: NaoKinematics, arms: ArmSwingParams | None = None) -> float:
+    """CoM height above the soles with straight legs and the arms' base pose [m] (upper bound)."""
+    angles = dict.fromkeys(BODY_JOINTS, 0.0)
+    angles.update(arm_swing(np.eye(4), np.eye(4), arms))
+    state = kinematics.state(angles)
+    return float(state.com_in_sole("left")[2])
+
+
+def full_command(
+    leg_angles: Mapping[str, float], arm_angles: Mapping[str, float]
+) -> dict[str, float]:
+    """Leg + arm + head (0) angles as one BODY_JOINTS mapping for ``/joint_commands``."""
+    out = dict.fromkeys(BODY_JOINTS, 0.0)
+    out.update(leg_angles)
+    out.update(arm_angles)
+    return out

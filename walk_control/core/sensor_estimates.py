@@ -1,0 +1,223 @@
+"""Measured CoM and ZMP for the observer (§4.1): from the IMU, the FSRs and the accelerometer.
+
+Every estimate is a pure function of the measurement and the *planned* foot poses.
+
+Conventions
+    - Orientations: ``torso_orientation_world`` is the torso's rotation in the world, a 3×3
+      matrix or a quaternion ``(x, y, z, w)`` (ROS order). The URDF's IMU frame
+      (``ImuTorsoAccelerometer_frame``) is not rotated against ``torso``, so the IMU
+      orientation *is* the torso orientation.
+    - The accelerometer reports the **specific force** ``f = a − g_vec`` in the torso frame,
+      i.e. ``+g`` on z when the robot stands still and upright (contract ``/imu``).
+    - ZMP and CoP are returned as world ``(x, y)`` [m], shape (2,).
+    - Bad measurements (non-finite values, too little load on the FSRs) return ``None``:
+      the caller skips the observer update for that cycle (documented rejection).
+"""
+
+from __future__ import annotations
+
+import functools
+import math
+from dataclasses import dataclass
+from pathlib import Path
+
+import numpy as np
+
+from walk_control.core.kinematics import check_pose
+from walk_control.core.params import (
+    config_path,
+    from_mapping,
+    load_section,
+    require_nonnegative,
+    require_positive,
+)
+
+FEET_CHOICES: tuple[str, ...] = ("both", "left", "right")
+
+
+@dataclass(frozen=True)
+class SensorEstimateParams:
+    """``config/kinematics.yaml`` section ``sensor_estimates``."""
+
+    min_total_force: float = 5.0  # [N] below this summed FSR force the CoP is undefined
+    gravity: float = 9.81  # [m/s²] magnitude of gravity (accelerometer ZMP)
+
+    def __post_init__(self) -> None:
+        require_nonnegative("sensor_estimates.min_total_force", self.min_total_force)
+        require_positive("sensor_estimates.gravity", self.gravity)
+
+    @classmethod
+    def from_file(
+        cls, path: str | Path | None = None, node: str = "sensor_estimates"
+    ) -> SensorEstimateParams:
+        path = config_path("kinematics.yaml") if path is None else Path(path)
+        return from_mapping(cls, load_section(path, node), source=str(path), strict=False)
+
+
+def orientation_matrix(orientation: np.ndarray) -> np.ndarray:
+    """3×3 rotation from a 3×3 matrix or a unit quaternion ``(x, y, z, w)`` (normalised here)."""
+    o = np.asarray(orientation, dtype=float)
+    if o.shape == (3, 3):
+        return o
+    if o.shape != (4,):
+        raise ValueError(f"orientation must be 3x3 or a quaternion (x, y, z, w), got {o.shape}")
+    n = float(np.linalg.norm(o))
+    if not (n > 1e-9) or not math.isfinite(n):
+        raise ValueError(f"quaternion {o} has no valid norm")
+    x, y, z, w = o / n
+    return np.array(
+        [
+            [1 - 2 * (y * y + z * z), 2 * (x * y - z * w), 2 * (x * z + y * w)],
+            [2 * (x * y + z * w), 1 - 2 * (x * x + z * z), 2 * (y * z - x * w)],
+            [2 * (x * z - y * w), 2 * (y * z + x * w), 1 - 2 * (x * x + y * y)],
+        ]
+    )
+
+
+@functools.lru_cache(maxsize=1)
+def _default_fsr_positions() -> np.ndarray:
+    from walk_control.core.kinematics import NaoKinematics
+
+    return NaoKinematics().fsr_positions_both()
+
+
+def zmp_from_fsr(
+    forces: np.ndarray,
+    left_pose_world: np.ndarray,
+    right_pose_world: np.ndarray,
+    fsr_positions: np.ndarray | None = None,
+    min_total_force: float = 5.0,
+    feet: str = "both",
+) -> np.ndarray | None:
+    """CoP from the 8 FSRs, eq. 4.2: ``p = Σ f_i r_i / Σ f_i``, world ``(x, y)``.
+
+    ``forces`` [N] in ``FSR_FRAMES`` order (left FL, FR, RL, RR, right FL, FR, RL, RR);
+    negative readings count as 0. The sensor positions ``r_i`` are the URDF's, placed in the
+    world through the *planned* sole poses (4×4), both feet in double support
+    (``feet="both"``; ``"left"``/``"right"`` use one foot only). ``fsr_positions`` (8, 3) in
+    the sole frames defaults to the URDF's (``NaoKinematics.fsr_positions_both``).
+    Returns ``None`` if the summed force is below ``min_total_force`` (foot/feet unloaded:
+    the CoP is undefined) or a value is not finite.
+    """
+    f = np.asarray(forces, dtype=float)
+    if f.shape != (8,):
+        raise ValueError(f"forces must have shape (8,), got {f.shape}")
+    if feet not in FEET_CHOICES:
+        raise ValueError(f"feet must be one of {FEET_CHOICES}, got {feet!r}")
+    TL = check_pose("left_pose_world", left_pose_world)
+    TR = check_pose("right_pose_world", right_pose_world)
+    r = _default_fsr_positions() if fsr_positions is None else np.asarray(fsr_positions, float)
+    if r.shape != (8, 3):
+        raise ValueError(f"fsr_positions must have shape (8, 3), got {r.shape}")
+    if not (np.all(np.isfinite(f)) and np.all(np.isfinite(TL)) and np.all(np.isfinite(TR))):
+        return None
+    f = np.maximum(f, 0.0)
+    if feet == "left":
+        f[4:] = 0.0
+    elif feet == "right":
+        f[:4] = 0.0
+    total = float(f.sum())
+    if not (total >= min_total_force) or not (total > 0.0):
+        return None
+    world = np.vstack(
+        [r[:4] @ TL[:3, :3].T + TL[:3, 3], r[4:] @ TR[:3, :3].T + TR[:3, 3]]
+    )  # (8, 3) sensor positions in the world
+    return (f @ world[:, :2]) / total
+
+
+def zmp_from_accelerometer(
+    specific_force: np.ndarray,
+    torso_orientation_world: np.ndarray,
+    com_world: np.ndarray,
+    com_height: float,
+    gravity: float = 9.81,
+) -> np.ndarray | None:
+    """Fictitious ZMP from the accelerometer and the LIPM, eq. 2.1: ``p = c − (c_z/g) c̈``.
+
+    ``c̈ = R f − g e_z``: the measured specific force ``f`` (torso frame, +g on z at rest) is
+    rotated into the world by the measured orientation ``R`` so gravity lies on z, then
+    gravity is removed; only its horizontal part enters. ``com_world``: the CoM from
+    kinematics (eq. 4.1), only x, y used; ``com_height`` = ``c_z`` of the model. The result
+    may leave the support polygon (fZMP, §4.1). ``None`` for non-finite input.
+    """
+    f = np.asarray(specific_force, dtype=float)
+    c = np.asarray(com_world, dtype=float)
+    if f.shape != (3,) or c.shape not in ((2,), (3,)):
+        raise ValueError(
+            f"specific_force (3,) and com_world (2,)/(3,) expected: {f.shape}, {c.shape}"
+        )
+    if not (np.all(np.isfinite(f)) and np.all(np.isfinite(c))):
+        return None
+    try:
+        R = orientation_matrix(torso_orientation_world)
+    except ValueError:
+        return None
+    if not np.all(np.isfinite(R)):
+        return None
+    acc = R @ f
+    acc[2] -= gravity
+    return c[:2] - (com_height / gravity) * acc[:2]
+
+
+def tilt_rotation(predicted: np.ndarray, measured: np.ndarray) -> np.ndarray:
+    """Smallest rotation (world frame) taking the predicted torso up-axis to the measured one.
+
+    This is the measured roll/pitch tilt relative to the kinematic prediction; a yaw
+    difference (IMU yaw drift) has no effect.
+    """
+    u = predicted[:, 2] / np.linalg.norm(predicted[:, 2])
+    v = measured[:, 2] / np.linalg.norm(measured[:, 2])
+    k = np.cross(u, v)
+    c = float(u @ v)
+    if 1.0 + c < 1e-12:  # upside down: half turn about a horizontal axis
+        axis = np.cross(u, [1.0, 0.0, 0.0])
+        if np.linalg.norm(axis) < 1e-6:
+            axis = np.cross(u, [0.0, 1.0, 0.0])
+        axis /= np.linalg.norm(axis)
+        return 2.0 * np.outer(axis, axis) - np.eye(3)
+    K = np.array([[0.0, -k[2], k[1]], [k[2], 0.0, -k[0]], [-k[1], k[0], 0.0]])
+    return np.eye(3) + K + K @ K / (1.0 + c)
+
+
+def com_from_imu(
+    com_in_sole: np.ndarray,
+    sole_in_torso: np.ndarray,
+    torso_orientation_world: np.ndarray,
+    planned_stance_pose_world: np.ndarray,
+    com_height: float,
+) -> np.ndarray | None:
+    """CoM from the IMU, Fig. 4.2: the kinematic CoM rotated about the stance sole's origin.
+
+    ``com_in_sole`` / ``sole_in_torso`` come from the measured joint angles (stance side,
+    ``KinematicState``). The kinematics predicts the torso orientation with the stance sole
+    flat on its planned pose, ``R_pred = R_plan · R_sole_in_torsoᵀ``; the measured tilt is the
+    smallest rotation ``R_tilt`` from ``R_pred``'s up-axis to the measured one
+    (:func:`tilt_rotation`, roll and pitch only). Then (Fig. 4.2, right)
+
+        c_smpl = o + R_tilt (c_kin − o),  then  c_smpl.z := o.z + c_z
+
+    with ``o`` the planned stance-sole origin and ``c_kin`` the kinematic world CoM (eq. 4.1).
+    A pure pitch ``θ`` moves a CoM at ``(x0, h)`` above the origin to
+    ``x = x0 cos θ + h sin θ`` (the height then fixed at ``c_z``, the dashed line of Fig. 4.2).
+    ``None`` for non-finite input.
+    """
+    c_s = np.asarray(com_in_sole, dtype=float)
+    S = check_pose("sole_in_torso", sole_in_torso)
+    P = check_pose("planned_stance_pose_world", planned_stance_pose_world)
+    if c_s.shape != (3,):
+        raise ValueError(f"com_in_sole must have shape (3,), got {c_s.shape}")
+    try:
+        R_meas = orientation_matrix(torso_orientation_world)
+    except ValueError:
+        return None
+    if not (np.all(np.isfinite(c_s)) and np.all(np.isfinite(S)) and np.all(np.isfinite(P))):
+        return None
+    if not np.all(np.isfinite(R_meas)):
+        return None
+    R_pred = P[:3, :3] @ S[:3, :3].T
+    R_tilt = tilt_rotation(R_pred, R_meas)
+    o = P[:3, 3]
+    c_kin = P[:3, :3] @ c_s + o
+    out = o + R_tilt @ (c_kin - o)
+    out[2] = o[2] + com_height
+    return out
