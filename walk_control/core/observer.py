@@ -8,6 +8,7 @@ and ZMP, eq. 4.3–4.4) and ``L = dlqr(Aᵀ, C_mᵀ, Q_L, R_L)ᵀ`` (computed in
 
 from __future__ import annotations
 
+import math
 from typing import Any
 
 import numpy as np
@@ -24,7 +25,6 @@ class Observer:
         self._design = design
         L = design.L
         self._l = [float(v) for v in L.ravel()]  # row-major 3×2
-        self._out = np.empty((3, 2))
 
     @property
     def L(self) -> np.ndarray:
@@ -42,8 +42,8 @@ class Observer:
         if x.shape != (3, 2):
             raise ValueError(f"x_hat must have shape (3, 2), got {x.shape}")
         (cx, cy), _, (px, py) = x.tolist()
-        mc = np.asarray(measured_com, dtype=float)
-        mz = np.asarray(measured_zmp, dtype=float)
+        mc = measured_com if type(measured_com) is np.ndarray else np.asarray(measured_com, float)
+        mz = measured_zmp if type(measured_zmp) is np.ndarray else np.asarray(measured_zmp, float)
         if mc.shape != (2,) or mz.shape != (2,):
             raise ValueError(
                 f"measured_com and measured_zmp must have shape (2,), got {mc.shape}, {mz.shape}"
@@ -53,16 +53,18 @@ class Observer:
         dcx, dcy, dpx, dpy = mcx - cx, mcy - cy, mzx - px, mzy - py
         l00, l01, l10, l11, l20, l21 = self._l
         e = [
-            [l00 * dcx + l01 * dpx, l00 * dcy + l01 * dpy],
-            [l10 * dcx + l11 * dpx, l10 * dcy + l11 * dpy],
-            [l20 * dcx + l21 * dpx, l20 * dcy + l21 * dpy],
+            l00 * dcx + l01 * dpx,
+            l00 * dcy + l01 * dpy,
+            l10 * dcx + l11 * dpx,
+            l10 * dcy + l11 * dpy,
+            l20 * dcx + l21 * dpx,
+            l20 * dcy + l21 * dpy,
         ]
-        out = np.array(e)
-        if not np.isfinite(out).all():
+        if not math.isfinite(e[0] + e[1] + e[2] + e[3] + e[4] + e[5]):
             names = [
                 n
                 for n, v in (("x_hat", x), ("measured_com", mc), ("measured_zmp", mz))
                 if not np.all(np.isfinite(v))
             ]
             raise ValueError(f"observer inputs not finite: {names or 'overflow'}")
-        return out
+        return np.array(e).reshape(3, 2)

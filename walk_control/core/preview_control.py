@@ -306,8 +306,10 @@ class ZmpIpController:
         x̂_{k+1} = A x̂_k + B û_k + e_k                                (4.5)
 
     ``p̂ref = p_ref + offset`` (4.8): the offset is the sum of ``ref_offset`` passed to
-    :meth:`step` and the controller's own modification buffer filled by
-    :meth:`modify_reference`. The hot path is scalar arithmetic plus one dot product.
+    :meth:`step` and the modifications registered with :meth:`modify_reference` (piecewise
+    constant from their start sample on, 4.9–4.10). The latter enter the preview sum in
+    closed form through the suffix sums ``Σ_{j≥a} G_d,j``, so the hot path is scalar
+    arithmetic plus one dot product, whatever the number of modifications.
     """
 
     def __init__(self, design: PreviewDesign) -> None:
@@ -329,11 +331,11 @@ class ZmpIpController:
         self._gi = float(design.G_I)
         self._gx0, self._gx1, self._gx2 = (float(v) for v in design.G_x)
         self._gd = np.ascontiguousarray(design.G_d)
-        self._gd_sum = float(design.G_d.sum())
-        self._w = np.empty(self._shape)  # effective window (with offsets), reused
-        self._buf = np.zeros(self._shape)  # modification offsets for samples k+1 .. k+1+N
-        self._tail = np.zeros(2)  # offset of every sample beyond the buffer
-        self._buf_active = False
+        suffix = np.cumsum(design.G_d[::-1])[::-1]
+        # _suf[a] = Σ_{j=a..N} G_d,j for a = 1..N, 0 for a = N+1 (index 0 unused = total)
+        self._suf = [float(suffix[0]), *(float(v) for v in suffix), 0.0]
+        self._gd_sum = float(suffix[0])
+        self._w = np.empty(self._shape)  # window plus ref_offset, reused
         self.reset((0.0, 0.0))
 
     @property
@@ -350,41 +352,38 @@ class ZmpIpController:
 
         The integral is initialised so that ``û = 0`` when the whole preview window equals
         ``zmp_xy`` (as if the robot had been standing there forever); with ``zmp_xy`` at the
-        origin and a zero state this is the textbook zero initial condition. Clears the
-        modification buffer.
+        origin and a zero state this is the textbook zero initial condition. Clears all
+        reference modifications; the next step is sample ``k = 0``.
         """
         cx, cy = _vec2("com_xy", com_xy)
         px, py = (cx, cy) if zmp_xy is None else _vec2("zmp_xy", zmp_xy)
         vx, vy = (0.0, 0.0) if com_vel_xy is None else _vec2("com_vel_xy", com_vel_xy)
-        self._s = [cx, vx, px, cy, vy, py]
+        self._s = [cx, cy, vx, vy, px, py]  # row-major (3,2)
         self._int = [
             -(self._gx0 * cx + self._gx1 * vx + self._gx2 * px + self._gd_sum * px) / self._gi,
             -(self._gx0 * cy + self._gx1 * vy + self._gx2 * py + self._gd_sum * py) / self._gi,
         ]
         self._u = [0.0, 0.0]
         self._k = 0
-        self._buf.fill(0.0)
-        self._tail.fill(0.0)
-        self._buf_active = False
+        self.clear_reference_offset()
 
     # --- state -----------------------------------------------------------------------------
     @property
     def state(self) -> np.ndarray:
         """``x̂_k`` (3,2): rows c, ċ, p; columns x, y (a fresh copy)."""
-        s = self._s
-        return np.array([[s[0], s[3]], [s[1], s[4]], [s[2], s[5]]])
+        return np.array(self._s).reshape(3, 2)
 
     @property
     def com(self) -> np.ndarray:
-        return np.array([self._s[0], self._s[3]])
+        return np.array(self._s[0:2])
 
     @property
     def com_vel(self) -> np.ndarray:
-        return np.array([self._s[1], self._s[4]])
+        return np.array(self._s[2:4])
 
     @property
     def zmp(self) -> np.ndarray:
-        return np.array([self._s[2], self._s[5]])
+        return np.array(self._s[4:6])
 
     @property
     def integral(self) -> np.ndarray:
@@ -398,13 +397,18 @@ class ZmpIpController:
 
     @property
     def sample(self) -> int:
-        """Index ``k`` of the state held (number of steps since reset)."""
+        """Index ``k`` of the state held = the sample the next :meth:`step` computes ``û`` for."""
         return self._k
 
     @property
     def reference_offset(self) -> np.ndarray:
-        """Modification offsets (N+1,2) that the next :meth:`step` adds to its window."""
-        return self._buf.copy()
+        """Offsets (N+1,2) from :meth:`modify_reference` for the window of the next step."""
+        out = np.empty(self._shape)
+        out[:] = self._settled
+        k = self._k
+        for start, mx, my in self._pending:
+            out[max(start - k, 0) :] += (mx, my)
+        return out
 
     # --- reference modification (4.8–4.10) -------------------------------------------------
     def modify_reference(self, m: Any, t0: int) -> None:
@@ -419,18 +423,18 @@ class ZmpIpController:
             raise ValueError(f"t0 must be an integer in 2..{self._N + 1}, got {t0!r}")
         if not (2 <= t0 <= self._N + 1):
             raise ValueError(f"t0 must be in 2..{self._N + 1}, got {t0}")
-        mx, my = _vec2("m", m)
-        self._buf[t0 - 1 :, 0] += mx
-        self._buf[t0 - 1 :, 1] += my
-        self._tail[0] += mx
-        self._tail[1] += my
-        self._buf_active = True
+        if type(m) is np.ndarray and m.shape == (2,):
+            mx, my = m.tolist()
+        else:
+            mx, my = _vec2("m", m)
+        if not math.isfinite(mx + my):
+            raise ValueError(f"m must be finite, got {(mx, my)}")
+        self._pending.append((self._k - 1 + int(t0), mx, my))
 
     def clear_reference_offset(self) -> None:
         """Forget all modifications (e.g. when the walk re-plans its footsteps with them)."""
-        self._buf.fill(0.0)
-        self._tail.fill(0.0)
-        self._buf_active = False
+        self._settled = [0.0, 0.0]  # offset of every sample ≤ k
+        self._pending: list[tuple[int, float, float]] = []  # (start sample, mx, my)
 
     # --- the cycle ---------------------------------------------------------------------------
     def step(
@@ -445,23 +449,42 @@ class ZmpIpController:
         ``observer_error`` (3,2): ``e_k`` from :meth:`Observer.error` on ``x̂_k`` (this
         controller's :attr:`state` before the call) and the measurements of sample ``k``.
         ``ref_offset`` (N+1,2): an extra additive offset for this window only (4.8).
-        Non-finite or wrongly shaped inputs raise ``ValueError``; the state is then unchanged.
+        Returns ``x̂_{k+1}`` (3,2). Non-finite or wrongly shaped inputs raise ``ValueError``;
+        the controller is then unchanged.
         """
         w = p_ref_window
         if type(w) is not np.ndarray:
             w = np.asarray(w, dtype=float)
         if w.shape != self._shape:
             raise ValueError(f"p_ref_window must have shape {self._shape}, got {w.shape}")
-        if self._buf_active or ref_offset is not None:
-            np.add(w, self._buf, out=self._w)
-            if ref_offset is not None:
-                off = np.asarray(ref_offset, dtype=float)
-                if off.shape != self._shape:
-                    raise ValueError(f"ref_offset must have shape {self._shape}, got {off.shape}")
-                np.add(self._w, off, out=self._w)
-            w = self._w
+        if ref_offset is not None:
+            off = np.asarray(ref_offset, dtype=float)
+            if off.shape != self._shape:
+                raise ValueError(f"ref_offset must have shape {self._shape}, got {off.shape}")
+            w = np.add(w, off, out=self._w)
         prx, pry = (self._gd @ w[1:]).tolist()
         rx, ry = w[0].tolist()
+        k = self._k
+        ox, oy = self._settled
+        pending = self._pending
+        if pending:
+            suf, N1 = self._suf, self._N + 1
+            keep = []
+            for start, mx, my in pending:
+                if start <= k:  # reaches row 0: constant over the whole window from now on
+                    ox += mx
+                    oy += my
+                else:
+                    a = start - k
+                    g = suf[a if a < N1 else N1]
+                    prx += g * mx
+                    pry += g * my
+                    keep.append((start, mx, my))
+        if ox or oy:
+            rx += ox
+            ry += oy
+            prx += self._gd_sum * ox
+            pry += self._gd_sum * oy
         if observer_error is None:
             e0x = e0y = e1x = e1y = e2x = e2y = 0.0
         else:
@@ -471,7 +494,7 @@ class ZmpIpController:
             if e.shape != (3, 2):
                 raise ValueError(f"observer_error must have shape (3, 2), got {e.shape}")
             (e0x, e0y), (e1x, e1y), (e2x, e2y) = e.tolist()
-        cx, vx, px, cy, vy, py = self._s
+        cx, cy, vx, vy, px, py = self._s
         ix = self._int[0] + px - rx
         iy = self._int[1] + py - ry
         gi, g0, g1, g2 = self._gi, self._gx0, self._gx1, self._gx2
@@ -481,24 +504,24 @@ class ZmpIpController:
         a10, a11, a12 = self._a10, self._a11, self._a12
         a20, a21, a22 = self._a20, self._a21, self._a22
         b0, b1, b2 = self._b0, self._b1, self._b2
-        ncx = a00 * cx + a01 * vx + a02 * px + b0 * ux + e0x
-        nvx = a10 * cx + a11 * vx + a12 * px + b1 * ux + e1x
-        npx = a20 * cx + a21 * vx + a22 * px + b2 * ux + e2x
-        ncy = a00 * cy + a01 * vy + a02 * py + b0 * uy + e0y
-        nvy = a10 * cy + a11 * vy + a12 * py + b1 * uy + e1y
-        npy = a20 * cy + a21 * vy + a22 * py + b2 * uy + e2y
-        if not math.isfinite(ncx + nvx + npx + ncy + nvy + npy + ix + iy):
+        s = [
+            a00 * cx + a01 * vx + a02 * px + b0 * ux + e0x,
+            a00 * cy + a01 * vy + a02 * py + b0 * uy + e0y,
+            a10 * cx + a11 * vx + a12 * px + b1 * ux + e1x,
+            a10 * cy + a11 * vy + a12 * py + b1 * uy + e1y,
+            a20 * cx + a21 * vx + a22 * px + b2 * ux + e2x,
+            a20 * cy + a21 * vy + a22 * py + b2 * uy + e2y,
+        ]
+        if not math.isfinite(s[0] + s[1] + s[2] + s[3] + s[4] + s[5] + ix + iy):
             self._raise_non_finite(p_ref_window, observer_error, ref_offset)
-        self._s = [ncx, nvx, npx, ncy, nvy, npy]
-        self._int[0] = ix
-        self._int[1] = iy
-        self._u[0] = ux
-        self._u[1] = uy
-        self._k += 1
-        if self._buf_active:
-            self._buf[:-1] = self._buf[1:]
-            self._buf[-1] = self._tail
-        return np.array([[ncx, ncy], [nvx, nvy], [npx, npy]])
+        self._s = s
+        self._int = [ix, iy]
+        self._u = [ux, uy]
+        self._settled = [ox, oy]
+        if pending:
+            self._pending = keep
+        self._k = k + 1
+        return np.array(s).reshape(3, 2)
 
     def _raise_non_finite(self, p_ref_window: Any, observer_error: Any, ref_offset: Any) -> None:
         for name, value in (
@@ -511,7 +534,7 @@ class ZmpIpController:
                 raise ValueError(f"{name} contains non-finite values at {bad[:5].tolist()}")
         raise ValueError(
             "controller step would produce a non-finite state (inputs too large?); "
-            "state left unchanged"
+            "controller left unchanged"
         )
 
 

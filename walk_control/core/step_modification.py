@@ -17,6 +17,7 @@ controller's job, not this module's.
 
 from __future__ import annotations
 
+import math
 from typing import Any
 
 import numpy as np
@@ -46,11 +47,11 @@ def modification(design: PreviewDesign, e_T: Any, t0: int) -> np.ndarray:
     added to the reference ZMP of every sample ``≥ T + t0``.
     """
     g = gain(design, t0)
-    e = np.asarray(e_T, dtype=float)
+    e = e_T if type(e_T) is np.ndarray else np.asarray(e_T, dtype=float)
     if e.shape != (3, 2):
         raise ValueError(f"e_T must have shape (3, 2), got {e.shape}")
     m = g @ e
-    if not np.all(np.isfinite(m)):
+    if not math.isfinite(float(m[0]) + float(m[1])):
         raise ValueError(f"e_T must be finite, got {e.tolist()}")
     return m
 
