@@ -86,7 +86,8 @@ class NaoKinematics:
     """FK, CoM and frames of the Nao, from pinocchio on ``nao.urdf``.
 
     The hot path (:meth:`state`, :meth:`com_in_torso`, ...) is one ``pin.centerOfMass``
-    (FK of all joints + mass-weighted link CoMs in C++) and two frame updates; the last
+    (FK of all joints + mass-weighted link CoMs in C++, plus the torso's own mass, which
+    pinocchio keeps in the fixed root body) and two frame updates; the last
     configuration is cached, so asking several questions about the same ``q`` costs one FK.
     """
 
@@ -96,7 +97,11 @@ class NaoKinematics:
         self.model: pin.Model = pin.buildModelFromUrdf(str(path))
         self.data: pin.Data = self.model.createData()
         m = self.model
-        self.total_mass: float = float(pin.computeTotalMass(m))
+        # Links fixed to the root (the torso, 1.05 kg) are merged into the universe body,
+        # which pinocchio's centerOfMass/computeTotalMass leave out: added back by hand.
+        self._root_mass = float(m.inertias[0].mass)
+        self._root_com = np.array(m.inertias[0].lever, dtype=float)
+        self.total_mass: float = float(pin.computeTotalMass(m)) + self._root_mass
         # joint name -> index in q (revolute joints only: nq == 1 each)
         self._q_index: dict[str, int] = {}
         self.joint_limits: dict[str, tuple[float, float]] = {}
@@ -168,7 +173,8 @@ class NaoKinematics:
         if self._state is not None and np.array_equal(qv, self._last_q):
             return self._state
         m, d = self.model, self.data
-        com = pin.centerOfMass(m, d, qv, False).copy()
+        moving = pin.centerOfMass(m, d, qv, False)
+        com = (d.mass[0] * moving + self._root_mass * self._root_com) / self.total_mass
         soles = {}
         for side, fid in self._sole_fid.items():
             T = pin.updateFramePlacement(m, d, fid).homogeneous
