@@ -1,0 +1,55 @@
+# Walk planning (dissertation Ch. 5): pattern generator (5.1), ZMP reference (5.2),
+# swing leg + step modification (5.4, Fig. 5.5), orientation controller (5.5).
+# ROS 2 parameter-file format. dt, com_height and preview_samples (N) come from the /** section
+# of config/controller.yaml. Units: m, s, rad.
+pattern_generator:
+  ros__parameters:
+    t_ss: 0.30                 # [s] T_ss single support (multiple of dt)
+    t_ds: 0.08                 # [s] T_ds double support; cycle = 2 (T_ss + T_ds)
+    start_ds_duration: 0.30    # [s] weight shift in DS before the first step
+    stop_ds_duration: 0.30     # [s] DS after the closing step, ZMP back between the feet
+    foot_width: 0.10           # [m] nominal lateral distance of the sole origins (Nao hip width)
+    max_step_x: 0.06           # [m] forward step per step (relative to the stance foot)
+    max_step_x_backward: 0.04  # [m] backward step per step
+    max_step_y: 0.04           # [m] lateral opening of the outer foot per step
+    max_step_yaw: 0.5          # [rad] turning opening of the outer foot per step
+    max_acc_x: 0.3             # [m/s^2] acceleration limit of the planned velocity
+    max_acc_y: 0.2             # [m/s^2]
+    max_acc_yaw: 1.0           # [rad/s^2]
+    stop_threshold: 1.0e-4     # all |v| below this = stop command
+    margin_samples: 20         # plan N + 1 + margin samples ahead
+    zmp:
+      foot_usable_length: 0.08 # [m] l_f (5.2): the SS ZMP travels at most l_f
+      zmp_offset_x: 0.02       # [m] centre of the SS sagittal ZMP motion in the sole frame
+      lateral_control_points: [0.010, -0.004, -0.004, 0.010]  # p1..p4 [m], inwards (Fig. 5.2)
+      support_x_min: -0.030    # [m] support rectangle in the sole frame (Nao FSR rectangle)
+      support_x_max: 0.070
+      support_y_inner: 0.019
+      support_y_outer: 0.030
+    cmd_limits:                # velocity-command filter (walk_control.core.velocity_command)
+      v_x: 0.15                # [m/s] max |v_x|
+      v_y: 0.05                # [m/s] max |v_y|
+      omega: 0.5               # [rad/s] max |omega|
+      timeout: 0.5             # [s] no valid command this long -> zero command (stop)
+      warn_period: 1.0         # [s] rate limit of the filter's warnings
+swing_leg:
+  ros__parameters:
+    step_height: 0.02          # [m] peak sole height (5.4)
+    degree: 3                  # B-spline degree
+    control_progress: [0.0, 0.0, 0.0, 0.15, 0.6, 1.0, 1.0, 1.0, 1.0, 1.0]  # along the step
+    control_height: [0.0, 0.0, 0.6, 1.0, 1.0, 1.0, 0.7, 0.3, 0.0, 0.0]     # scaled to peak
+    step_adjustment:           # Fig. 5.5
+      p_max_m: 0.10            # [m] bound on |s_i + m_i|
+      i_max: 3                 # candidates tried before giving up
+      swing_deadline: 0.05     # [s] swing target frozen this long before touchdown
+      min_lateral_distance: 0.07   # [m] no leg crossing (sole origins)
+      max_step_x: 0.12         # [m] reach along x from the previous foot
+      max_lateral_distance: 0.22   # [m] reach sideways from the previous foot
+      min_norm: 0.0            # [m] ignore smaller modifications
+    orientation:               # 5.5
+      lambda1: 0.7             # decay of the stored tilt per control sample (6.5: 0.7)
+      lambda2: 0.1             # [m/rad] CoM lowering per tilt (6.5: 0.1)
+      compensate_roll: true
+      lower_com_decays: true
+      max_tilt: 0.6            # [rad] clip of the measured tilt
+      enabled: true

@@ -1,0 +1,183 @@
+"""Orientation controller (dissertation 5.5): tilted torso → adapted foot poses and CoM height.
+
+Two phases (Fig. 5.6):
+
+1. While the swing foot is in the air it is rotated about the stance foot's origin by the
+   inverse of the measured torso tilt ``φ = (φ_x, φ_y)`` (roll, pitch): after the robot's tilt
+   about its stance foot the foot is then as high above the ground as planned, and its
+   orientation gets ``−φ`` so that it stays parallel to the ground (the dissertation names
+   ``−φ_y``; roll is treated the same way, ``compensate_roll``).
+2. At touchdown (start of DS) the tilt ``φ_f`` measured then is stored. During that DS and the
+   following SS the feet on the ground are adapted "as before" with ``φ_f · λ1^{t_s}``
+   (``t_s ∈ ℕ0`` the time index within the current step = control samples since touchdown, as
+   in the dissertation; ``λ1 < 1``), so the torso is straightened gradually instead of at
+   once; the CoM height is ``c_z − λ2 |φ_f|`` (the dissertation's ``c_z − φ_f λ2`` with the
+   tilt magnitude so that a tilt to either side lowers it), decaying with the same
+   ``λ1^{t_s}`` when ``lower_com_decays`` ("für kurze Zeit", 5.5).
+
+Experiments (6.5) use ``λ1 = 0.7``, ``λ2 = 0.1``. Poses are 6-D ``(x, y, z, roll, pitch, yaw)``
+with ``R = Rz(yaw) Ry(pitch) Rx(roll)``; the tilt is ``R_φ = Ry(φ_y) Rx(φ_x)``.
+Non-finite tilt measurements count as zero tilt (never NaN towards the joints).
+"""
+
+from __future__ import annotations
+
+import math
+from dataclasses import dataclass
+from pathlib import Path
+
+import numpy as np
+
+from walk_control.core.params import (
+    ParameterError,
+    from_mapping,
+    require_nonnegative,
+    require_positive,
+)
+from walk_control.core.pattern_generator import _merged
+
+SECTION = "swing_leg"
+PREFIX = "orientation."
+
+
+@dataclass(frozen=True)
+class OrientationParams:
+    """λ1, λ2 of 5.5 and safety limits."""
+
+    lambda1: float = 0.7  # decay per control sample of the stored tilt, 0 <= λ1 < 1
+    lambda2: float = 0.1  # [m/rad] CoM lowering per tilt
+    compensate_roll: bool = True  # also compensate φ_x (the dissertation names φ_y)
+    lower_com_decays: bool = True  # decay the CoM lowering with λ1^t_s too
+    max_tilt: float = 0.6  # [rad] measured tilts are clipped to this (per axis)
+    enabled: bool = True
+
+    def __post_init__(self) -> None:
+        if not (0.0 <= self.lambda1 < 1.0):
+            raise ParameterError(f"lambda1 must be in [0, 1), got {self.lambda1!r}")
+        require_nonnegative("lambda2", self.lambda2)
+        require_positive("max_tilt", self.max_tilt)
+        for name in ("compensate_roll", "lower_com_decays", "enabled"):
+            if not isinstance(getattr(self, name), bool):
+                raise ParameterError(f"{name} must be a bool, got {getattr(self, name)!r}")
+
+
+def rot_x(a: float) -> np.ndarray:
+    c, s = math.cos(a), math.sin(a)
+    return np.array([[1, 0, 0], [0, c, -s], [0, s, c]])
+
+
+def rot_y(a: float) -> np.ndarray:
+    c, s = math.cos(a), math.sin(a)
+    return np.array([[c, 0, s], [0, 1, 0], [-s, 0, c]])
+
+
+def rot_z(a: float) -> np.ndarray:
+    c, s = math.cos(a), math.sin(a)
+    return np.array([[c, -s, 0], [s, c, 0], [0, 0, 1]])
+
+
+def pose_to_matrix(pose: np.ndarray) -> np.ndarray:
+    """6-D pose ``(x, y, z, roll, pitch, yaw)`` → 4×4 homogeneous transform."""
+    pose = np.asarray(pose, dtype=float)
+    T = np.eye(4)
+    T[:3, :3] = rot_z(pose[5]) @ rot_y(pose[4]) @ rot_x(pose[3])
+    T[:3, 3] = pose[:3]
+    return T
+
+
+def matrix_to_pose(T: np.ndarray) -> np.ndarray:
+    """4×4 → ``(x, y, z, roll, pitch, yaw)`` (ZYX Euler angles)."""
+    R = T[:3, :3]
+    pitch = math.asin(max(-1.0, min(1.0, -R[2, 0])))
+    roll = math.atan2(R[2, 1], R[2, 2])
+    yaw = math.atan2(R[1, 0], R[0, 0])
+    return np.array([T[0, 3], T[1, 3], T[2, 3], roll, pitch, yaw])
+
+
+def tilt_matrix(roll: float, pitch: float) -> np.ndarray:
+    """``R_φ = Ry(φ_y) Rx(φ_x)``: the torso tilt (no yaw)."""
+    return rot_y(pitch) @ rot_x(roll)
+
+
+def compensate(pose: np.ndarray, pivot: np.ndarray, roll: float, pitch: float) -> np.ndarray:
+    """Rotate ``pose`` about the point ``pivot`` (3,) by ``R_φ^T`` (Fig. 5.6).
+
+    A robot tilted by ``R_φ`` about ``pivot`` then puts the foot at the planned ``pose``.
+    """
+    Rt = tilt_matrix(roll, pitch).T
+    T = pose_to_matrix(pose)
+    pv = np.asarray(pivot, dtype=float)
+    out = np.eye(4)
+    out[:3, :3] = Rt @ T[:3, :3]
+    out[:3, 3] = pv + Rt @ (T[:3, 3] - pv)
+    return matrix_to_pose(out)
+
+
+@dataclass(frozen=True)
+class OrientationOutput:
+    """Tilts to compensate (roll, pitch) [rad] and the CoM height [m] for this cycle."""
+
+    swing_tilt: tuple[float, float]  # measured φ, applied to the swing foot in the air
+    ground_tilt: tuple[float, float]  # φ_f λ1^t_s, applied to the feet on the ground
+    com_height: float
+    t_s: int
+
+
+class OrientationController:
+    """State: ``φ_f`` stored at the last touchdown and ``t_s`` since then (5.5)."""
+
+    def __init__(self, params: OrientationParams | None = None, com_height: float = 0.26):
+        self.params = params or OrientationParams()
+        self.com_height = com_height
+        self.reset()
+
+    def reset(self) -> None:
+        self.phi_f = (0.0, 0.0)
+        self.t_s = 0
+
+    def _measured(self, roll: float, pitch: float) -> tuple[float, float]:
+        lim = self.params.max_tilt
+        r = float(roll) if math.isfinite(roll) else 0.0
+        p = float(pitch) if math.isfinite(pitch) else 0.0
+        if not self.params.compensate_roll:
+            r = 0.0
+        return (min(max(r, -lim), lim), min(max(p, -lim), lim))
+
+    def update(self, *, touchdown: bool, roll: float, pitch: float) -> OrientationOutput:
+        """One control cycle; ``touchdown``: this sample is the first of a DS after a step."""
+        phi = self._measured(roll, pitch)
+        if not self.params.enabled:
+            return OrientationOutput((0.0, 0.0), (0.0, 0.0), self.com_height, 0)
+        if touchdown:
+            self.phi_f = phi
+            self.t_s = 0
+        else:
+            self.t_s += 1
+        decay = self.params.lambda1**self.t_s
+        ground = (self.phi_f[0] * decay, self.phi_f[1] * decay)
+        mag = math.hypot(*self.phi_f)
+        lower = self.params.lambda2 * mag * (decay if self.params.lower_com_decays else 1.0)
+        return OrientationOutput(phi, ground, self.com_height - lower, self.t_s)
+
+    @staticmethod
+    def apply(
+        out: OrientationOutput,
+        stance_pose: np.ndarray,
+        other_pose: np.ndarray,
+        other_in_air: bool,
+    ) -> tuple[np.ndarray, np.ndarray]:
+        """Adapted ``(stance, other)`` poses: both rotated about the stance foot's origin, the
+        other foot by the measured tilt if it is in the air, else by the stored one."""
+        pivot = np.asarray(stance_pose, dtype=float)[:3]
+        st = compensate(stance_pose, pivot, *out.ground_tilt)
+        tilt = out.swing_tilt if other_in_air else out.ground_tilt
+        ot = compensate(other_pose, pivot, *tilt)
+        return st, ot
+
+
+def load_orientation_params(
+    path: str | Path | None = None, controller_path: str | Path | None = None
+) -> OrientationParams:
+    """OrientationParams from ``config/walk.yaml`` (``swing_leg: orientation.*``)."""
+    values = _merged(path, controller_path, SECTION)
+    return from_mapping(OrientationParams, values, source=str(path or "walk.yaml"), prefix=PREFIX)

@@ -1,0 +1,205 @@
+"""Which future step receives the step modification (dissertation 5.4, Fig. 5.5).
+
+Every cycle the observer error ``e_T`` (3×2: rows c, ċ, p; columns x, y) may ask for a
+modification. For candidate footstep ``i`` (``i = 0`` is the next footstep that has not landed)
+the reference starts to depend on it ``t0_i`` samples after ``T`` (its touchdown, the first
+sample of the segment it lands in), so ``m_i = G_{e,t0_i} e_T`` per axis (eq. 4.30/4.31).
+Fig. 5.5: if ``|s_i + m_i| > p_max_m`` (``s_i`` the modification accumulated for step ``i``)
+step ``i`` is not modified further and ``i+1`` is tried; after ``i_max`` candidates we give up
+(the controller alone compensates). Otherwise ``s_i += m_i`` and the caller moves step ``i``
+and all later ones by ``m_i`` (plan and reference, 4.3).
+
+On top of the dissertation's accumulated bound, every candidate is checked for feasibility
+against the foot it is placed from (the previous footstep, i.e. the stance foot of its swing):
+no leg crossing (lateral distance towards the own side ``>= min_lateral_distance``), maximal
+step length and width. Only the relation to the previous foot changes: later feet move with it.
+
+Steps already in swing (decision): the current swing foot's touchdown *is* modifiable — it is
+the dissertation's "next step" — until ``swing_deadline`` seconds before touchdown; after that
+it is skipped (it could not reach the new point without hitting the ground early) and the next
+footstep is candidate 0. Candidates with ``t0 < 2`` or ``t0 > N + 1`` (outside the table of
+eq. 4.31) are skipped as well.
+"""
+
+from __future__ import annotations
+
+import math
+from dataclasses import dataclass
+from pathlib import Path
+
+import numpy as np
+
+from walk_control.core.params import (
+    ParameterError,
+    from_mapping,
+    require_int_at_least,
+    require_nonnegative,
+    require_positive,
+)
+from walk_control.core.pattern_generator import _merged
+
+SECTION = "swing_leg"
+PREFIX = "step_adjustment."
+
+
+@dataclass(frozen=True)
+class StepAdjustmentParams:
+    """Fig. 5.5 bounds and the feasibility check (world units [m], [s])."""
+
+    p_max_m: float = 0.10  # [m] bound on |s_i + m_i| (Euclidean, x and y together)
+    i_max: int = 3  # candidates tried before giving up
+    swing_deadline: float = 0.05  # [s] current swing target frozen this long before touchdown
+    min_lateral_distance: float = 0.07  # [m] sole origins, towards the own side (no crossing)
+    max_step_x: float = 0.12  # [m] |x| of the modified foot in the previous foot's frame
+    max_lateral_distance: float = 0.22  # [m] lateral distance to the previous foot
+    min_norm: float = 0.0  # [m] modifications smaller than this are ignored (0: none)
+
+    def __post_init__(self) -> None:
+        require_positive("p_max_m", self.p_max_m)
+        require_int_at_least("i_max", self.i_max, 1)
+        require_nonnegative("swing_deadline", self.swing_deadline)
+        require_nonnegative("min_lateral_distance", self.min_lateral_distance)
+        require_positive("max_step_x", self.max_step_x)
+        require_positive("max_lateral_distance", self.max_lateral_distance)
+        require_nonnegative("min_norm", self.min_norm)
+        if not (self.max_lateral_distance > self.min_lateral_distance):
+            raise ParameterError("max_lateral_distance must be > min_lateral_distance")
+
+
+@dataclass(frozen=True)
+class Candidate:
+    """A footstep that may be modified: pose, the foot it is placed from, timing.
+
+    ``side``: +1 left, −1 right. ``accumulated``: ``s_i``. ``t0``: samples from ``T`` to the
+    first reference sample depending on it. ``in_swing_remaining``: seconds until touchdown if
+    it is the current swing foot, else ``None``.
+    """
+
+    step: int  # i, 0 = next
+    footstep_index: int
+    side: int
+    xy: tuple[float, float]
+    previous_xy: tuple[float, float]
+    previous_yaw: float
+    t0: int
+    accumulated: tuple[float, float] = (0.0, 0.0)
+    in_swing_remaining: float | None = None
+
+
+@dataclass(frozen=True)
+class Modification:
+    """Result of the decision: move footstep ``footstep_index`` (step ``i``) by ``offset``."""
+
+    step: int
+    footstep_index: int
+    offset: tuple[float, float]  # m_i [m], world
+    accumulated: tuple[float, float]  # s_i after adding m_i
+    t0: int  # samples after T from which the reference shifts (eq. 4.10)
+
+
+@dataclass(frozen=True)
+class Rejection:
+    """Why candidate ``step`` was skipped (for logs / tests)."""
+
+    step: int
+    reason: str
+
+
+def gain_row(gain_table: np.ndarray, t0: int, axis: int) -> np.ndarray:
+    """Row ``G_{e,t0}`` (3,) for ``axis`` of a table ``(N, 3)`` or per axis ``(2, N, 3)``."""
+    g = np.asarray(gain_table, dtype=float)
+    if g.ndim == 2:
+        return g[t0 - 2]
+    return g[axis, t0 - 2]
+
+
+def _table_rows(gain_table: np.ndarray) -> int:
+    g = np.asarray(gain_table)
+    if g.ndim == 2 and g.shape[1] == 3:
+        return g.shape[0]
+    if g.ndim == 3 and g.shape[0] == 2 and g.shape[2] == 3:
+        return g.shape[1]
+    raise ValueError(f"gain table must have shape (N, 3) or (2, N, 3), got {g.shape}")
+
+
+class StepAdjuster:
+    """Fig. 5.5 as a pure decision; state (``s_i``) lives in the plan (``Footstep.mod``)."""
+
+    def __init__(self, params: StepAdjustmentParams | None = None, dt: float = 0.01) -> None:
+        self.params = params or StepAdjustmentParams()
+        self.dt = dt
+        self.last_rejections: list[Rejection] = []
+
+    def feasible(self, c: Candidate, new_xy: np.ndarray) -> str | None:
+        """``None`` if the foot at ``new_xy`` is reachable from its previous foot, else why."""
+        p = self.params
+        cy, sy = math.cos(c.previous_yaw), math.sin(c.previous_yaw)
+        d = np.asarray(new_xy) - np.asarray(c.previous_xy)
+        lx, ly = cy * d[0] + sy * d[1], -sy * d[0] + cy * d[1]
+        lateral = c.side * ly  # towards the own side
+        if not (lateral >= p.min_lateral_distance):
+            return f"legs would cross (lateral {lateral:.3f} < {p.min_lateral_distance})"
+        if not (lateral <= p.max_lateral_distance):
+            return f"too wide (lateral {lateral:.3f} > {p.max_lateral_distance})"
+        if not (abs(lx) <= p.max_step_x):
+            return f"too long (|x| {abs(lx):.3f} > {p.max_step_x})"
+        return None
+
+    def decide(
+        self, error: np.ndarray, gain_table: np.ndarray, candidates: list[Candidate]
+    ) -> Modification | None:
+        """Fig. 5.5: the first acceptable candidate among the first ``i_max``, or ``None``.
+
+        ``error``: ``e_T`` (3, 2); ``gain_table``: ``G_e`` rows ``t0 = 2 .. N+1``.
+        Non-finite input is rejected (``None``, reason recorded).
+        """
+        p = self.params
+        self.last_rejections = []
+        e = np.asarray(error, dtype=float)
+        if e.shape != (3, 2):
+            raise ValueError(f"error must have shape (3, 2), got {e.shape}")
+        n_rows = _table_rows(gain_table)
+        if not (np.all(np.isfinite(e)) and np.all(np.isfinite(gain_table))):
+            self.last_rejections.append(Rejection(-1, "non-finite error or gain table"))
+            return None
+        for c in candidates[: p.i_max]:
+            if c.in_swing_remaining is not None and c.in_swing_remaining < p.swing_deadline:
+                self.last_rejections.append(Rejection(c.step, "swing foot too close to touchdown"))
+                continue
+            if not (2 <= c.t0 <= n_rows + 1):
+                self.last_rejections.append(Rejection(c.step, f"t0={c.t0} outside 2..N+1"))
+                continue
+            m = np.array([gain_row(gain_table, c.t0, a) @ e[:, a] for a in range(2)])
+            if not np.all(np.isfinite(m)):
+                self.last_rejections.append(Rejection(c.step, "non-finite modification"))
+                continue
+            if float(np.linalg.norm(m)) <= p.min_norm:
+                return None
+            s_new = np.asarray(c.accumulated) + m
+            if float(np.linalg.norm(s_new)) > p.p_max_m:
+                self.last_rejections.append(
+                    Rejection(c.step, f"|s_i + m_i| = {np.linalg.norm(s_new):.3f} > p_max_m")
+                )
+                continue
+            why = self.feasible(c, np.asarray(c.xy) + m)
+            if why is not None:
+                self.last_rejections.append(Rejection(c.step, why))
+                continue
+            return Modification(
+                step=c.step,
+                footstep_index=c.footstep_index,
+                offset=(float(m[0]), float(m[1])),
+                accumulated=(float(s_new[0]), float(s_new[1])),
+                t0=c.t0,
+            )
+        return None
+
+
+def load_step_adjustment_params(
+    path: str | Path | None = None, controller_path: str | Path | None = None
+) -> StepAdjustmentParams:
+    """StepAdjustmentParams from ``config/walk.yaml`` (``swing_leg: step_adjustment.*``)."""
+    values = _merged(path, controller_path, SECTION)
+    return from_mapping(
+        StepAdjustmentParams, values, source=str(path or "walk.yaml"), prefix=PREFIX
+    )
