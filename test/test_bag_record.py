@@ -7,17 +7,15 @@ import time
 from pathlib import Path
 
 import pytest
+import rclpy
+from rclpy.executors import SingleThreadedExecutor
+from rclpy.qos import DurabilityPolicy, QoSProfile, ReliabilityPolicy
+from rclpy.serialization import deserialize_message, serialize_message
+from rosbags.rosbag2 import Reader
+from rosbags.serde import SerdeError
+from rosbags.typesys import Stores, get_typestore
 
-rclpy = pytest.importorskip("rclpy")
-
-from rclpy.executors import SingleThreadedExecutor  # noqa: E402
-from rclpy.qos import DurabilityPolicy, QoSProfile, ReliabilityPolicy  # noqa: E402
-from rclpy.serialization import deserialize_message, serialize_message  # noqa: E402
-from rosbags.rosbag2 import Reader  # noqa: E402
-from rosbags.serde import SerdeError  # noqa: E402
-from rosbags.typesys import Stores, get_typestore  # noqa: E402
-
-from walk_control.bag import (  # noqa: E402
+from walk_control.bag import (
     BagRecorder,
     BagWriter,
     bag_info,
@@ -26,8 +24,8 @@ from walk_control.bag import (  # noqa: E402
     normalize_cdr,
     to_rosbags,
 )
-from walk_control.bag.common import rclpy_class  # noqa: E402
-from walk_control.bag.samples import sample_messages  # noqa: E402
+from walk_control.bag.common import rclpy_class
+from walk_control.bag.samples import sample_messages
 
 DOMAIN = 21
 

@@ -25,6 +25,7 @@ from walk_control.bag.reader import BagMessage, LoadedBag
 __all__ = ["BagPlayer", "PlayStats"]
 
 CLOCK_TOPIC = "/clock"
+_SPIN_MARGIN = 0.004  # [s] stop spinning the executor this long before a message is due
 
 
 @dataclass
@@ -199,7 +200,11 @@ class BagPlayer:
                     now = time.monotonic()
                     if now >= due or stop() or (t_end is not None and now >= t_end):
                         break
-                    self._spin(executor, min(due - now, 0.05))
+                    # spin (wakes late by several ms) while far from due, then sleep precisely
+                    if executor is not None and due - now > _SPIN_MARGIN:
+                        executor.spin_once(timeout_sec=min(due - now - _SPIN_MARGIN, 0.05))
+                    else:
+                        time.sleep(due - now)
                 if stop() or (t_end is not None and time.monotonic() >= t_end):
                     self.stats.complete = False
                     return

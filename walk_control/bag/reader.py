@@ -7,6 +7,7 @@ message's CDR, and that every type is known; so a player never half-publishes a 
 
 from __future__ import annotations
 
+import json
 import logging
 from collections.abc import Iterable
 from dataclasses import dataclass, field
@@ -17,6 +18,7 @@ from rosbags.interfaces import Qos
 from rosbags.rosbag2 import Reader
 
 from walk_control.bag.common import BagError, ensure_type, normalize_cdr, rclpy_class, typestore
+from walk_control.bag.writer import CHECKSUM_KEY, message_checksum
 
 __all__ = ["BagMessage", "LoadedBag", "TopicMeta", "load_bag"]
 
@@ -155,10 +157,15 @@ def _load(
 
     messages: list[BagMessage] = []
     counts = dict.fromkeys(metas, 0)
+    sums = dict.fromkeys(metas, 0)
+    meta = _bag_metadata(path, where)
+    expected_sums = _checksums(meta, where)
     if selected:
         try:
             for conn, timestamp, data in reader.messages(connections=selected):
                 counts[conn.topic] += 1
+                if expected_sums:
+                    sums[conn.topic] += message_checksum(timestamp, data)
                 if validate:
                     try:
                         normalize_cdr(data, conn.msgtype)
@@ -183,7 +190,11 @@ def _load(
         raise BagError(
             f"{where}: truncated: storage holds fewer messages than metadata.yaml says ({detail})"
         )
-    storage = str(getattr(reader, "metadata", {}).get("storage_identifier", "")) or (
+    bad = [t for t in metas if t in expected_sums and sums[t] & 0xFFFFFFFF != expected_sums[t]]
+    if bad:
+        raise BagError(f"{where}: corrupt: message data of {bad} do not match the checksums "
+                       f"recorded in metadata.yaml")  # fmt: skip
+    storage = str(meta.get("storage_identifier", "")) or (
         "mcap" if any(p.suffix == ".mcap" for p in files) else "sqlite3"
     )
     return LoadedBag(
@@ -197,3 +208,27 @@ def _load(
         messages=messages,
         skipped=skipped,
     )
+
+
+def _bag_metadata(path: Path, where: str) -> dict[str, Any]:
+    """``rosbag2_bagfile_information`` of metadata.yaml ({} for a bare storage file)."""
+    if not path.is_dir():
+        return {}
+    import yaml
+
+    try:
+        data = yaml.safe_load((path / "metadata.yaml").read_text()) or {}
+        return dict(data.get("rosbag2_bagfile_information") or {})
+    except (OSError, yaml.YAMLError, AttributeError, TypeError, ValueError) as exc:
+        raise BagError(f"{path / 'metadata.yaml'}: unreadable: {exc}") from exc
+
+
+def _checksums(meta: dict[str, Any], where: str) -> dict[str, int]:
+    """Per-topic checksums our writer stored in custom_data (empty for other bags)."""
+    text = (meta.get("custom_data") or {}).get(CHECKSUM_KEY)
+    if not text:
+        return {}
+    try:
+        return {str(k): int(v) for k, v in json.loads(text).items()}
+    except (ValueError, AttributeError) as exc:
+        raise BagError(f"{where}: unreadable {CHECKSUM_KEY} in metadata.yaml: {exc}") from exc

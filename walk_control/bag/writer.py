@@ -7,8 +7,10 @@ experiments (``BagRecorder``), and the synthetic bags of the benchmark. Every me
 
 from __future__ import annotations
 
+import json
 import threading
 import time
+import zlib
 from collections.abc import Sequence
 from pathlib import Path
 from typing import Any, Literal
@@ -18,11 +20,20 @@ from rosbags.rosbag2 import StoragePlugin, Writer, WriterError
 
 from walk_control.bag.common import BagError, normalize_cdr, typestore
 
-__all__ = ["STORAGES", "BagWriter"]
+__all__ = ["CHECKSUM_KEY", "STORAGES", "BagWriter", "message_checksum"]
+
+# custom_data key of the per-topic checksums (mcap chunks carry no CRC when rosbags writes them)
+CHECKSUM_KEY = "walk_control.checksums"
 
 STORAGES: dict[str, StoragePlugin] = {"mcap": StoragePlugin.MCAP, "sqlite3": StoragePlugin.SQLITE3}
 # Jazzy's rosbag2 (0.26) writes metadata version 9 (offered_qos_profiles as a list).
 METADATA_VERSION: Literal[9] = 9
+
+
+def message_checksum(timestamp_ns: int, data: bytes | memoryview) -> int:
+    """CRC-32 of one message (timestamp and bytes); a topic's checksum is their sum mod 2^32,
+    independent of the order in which a reader returns messages with equal timestamps."""
+    return zlib.crc32(data, zlib.crc32(int(timestamp_ns).to_bytes(8, "little", signed=True)))
 
 
 class BagWriter:
@@ -64,6 +75,7 @@ class BagWriter:
         self._closed = False
         self.counts: dict[str, int] = {}
         self.rejected: dict[str, int] = {}
+        self._sums: dict[str, int] = {}
         self.write_time_s = 0.0  # time spent in write() (normalisation + storage)
 
     @property
@@ -89,6 +101,7 @@ class BagWriter:
             )
         self._types[topic] = msgtype
         self.counts[topic] = 0
+        self._sums[topic] = 0
 
     def write(self, topic: str, timestamp_ns: int, data: bytes | memoryview) -> bool:
         """Write one serialized message; False (and counted in ``rejected``) if it is invalid."""
@@ -107,6 +120,7 @@ class BagWriter:
                 return False
             self._writer.write(self._connections[topic], int(timestamp_ns), data)
         self.counts[topic] += 1
+        self._sums[topic] = (self._sums[topic] + message_checksum(timestamp_ns, data)) & 0xFFFFFFFF
         self.write_time_s += time.perf_counter() - t0
         return True
 
@@ -126,6 +140,7 @@ class BagWriter:
                 return
             self._closed = True
             try:
+                self._writer.set_custom_data(CHECKSUM_KEY, json.dumps(self._sums, sort_keys=True))
                 self._writer.close()
             except (WriterError, OSError) as exc:
                 raise BagError(f"{self.path}: cannot finish bag: {exc}") from exc
