@@ -160,21 +160,20 @@ def zmp_from_accelerometer(
 
 
 def tilt_rotation(predicted: np.ndarray, measured: np.ndarray) -> np.ndarray:
-    """Smallest rotation (world frame) taking the predicted torso up-axis to the measured one.
+    """Measured roll/pitch tilt relative to the kinematic prediction, as a world rotation ``W``.
 
-    This is the measured roll/pitch tilt relative to the kinematic prediction; a yaw
-    difference (IMU yaw drift) has no effect.
+    An IMU really measures only the direction of gravity in the torso frame, ``g = Rᵀ e_z``
+    (its yaw drifts). ``W`` is the smallest rotation with ``W R_pred`` having the measured
+    gravity direction: it takes ``v = R_pred g_meas`` to ``e_z``. Its axis is horizontal (pure
+    roll/pitch) and any world-yaw error of the IMU leaves it unchanged. For
+    ``measured = Rz(ψ) W0 R_pred`` with ``W0`` about a horizontal axis, ``W = W0`` exactly.
     """
-    u = predicted[:, 2] / np.linalg.norm(predicted[:, 2])
-    v = measured[:, 2] / np.linalg.norm(measured[:, 2])
-    k = np.cross(u, v)
-    c = float(u @ v)
-    if 1.0 + c < 1e-12:  # upside down: half turn about a horizontal axis
-        axis = np.cross(u, [1.0, 0.0, 0.0])
-        if np.linalg.norm(axis) < 1e-6:
-            axis = np.cross(u, [0.0, 1.0, 0.0])
-        axis /= np.linalg.norm(axis)
-        return 2.0 * np.outer(axis, axis) - np.eye(3)
+    v = predicted @ measured[2, :]
+    v = v / np.linalg.norm(v)
+    k = np.array([v[1], -v[0], 0.0])  # v × e_z
+    c = float(v[2])
+    if 1.0 + c < 1e-12:  # upside down: half turn about the x axis
+        return np.diag([1.0, -1.0, -1.0])
     K = np.array([[0.0, -k[2], k[1]], [k[2], 0.0, -k[0]], [-k[1], k[0], 0.0]])
     return np.eye(3) + K + K @ K / (1.0 + c)
 
@@ -190,9 +189,9 @@ def com_from_imu(
 
     ``com_in_sole`` / ``sole_in_torso`` come from the measured joint angles (stance side,
     ``KinematicState``). The kinematics predicts the torso orientation with the stance sole
-    flat on its planned pose, ``R_pred = R_plan · R_sole_in_torsoᵀ``; the measured tilt is the
-    smallest rotation ``R_tilt`` from ``R_pred``'s up-axis to the measured one
-    (:func:`tilt_rotation`, roll and pitch only). Then (Fig. 4.2, right)
+    flat on its planned pose, ``R_pred = R_plan · R_sole_in_torsoᵀ``; the measured tilt
+    ``R_tilt`` is the smallest rotation that gives ``R_pred`` the measured gravity direction
+    (:func:`tilt_rotation`: roll and pitch only, blind to IMU yaw). Then (Fig. 4.2, right)
 
         c_smpl = o + R_tilt (c_kin − o),  then  c_smpl.z := o.z + c_z
 
