@@ -1,0 +1,60 @@
+# The simulated Nao (sim_bridge): physics, actuators, sensors, disturbances, ROS node.
+# Loaded by sim_bridge.params.load_sim_params() and by the node (--ros-args --params-file).
+sim_bridge:
+  ros__parameters:
+    # --- world (sim_bridge.params.SimParams) ---
+    dt: 0.01                  # control and sensor period [s] (100 Hz)
+    substeps: 4               # physics sub-steps per period (2.5 ms, 400 Hz; >= 240 Hz)
+    gravity: 9.81             # [m/s^2]
+    seed: 0                   # all randomness (initial offset, noise, bias)
+    com_height: 0.26          # initial walking pose: CoM above the ground [m] (c_z)
+    left_sole_extra: 0.0      # model error of §6.4: simulated left sole thicker [m] (0.01)
+    init_offset_xy: 0.0       # random initial offset, uniform in +-[m]
+    init_offset_yaw: 0.0      # random initial yaw, uniform in +-[rad]
+    fall_tilt: 0.8            # torso tilt that counts as a fall [rad]
+    fall_height: 0.2          # torso height that counts as a fall [m]
+    actuator:
+      position_gain: 0.2      # PyBullet POSITION_CONTROL positionGain
+      velocity_gain: 1.0      # PyBullet velocityGain
+      effort_scale: 1.0       # x URDF effort limits (motor force bound)
+      velocity_scale: 1.0     # x URDF velocity limits (target rate limit)
+      delay_cycles: 0         # command delay [cycles]
+      encoder_noise: 0.0      # [rad] std
+      backlash: 0.0           # gear play, full width [rad]
+    imu:
+      gyro_noise: 0.0         # [rad/s] std per sample
+      acc_noise: 0.0          # [m/s^2] std per sample
+      gyro_bias: 0.0          # [rad/s] std of the constant bias drawn at reset
+      acc_bias: 0.0           # [m/s^2] std of the constant bias drawn at reset
+      fsr_noise: 0.0          # [N] std per FSR (clipped at 0)
+    contact:
+      lateral_friction: 1.0
+      spinning_friction: 0.01
+      rolling_friction: 0.0
+      restitution: 0.0
+      stiffness: 100000.0     # contact stiffness [N/m] (soft contact: stable 4-corner support)
+      damping: 1000.0         # contact damping [N s/m]
+      solver_iterations: 20
+      cone_friction: false    # pyramid friction (cone friction makes the stance jitter)
+    obstacle:
+      kind: none              # none | step | bar
+      x: 0.1                  # front edge in world x [m]
+      height: 0.01            # step 0.01, bar 0.005 [m]
+      length: 0.02            # extent along x (bar) [m]
+      y_min: -0.5             # lateral extent [m]
+      y_max: 0.5
+    push:
+      time: -1.0              # [s]; < 0: no scheduled push
+      impulse: 2.0            # [N s]
+      direction: [-1.0, 0.0, 0.0]   # world direction
+      point: [0.0, 0.0, 0.0]        # torso-frame point [m]
+    # --- node (sim_bridge.node) ---
+    mode: lockstep            # lockstep | realtime
+    timeout: 0.5              # lockstep: wall seconds without the command before re-publishing
+    step_on_timeout: false    # lockstep: after a timeout, step with the last command
+    wait_for_subscribers: true  # start publishing tick 0 only once /joint_states has a subscriber
+    diagnostics_period: 1.0   # /sim/diagnostics period [s wall]
+    record_gif: ""            # path of a GIF to write at shutdown ("" = off)
+    record_every: 5           # GIF: one frame every n ticks
+    record_width: 320
+    record_height: 240
