@@ -129,7 +129,7 @@ def compare_bags(
             if d > fmax.get(name, -1.0):
                 fmax[name] = d
     report.field_max_abs_diff = dict(sorted(fmax.items()))
-    if fmax:
+    if fmax and max(fmax.values()) > 0.0:
         report.worst_field = max(fmax, key=lambda k: fmax[k])
         report.max_abs_diff = fmax[report.worst_field]
     return report

@@ -201,7 +201,7 @@ def _load(
         path=path,
         storage=storage,
         start_ns=reader.start_time if reader.message_count else 0,
-        end_ns=reader.end_time if reader.message_count else 0,
+        end_ns=reader.end_time - 1 if reader.message_count else 0,  # rosbags: exclusive end
         message_count=reader.message_count,
         files=files,
         topics=metas,
