@@ -17,7 +17,8 @@ Footstep rule (per step, ``T = T_ss + T_ds``, ``σ = +1`` left / ``−1`` right 
   ``2 T`` (mean speed ``v_x``),
 - lateral / turning: only the *outer* foot (the one on the side of motion, ``σ v_y > 0`` or
   ``σ ω > 0``) moves sideways / turns, by ``2 v_y T`` / ``2 ω T``; the inner foot follows
-  back to the nominal width and parallel, so the feet never cross,
+  back to the nominal width and parallel, so the feet never cross (the outer foot turns about
+  the walk centre, so its lateral distance is at least ``w (1 + cos dθ) / 2``),
 - each axis is limited per step (``max_step_*``), and the planned velocity approaches the
   command with at most ``max_acc_* · T`` per step (5.1, "einstellbare Beschleunigung"),
 - a zero command makes the next *newly planned* step the closing step (feet side by side at the

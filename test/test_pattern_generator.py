@@ -1,0 +1,200 @@
+"""Pattern generator (5.1): step lengths, acceleration limit, stop, turning, no crossing."""
+
+from __future__ import annotations
+
+import math
+from dataclasses import replace
+
+import numpy as np
+import pytest
+
+from walk_control.core.params import ParameterError
+from walk_control.core.pattern_generator import (
+    PatternGenerator,
+    PatternParams,
+    SegmentKind,
+    Side,
+    SupportPhase,
+    load_pattern_params,
+)
+
+P = PatternParams()
+T = P.step_period
+
+
+def run(commands, n: int, params: PatternParams = P):
+    """Tick ``n`` samples; ``commands(k)`` gives the command. Returns generator and the
+    committed segments in order (each recorded once)."""
+    pg = PatternGenerator(params)
+    segs = {}
+    for k in range(n):
+        plan = pg.update(k, commands(k))
+        for s in plan.segments:
+            if s.committed:
+                segs[(s.kind, s.k_start)] = s
+    ordered = sorted(segs.values(), key=lambda s: (s.k_start, s.k_end))
+    return pg, ordered
+
+
+def footsteps(segs):
+    return [s.swing_to for s in segs if s.swing_to is not None]
+
+
+def test_steady_state_step_length():
+    """Steady v_x: step = v_x T to the other foot, stride 2 v_x T (mean speed v_x)."""
+    v = 0.1
+    _, segs = run(lambda k: (v, 0.0, 0.0), 600)
+    fs = footsteps(segs)
+    steps = np.diff([f.x for f in fs])
+    strides = np.array([fs[i + 2].x - fs[i].x for i in range(len(fs) - 2)])
+    print(f"T={T:.3f} s, last steps {steps[-4:]}, strides {strides[-3:]}, 2 v T={2 * v * T}")
+    assert np.allclose(steps[-5:], v * T, atol=1e-12)
+    assert np.allclose(strides[-5:], 2 * v * T, atol=1e-12)
+    # mean speed over the last cycles from touchdown times
+    dt_land = (fs[-1].k_land - fs[-5].k_land) * P.dt
+    print(f"mean speed {(fs[-1].x - fs[-5].x) / dt_land:.6f} m/s")
+    assert (fs[-1].x - fs[-5].x) / dt_land == pytest.approx(v, abs=1e-12)
+    # lateral distance between consecutive footsteps is the nominal width
+    assert np.allclose(np.abs(np.diff([f.y for f in fs])), P.foot_width, atol=1e-12)
+
+
+@pytest.mark.parametrize("cmd", [(0.15, 0.0, 0.0), (-0.1, 0.0, 0.0), (0.1, 0.05, 0.5)])
+def test_acceleration_limit(cmd):
+    """Planned velocity changes by at most max_acc · T per step and reaches the command."""
+    _, segs = run(lambda k: cmd, 800)
+    vel = np.array([s.velocity for s in segs if s.kind in (SegmentKind.START, SegmentKind.STEP)])
+    dv = np.abs(np.diff(np.vstack([np.zeros(3), vel]), axis=0)).max(axis=0)
+    lim = np.array([P.max_acc_x, P.max_acc_y, P.max_acc_yaw]) * T
+    print(f"cmd {cmd}: max |Δv| per step {dv}, limits {lim}, final {vel[-1]}")
+    assert np.all(dv <= lim + 1e-12)
+    assert np.allclose(vel[-1], cmd, atol=1e-12)
+
+
+@pytest.mark.parametrize("k_stop", [137, 170, 205, 233])
+def test_stop_side_by_side(k_stop):
+    """Stop: feet side by side at nominal width (≤ 1 mm) in ≤ 2 steps, ends in DS."""
+    pg, segs = run(lambda k: (0.12, 0.0, 0.3) if k < k_stop else (0.0, 0.0, 0.0), 500)
+    landed_after = [s for s in segs if s.landed is not None and s.k_start > k_stop]
+    stop = [s for s in segs if s.kind is SegmentKind.STOP]
+    assert len(stop) == 1
+    n_steps = sum(1 for s in landed_after if s.k_start <= stop[0].k_start)
+    left, right = stop[0].left, stop[0].right
+    rel = left.to_local(right.xy)
+    width = -rel[1]
+    print(f"stop at {k_stop}: {n_steps} steps, width {width:.6f}, dx {rel[0]:.2e}")
+    assert n_steps <= 2
+    assert abs(width - P.foot_width) < 1e-3 and abs(rel[0]) < 1e-3
+    assert abs(left.yaw - right.yaw) < 1e-9
+    plan = pg.plan
+    assert plan.current.kind is SegmentKind.STAND and plan.phase(499) is SupportPhase.DOUBLE
+
+
+def test_turn_in_place_full_circle():
+    """ω in place: in steady state the footprints turn by ω per second (full circle)."""
+    w = 0.5
+    n = round((2 * math.pi / w + 3.0) / P.dt)
+    _, segs = run(lambda k: (0.0, 0.0, w), n)
+    fs = [f for f in footsteps(segs) if f.side is Side.LEFT]
+    k_ramp = 100  # acceleration finished (w / (a T) steps)
+    fs = [f for f in fs if f.k_land > k_ramp]
+    # find two left footprints 2π/ω apart (a whole number of cycles)
+    cyc = 2 * T
+    n_cyc = round(2 * math.pi / w / cyc)
+    a, b = fs[0], fs[n_cyc]
+    yaw = b.yaw - a.yaw
+    dtime = (b.k_land - a.k_land) * P.dt
+    print(f"{n_cyc} cycles, {dtime:.2f} s: yaw {yaw:.6f} rad, ω t {w * dtime:.6f}")
+    assert yaw == pytest.approx(w * dtime, abs=1e-9)
+    pos = np.array([[f.x, f.y] for f in fs])
+    centre = pos.mean(axis=0)
+    print(f"left-foot circle radius {np.linalg.norm(pos - centre, axis=1).max():.4f}")
+    assert np.linalg.norm(pos - centre, axis=1).max() < P.foot_width
+
+
+@pytest.mark.parametrize("cmd", [(0.0, 0.05, 0.0), (0.0, -0.05, 0.0), (0.1, -0.05, 0.6)])
+def test_sideways_never_crosses(cmd):
+    """Sideways / turning: the swing foot lands on its own side of the stance foot, at least
+    ``w (1 + cos(max_step_yaw)) / 2`` away (the outer foot turns about the walk centre)."""
+    _, segs = run(lambda k: cmd if k < 500 else (0.0, 0.0, 0.0), 700)
+    worst = np.inf
+    for s in segs:
+        if s.stance is None or s.swing_to is None:
+            continue
+        rel = s.stance.to_local(s.swing_to.xy)
+        lateral = int(s.swing_to.side) * rel[1]
+        worst = min(worst, lateral)
+    bound = P.foot_width * (1 + math.cos(P.max_step_yaw)) / 2
+    print(f"cmd {cmd}: min lateral distance {worst:.6f} (nominal {P.foot_width}, bound {bound})")
+    assert worst >= bound - 1e-9
+    if cmd[2] == 0.0:
+        assert worst >= P.foot_width - 1e-9
+
+
+def test_phases_alternate():
+    """DS and SS alternate; SS sides alternate L/R; each SS lasts T_ss, each DS T_ds."""
+    pg = PatternGenerator(P)
+    phases = []
+    for k in range(400):
+        plan = pg.update(k, (0.1, 0.0, 0.0))
+        phases.append(plan.phase(k))
+    runs = []
+    for ph in phases:
+        if not runs or runs[-1][0] != ph:
+            runs.append([ph, 0])
+        runs[-1][1] += 1
+    print([(SupportPhase(p).name[0], n) for p, n in runs[:8]])
+    ss = [p for p, _ in runs if p != SupportPhase.DOUBLE]
+    assert all(a != b for a, b in zip(ss[:-1], ss[1:], strict=True))
+    assert all(
+        (p == SupportPhase.DOUBLE) != (q == SupportPhase.DOUBLE)
+        for (p, _), (q, _) in zip(runs[:-1], runs[1:], strict=True)
+    )
+    inner = runs[1:-1]
+    for p, n in inner:
+        assert n == (P.n_ds if p == SupportPhase.DOUBLE else P.n_ss)
+    assert runs[0][0] == SupportPhase.DOUBLE  # the start is a weight shift in DS
+
+
+def test_deterministic_and_committed_steps_frozen():
+    """Same inputs → same plan; a new command changes only segments not yet begun."""
+
+    def cmd(k):
+        return (0.1, 0.02 * math.sin(k / 37), 0.3 * math.cos(k / 53))
+
+    _, a = run(cmd, 400)
+    _, b = run(cmd, 400)
+    assert a == b
+    pg = PatternGenerator(P)
+    for k in range(200):
+        plan = pg.update(k, (0.1, 0.0, 0.0))
+    committed = [s for s in plan.segments if s.committed and s.k_end > 200]
+    forecast_before = [s for s in plan.segments if not s.committed]
+    plan2 = pg.update(200, (0.0, 0.05, -0.5))
+    assert plan2.segments[: len(committed)] == tuple(committed)
+    assert len(committed) >= 1
+    assert [s for s in plan2.segments if not s.committed] != forecast_before  # re-planned
+    horizon = plan2.segments[-1].k_end - 200
+    print(f"{len(committed)} committed, forecast covers {horizon} samples")
+    assert horizon > P.horizon_samples + P.margin_samples
+
+
+def test_start_shifts_weight_first_outer_foot_first():
+    """From standstill a sideways command swings the outer foot first after a DS."""
+    for vy, side in ((0.05, Side.LEFT), (-0.05, Side.RIGHT)):
+        pg = PatternGenerator(P)
+        plan = pg.update(0, (0.0, vy, 0.0))
+        seg = plan.current
+        assert seg.kind is SegmentKind.START and seg.phase(0) is SupportPhase.DOUBLE
+        assert seg.swing_to is not None and seg.swing_to.side is side
+
+
+def test_params_validation_and_file():
+    with pytest.raises(ParameterError, match="t_ss"):
+        PatternParams(t_ss=0.305)
+    with pytest.raises(ParameterError, match="max_acc_x"):
+        PatternParams(max_acc_x=float("nan"))
+    p = load_pattern_params()
+    print(p)
+    assert p.dt == 0.01 and p == replace(p)
+    with pytest.raises(ValueError, match="finite"):
+        PatternGenerator().update(0, (float("nan"), 0, 0))
