@@ -146,7 +146,11 @@ def load_controller_params(
         if unknown:
             raise ParameterError(f"unknown controller parameter(s) {unknown}; known: {fields}")
         merged.update(overrides)
-    return from_mapping(ControllerParams, merged, source=str(path))
+    try:
+        return from_mapping(ControllerParams, merged, source=str(path))
+    except ParameterError as exc:
+        msg = str(exc)
+        raise ParameterError(msg if msg.startswith(str(path)) else f"{path}: {msg}") from exc
 
 
 def _readonly(a: np.ndarray) -> np.ndarray:

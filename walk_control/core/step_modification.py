@@ -50,7 +50,8 @@ def modification(design: PreviewDesign, e_T: Any, t0: int) -> np.ndarray:
     e = e_T if type(e_T) is np.ndarray else np.asarray(e_T, dtype=float)
     if e.shape != (3, 2):
         raise ValueError(f"e_T must have shape (3, 2), got {e.shape}")
-    m = g @ e
+    with np.errstate(invalid="ignore", over="ignore"):
+        m = g @ e
     if not math.isfinite(float(m[0]) + float(m[1])):
         raise ValueError(f"e_T must be finite, got {e.tolist()}")
     return m
