@@ -2,6 +2,7 @@
 
 from __future__ import annotations
 
+import itertools
 import math
 from dataclasses import replace
 
@@ -144,10 +145,10 @@ def test_phases_alternate():
         runs[-1][1] += 1
     print([(SupportPhase(p).name[0], n) for p, n in runs[:8]])
     ss = [p for p, _ in runs if p != SupportPhase.DOUBLE]
-    assert all(a != b for a, b in zip(ss[:-1], ss[1:], strict=True))
+    assert all(a != b for a, b in itertools.pairwise(ss))
     assert all(
         (p == SupportPhase.DOUBLE) != (q == SupportPhase.DOUBLE)
-        for (p, _), (q, _) in zip(runs[:-1], runs[1:], strict=True)
+        for (p, _), (q, _) in itertools.pairwise(runs)
     )
     inner = runs[1:-1]
     for p, n in inner:
