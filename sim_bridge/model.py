@@ -297,3 +297,14 @@ def fixed_frame_offsets(frames: tuple[str, ...]) -> dict[str, tuple[str, np.ndar
             link = j.find("parent").get("link")
         out[frame] = (link, T)
     return out
+
+
+def urdf_joint_limits() -> dict[str, tuple[float, float]]:
+    """Position limits [rad] of the body joints from the URDF text (no PyBullet needed)."""
+    robot = ET.parse(nao_urdf_path()).getroot()
+    out: dict[str, tuple[float, float]] = {}
+    for j in robot.findall("joint"):
+        lim = j.find("limit")
+        if j.get("name") in BODY_JOINTS and lim is not None:
+            out[j.get("name")] = (float(lim.get("lower")), float(lim.get("upper")))  # type: ignore[index,arg-type]
+    return out

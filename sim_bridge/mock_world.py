@@ -1,0 +1,139 @@
+"""A kinematic stand-in for :class:`~sim_bridge.world.NaoWorld` (no physics) for node tests.
+
+Same interface: joints go to their (sanitised) targets at once, the torso stays upright at
+rest, each foot reports half the weight at the sole frame's origin, the accelerometer reads
+gravity. Fast (microseconds per step) and deterministic.
+"""
+
+from __future__ import annotations
+
+import math
+from collections.abc import Mapping
+
+import numpy as np
+
+from sim_bridge.commands import CommandCounters, CommandFilter
+from sim_bridge.params import ObstacleParams, SimParams
+from sim_bridge.world import GroundTruth, Observation, _ro
+from walk_control.core.robot_model import BODY_JOINTS
+
+# URDF limits of the body joints (rad), enough for the command filter.
+_DEFAULT_LIMIT = (-2.08567, 2.08567)
+MOCK_MASS = 5.305402  # [kg], the URDF's total mass
+
+
+class MockWorld:
+    """Kinematic world: ``reset`` / ``step`` / ``get_observation`` / ``close`` like NaoWorld."""
+
+    joint_names: tuple[str, ...] = BODY_JOINTS
+
+    def __init__(
+        self,
+        params: SimParams | None = None,
+        limits: Mapping[str, tuple[float, float]] | None = None,
+    ) -> None:
+        self.params = params or SimParams()
+        if limits is None:
+            try:  # the true limits if the URDF is there (cheap: parsed text only)
+                from sim_bridge.model import urdf_joint_limits
+
+                limits = urdf_joint_limits()
+            except Exception:  # pragma: no cover
+                limits = {j: _DEFAULT_LIMIT for j in BODY_JOINTS}
+        self.command_filter = CommandFilter(dict(limits), CommandCounters())
+        self.pushes: list[tuple[float, np.ndarray, np.ndarray]] = []
+        self.obstacles: list[ObstacleParams] = []
+        self._obs: Observation | None = None
+        self.fallen = False
+        self.total_mass = MOCK_MASS
+
+    @property
+    def joint_limits(self) -> dict[str, tuple[float, float]]:
+        return dict(self.command_filter.limits)
+
+    def reset(
+        self, seed: int | None = None, initial_joints: Mapping[str, float] | None = None
+    ) -> Observation:
+        self.seed = self.params.seed if seed is None else int(seed)
+        self.tick = 0
+        self.time = 0.0
+        self._q = np.zeros(len(BODY_JOINTS))
+        if initial_joints:
+            self.set_targets(initial_joints)
+        self._obs = self._observe()
+        return self._obs
+
+    def set_targets(self, targets: Mapping[str, float]) -> list[tuple[str, str]]:
+        current = dict(zip(BODY_JOINTS, self._q.tolist(), strict=True))
+        warnings = self.command_filter.apply(list(targets), list(targets.values()), current)
+        self._q = np.array([current[j] for j in BODY_JOINTS])
+        return warnings
+
+    def step(self, targets: Mapping[str, float] | None = None) -> Observation:
+        if self._obs is None:
+            raise RuntimeError("MockWorld.step() before reset()")
+        if targets:
+            self.set_targets(targets)
+        self.tick += 1
+        self.time = self.tick * self.params.dt
+        self._obs = self._observe()
+        return self._obs
+
+    def get_observation(self) -> Observation:
+        if self._obs is None:
+            raise RuntimeError("MockWorld.get_observation() before reset()")
+        return self._obs
+
+    def apply_push(
+        self,
+        impulse: float,
+        direction: tuple[float, float, float] | np.ndarray = (-1.0, 0.0, 0.0),
+        point: tuple[float, float, float] | np.ndarray = (0.0, 0.0, 0.0),
+    ) -> None:
+        if not math.isfinite(impulse) or impulse < 0:
+            raise ValueError(f"apply_push: impulse must be finite and >= 0, got {impulse!r}")
+        self.pushes.append((impulse, np.asarray(direction, float), np.asarray(point, float)))
+
+    def add_obstacle(self, ob: ObstacleParams) -> int:
+        self.obstacles.append(ob)
+        return len(self.obstacles)
+
+    def render(self, width: int = 320, height: int = 240) -> np.ndarray:
+        return np.zeros((height, width, 3), dtype=np.uint8)
+
+    def close(self) -> None:
+        pass
+
+    def _observe(self) -> Observation:
+        g = self.params.gravity
+        weight = self.total_mass * g
+        half = weight / 2
+        z = self.params.com_height
+        truth = GroundTruth(
+            torso_position=_ro([0.0, 0.0, z + 0.07]),
+            torso_orientation=_ro([0.0, 0.0, 0.0, 1.0]),
+            torso_linear_velocity=_ro(np.zeros(3)),
+            torso_angular_velocity=_ro(np.zeros(3)),
+            com=_ro([0.0, 0.0, z]),
+            com_velocity=_ro(np.zeros(3)),
+            contact_force=_ro([half, half]),
+            contact_cop=_ro(np.zeros((2, 2))),
+            sole_positions=_ro([[0.0, 0.05, 0.0], [0.0, -0.05, 0.0]]),
+            fallen=False,
+            fall_time=math.nan,
+        )
+        return Observation(
+            tick=self.tick,
+            time=self.time,
+            joint_names=BODY_JOINTS,
+            q=_ro(self._q),
+            dq=_ro(np.zeros(len(BODY_JOINTS))),
+            tau=_ro(np.zeros(len(BODY_JOINTS))),
+            imu_orientation=_ro([0.0, 0.0, 0.0, 1.0]),
+            gyro=_ro(np.zeros(3)),
+            acc=_ro([0.0, 0.0, g]),
+            fsr=_ro(np.full(8, weight / 8)),
+            fsr_total=_ro([half, half]),
+            fsr_cop=_ro(np.zeros((2, 2))),
+            truth=truth,
+        )
