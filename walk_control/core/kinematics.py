@@ -18,6 +18,7 @@ Poses are 4×4 homogeneous matrices (rotation, translation in metres).
 
 from __future__ import annotations
 
+import math
 from collections.abc import Mapping, Sequence
 from dataclasses import dataclass
 from pathlib import Path
@@ -122,7 +123,7 @@ class NaoKinematics:
                 raise ValueError(f"{path}: frame {frame!r} missing from the URDF")
         self._sole_fid = {side: m.getFrameId(f) for side, f in SOLE_FRAMES.items()}
         self._fsr_in_sole = {side: self._static_fsr_positions(side) for side in SIDES}
-        self._last_q: np.ndarray | None = None
+        self._last_key: bytes = b""
         self._state: KinematicState | None = None
 
     # ------------------------------------------------------------------ joint vectors
@@ -141,18 +142,23 @@ class NaoKinematics:
 
     def q_vector(self, q: JointAngles) -> np.ndarray:
         """Pinocchio configuration (nq,) from a mapping or a BODY_JOINTS-ordered array."""
-        out = np.zeros(self.model.nq)
-        if isinstance(q, Mapping):
+        if isinstance(q, dict | Mapping):  # dict first: cheap check in the hot path
             index = self._q_index
-            for name, value in q.items():
-                iq = index.get(name)
-                if iq is None:
-                    self.joint_index(name)  # raises with the list of names
-                out[iq] = value
+            vals = [0.0] * self.model.nq
+            try:
+                for name, value in q.items():
+                    vals[index[name]] = value
+            except KeyError:
+                unknown = [n for n in q if n not in index]
+                raise ValueError(
+                    f"unknown joint(s) {unknown}; known joints: {sorted(index)}"
+                ) from None
             if "LHipYawPitch" in q and "RHipYawPitch" not in q:
-                out[index["RHipYawPitch"]] = out[index["LHipYawPitch"]]
+                vals[index["RHipYawPitch"]] = vals[index["LHipYawPitch"]]
             elif "RHipYawPitch" in q and "LHipYawPitch" not in q:
-                out[index["LHipYawPitch"]] = out[index["RHipYawPitch"]]
+                vals[index["LHipYawPitch"]] = vals[index["RHipYawPitch"]]
+            total = sum(vals)
+            out = np.array(vals, dtype=float)
         else:
             arr = np.asarray(q, dtype=float)
             if arr.shape != (len(BODY_JOINTS),):
@@ -160,8 +166,10 @@ class NaoKinematics:
                     f"joint array must have shape ({len(BODY_JOINTS)},) in BODY_JOINTS order, "
                     f"got {arr.shape}"
                 )
+            out = np.zeros(self.model.nq)
             out[self._body_idx] = arr
-        if not np.all(np.isfinite(out)):
+            total = out.sum()
+        if not math.isfinite(float(total)):  # one NaN/inf makes the sum non-finite
             bad = [n for n, i in self._q_index.items() if not np.isfinite(out[i])]
             raise ValueError(f"non-finite joint angle(s): {bad}")
         return out
@@ -170,7 +178,8 @@ class NaoKinematics:
     def state(self, q: JointAngles) -> KinematicState:
         """FK + CoM of configuration ``q`` (eq. 4.1), cached for the last ``q``."""
         qv = self.q_vector(q)
-        if self._state is not None and np.array_equal(qv, self._last_q):
+        key = qv.tobytes()
+        if self._state is not None and key == self._last_key:
             return self._state
         m, d = self.model, self.data
         moving = pin.centerOfMass(m, d, qv, False)
@@ -182,7 +191,7 @@ class NaoKinematics:
             soles[side] = T
         qv.setflags(write=False)
         com.setflags(write=False)
-        self._last_q = qv
+        self._last_key = key
         self._state = KinematicState(q=qv, com_torso=com, sole_in_torso=soles)
         return self._state
 
