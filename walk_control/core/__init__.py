@@ -3,6 +3,24 @@
 Module map (dissertation Fig. 5.1):
 
 - ``params``: parameter-file loading and validation helpers shared by all modules.
+- ``lipm``, ``preview_control``, ``observer``, ``step_modification``: the ZMP/IP controller
+  (3D-LIPM, preview control, observer, step-modification gains; Ch. 2–4, 5.3).
 """
 
-__all__: list[str] = []
+from walk_control.core.observer import Observer
+from walk_control.core.preview_control import (
+    ControllerParams,
+    PreviewDesign,
+    ZmpIpController,
+    design,
+    load_controller_params,
+)
+
+__all__: list[str] = [
+    "ControllerParams",
+    "Observer",
+    "PreviewDesign",
+    "ZmpIpController",
+    "design",
+    "load_controller_params",
+]

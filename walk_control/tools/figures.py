@@ -21,6 +21,7 @@ from __future__ import annotations
 
 import argparse
 import json
+import textwrap
 from dataclasses import dataclass
 from pathlib import Path
 from typing import Any
@@ -183,7 +184,8 @@ def example_4_3_2(d: PreviewDesign) -> dict[str, Any]:
 
 
 def _save(fig: Any, path: Path, caption: str) -> None:
-    fig.text(0.01, 0.005, caption, fontsize=7.5, ha="left", va="bottom", wrap=True)
+    width = int(fig.get_figwidth() * 14)  # characters per line at 7.5 pt
+    fig.text(0.01, 0.005, textwrap.fill(caption, width), fontsize=7.5, ha="left", va="bottom")
     fig.savefig(path, dpi=110)
 
 
@@ -371,14 +373,19 @@ def make_figures(out: Path, params: ControllerParams) -> dict[str, Any]:
     fig, ax = plt.subplots(figsize=(8, 4.6))
     ks = np.arange(T - 3, T + 8)
     ax.plot(ks * dt, ex["zmp_diff"][ks] * 1e3, "ro-", lw=0.9)
-    for i, lab in ((1, "T+1"), (2, "T+2"), (3, "T+3")):
-        ax.annotate(
-            f"{lab}: {ex['zmp_diff'][T + i] * 1e3:+.4f} mm",
-            (ks[3 + i] * dt, ex["zmp_diff"][T + i] * 1e3),
-            textcoords="offset points",
-            xytext=(8, -14 * i),
-            fontsize=8,
-        )
+    lines = [
+        f"{lab} ({(T + i) * dt:.2f} s): {ex['zmp_diff'][T + i] * 1e3:+.5f} mm"
+        for i, lab in ((1, "T+1"), (2, "T+2"), (3, "T+3"))
+    ]
+    ax.text(
+        0.03,
+        0.95,
+        "\n".join(lines),
+        transform=ax.transAxes,
+        va="top",
+        fontsize=9,
+        bbox={"boxstyle": "round", "fc": "white", "ec": "0.7"},
+    )
     ax.set(
         xlabel="time [s]",
         ylabel="p̂ (modified) − p (undisturbed) (y) [mm]",
