@@ -170,6 +170,20 @@ def test_inconsistent_yaws_follow_the_documented_rule(kin: NaoKinematics, ik: Le
     assert abs(res.yaw_residual[0]) > 0.05 and abs(res.yaw_residual[1]) > 0.05
 
 
+def test_hip_yaw_from_one_leg(kin: NaoKinematics, ik: LegIK) -> None:
+    """hip_yaw_from='left': the left sole is exact, the right carries the yaw residual."""
+    L = _yawed(0.25, (0.03, 0.05, -0.28))
+    R = _yawed(-0.1, (-0.02, -0.06, -0.30))
+    res = ik.solve(L, R, hip_yaw_from="left")
+    st = kin.state(res.angles)
+    err_l = np.abs(st.sole_in_torso["left"] - L).max()
+    print(f"left exact to {err_l:.1e}; yaw residuals {res.yaw_residual}")
+    assert err_l < 1e-9 and abs(res.yaw_residual[0]) < 1e-9 and abs(res.yaw_residual[1]) > 1e-3
+    assert res.angles["LHipYawPitch"] == res.hip_yaw_pitch_per_leg[0]
+    with pytest.raises(ValueError, match="hip_yaw_from"):
+        ik.solve(L, R, hip_yaw_from="both")
+
+
 def _assert_safe(kin: NaoKinematics, res) -> None:
     for name, v in res.angles.items():
         lo, hi = kin.joint_limits[name]

@@ -8,12 +8,16 @@ ankle roll/pitch from the hip seen from the ankle, then the hip joints. The Nao'
 
 Coupling rule (one motor, 11 DoF)
     Each leg on its own would need its own yaw-pitch angle ``q0_L`` / ``q0_R`` (6-D pose,
-    6 joints). The shared angle is their mean, ``q0 = (q0_L + q0_R) / 2``. With ``q0``
-    fixed each leg then has 5 joints; they reach the requested sole *position* exactly and
-    keep the sole *plane* exactly (sole normal = requested normal, so the foot lands flat),
+    6 joints). The shared angle is their mean, ``q0 = (q0_L + q0_R) / 2`` (or, with
+    ``hip_yaw_from="left"``/``"right"``, one leg's own value, e.g. the stance leg's, which
+    then is exact and the other leg takes the whole yaw residual). With ``q0`` fixed each
+    leg then has 5 joints; they reach the requested sole *position* exactly and keep the
+    sole *plane* exactly (sole normal = requested normal, so the foot lands flat),
     and only the yaw about the sole normal is left over: ``IKResult.yaw_residual`` (achieved
     minus requested, per leg). Targets generated from a configuration with equal hip
-    yaw-pitch angles have ``q0_L = q0_R`` and are solved exactly.
+    yaw-pitch angles have ``q0_L = q0_R`` and are solved exactly. ``q0_L`` depends on the
+    foot's position too, so mirror-image yaws with unequal positions (one foot ahead while
+    turning) leave a small residual (bench: ≤ 0.04 rad for ±4 cm steps, ±0.3 rad turns).
 
 Branch
     The knee-forward branch ``KneePitch ≥ 0`` (the URDF's −0.092 rad over-extension is not
@@ -280,6 +284,18 @@ def _components(T: np.ndarray) -> tuple:
     )
 
 
+_YAW_WEIGHTS: dict[str, float] = {"mean": 0.5, "left": 1.0, "right": 0.0}
+
+
+def _yaw_weight(hip_yaw_from: str) -> float:
+    try:
+        return _YAW_WEIGHTS[hip_yaw_from]
+    except KeyError:
+        raise ValueError(
+            f"hip_yaw_from must be one of {sorted(_YAW_WEIGHTS)}, got {hip_yaw_from!r}"
+        ) from None
+
+
 class LegIK:
     """Both legs at once: sole poses in robot coordinates → 12 leg angles (11 DoF).
 
@@ -300,15 +316,26 @@ class LegIK:
         self._fallback: dict[str, float] = dict.fromkeys(LEG_JOINTS, 0.0)
 
     # ------------------------------------------------------------------ scalar path
-    def solve(self, left_sole_in_torso: np.ndarray, right_sole_in_torso: np.ndarray) -> IKResult:
-        """Solve both legs for sole targets in robot (torso) coordinates (4×4 each)."""
+    def solve(
+        self,
+        left_sole_in_torso: np.ndarray,
+        right_sole_in_torso: np.ndarray,
+        hip_yaw_from: str = "mean",
+    ) -> IKResult:
+        """Solve both legs for sole targets in robot (torso) coordinates (4×4 each).
+
+        ``hip_yaw_from``: ``"mean"`` (default rule) or ``"left"``/``"right"``: take the shared
+        HipYawPitch from that leg alone, so that leg (e.g. the stance leg) is exact in yaw too
+        and the other carries the whole yaw residual.
+        """
         TL = check_pose("left_sole_in_torso", left_sole_in_torso)
         TR = check_pose("right_sole_in_torso", right_sole_in_torso)
         L = tuple(TL[:3, :3].ravel().tolist() + TL[:3, 3].tolist())
         R = tuple(TR[:3, :3].ravel().tolist() + TR[:3, 3].tolist())
+        w = _yaw_weight(hip_yaw_from)
         if not all(map(math.isfinite, L + R)):
             return IKResult(dict(self._fallback), False, ("non_finite_input",))
-        qL, qR, rawL, rawR, flags, yaw_res, q0s = self._solve(_MATH, L, R)
+        qL, qR, rawL, rawR, flags, yaw_res, q0s = self._solve(_MATH, L, R, w)
         tol = self.params.limit_tolerance
         reasons: list[str] = []
         for side, too_long, too_short in (("left", flags[0], flags[1]), ("right", *flags[2:4])):
@@ -337,7 +364,10 @@ class LegIK:
 
     # ------------------------------------------------------------------ batch path
     def solve_batch(
-        self, left_sole_in_torso: np.ndarray, right_sole_in_torso: np.ndarray
+        self,
+        left_sole_in_torso: np.ndarray,
+        right_sole_in_torso: np.ndarray,
+        hip_yaw_from: str = "mean",
     ) -> tuple[np.ndarray, np.ndarray]:
         """Vectorised :meth:`solve` over stacks (N, 4, 4) → (angles (N, 12), reachable (N,)).
 
@@ -351,7 +381,7 @@ class LegIK:
         TL = np.where(finite[:, None, None], TL, np.eye(4))
         TR = np.where(finite[:, None, None], TR, np.eye(4))
         qL, qR, rawL, rawR, flags, yaw_res, _ = self._solve(
-            _NUMPY, _components(TL), _components(TR)
+            _NUMPY, _components(TL), _components(TR), _yaw_weight(hip_yaw_from)
         )
         angles = np.stack([*qL, *qR], axis=1)
         raw = np.stack([*rawL, *rawR], axis=1)
@@ -362,16 +392,17 @@ class LegIK:
         return angles, ok
 
     # ------------------------------------------------------------------ shared core
-    def _solve(self, xp: Any, L: tuple, R: tuple) -> tuple:
+    def _solve(self, xp: Any, L: tuple, R: tuple, w: float) -> tuple:
         gl, gr = self.left, self.right
         q0l = _hip_yaw_pitch(xp, gl, L)
         q0r = _hip_yaw_pitch(xp, gr, R)
-        q0 = xp.clip(0.5 * (q0l + q0r), *self._q0_limits)  # the coupling rule
+        q0_raw = w * q0l + (1.0 - w) * q0r  # the coupling rule (w = 1/2: mean)
+        q0 = xp.clip(q0_raw, *self._q0_limits)
         qL, rawL, longL, shortL, resL = _leg_fixed_yaw(xp, gl, L, q0)
         qR, rawR, longR, shortR, resR = _leg_fixed_yaw(xp, gr, R, q0)
         # raw hip yaw-pitch = the shared value before clipping (limit hit shows there)
-        rawL = (0.5 * (q0l + q0r), *rawL[1:])
-        rawR = (0.5 * (q0l + q0r), *rawR[1:])
+        rawL = (q0_raw, *rawL[1:])
+        rawR = (q0_raw, *rawR[1:])
         # crossing: lateral distance of the sole origins in the frame of the mean foot yaw
         yl = xp.atan2(L[3], L[0])
         yr = xp.atan2(R[3], R[0])

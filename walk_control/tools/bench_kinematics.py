@@ -9,6 +9,7 @@ from __future__ import annotations
 
 import argparse
 import time
+from collections import Counter
 
 import numpy as np
 
@@ -48,13 +49,16 @@ def main(argv: list[str]) -> int:
             T[:3, :3] = [[c, -sn, 0.0], [sn, c, 0.0], [0.0, 0.0, 1.0]]
         targets.append((L, R))
 
-    times, n_ok = [], 0
+    times, n_ok, reasons, worst_yaw = [], 0, Counter(), 0.0
     for L, R in targets:
         t = time.perf_counter()
         res = ik.solve(L, R)
         times.append(time.perf_counter() - t)
         n_ok += res.reachable
+        reasons.update(res.reasons)
+        worst_yaw = max(worst_yaw, *map(abs, res.yaw_residual))
     print(f"leg IK, both legs (solve):      {_stats(times)}   reachable {n_ok}/{n}")
+    print(f"  flags: {dict(reasons)}; max yaw left by the shared HipYawPitch {worst_yaw:.4f} rad")
 
     stack_l = np.stack([t[0] for t in targets])
     stack_r = np.stack([t[1] for t in targets])
