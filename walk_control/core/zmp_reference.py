@@ -104,6 +104,7 @@ class ZmpReference:
         self.params = params or ZmpParams()
         self.t_ss = t_ss
         self.dt = dt
+        self._cache: dict[Segment, tuple[np.ndarray, np.ndarray]] = {}
 
     # -- shapes in the foot frame -------------------------------------------------------------
     def ss_velocity(self, v_x: float) -> float:
@@ -178,18 +179,36 @@ class ZmpReference:
         ``ref`` in world x, y [m]; ``phase`` holds :class:`SupportPhase` values.
         """
         k0 = plan.k_now if k0 is None else k0
-        ks = np.arange(k0, k0 + n + 1)
+        if k0 < plan.segments[0].k_start or k0 + n >= plan.segments[-1].k_end:
+            raise ValueError(f"samples {k0}..{k0 + n} are not covered by the plan")
         ref = np.empty((n + 1, 2))
         phase = np.empty(n + 1, dtype=int)
         for seg in plan.segments:
-            sel = (ks >= seg.k_start) & (ks < seg.k_end)
-            if not np.any(sel):
+            a, b = max(seg.k_start, k0), min(seg.k_end, k0 + n + 1)
+            if a >= b:
                 continue
-            ref[sel] = self.segment_reference(seg, ks[sel])
-            phase[sel] = [int(seg.phase(int(kk))) for kk in ks[sel]]
-        if ks[-1] >= plan.segments[-1].k_end or ks[0] < plan.segments[0].k_start:
-            raise ValueError(f"samples {k0}..{k0 + n} are not covered by the plan")
+            if seg.kind is SegmentKind.STAND:
+                ref[a - k0 : b - k0] = np.asarray(seg.rest)
+                phase[a - k0 : b - k0] = int(SupportPhase.DOUBLE)
+                continue
+            table, ph = self._table(seg)
+            ref[a - k0 : b - k0] = table[a - seg.k_start : b - seg.k_start]
+            phase[a - k0 : b - k0] = ph[a - seg.k_start : b - seg.k_start]
         return ref, phase
+
+    def _table(self, seg: Segment) -> tuple[np.ndarray, np.ndarray]:
+        """Reference and phase of every sample of a (finite) segment, cached."""
+        hit = self._cache.get(seg)
+        if hit is None:
+            ks = np.arange(seg.k_start, seg.k_end)
+            ss_phase = int(seg.phase(seg.k_ss)) if seg.stance is not None else 0
+            ph = np.where(ks < seg.k_ss, int(SupportPhase.DOUBLE), ss_phase)
+            hit = (self.segment_reference(seg, ks), ph)
+            hit[0].setflags(write=False)
+            if len(self._cache) >= 64:
+                self._cache.pop(next(iter(self._cache)))
+            self._cache[seg] = hit
+        return hit
 
     # -- step modification ----------------------------------------------------------------
     @staticmethod
