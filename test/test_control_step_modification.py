@@ -70,6 +70,7 @@ def test_reference_offset_helper_equals_buffer(setup) -> None:
     b = _zmp_T2(d, W, T, e_T, m, t0, via_offset=True)
     print("ZMP(T+2) buffer", a, "ref_offset", b)
     np.testing.assert_allclose(a, b, rtol=0, atol=1e-12)
+    np.testing.assert_array_equal(d.modification(e_T, t0), m)
     off = reference_offset(d, m, t0)
     assert np.all(off[: t0 - 1] == 0) and np.all(off[t0 - 1 :] == m)
 

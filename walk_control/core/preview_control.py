@@ -192,6 +192,12 @@ class PreviewDesign:
         """``Σ_{j=1..N} G_d,j``."""
         return float(self.G_d.sum())
 
+    def modification(self, e_T: Any, t0: int) -> np.ndarray:
+        """``m = G_e,t0 e_T`` (4.31); see :func:`.step_modification.modification`."""
+        from walk_control.core.step_modification import modification
+
+        return modification(self, e_T, t0)
+
     def to_dict(self) -> dict[str, Any]:
         """JSON-ready gains (the format of ``nao-walk gains``)."""
         t0 = np.arange(2, self.N + 2, dtype=float)[:, None]
