@@ -1,0 +1,427 @@
+"""``sim_bridge``: the simulated Nao as a ROS 2 node (message conversion and scheduling only).
+
+Lockstep (default, contracts.md): the bridge publishes ``/clock`` and the sensors of tick k
+(stamp t_k) and advances physics by one control period only when the ``/joint_commands``
+message stamped t_k arrives — inside the command callback, never a blocking wait, so it also
+runs with every node in one SingleThreadedExecutor. A wall-clock watchdog re-publishes tick k
+after ``timeout`` seconds (counted; with ``step_on_timeout`` it steps with the last command
+instead). Real time: a wall timer steps whenever sim time is behind wall time (bounded
+catch-up, counted overruns) and applies the newest command.
+
+Before tick 0 the bridge waits (``wait_for_subscribers``) until ``/joint_states`` has a
+subscriber or ``/joint_commands`` a publisher; the watchdog's re-publish covers the rest.
+"""
+
+from __future__ import annotations
+
+import dataclasses
+import json
+import math
+import time
+from collections.abc import Callable, Sequence
+from typing import Any
+
+import numpy as np
+from builtin_interfaces.msg import Time
+from diagnostic_msgs.msg import DiagnosticArray, DiagnosticStatus, KeyValue
+from geometry_msgs.msg import PointStamped, WrenchStamped
+from nav_msgs.msg import Odometry
+from rcl_interfaces.msg import ParameterDescriptor
+from rclpy.node import Node
+from rosgraph_msgs.msg import Clock
+from sensor_msgs.msg import Imu, JointState
+from std_msgs.msg import Header, String
+
+from sim_bridge.params import ObstacleParams, SimParams, sim_params_from_mapping
+from sim_bridge.recorder import GifRecorder
+from sim_bridge.world import NaoWorld, Observation
+from walk_control.core.params import ParameterError
+from walk_control.core.robot_model import FSR_FRAMES, IMU_FRAME, SOLE_FRAMES, TORSO_FRAME
+from walk_control.nodes.common import (
+    LATCHED_QOS,
+    LOCKSTEP_QOS,
+    RELIABLE_QOS,
+    RateLimitedLogger,
+    run_node,
+    stamp_to_ns,
+)
+
+MODES = ("lockstep", "realtime")
+
+
+@dataclasses.dataclass(frozen=True)
+class BridgeParams:
+    """Node-level parameters (the world's are :class:`SimParams`)."""
+
+    mode: str = "lockstep"
+    timeout: float = 0.5  # [s wall] lockstep: re-publish tick k after this long
+    step_on_timeout: bool = False
+    wait_for_subscribers: bool = True
+    diagnostics_period: float = 1.0  # [s wall]
+    max_catch_up: int = 10  # realtime: at most this many steps per timer call
+    record_gif: str = ""
+    record_every: int = 5
+    record_width: int = 320
+    record_height: int = 240
+
+    def __post_init__(self) -> None:
+        if self.mode not in MODES:
+            raise ParameterError(f"mode must be one of {MODES}, got {self.mode!r}")
+        if not (self.timeout > 0 and math.isfinite(self.timeout)):
+            raise ParameterError(f"timeout must be a finite number > 0, got {self.timeout!r}")
+        if not (self.diagnostics_period > 0):
+            raise ParameterError("diagnostics_period must be > 0")
+        if self.max_catch_up < 1 or self.record_every < 1:
+            raise ParameterError("max_catch_up and record_every must be >= 1")
+
+
+def _flat_defaults(obj: Any, prefix: str = "") -> dict[str, Any]:
+    out: dict[str, Any] = {}
+    for f in dataclasses.fields(obj):
+        value = getattr(obj, f.name)
+        if dataclasses.is_dataclass(value):
+            out.update(_flat_defaults(value, prefix + f.name + "."))
+        elif isinstance(value, tuple):
+            out[prefix + f.name] = [float(v) for v in value]
+        else:
+            out[prefix + f.name] = value
+    return out
+
+
+def _time(ns: int) -> Time:
+    return Time(sec=int(ns // 1_000_000_000), nanosec=int(ns % 1_000_000_000))
+
+
+class SimBridgeNode(Node):
+    """Publishes the simulated Nao's sensors, applies ``/joint_commands`` (see module doc)."""
+
+    def __init__(
+        self,
+        world_factory: Callable[[SimParams], Any] | None = None,
+        node_name: str = "sim_bridge",
+        **kwargs: Any,
+    ) -> None:
+        super().__init__(node_name, **kwargs)
+        values: dict[str, Any] = {}
+        defaults = {**_flat_defaults(SimParams()), **_flat_defaults(BridgeParams())}
+        for name, default in defaults.items():
+            desc = ParameterDescriptor(description=f"see config/sim.yaml ({name})")
+            values[name] = self.declare_parameter(name, default, desc).value
+        self.sim_params = sim_params_from_mapping(values, source="sim_bridge parameters")
+        self.bridge = BridgeParams(
+            **{f.name: values[f.name] for f in dataclasses.fields(BridgeParams)}
+        )
+        factory = world_factory or NaoWorld
+        self.world = factory(self.sim_params)
+        self.log = RateLimitedLogger(self.get_logger(), period=1.0)
+        self.dt_ns = round(self.sim_params.dt * 1e9)
+        # publishers (contracts.md: sensor topics RELIABLE depth 10)
+        self.pub_clock = self.create_publisher(Clock, "/clock", LOCKSTEP_QOS)
+        self.pub_joints = self.create_publisher(JointState, "/joint_states", LOCKSTEP_QOS)
+        self.pub_imu = self.create_publisher(Imu, "/imu", LOCKSTEP_QOS)
+        self.pub_fsr = [
+            self.create_publisher(WrenchStamped, f"/fsr/{s}", LOCKSTEP_QOS)
+            for s in ("left", "right")
+        ]
+        self.pub_fsr_raw = self.create_publisher(JointState, "/fsr/raw", LOCKSTEP_QOS)
+        self.pub_odom = self.create_publisher(Odometry, "/sim/ground_truth/odom", LOCKSTEP_QOS)
+        self.pub_com = self.create_publisher(PointStamped, "/sim/ground_truth/com", LOCKSTEP_QOS)
+        self.pub_fall = self.create_publisher(Header, "/sim/fall", LATCHED_QOS)
+        self.pub_diag = self.create_publisher(DiagnosticArray, "/sim/diagnostics", RELIABLE_QOS)
+        # subscriptions
+        self.create_subscription(JointState, "/joint_commands", self._on_command, LOCKSTEP_QOS)
+        self.create_subscription(WrenchStamped, "/sim/push", self._on_push, RELIABLE_QOS)
+        self.create_subscription(String, "/sim/obstacle", self._on_obstacle, RELIABLE_QOS)
+        self.create_subscription(String, "/sim/reset", self._on_reset, RELIABLE_QOS)
+        self.counts: dict[str, int] = {
+            "ticks": 0,
+            "stale_commands": 0,
+            "future_commands": 0,
+            "timeouts": 0,
+            "timeout_steps": 0,
+            "overruns": 0,
+            "bad_disturbances": 0,
+            "pushes": 0,
+            "obstacles": 0,
+            "resets": 0,
+        }
+        self.recorder: GifRecorder | None = None
+        if self.bridge.record_gif:
+            self.recorder = GifRecorder(
+                self.bridge.record_gif,
+                self.bridge.record_every,
+                self.bridge.record_width,
+                self.bridge.record_height,
+                self.sim_params.dt,
+            )
+        self._reset_world(self.sim_params.seed)
+        if self.bridge.mode == "lockstep":
+            self.create_timer(min(0.02, self.bridge.timeout / 2), self._watchdog)
+        else:
+            self.create_timer(self.sim_params.dt, self._realtime_tick)
+        self.create_timer(self.bridge.diagnostics_period, self._publish_diagnostics)
+        self.get_logger().info(
+            f"sim_bridge: mode={self.bridge.mode}, mass={self._mass():.3f} kg, "
+            f"dt={self.sim_params.dt} s x {self.sim_params.substeps} sub-steps"
+        )
+
+    # ------------------------------------------------------------------ state
+    def _mass(self) -> float:
+        try:
+            return float(self.world.total_mass)
+        except Exception:  # pragma: no cover
+            return math.nan
+
+    def _reset_world(self, seed: int) -> None:
+        self.obs: Observation = self.world.reset(seed)
+        self.started = False
+        self._fall_published = False
+        self._published_at = time.monotonic()
+        self._rt_start: float | None = None
+        self._rt_steps = 0
+
+    @property
+    def tick_ns(self) -> int:
+        return self.obs.tick * self.dt_ns
+
+    def counters(self) -> dict[str, int]:
+        """Bridge counters plus the command filter's (unknown, non_finite, clamped, ...)."""
+        out = dict(self.counts)
+        out.update(
+            {f"cmd_{k}": v for k, v in self.world.command_filter.counters.as_dict().items()}
+        )
+        return out
+
+    def _ready(self) -> bool:
+        if not self.bridge.wait_for_subscribers:
+            return True
+        return (
+            self.pub_joints.get_subscription_count() > 0
+            or self.count_publishers("/joint_commands") > 0
+        )
+
+    # ------------------------------------------------------------------ publishing
+    def _publish_tick(self) -> None:
+        obs = self.obs
+        ns = self.tick_ns
+        stamp = _time(ns)
+        self.pub_clock.publish(Clock(clock=stamp))
+        names = list(obs.joint_names)
+        self.pub_joints.publish(
+            JointState(
+                header=Header(stamp=stamp, frame_id=TORSO_FRAME),
+                name=names,
+                position=obs.q.tolist(),
+                velocity=obs.dq.tolist(),
+                effort=obs.tau.tolist(),
+            )
+        )
+        imu = Imu(header=Header(stamp=stamp, frame_id=IMU_FRAME))
+        q = obs.imu_orientation
+        imu.orientation.x, imu.orientation.y, imu.orientation.z, imu.orientation.w = (
+            float(v) for v in q
+        )
+        g, a = obs.gyro, obs.acc
+        imu.angular_velocity.x, imu.angular_velocity.y, imu.angular_velocity.z = (
+            float(v) for v in g
+        )
+        imu.linear_acceleration.x, imu.linear_acceleration.y, imu.linear_acceleration.z = (
+            float(v) for v in a
+        )
+        self.pub_imu.publish(imu)
+        for k, side in enumerate(("left", "right")):
+            w = WrenchStamped(header=Header(stamp=stamp, frame_id=SOLE_FRAMES[side]))
+            f = float(obs.fsr_total[k])
+            w.wrench.force.z = f
+            w.wrench.torque.x = f * float(obs.fsr_cop[k, 1])  # CoP = (−τy/Fz, τx/Fz)
+            w.wrench.torque.y = -f * float(obs.fsr_cop[k, 0])
+            self.pub_fsr[k].publish(w)
+        self.pub_fsr_raw.publish(
+            JointState(
+                header=Header(stamp=stamp, frame_id="sole"),
+                name=list(FSR_FRAMES),
+                effort=obs.fsr.tolist(),
+            )
+        )
+        t = obs.truth
+        odom = Odometry(header=Header(stamp=stamp, frame_id="world"), child_frame_id=TORSO_FRAME)
+        pp = odom.pose.pose
+        pp.position.x, pp.position.y, pp.position.z = (float(v) for v in t.torso_position)
+        qo = t.torso_orientation
+        pp.orientation.x, pp.orientation.y, pp.orientation.z, pp.orientation.w = (
+            float(v) for v in qo
+        )
+        R = _quat_matrix(qo)
+        v_body = R.T @ t.torso_linear_velocity  # nav_msgs: twist in child_frame_id
+        w_body = R.T @ t.torso_angular_velocity
+        tw = odom.twist.twist
+        tw.linear.x, tw.linear.y, tw.linear.z = (float(v) for v in v_body)
+        tw.angular.x, tw.angular.y, tw.angular.z = (float(v) for v in w_body)
+        self.pub_odom.publish(odom)
+        com = PointStamped(header=Header(stamp=stamp, frame_id="world"))
+        com.point.x, com.point.y, com.point.z = (float(v) for v in t.com)
+        self.pub_com.publish(com)
+        if t.fallen and not self._fall_published:
+            self._fall_published = True
+            fall_ns = round(t.fall_time * 1e9)
+            self.pub_fall.publish(Header(stamp=_time(fall_ns), frame_id="fallen"))
+            self.get_logger().warning(f"robot fell at t = {t.fall_time:.2f} s")
+        self._published_at = time.monotonic()
+        if self.recorder is not None:
+            self.recorder.maybe_capture(self.world, obs.tick)
+
+    def _publish_diagnostics(self) -> None:
+        status = DiagnosticStatus(
+            level=DiagnosticStatus.OK,
+            name="sim_bridge",
+            message=self.bridge.mode,
+            hardware_id="pybullet",
+        )
+        status.values = [KeyValue(key=k, value=str(v)) for k, v in self.counters().items()]
+        status.values.append(KeyValue(key="time", value=f"{self.obs.time:.3f}"))
+        msg = DiagnosticArray(header=Header(stamp=_time(self.tick_ns)), status=[status])
+        self.pub_diag.publish(msg)
+
+    # ------------------------------------------------------------------ stepping
+    def _step(self, targets: dict[str, float] | None) -> None:
+        self.obs = self.world.step(targets)
+        self.counts["ticks"] += 1
+        self._publish_tick()
+
+    def _targets(self, msg: JointState) -> dict[str, float] | None:
+        names: Sequence[str] = list(msg.name)
+        positions = list(msg.position)
+        if len(names) != len(positions):
+            self.world.command_filter.counters.malformed += 1
+            self.log.warning(
+                "malformed", f"command rejected: {len(names)} names, {len(positions)} positions"
+            )
+            return None
+        return dict(zip(names, positions, strict=True)) if names else {}
+
+    def _apply_targets(self, targets: dict[str, float]) -> None:
+        for key, text in self.world.set_targets(targets):
+            self.log.warning(key, text)
+
+    def _on_command(self, msg: JointState) -> None:
+        targets = self._targets(msg)
+        if self.bridge.mode == "realtime":
+            if targets:
+                self._apply_targets(targets)
+            return
+        if not self.started:
+            return
+        ns = stamp_to_ns(msg.header.stamp)
+        if ns < self.tick_ns:
+            self.counts["stale_commands"] += 1
+            return
+        if ns > self.tick_ns:
+            self.counts["future_commands"] += 1
+            self.log.warning("future", f"command stamped {ns} ns ahead of tick {self.tick_ns}")
+            return
+        if targets:
+            self._apply_targets(targets)
+        self._step(None)
+
+    def _watchdog(self) -> None:
+        if not self.started:
+            if self._ready():
+                self.started = True
+                self._publish_tick()
+            return
+        if time.monotonic() - self._published_at < self.bridge.timeout:
+            return
+        if self.bridge.step_on_timeout:
+            self.counts["timeout_steps"] += 1
+            self._step(None)  # the world keeps the last command
+        else:
+            self.counts["timeouts"] += 1
+            self.log.warning("timeout", f"no command for tick {self.obs.tick}: re-publishing")
+            self._publish_tick()
+
+    def _realtime_tick(self) -> None:
+        now = time.monotonic()
+        if self._rt_start is None:
+            if not self._ready():
+                return
+            self.started = True
+            self._rt_start = now
+            self._publish_tick()
+            return
+        due = int((now - self._rt_start) / self.sim_params.dt) - self._rt_steps
+        if due > self.bridge.max_catch_up:
+            self.counts["overruns"] += 1
+            self._rt_start += (due - self.bridge.max_catch_up) * self.sim_params.dt
+            due = self.bridge.max_catch_up
+        for _ in range(max(due, 0)):
+            self._rt_steps += 1
+            self._step(None)
+
+    # ------------------------------------------------------------------ disturbances
+    def _on_push(self, msg: WrenchStamped) -> None:
+        f = msg.wrench.force
+        vec = np.array([f.x, f.y, f.z])
+        t = msg.wrench.torque
+        point = np.array([t.x, t.y, t.z])
+        J = float(np.linalg.norm(vec))
+        if not (np.all(np.isfinite(vec)) and np.all(np.isfinite(point)) and J > 0):
+            self.counts["bad_disturbances"] += 1
+            self.log.warning("push", f"push rejected: impulse {vec}, point {point}")
+            return
+        self.world.apply_push(J, vec / J, point)
+        self.counts["pushes"] += 1
+        self.get_logger().info(f"push {J:.3f} N·s along {np.round(vec / J, 3)} at {point}")
+
+    def _on_obstacle(self, msg: String) -> None:
+        try:
+            spec = json.loads(msg.data)
+            ob = ObstacleParams(**spec)
+            if ob.kind == "none":
+                return
+            self.world.add_obstacle(ob)
+        except (ValueError, TypeError) as exc:
+            self.counts["bad_disturbances"] += 1
+            self.log.warning("obstacle", f"obstacle rejected ({msg.data!r}): {exc}")
+            return
+        self.counts["obstacles"] += 1
+        self.get_logger().info(f"obstacle added: {ob}")
+
+    def _on_reset(self, msg: String) -> None:
+        """Re-spawn with changed world parameters (JSON: seed, left_sole_extra, offsets...)."""
+        try:
+            spec = json.loads(msg.data or "{}")
+            seed = int(spec.pop("seed", self.world.seed))
+            new = dataclasses.replace(self.world.params, **spec)
+        except (ValueError, TypeError) as exc:
+            self.counts["bad_disturbances"] += 1
+            self.log.warning("reset", f"reset rejected ({msg.data!r}): {exc}")
+            return
+        self.world.params = new
+        self.counts["resets"] += 1
+        self._reset_world(seed)
+        self.get_logger().info(f"world reset (seed {seed}): {spec}")
+
+    def destroy_node(self) -> None:
+        if self.recorder is not None:
+            path = self.recorder.save()
+            if path is not None:
+                self.get_logger().info(f"GIF written: {path}")
+            self.recorder = None
+        self.get_logger().info(f"sim_bridge counters: {self.counters()}")
+        self.world.close()
+        super().destroy_node()
+
+
+def _quat_matrix(q: np.ndarray) -> np.ndarray:
+    from sim_bridge.sensors import quat_to_matrix
+
+    return quat_to_matrix(np.asarray(q))
+
+
+def main(args: list[str] | None = None) -> int:
+    """``ros2 run walk_control sim_bridge --ros-args --params-file config/sim.yaml``."""
+    return run_node(SimBridgeNode, args, use_sim_time=False)
+
+
+if __name__ == "__main__":
+    raise SystemExit(main())
