@@ -5,6 +5,9 @@ Module map (dissertation Fig. 5.1):
 - ``params``: parameter-file loading and validation helpers shared by all modules.
 - ``lipm``, ``preview_control``, ``observer``, ``step_modification``: the ZMP/IP controller
   (3D-LIPM, preview control, observer, step-modification gains; Ch. 2–4, 5.3).
+- ``kinematics``, ``leg_ik``, ``sensor_estimates``, ``robot_frame``: FK/CoM on pinocchio
+  (eq. 4.1), coupled-hip leg IK, CoM/ZMP from IMU, FSRs, accelerometer (§4.1), eq. 5.1 and
+  arm swing (§5.6). Not imported here (pinocchio loads only when used).
 """
 
 from walk_control.core.observer import Observer
