@@ -88,7 +88,7 @@ def test_continuity_and_support_polygon(cmd):
 def test_sagittal_velocity(v):
     """SS: ṗ = min(v_x, l_f/T_ss) in the foot frame; DS: the remainder (5.2)."""
     zp = replace(Z, foot_usable_length=0.03)  # l_f / T_ss = 0.1 m/s: clamps at 0.15
-    refs, segs, zr = walk((v, 0.0, 0.0), n=400, k_stop=10**6, zparams=zp)
+    refs, segs, _ = walk((v, 0.0, 0.0), n=400, k_stop=10**6, zparams=zp)
     k_ss = [k for k, s in enumerate(segs) if s.kind is SegmentKind.STEP and k == s.k_ss][-2]
     seg = segs[k_ss]
     loc = seg.stance.to_local(refs[k_ss : seg.k_end])
@@ -98,7 +98,7 @@ def test_sagittal_velocity(v):
     assert np.allclose(vel, expect, atol=1e-9)
     nxt = seg.k_end
     ds = refs[nxt - 1 : nxt + P.n_ds + 1, 0]
-    v_ds = (ds[-1] - ds[0]) / ((P.n_ds + 1) * P.dt) if False else np.diff(ds)[1:-1] / P.dt
+    v_ds = np.diff(ds)[1:-1] / P.dt
     expect_ds = ((P.t_ss + P.t_ds) * v - P.t_ss * expect) / P.t_ds
     print(f"  DS ZMP velocity {v_ds.mean():.6f}, expected {expect_ds:.6f}")
     assert np.allclose(v_ds, expect_ds, atol=1e-9)
@@ -137,7 +137,9 @@ def test_rotation_about_stance_foot():
     err = np.abs(loc_t - loc_s).max()
     print(f"stance yaw {st_t.yaw:.3f} rad: |local difference| {err:.2e}")
     assert err < 1e-12
-    world_diff = np.abs(refs_t[k : k + P.n_ss - 1] - st_t.xy - (refs_s[k : k + P.n_ss - 1] - st_s.xy))
+    world_diff = np.abs(
+        refs_t[k : k + P.n_ss - 1] - st_t.xy - (refs_s[k : k + P.n_ss - 1] - st_s.xy)
+    )
     assert world_diff.max() > 1e-3  # it is rotated in the world
 
 
