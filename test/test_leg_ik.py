@@ -251,6 +251,25 @@ def test_non_finite_input_returns_previous_solution(kin: NaoKinematics) -> None:
     assert ok[0] and not ok[1] and np.all(angles[1] == 0.0)
 
 
+def test_garbage_matrices_never_give_nan(kin: NaoKinematics) -> None:
+    """Random finite 4×4 garbage (scales 1e-300 … 1e300, zero rotations): finite, in limits."""
+    ik = LegIK(kin)
+    rng = np.random.default_rng(8)
+    flagged = 0
+    for i in range(1500):
+        L = rng.normal(size=(4, 4)) * 10.0 ** rng.integers(-300, 300)
+        R = rng.normal(size=(4, 4)) * (1.0 if i % 2 else 10.0 ** rng.integers(-300, 300))
+        if i % 5 == 0:
+            L[:3, :3] = 0.0
+        res = ik.solve(L, R)
+        _assert_safe(kin, res)
+        flagged += not res.reachable
+        angles, _ = ik.solve_batch(L[None], R[None])
+        assert np.all(np.isfinite(angles))
+    print(f"garbage targets flagged: {flagged}/1500")
+    assert flagged == 1500
+
+
 def test_params_validation() -> None:
     """Bad IK parameters are refused with the parameter's name."""
     with pytest.raises(ParameterError, match="yaw_tolerance"):

@@ -335,7 +335,13 @@ class LegIK:
         w = _yaw_weight(hip_yaw_from)
         if not all(map(math.isfinite, L + R)):
             return IKResult(dict(self._fallback), False, ("non_finite_input",))
-        qL, qR, rawL, rawR, flags, yaw_res, q0s = self._solve(_MATH, L, R, w)
+        try:
+            qL, qR, rawL, rawR, flags, yaw_res, q0s = self._solve(_MATH, L, R, w)
+            failed = not all(map(math.isfinite, qL + qR))
+        except (ValueError, OverflowError, ZeroDivisionError):
+            failed = True
+        if failed:  # absurd finite input (e.g. 1e300) overflowed
+            return IKResult(dict(self._fallback), False, ("numerical_failure",))
         tol = self.params.limit_tolerance
         reasons: list[str] = []
         for side, too_long, too_short in (("left", flags[0], flags[1]), ("right", *flags[2:4])):
@@ -380,11 +386,13 @@ class LegIK:
         finite = np.all(np.isfinite(TL), axis=(1, 2)) & np.all(np.isfinite(TR), axis=(1, 2))
         TL = np.where(finite[:, None, None], TL, np.eye(4))
         TR = np.where(finite[:, None, None], TR, np.eye(4))
-        qL, qR, rawL, rawR, flags, yaw_res, _ = self._solve(
-            _NUMPY, _components(TL), _components(TR), _yaw_weight(hip_yaw_from)
-        )
+        with np.errstate(all="ignore"):
+            qL, qR, rawL, rawR, flags, yaw_res, _ = self._solve(
+                _NUMPY, _components(TL), _components(TR), _yaw_weight(hip_yaw_from)
+            )
         angles = np.stack([*qL, *qR], axis=1)
         raw = np.stack([*rawL, *rawR], axis=1)
+        finite &= np.all(np.isfinite(angles), axis=1)
         ok = finite & np.all(np.abs(angles - raw) <= self.params.limit_tolerance, axis=1)
         ok &= ~(flags[0] | flags[1] | flags[2] | flags[3] | flags[4])
         ok &= np.maximum(np.abs(yaw_res[0]), np.abs(yaw_res[1])) <= self.params.yaw_tolerance
