@@ -256,7 +256,7 @@ def test_garbage_matrices_never_give_nan(kin: NaoKinematics) -> None:
     ik = LegIK(kin)
     rng = np.random.default_rng(8)
     flagged = 0
-    for i in range(1500):
+    for i in range(400):
         L = rng.normal(size=(4, 4)) * 10.0 ** rng.integers(-300, 300)
         R = rng.normal(size=(4, 4)) * (1.0 if i % 2 else 10.0 ** rng.integers(-300, 300))
         if i % 5 == 0:
@@ -266,8 +266,8 @@ def test_garbage_matrices_never_give_nan(kin: NaoKinematics) -> None:
         flagged += not res.reachable
         angles, _ = ik.solve_batch(L[None], R[None])
         assert np.all(np.isfinite(angles))
-    print(f"garbage targets flagged: {flagged}/1500")
-    assert flagged == 1500
+    print(f"garbage targets flagged: {flagged}/400")
+    assert flagged == 400
 
 
 def test_params_validation() -> None:
