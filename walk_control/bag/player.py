@@ -217,6 +217,20 @@ class BagPlayer:
             if not self.loop or not self.messages:
                 return
 
+    def wait_acked(self, timeout: float = 2.0) -> list[str]:
+        """Wait until reliable subscribers acknowledged everything (before a process exits:
+        DDS drops unacknowledged samples of a destroyed publisher). Returns unacked topics."""
+        from rclpy.duration import Duration
+
+        t_end = time.monotonic() + timeout
+        pubs = [*self._pubs.values(), *([self._clock_pub] if self._clock_pub else [])]
+        unacked = []
+        for pub in pubs:
+            remaining = max(t_end - time.monotonic(), 0.0)
+            if not pub.wait_for_all_acked(Duration(nanoseconds=int(remaining * 1e9))):
+                unacked.append(pub.topic_name)
+        return unacked
+
     def close(self) -> None:
         for pub in self._pubs.values():
             self.node.destroy_publisher(pub)

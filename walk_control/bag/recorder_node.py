@@ -135,17 +135,19 @@ def record(
 ) -> BagRecorder:
     """``nao-walk bag record``: run a recorder node until ``duration`` [s wall] or Ctrl-C."""
     import rclpy
+    import rclpy.signals
     from rclpy.executors import SingleThreadedExecutor
     from rclpy.parameter import Parameter
 
-    rclpy.init(args=None)
+    # args=[]: "FROM:=TO"-like words of our own command line are no ROS remaps; our handlers
+    # (not rclpy's) catch Ctrl-C so that the bag is closed properly.
+    rclpy.init(args=[], signal_handler_options=rclpy.signals.SignalHandlerOptions.NO)
     stop = {"now": False}
 
     def _stop(*_: object) -> None:
         stop["now"] = True
 
-    previous = signal.signal(signal.SIGINT, _stop)
-    signal.signal(signal.SIGTERM, _stop)
+    previous = signal.signal(signal.SIGINT, _stop), signal.signal(signal.SIGTERM, _stop)
     try:
         node = rclpy.create_node(
             "nao_walk_bag_recorder",
@@ -161,5 +163,6 @@ def record(
         node.destroy_node()
         return recorder
     finally:
-        signal.signal(signal.SIGINT, previous)
+        signal.signal(signal.SIGINT, previous[0])
+        signal.signal(signal.SIGTERM, previous[1])
         rclpy.try_shutdown()

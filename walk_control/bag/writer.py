@@ -95,6 +95,7 @@ class BagWriter:
         store = typestore()
         if msgtype not in store.fielddefs:
             raise BagError(f"{self.path}: unknown message type {msgtype!r} on {topic}")
+        store.get_msgdef(msgtype)  # compiles the (de)serializer now, not on the first message
         with self._lock:
             self._connections[topic] = self._writer.add_connection(
                 topic, msgtype, typestore=store, offered_qos_profiles=list(qos)

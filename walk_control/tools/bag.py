@@ -46,6 +46,10 @@ def add_arguments(parser: argparse.ArgumentParser) -> None:
         "--sim-time", action="store_true",
         help="publish each message when the graph's /clock reaches its bag time",
     )  # fmt: skip
+    play.add_argument(
+        "--linger", type=float, default=1.0, metavar="S",
+        help="after the last message, wait up to S s for reliable subscribers' acknowledgements",
+    )  # fmt: skip
     play.add_argument("--lead", type=float, default=0.0, help="sim mode: publish S early")
     play.add_argument(
         "--wait-for-subscribers", type=float, default=1.0, metavar="S",
@@ -105,11 +109,13 @@ def _play(args: argparse.Namespace) -> int:
         print(f"warning: skipping {topic}: {reason}", file=sys.stderr)
 
     import rclpy
+    import rclpy.signals
     from rclpy.executors import SingleThreadedExecutor
 
     from walk_control.bag.player import BagPlayer
 
-    rclpy.init(args=None)
+    # args=[]: our "FROM:=TO" remaps are not rcl's; Ctrl-C raises KeyboardInterrupt
+    rclpy.init(args=[], signal_handler_options=rclpy.signals.SignalHandlerOptions.NO)
     try:
         node = rclpy.create_node("nao_walk_bag_player")
         player = BagPlayer(
@@ -136,6 +142,9 @@ def _play(args: argparse.Namespace) -> int:
             f"published {stats.published} messages, bag time {stats.bag_time_s:.3f} s in "
             f"{stats.wall_time_s:.3f} s (real-time factor {stats.real_time_factor:.2f})"
         )
+        # Linger: a publisher destroyed with unacknowledged samples loses them. Fast DDS often
+        # acknowledges only with its next heartbeat, so a full linger is normal, not an error.
+        player.wait_acked(timeout=args.linger)
         player.close()
         node.destroy_node()
         return 0 if stats.complete else 1
