@@ -17,7 +17,7 @@ Coupling rule (one motor, 11 DoF)
     minus requested, per leg). Targets generated from a configuration with equal hip
     yaw-pitch angles have ``q0_L = q0_R`` and are solved exactly. ``q0_L`` depends on the
     foot's position too, so mirror-image yaws with unequal positions (one foot ahead while
-    turning) leave a small residual (bench: ≤ 0.04 rad for ±4 cm steps, ±0.3 rad turns).
+    turning) leave a small residual (bench: up to ≈ 0.04 rad for ±4 cm steps, ±0.3 rad turns).
 
 Branch
     The knee-forward branch ``KneePitch ≥ 0`` (the URDF's −0.092 rad over-extension is not
