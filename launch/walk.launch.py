@@ -1,0 +1,46 @@
+"""Launch the simulated Nao and the four walk nodes on a real ROS 2 install.
+
+``ros2 launch walk_control walk.launch.py [use_sim_time:=true]`` after ``colcon build``.
+Each node gets every parameter file in ``share/walk_control/config`` (a node reads its own
+section and ``/**``) and ``use_sim_time``, exactly as ``nao-walk up`` starts them
+(walk_control.bringup); the bridge publishes ``/clock``.
+"""
+
+from pathlib import Path
+
+from ament_index_python.packages import get_package_share_directory
+from launch.actions import DeclareLaunchArgument
+from launch.substitutions import LaunchConfiguration
+from launch_ros.actions import Node
+from launch_ros.parameter_descriptions import ParameterValue
+
+from launch import LaunchDescription
+
+PACKAGE = "walk_control"
+# The executables of setup.py (lib/walk_control/<name>), bridge first.
+EXECUTABLES = ("sim_bridge", "pattern_generator", "zmp_controller", "swing_leg", "ik")
+
+
+def generate_launch_description() -> LaunchDescription:
+    share = Path(get_package_share_directory(PACKAGE))
+    params_files = [str(p) for p in sorted((share / "config").glob("*.yaml"))]
+    use_sim_time = ParameterValue(LaunchConfiguration("use_sim_time"), value_type=bool)
+    nodes = [
+        Node(
+            package=PACKAGE,
+            executable=name,
+            name=name,
+            output="screen",
+            emulate_tty=True,
+            parameters=[*params_files, {"use_sim_time": use_sim_time}],
+        )
+        for name in EXECUTABLES
+    ]
+    return LaunchDescription(
+        [
+            DeclareLaunchArgument(
+                "use_sim_time", default_value="true", description="run on the bridge's /clock"
+            ),
+            *nodes,
+        ]
+    )
