@@ -123,6 +123,20 @@ def test_planner_accumulates_and_shifts_reference():
     assert np.linalg.norm(total) > 0.01
 
 
+def test_matches_control_core_table():
+    """With the control core's G_e table the offset equals its ``modification(e, t0)``."""
+    from walk_control.core.preview_control import ControllerParams, design
+    from walk_control.core.step_modification import modification
+
+    d = design(ControllerParams())
+    e = err(0.003, -0.002)
+    e[1] = (0.01, 0.02)
+    mod = StepAdjuster().decide(e, d.G_e, [cand(0, 25)])
+    ref = modification(d, e, 25)
+    print(f"m = {mod.offset}, control core {ref}")
+    assert np.allclose(mod.offset, ref, rtol=1e-12, atol=0)
+
+
 def test_params():
     with pytest.raises(ParameterError, match="p_max_m"):
         StepAdjustmentParams(p_max_m=float("nan"))

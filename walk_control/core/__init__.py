@@ -8,6 +8,9 @@ Module map (dissertation Fig. 5.1):
 - ``kinematics``, ``leg_ik``, ``sensor_estimates``, ``robot_frame``: FK/CoM on pinocchio
   (eq. 4.1), coupled-hip leg IK, CoM/ZMP from IMU, FSRs, accelerometer (§4.1), eq. 5.1 and
   arm swing (§5.6). Not imported here (pinocchio loads only when used).
+- ``pattern_generator``, ``zmp_reference``, ``swing_leg``, ``step_adjustment``,
+  ``orientation``, ``walk_planner``: the walk's planning (§5.1, §5.2, §5.4, Fig. 5.5, §5.5)
+  behind the ``WalkPlanner`` facade.
 """
 
 from walk_control.core.observer import Observer

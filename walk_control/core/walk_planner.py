@@ -4,8 +4,11 @@ Per cycle ``k`` (``t = k dt``)::
 
     out = planner.tick(t, command, torso_tilt=(roll, pitch))   # 5.1, 5.2, 5.4, 5.5
     x_next = controller.step(out.zmp_ref)                        # 5.3 (not here)
-    mod = planner.modify(error, G_e)                             # 5.4 / Fig. 5.5, after the
-    if mod: controller.apply_modification(mod.offset, mod.t0)    # controller's x_{k+1}
+    mod = planner.modify(error, design.G_e)                      # 5.4 / Fig. 5.5
+
+The modification is part of the plan: the window of ``tick(k+1)`` already contains ``m`` from
+sample ``k + t0`` on, so the controller must *not* add it a second time (do not also call
+``ZmpIpController.modify_reference`` / ``reference_offset`` for it).
 
 ``tick`` returns the reference ZMP for samples ``k .. k+N`` (shape ``(N+1, 2)``, world x, y),
 the support phase per sample, and both feet's world poses for sample ``k+1`` (the sample whose
