@@ -23,6 +23,7 @@ Start state: standing in DS with the sole origins at ``(0, ±foot_width/2)``, ZM
 
 from __future__ import annotations
 
+import logging
 from dataclasses import dataclass, field
 from pathlib import Path
 
@@ -55,6 +56,8 @@ from walk_control.core.step_adjustment import (
 )
 from walk_control.core.swing_leg import SwingParams, SwingShape, SwingTrajectory, load_swing_params
 from walk_control.core.zmp_reference import ZmpParams, ZmpReference, load_zmp_params
+
+_LOG = logging.getLogger(__name__)
 
 
 @dataclass(frozen=True)
@@ -137,6 +140,8 @@ class WalkPlanner:
         self.orientation = OrientationController(p.orientation, com_height=p.com_height)
         self._swings: dict[int, tuple[SwingTrajectory, float]] = {}
         self._k: int | None = None
+        self._last_command = np.zeros(3)
+        self.rejected_commands = 0
 
     # -- feet ---------------------------------------------------------------------------
     def _swing_pose(self, seg: Segment, kk: int) -> tuple[np.ndarray, float]:
@@ -181,8 +186,18 @@ class WalkPlanner:
         command: np.ndarray | tuple[float, float, float],
         torso_tilt: tuple[float, float] | None = None,
     ) -> PlannerOutput:
-        """One cycle at time ``t`` [s] (or sample index ``int``) with the filtered command."""
-        plan = self.pattern.update(t, command)
+        """One cycle at time ``t`` [s] (or sample index ``int``) with the filtered command.
+
+        A non-finite command is rejected (logged, counted in ``rejected_commands``) and the
+        previous one is used; non-finite tilts count as zero tilt (orientation controller).
+        """
+        cmd = np.asarray(command, dtype=float).reshape(3)
+        if not np.all(np.isfinite(cmd)):
+            self.rejected_commands += 1
+            _LOG.warning("non-finite command %s rejected, keeping %s", cmd, self._last_command)
+            cmd = self._last_command
+        self._last_command = cmd.copy()
+        plan = self.pattern.update(t, cmd)
         k = plan.k_now
         self._k = k
         n = self.params.preview_samples
