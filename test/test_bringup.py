@@ -6,6 +6,7 @@ import dataclasses
 import itertools
 import os
 import re
+import signal
 import subprocess
 import sys
 import time
@@ -19,6 +20,7 @@ from walk_control.bringup import (
     WALK_NODES,
     Graph,
     GraphError,
+    NodeDiedError,
     NodeSpec,
     NodeStartError,
     default_nodes,
@@ -258,3 +260,58 @@ def test_nao_walk_up_cli(tmp_path: Path) -> None:
         r"listener\s+exit 0", out.stdout
     )
     assert (tmp_path / "talker.log").exists()
+
+
+def test_composed_manual_spin_and_callback_failure() -> None:
+    """spin="manual": the caller's wait_until spins; a raising callback is a NodeDiedError."""
+    from rclpy.node import Node
+
+    with Graph(toy_nodes("lockstep"), mode="composed", spin="manual", domain_id=DOMAIN) as g:
+        ticker = g.nodes["ticker"]
+        ok = g.wait_until(lambda: ticker.k >= 100, timeout=20)
+        print("manual spin: ticks", ticker.k)
+        assert ok
+        bomb = Node("bomb", context=g.context)
+
+        def explode() -> None:
+            raise RuntimeError("callback failure")
+
+        bomb.create_timer(0.01, explode)
+        g.add_node(bomb)
+        with pytest.raises(NodeDiedError, match="callback failure"):
+            g.wait_until(lambda: False, timeout=2)
+    with Graph(toy_nodes("lockstep"), mode="composed", domain_id=DOMAIN) as g:
+        bomb = Node("bomb", context=g.context)
+        bomb.create_timer(0.01, explode)
+        g.add_node(bomb)
+        with pytest.raises(NodeDiedError, match="callback failure") as err:
+            g.wait_until(lambda: False, timeout=5)
+        print(err.value)
+
+
+def test_nao_walk_up_sigint(tmp_path: Path) -> None:
+    """Ctrl-C (SIGINT) on ``nao-walk up`` stops every node cleanly and exits 0."""
+    proc = subprocess.Popen(
+        [
+            *(sys.executable, "-m", "walk_control.cli", "up", "--toy", "lockstep"),
+            *("--out", str(tmp_path), "--domain-id", str(DOMAIN)),
+        ],
+        stdout=subprocess.PIPE,
+        stderr=subprocess.STDOUT,
+        text=True,
+    )
+    lines = []
+    t0 = time.monotonic()
+    while time.monotonic() - t0 < 30:
+        line = proc.stdout.readline()
+        lines.append(line)
+        if not line or "all nodes up" in line:
+            break
+    time.sleep(0.5)
+    proc.send_signal(signal.SIGINT)
+    out, _ = proc.communicate(timeout=30)
+    text = "".join(lines) + out
+    print(proc.returncode, text)
+    assert proc.returncode == 0 and "interrupted" in text
+    assert re.search(r"ticker\s+exit 0 \(sigint\)", text)
+    assert re.search(r"joiner\s+exit 0 \(sigint\)", text)

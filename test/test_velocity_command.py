@@ -142,3 +142,10 @@ def test_params_from_file(tmp_path) -> None:
     path.write_text("pattern_generator:\n  ros__parameters:\n    cmd_limits:\n      v_z: 0.2\n")
     with pytest.raises(ParameterError, match="v_z"):
         VelocityCommandParams.from_file(path)
+
+
+def test_params_from_shipped_config() -> None:
+    """The shipped config/walk.yaml (or the defaults, if it has no cmd_limits) validates."""
+    p = VelocityCommandParams.from_file()
+    print(p)
+    assert p.timeout > 0 and p.v_x >= 0 and p.v_y >= 0 and p.omega >= 0

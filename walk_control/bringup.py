@@ -308,7 +308,7 @@ class Graph:
             raise GraphError(f"duplicate node names in {names}")
         self.mode = mode
         self.domain_id = default_domain_id() if domain_id is None else int(domain_id)
-        self.out_dir = Path(out_dir) if out_dir else Path(tempfile.mkdtemp(prefix="walk-graph-"))
+        self.out_dir = Path(out_dir) if out_dir else None  # processes: a temp dir at start
         self.params = {k: dict(v) for k, v in (params or {}).items()}
         unknown = set(self.params) - set(names) - {"/**"}
         if unknown:
@@ -364,7 +364,10 @@ class Graph:
         if self._started:
             raise GraphError("graph already started")
         self._started = True
-        self.out_dir.mkdir(parents=True, exist_ok=True)
+        if self.mode == "processes":
+            if self.out_dir is None:
+                self.out_dir = Path(tempfile.mkdtemp(prefix="walk-graph-"))
+            self.out_dir.mkdir(parents=True, exist_ok=True)
         try:
             if self.mode == "processes":
                 self._start_processes()
@@ -419,7 +422,11 @@ class Graph:
     def spin_once(self, timeout: float = 0.05) -> None:
         """Manual composed spinning: one executor iteration (processes: just sleep)."""
         if self.mode == "composed" and self.spin_mode == "manual":
-            self.executor.spin_once(timeout_sec=timeout)
+            if self._error is None:
+                try:
+                    self.executor.spin_once(timeout_sec=timeout)
+                except Exception as exc:  # a callback raised: the graph is dead
+                    self._error = (self._guess_node(exc), exc)
         else:
             time.sleep(timeout)
         self.check()
@@ -559,7 +566,7 @@ class Graph:
     def _guess_node(self, exc: BaseException) -> str:
         """Name of the node whose module appears deepest in the traceback."""
         tb = exc.__traceback__
-        name = "?"
+        name = "unknown node"
         mods = {type(n).__module__: k for k, n in self.nodes.items()}
         while tb is not None:
             mod = tb.tb_frame.f_globals.get("__name__")
