@@ -189,6 +189,20 @@ def test_start_shifts_weight_first_outer_foot_first():
         assert seg.swing_to is not None and seg.swing_to.side is side
 
 
+def test_walk_in_place():
+    """walk=True with a zero command keeps stepping on the spot at the nominal width."""
+    pg = PatternGenerator(P)
+    for k in range(300):
+        plan = pg.update(k, (0.0, 0.0, 0.0), walk=True)
+    segs = [s for s in plan.segments if s.kind is SegmentKind.STEP]
+    assert len(segs) >= 2 and not any(s.closing for s in segs)
+    for s in segs:
+        rel = s.stance.to_local(s.swing_to.xy)
+        assert abs(rel[0]) < 1e-15 and abs(abs(rel[1]) - P.foot_width) < 1e-15
+    plan = pg.update(300, (0.0, 0.0, 0.0))  # walk=None: zero command stops
+    assert any(s.kind is SegmentKind.STOP for s in plan.segments)
+
+
 def test_params_validation_and_file():
     with pytest.raises(ParameterError, match="t_ss"):
         PatternParams(t_ss=0.305)

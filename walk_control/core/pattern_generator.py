@@ -340,8 +340,8 @@ class PatternGenerator:
         return foot.shifted(m) if m is not None else foot
 
     # -- segment sequence --------------------------------------------------------------------
-    def _next(self, prev: Segment, cmd: np.ndarray) -> Segment:
-        """The segment following ``prev`` under ``cmd`` (``prev`` must have a finite end)."""
+    def _next(self, prev: Segment, cmd: np.ndarray, stop: bool) -> Segment:
+        """The segment following ``prev`` under ``cmd``; ``stop``: plan the closing step."""
         p = self.params
         n_ss, n_ds = p.n_ss, p.n_ds
         k0 = prev.k_end
@@ -369,7 +369,6 @@ class PatternGenerator:
                 rest=mid,
                 prev_vx=prev.velocity[0],
             )
-        stop = self._is_stop(cmd)
         v = np.zeros(3) if stop else self._accelerate(prev.velocity, cmd)
         k_ss, k_end = k0 + n_ds, k0 + n_ds + n_ss
         swing_from = prev.stance
@@ -415,10 +414,18 @@ class PatternGenerator:
             rest=stand.rest,
         )
 
-    def update(self, k: int | float, command: np.ndarray | tuple[float, float, float]) -> Plan:
+    def update(
+        self,
+        k: int | float,
+        command: np.ndarray | tuple[float, float, float],
+        walk: bool | None = None,
+    ) -> Plan:
         """Advance to sample ``k`` (int, or time [s] as float) with ``command = (v_x, v_y, ω)``.
 
-        Non-finite commands raise ``ValueError`` (the velocity filter stops them before).
+        ``walk``: ``None`` (default) walks iff some ``|v| >= stop_threshold``; ``True`` keeps
+        stepping even at zero velocity (walking in place, as in the pendulum experiment 6.5);
+        ``False`` stops. Non-finite commands raise ``ValueError`` (the velocity filter and
+        :class:`WalkPlanner` stop them before).
         """
         k = self._to_sample(k)
         cmd = np.asarray(command, dtype=float).reshape(3)
@@ -427,7 +434,7 @@ class PatternGenerator:
         if self._k_last is not None and k < self._k_last:
             raise ValueError(f"time went backwards: sample {k} < {self._k_last}")
         self._k_last = k
-        stop = self._is_stop(cmd)
+        stop = self._is_stop(cmd) if walk is None else not walk
         # commit every segment that has begun
         while True:
             cur = self._committed[-1]
@@ -439,21 +446,21 @@ class PatternGenerator:
                 continue
             if cur.k_end > k:
                 break
-            self._committed.append(replace(self._next(cur, cmd), committed=True))
+            self._committed.append(replace(self._next(cur, cmd, stop), committed=True))
         # drop segments that ended (keep the current one)
         while len(self._committed) > 1 and self._committed[0].k_end <= k:
             self._committed.pop(0)
         old = [i for i in self._mods if i < self._committed[0].left.index - 2]
         for i in old:
             del self._mods[i]
-        self._plan = self._forecast(k, cmd)
+        self._plan = self._forecast(k, cmd, stop)
         return self._plan
 
-    def _forecast(self, k: int, cmd: np.ndarray) -> Plan:
+    def _forecast(self, k: int, cmd: np.ndarray, stop: bool) -> Plan:
         segs = list(self._committed)
         need = k + self.params.horizon_samples + self.params.margin_samples
         while segs[-1].k_end <= need:
-            segs.append(self._next(segs[-1], cmd))
+            segs.append(self._next(segs[-1], cmd, stop))
         return Plan(k_now=k, segments=tuple(segs), dt=self.params.dt)
 
     def _to_sample(self, k: int | float) -> int:
@@ -512,10 +519,8 @@ class PatternGenerator:
 
     def _next_like(self, prev: Segment, like: Segment) -> Segment:
         """``_next`` reproducing ``like``'s decision (stop or velocity) after ``prev`` moved."""
-        if like.kind is not SegmentKind.STEP:
-            return self._next(prev, np.zeros(3))
-        seg = self._next(prev, np.zeros(3))
-        if like.closing or seg.kind is not SegmentKind.STEP:
+        seg = self._next(prev, np.zeros(3), like.closing)
+        if like.kind is not SegmentKind.STEP or like.closing or seg.kind is not SegmentKind.STEP:
             return seg
         v = np.asarray(like.velocity)
         assert seg.landed is not None

@@ -185,11 +185,13 @@ class WalkPlanner:
         t: float | int,
         command: np.ndarray | tuple[float, float, float],
         torso_tilt: tuple[float, float] | None = None,
+        walk: bool | None = None,
     ) -> PlannerOutput:
         """One cycle at time ``t`` [s] (or sample index ``int``) with the filtered command.
 
         A non-finite command is rejected (logged, counted in ``rejected_commands``) and the
         previous one is used; non-finite tilts count as zero tilt (orientation controller).
+        ``walk``: see :meth:`PatternGenerator.update` (``True``: step in place at zero speed).
         """
         cmd = np.asarray(command, dtype=float).reshape(3)
         if not np.all(np.isfinite(cmd)):
@@ -197,7 +199,7 @@ class WalkPlanner:
             _LOG.warning("non-finite command %s rejected, keeping %s", cmd, self._last_command)
             cmd = self._last_command
         self._last_command = cmd.copy()
-        plan = self.pattern.update(t, cmd)
+        plan = self.pattern.update(t, cmd, walk)
         k = plan.k_now
         self._k = k
         n = self.params.preview_samples
