@@ -213,3 +213,9 @@ def test_params_validation_and_file():
     assert p.dt == 0.01 and p == replace(p)
     with pytest.raises(ValueError, match="finite"):
         PatternGenerator().update(0, (float("nan"), 0, 0))
+    pg = PatternGenerator()
+    for k in range(120):
+        plan = pg.update(k, (0.1, 0.0, 0.0))
+    landed = max(plan.current.left.index, plan.current.right.index)
+    with pytest.raises(ValueError, match="landed"):
+        pg.apply_modification(landed, (0.01, 0.0))

@@ -495,17 +495,16 @@ class PatternGenerator:
         off = np.asarray(offset_xy, dtype=float).reshape(2)
         if not np.all(np.isfinite(off)):
             raise ValueError(f"offset must be finite, got {off}")
-        for seg in self._committed:
-            if seg.landed is not None and seg.landed.index == footstep_index:
-                raise ValueError(f"footstep {footstep_index} has already landed")
+        cur = self._committed[0]
+        if footstep_index <= max(cur.left.index, cur.right.index):
+            raise ValueError(f"footstep {footstep_index} has already landed")
         self._mods[footstep_index] = self._mods.get(footstep_index, np.zeros(2)) + off
         for j, seg in enumerate(self._committed):
             if seg.swing_to is not None and seg.swing_to.index == footstep_index:
                 self._committed[j] = replace(seg, swing_to=seg.swing_to.shifted(off))
         if self._plan is not None:
-            cmd_plan = self._plan
-            # re-forecast with the velocities the forecast had (same command as last update)
-            self._plan = self._reforecast(cmd_plan)
+            # re-forecast with the decisions the forecast had (same command as last update)
+            self._plan = self._reforecast(self._plan)
         return self.plan
 
     def _reforecast(self, old: Plan) -> Plan:
