@@ -32,7 +32,11 @@ def generate_launch_description() -> LaunchDescription:
             name=name,
             output="screen",
             emulate_tty=True,
-            parameters=[*params_files, {"use_sim_time": use_sim_time}],
+            # the bridge makes /clock (and steps on wall-clock timers): never on sim time
+            parameters=[
+                *params_files,
+                {"use_sim_time": False if name == "sim_bridge" else use_sim_time},
+            ],
         )
         for name in EXECUTABLES
     ]

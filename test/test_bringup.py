@@ -233,7 +233,9 @@ def test_default_nodes_match_setup_py() -> None:
     for spec in default_nodes():
         cmd = g.command_for(spec)
         files = [Path(cmd[i + 1]).name for i, a in enumerate(cmd) if a == "--params-file"]
-        assert sorted(files) == configs and "use_sim_time:=true" in cmd
+        assert sorted(files) == configs
+        sim_time = "use_sim_time:=false" if spec.name == "sim_bridge" else "use_sim_time:=true"
+        assert sim_time in cmd
         assert cmd[cmd.index("-r") + 1] == f"__node:={spec.name}"
     assert g.env()["ROS_AUTOMATIC_DISCOVERY_RANGE"] == "LOCALHOST"
     assert g.env()["ROS_DOMAIN_ID"] == str(DOMAIN)

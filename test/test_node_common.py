@@ -368,3 +368,5 @@ def test_run_node_clean_shutdown_on_signal(sig: signal.Signals, tmp_path) -> Non
     print(sig.name, proc.returncode, repr((ready + out)[-400:]))
     assert proc.returncode == 0
     assert "Traceback" not in out
+    # destroy_node ran with a valid context: its final log line made it, rosout was fine
+    assert "talker: sent" in out and "Failed to publish" not in out

@@ -125,9 +125,19 @@ WALK_NODES: tuple[tuple[str, str], ...] = (
 )
 
 
+#: Nodes that own time: the bridge publishes /clock and steps on wall-clock timers.
+WALL_TIME_NODES = frozenset({"sim_bridge"})
+
+
 def default_nodes(names: Iterable[str] | None = None) -> list[NodeSpec]:
-    """Specs for the walk graph (optionally only ``names``), each with every config file."""
-    specs = [NodeSpec(name, entry) for name, entry in WALK_NODES]
+    """Specs for the walk graph (optionally only ``names``), each with every config file.
+
+    Every node runs on sim time except the bridge, which makes it (DESIGN.md, Time).
+    """
+    specs = [
+        NodeSpec(name, entry, use_sim_time=name not in WALL_TIME_NODES)
+        for name, entry in WALK_NODES
+    ]
     if names is None:
         return specs
     wanted = list(names)

@@ -55,6 +55,10 @@ class TalkerNode(Node):
         self.count += 1
         self.pub.publish(String(data=f"hello {self.count}"))
 
+    def destroy_node(self) -> None:
+        self.get_logger().info(f"talker: sent {self.count} messages")
+        super().destroy_node()
+
 
 class ListenerNode(Node):
     """Counts ``chatter`` messages and publishes the count on ``heard``."""

@@ -19,6 +19,7 @@ from __future__ import annotations
 import array
 import dataclasses
 import math
+import signal
 import sys
 import time
 import types
@@ -44,6 +45,7 @@ from rclpy.qos import (
     ReliabilityPolicy,
     qos_profile_sensor_data,
 )
+from rclpy.signals import SignalHandlerOptions
 
 from walk_control.core.params import ParameterError, from_mapping
 from walk_control.nodes.sync import StampSynchronizer, stamp_to_ns
@@ -369,6 +371,11 @@ class RateLimitedLogger:
 
 # -- main -----------------------------------------------------------------------------------
 
+
+def _raise_interrupt(signum: int, frame: object) -> None:
+    raise KeyboardInterrupt
+
+
 #: Logged by :func:`run_node` once the node is constructed and spinning (bring-up waits for it).
 READY_MARKER = "node ready"
 
@@ -382,13 +389,15 @@ def run_node(
 ) -> int:
     """Body of every node's ``main()``: init, spin one SingleThreadedExecutor, shut down.
 
-    SIGINT and SIGTERM end the spin through rclpy's signal handlers (context shut down):
-    the node is destroyed and the process exits 0 without a traceback. A start-up failure
-    (bad parameters) is reported as one error line and exit code 1. ``use_sim_time`` is the
-    default applied when the command line does not set it (None: leave ROS's default).
+    SIGINT and SIGTERM end the spin (handlers of our own, checked at least every 0.1 s), then
+    the node is destroyed while the context is still valid (so a node can log its final
+    counters in ``destroy_node``), and the process exits 0 without a traceback. A start-up
+    failure (bad parameters) is reported as one error line and exit code 1. ``use_sim_time``
+    is the default applied when the command line does not set it (None: ROS's default).
     """
     argv = list(sys.argv if args is None else args)
-    rclpy.init(args=argv)
+    rclpy.init(args=argv, signal_handler_options=SignalHandlerOptions.NO)
+    previous = {s: signal.signal(s, _raise_interrupt) for s in (signal.SIGINT, signal.SIGTERM)}
     node: Node | None = None
     executor = SingleThreadedExecutor()
     code = 0
@@ -399,18 +408,21 @@ def run_node(
         executor.add_node(node)
         sim = node.get_parameter("use_sim_time").value
         node.get_logger().info(f"{READY_MARKER} (use_sim_time={sim})")
-        executor.spin()
+        while rclpy.ok():
+            executor.spin_once(timeout_sec=0.1)
     except (KeyboardInterrupt, ExternalShutdownException):
         pass
     except ParameterError as exc:
         print(f"[{getattr(node_cls, '__name__', node_cls)}] parameter error: {exc}", flush=True)
         code = 1
     finally:
+        for s, handler in previous.items():  # a second signal now kills as usual
+            signal.signal(s, handler)
         executor.shutdown(timeout_sec=1.0)
         if node is not None:
             try:
                 node.destroy_node()
-            except Exception:  # context already torn down by the signal handler
-                pass
+            except Exception as exc:  # never let clean-up hide the exit code
+                print(f"[{getattr(node_cls, '__name__', node_cls)}] destroy_node: {exc}")
         rclpy.try_shutdown()
     return code

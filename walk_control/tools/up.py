@@ -92,9 +92,10 @@ def run(args: argparse.Namespace) -> int:
     code = 0
     t0 = time.monotonic()
     try:
+        logs = f", logs in {graph.out_dir}" if graph.mode == "processes" else ""
         print(
             f"nao-walk up: {graph.mode}, ROS_DOMAIN_ID={graph.domain_id}, "
-            f"nodes {[s.name for s in specs]}, logs in {graph.out_dir}",
+            f"nodes {[s.name for s in specs]}{logs}",
             flush=True,
         )
         graph.start()
