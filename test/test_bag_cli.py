@@ -41,8 +41,12 @@ def _commands(t_ns: int, perturb: dict[str, float] | None = None) -> JointState:
     return msg
 
 
-def _command_bag(path: Path, perturb: dict[str, float] | None = None, drop: int | None = None,
-                 reverse_names: bool = False) -> Path:  # fmt: skip
+def _command_bag(
+    path: Path,
+    perturb: dict[str, float] | None = None,
+    drop: int | None = None,
+    reverse_names: bool = False,
+) -> Path:
     with BagWriter(path) as writer:
         for k in range(50):
             if k == drop:
@@ -102,8 +106,9 @@ def test_compare_identical_perturbed_reordered_and_dropped(tmp_path: Path, capsy
     assert report["max_abs_diff"] == pytest.approx(expected, rel=1e-12)
     others = {k: v for k, v in report["field_max_abs_diff"].items() if k != "position[RKneePitch]"}
     assert max(others.values()) == 0.0
-    ok = cli.main(["bag", "compare", str(a), str(bad), "--topic", "/joint_commands",
-                   "--tolerance", "1e-3"])  # fmt: skip
+    ok = cli.main(
+        ["bag", "compare", str(a), str(bad), "--topic", "/joint_commands", "--tolerance", "1e-3"]
+    )
     capsys.readouterr()
     assert ok == 0
 
@@ -135,10 +140,21 @@ def test_cli_record_subprocess(ros22, tmp_path: Path):
     other = node.create_publisher(Clock, "/not_recorded", QoSProfile(depth=10))
     out = tmp_path / "rec"
     proc = subprocess.Popen(
-        [*NAO_WALK, "bag", "record", str(out), "--topics", "/joint_commands",
-         "--storage", "sqlite3"],
-        env=_env(), stdout=subprocess.PIPE, stderr=subprocess.PIPE, text=True,
-    )  # fmt: skip
+        [
+            *NAO_WALK,
+            "bag",
+            "record",
+            str(out),
+            "--topics",
+            "/joint_commands",
+            "--storage",
+            "sqlite3",
+        ],
+        env=_env(),
+        stdout=subprocess.PIPE,
+        stderr=subprocess.PIPE,
+        text=True,
+    )
     t0 = time.monotonic()
     while pub.get_subscription_count() == 0 and time.monotonic() - t0 < 10.0:
         executor.spin_once(timeout_sec=0.05)
@@ -173,11 +189,27 @@ def test_cli_play_subprocess(ros22, walk_bag: Path):
     node.create_subscription(JointState, "/replayed", got.append, QoSProfile(depth=200))
     node.create_subscription(Clock, "/clock", clocks.append, QoSProfile(depth=200))
     proc = subprocess.Popen(
-        [*NAO_WALK, "bag", "play", str(walk_bag), "--topics", "/joint_states", "/clock",
-         "--rate", "4", "--clock", "--remap", "/joint_states:=/replayed",
-         "--wait-for-subscribers", "10"],
-        env=_env(), stdout=subprocess.PIPE, stderr=subprocess.PIPE, text=True,
-    )  # fmt: skip
+        [
+            *NAO_WALK,
+            "bag",
+            "play",
+            str(walk_bag),
+            "--topics",
+            "/joint_states",
+            "/clock",
+            "--rate",
+            "4",
+            "--clock",
+            "--remap",
+            "/joint_states:=/replayed",
+            "--wait-for-subscribers",
+            "10",
+        ],
+        env=_env(),
+        stdout=subprocess.PIPE,
+        stderr=subprocess.PIPE,
+        text=True,
+    )
     t_end = time.monotonic() + 20.0
     while proc.poll() is None and time.monotonic() < t_end:
         executor.spin_once(timeout_sec=0.02)

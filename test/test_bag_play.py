@@ -132,8 +132,10 @@ def test_remap_clock_and_start(ros, bag_path: Path):
     )
     got = [m for _, m in sink.got["/js_remapped"]]
     clocks = [m.clock.sec * 1_000_000_000 + m.clock.nanosec for _, m in sink.got["/clock"]]
-    print(f"start {start} s: {len(got)} of {N} joint states, {len(clocks)} clock messages, "
-          f"real-time factor {stats.real_time_factor:.0f}")  # fmt: skip
+    print(
+        f"start {start} s: {len(got)} of {N} joint states, {len(clocks)} clock messages, "
+        f"real-time factor {stats.real_time_factor:.0f}"
+    )
     assert got == expected
     assert sink.got["/joint_states"] == []
     assert clocks == [T0 + k * DT for k in range(N) if k * DT >= start * 1e9]
@@ -148,8 +150,13 @@ def test_sim_time_synchronised_play(ros, bag_path: Path):
     executor.add_node(sim)
     clock_pub = sim.create_publisher(Clock, "/clock", QoSProfile(depth=100))
     player = BagPlayer(node, load_bag(bag_path, ["/joint_states"]), mode="sim")
-    _drain(executor, lambda: clock_pub.get_subscription_count() > 0 and
-           player._pubs["/joint_states"].get_subscription_count() > 0)  # fmt: skip
+    _drain(
+        executor,
+        lambda: (
+            clock_pub.get_subscription_count() > 0
+            and player._pubs["/joint_states"].get_subscription_count() > 0
+        ),
+    )
     received_at = []
     for step in range(0, N * 2):  # the "simulation" advances 20 ms per tick, lockstep-like
         t = T0 + step * DT // 2

@@ -136,8 +136,10 @@ def test_record_graph_topics_then_read_with_rosbags(ros, tmp_path: Path, storage
     assert set(recorder.recorded_topics) == set(pubs)  # hidden topics not recorded
 
     info = bag_info(out)
-    print(f"info: {info['message_count']} messages, {len(info['topics'])} topics, "
-          f"{info['size_bytes']} bytes, {info['duration_s'] * 1e3:.1f} ms")  # fmt: skip
+    print(
+        f"info: {info['message_count']} messages, {len(info['topics'])} topics, "
+        f"{info['size_bytes']} bytes, {info['duration_s'] * 1e3:.1f} ms"
+    )
     assert info["storage"] == storage
     assert info["message_count"] == len(samples)
     counts = {t["name"]: t["count"] for t in info["topics"]}
@@ -145,8 +147,11 @@ def test_record_graph_topics_then_read_with_rosbags(ros, tmp_path: Path, storage
     qos = {t["name"]: t["qos"] for t in info["topics"]}
     assert qos["/walk/state"]["durability"] == "transient_local"
     assert qos["/imu"]["reliability"] == "best_effort"
-    assert qos["/joint_states"] == {"reliability": "reliable", "durability": "volatile",
-                                    "publishers": 1}  # fmt: skip
+    assert qos["/joint_states"] == {
+        "reliability": "reliable",
+        "durability": "volatile",
+        "publishers": 1,
+    }
 
     # Read back with rosbags alone (not our reader); per topic, publication order is kept.
     store = get_typestore(Stores.ROS2_JAZZY)

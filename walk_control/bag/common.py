@@ -162,11 +162,14 @@ def playback_qos(profiles: Iterable[Qos]) -> tuple[bool, bool, int]:
     return reliable, latched, depth if depth > 0 else 10
 
 
-def qos_to_rclpy(profiles: Iterable[Qos]) -> Any:
-    """rclpy ``QoSProfile`` for a player's publisher (see ``playback_qos``)."""
+def qos_to_rclpy(profiles: Iterable[Qos], min_depth: int = 0) -> Any:
+    """rclpy ``QoSProfile`` for a player's publisher (see ``playback_qos``); a deeper history
+    than recorded (``min_depth``) lets reliable delivery catch up in fast replays."""
     from rclpy.qos import DurabilityPolicy, HistoryPolicy, QoSProfile, ReliabilityPolicy
 
     reliable, latched, depth = playback_qos(profiles)
+    if not latched:  # a latched topic keeps its recorded depth (what late joiners get)
+        depth = max(depth, min_depth)
     return QoSProfile(
         history=HistoryPolicy.KEEP_LAST,
         depth=depth,

@@ -64,6 +64,8 @@ class BagPlayer:
         sim_offset: float = 0.0,
         clock_topic: str = CLOCK_TOPIC,
         wait_for_subscribers: float = 0.0,
+        spin_every: int = 1,
+        queue_depth: int | None = None,
     ) -> None:
         if mode not in ("wall", "sim"):
             raise BagError(f"play mode {mode!r}: expected 'wall' or 'sim'")
@@ -81,13 +83,20 @@ class BagPlayer:
         self.remap = as_mapping(remap)
         self.publish_clock = publish_clock
         self.wait_for_subscribers = wait_for_subscribers
+        if not (spin_every >= 1):
+            raise BagError(f"spin_every {spin_every!r}: must be >= 1")
+        self.spin_every = int(spin_every)
         selected = set(bag.topics if topics is None else topics)
         unknown = selected - set(bag.topics)
         if unknown:
-            raise BagError(f"{bag.path}: topic(s) {sorted(unknown)} not playable from this bag "
-                           f"(has {sorted(bag.topics)})")  # fmt: skip
+            raise BagError(
+                f"{bag.path}: topic(s) {sorted(unknown)} not playable from this bag "
+                f"(has {sorted(bag.topics)})"
+            )
         if publish_clock:
             selected.discard(clock_topic)
+        if queue_depth is None:  # fast replays outrun readers: keep more for re-sending
+            queue_depth = 1000 if (mode == "wall" and (rate <= 0 or rate > 1.0)) else 0
         first = bag.start_ns + int(start * 1e9)
         self.messages: list[BagMessage] = [
             m for m in bag.messages if m.topic in selected and m.timestamp >= first
@@ -97,7 +106,9 @@ class BagPlayer:
         for topic in sorted(selected):
             meta = bag.topics[topic]
             self._pubs[topic] = node.create_publisher(
-                rclpy_class(meta.msgtype), self.remap.get(topic, topic), qos_to_rclpy(meta.qos)
+                rclpy_class(meta.msgtype),
+                self.remap.get(topic, topic),
+                qos_to_rclpy(meta.qos, min_depth=queue_depth),
             )
         self._clock_pub = None
         if publish_clock:
@@ -171,6 +182,9 @@ class BagPlayer:
 
         ``executor`` (spun while waiting) lets the same process's subscribers and, in sim mode,
         the player's ``/clock`` subscription run. Sim mode needs an executor holding ``node``.
+        At maximum rate the executor is spun once (one callback) every ``spin_every``
+        messages: 1 (default) lets an in-process subscriber keep up; without in-process
+        subscribers pass no executor (a spin with nothing to do costs ~0.4 ms).
         """
         if self.mode == "sim" and executor is None:
             raise BagError("sim-time play needs the executor that spins the player's node")
@@ -211,7 +225,11 @@ class BagPlayer:
                 if scale:
                     self.stats.max_lateness_s = max(self.stats.max_lateness_s, now - due)
                 self._publish(message)
-                if executor is not None and not scale and self.stats.published % 64 == 0:
+                if (
+                    executor is not None
+                    and not scale
+                    and self.stats.published % self.spin_every == 0
+                ):
                     executor.spin_once(timeout_sec=0.0)
             self.stats.loops += 1
             if not self.loop or not self.messages:

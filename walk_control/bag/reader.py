@@ -192,8 +192,10 @@ def _load(
         )
     bad = [t for t in metas if t in expected_sums and sums[t] & 0xFFFFFFFF != expected_sums[t]]
     if bad:
-        raise BagError(f"{where}: corrupt: message data of {bad} do not match the checksums "
-                       f"recorded in metadata.yaml")  # fmt: skip
+        raise BagError(
+            f"{where}: corrupt: message data of {bad} do not match the checksums "
+            f"recorded in metadata.yaml"
+        )
     storage = str(meta.get("storage_identifier", "")) or (
         "mcap" if any(p.suffix == ".mcap" for p in files) else "sqlite3"
     )

@@ -29,9 +29,11 @@ def add_arguments(parser: argparse.ArgumentParser) -> None:
         "--use-sim-time", action="store_true", help="bag timestamps from /clock (receive time)"
     )
     rec.add_argument(
-        "--normalize", choices=("trim", "canonical", "none"), default="trim",
+        "--normalize",
+        choices=("trim", "canonical", "none"),
+        default="trim",
         help="CDR handling: validate+trim (default), re-serialise, or store as received",
-    )  # fmt: skip
+    )
 
     play = sub.add_parser("play", help="publish a bag with its recorded timing")
     play.add_argument("bag")
@@ -43,18 +45,25 @@ def add_arguments(parser: argparse.ArgumentParser) -> None:
     play.add_argument("--start", type=float, default=0.0, help="skip the first S seconds")
     play.add_argument("--remap", nargs="+", default=[], metavar="FROM:=TO")
     play.add_argument(
-        "--sim-time", action="store_true",
+        "--sim-time",
+        action="store_true",
         help="publish each message when the graph's /clock reaches its bag time",
-    )  # fmt: skip
+    )
     play.add_argument(
-        "--linger", type=float, default=1.0, metavar="S",
+        "--linger",
+        type=float,
+        default=1.0,
+        metavar="S",
         help="after the last message, wait up to S s for reliable subscribers' acknowledgements",
-    )  # fmt: skip
+    )
     play.add_argument("--lead", type=float, default=0.0, help="sim mode: publish S early")
     play.add_argument(
-        "--wait-for-subscribers", type=float, default=1.0, metavar="S",
+        "--wait-for-subscribers",
+        type=float,
+        default=1.0,
+        metavar="S",
         help="wait up to S seconds for subscribers before the first message",
-    )  # fmt: skip
+    )
 
     info = sub.add_parser("info", help="duration, topics, types, counts, rates")
     info.add_argument("bag")
@@ -134,7 +143,8 @@ def _play(args: argparse.Namespace) -> int:
         executor = SingleThreadedExecutor()
         executor.add_node(node)
         try:
-            stats = player.play(executor)
+            # wall mode: the player's node has no callbacks, spinning it would only cost time
+            stats = player.play(executor if args.sim_time else None)
         except KeyboardInterrupt:
             stats = player.stats
             stats.complete = False
