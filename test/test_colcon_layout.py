@@ -39,7 +39,7 @@ def install(tmp_path_factory: pytest.TempPathFactory) -> Path:
             "--log-base",
             str(tmp / "log"),
             "build",
-            "--base-paths",
+            "--paths",  # exactly this package: no crawl through .venv, out/, ...
             str(REPO),
             "--build-base",
             str(tmp / "build"),
