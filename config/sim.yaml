@@ -8,6 +8,7 @@ sim_bridge:
     gravity: 9.81             # [m/s^2]
     seed: 0                   # all randomness (initial offset, noise, bias)
     com_height: 0.26          # initial walking pose: CoM above the ground [m] (c_z)
+    settle_time: 0.5          # physics run at reset before t = 0, holding the pose [s]
     left_sole_extra: 0.0      # model error of §6.4: simulated left sole thicker [m] (0.01)
     init_offset_xy: 0.0       # random initial offset, uniform in +-[m]
     init_offset_yaw: 0.0      # random initial yaw, uniform in +-[rad]
@@ -36,6 +37,7 @@ sim_bridge:
       damping: 1000.0         # contact damping [N s/m]
       solver_iterations: 20
       cone_friction: false    # pyramid friction (cone friction makes the stance jitter)
+      friction_anchor: true   # anchored static friction (without it the feet creep together)
     obstacle:
       kind: none              # none | step | bar
       x: 0.1                  # front edge in world x [m]

@@ -70,6 +70,7 @@ class ContactParams:
     damping: float = 1.0e3  # contactDamping [N·s/m]; used only with stiffness > 0
     solver_iterations: int = 20  # PyBullet numSolverIterations
     cone_friction: bool = False  # PyBullet enableConeFriction (off: pyramid, no jitter)
+    friction_anchor: bool = True  # PyBullet frictionAnchor: static friction does not creep
 
     def __post_init__(self) -> None:
         require_positive("contact.lateral_friction", self.lateral_friction)
@@ -133,6 +134,7 @@ class SimParams:
     gravity: float = 9.81  # [m/s²]
     seed: int = 0
     com_height: float = 0.26  # initial pose: CoM above the ground [m] (controller's c_z)
+    settle_time: float = 0.5  # physics run at reset, before t = 0, holding the pose [s]
     left_sole_extra: float = 0.0  # §6.4 model error: simulated left sole thicker by [m]
     init_offset_xy: float = 0.0  # random initial offset, uniform in ±[m] (x and y)
     init_offset_yaw: float = 0.0  # random initial yaw, uniform in ±[rad]
@@ -156,6 +158,7 @@ class SimParams:
         require_int_at_least("seed", self.seed, 0)
         if not (0.15 <= self.com_height <= 0.32):
             raise ParameterError(f"com_height must be in [0.15, 0.32] m, got {self.com_height!r}")
+        require_nonnegative("settle_time", self.settle_time)
         require_nonnegative("left_sole_extra", self.left_sole_extra)
         require_nonnegative("init_offset_xy", self.init_offset_xy)
         require_nonnegative("init_offset_yaw", self.init_offset_yaw)

@@ -152,6 +152,17 @@ class _Kin:
         self.n_links = n
 
 
+def _place_torso(
+    robot: int, client: int, kin: _Kin, pos: np.ndarray, orn: tuple[float, ...]
+) -> None:
+    """Put the torso *link frame* at ``pos``/``orn`` (PyBullet's base pose is the inertial
+    frame, whose orientation is the principal axes of the torso's inertia)."""
+    com_pos, com_orn = p.multiplyTransforms(
+        list(pos), list(orn), kin.base_inertial_pos.tolist(), kin.base_inertial_orn.tolist()
+    )
+    p.resetBasePositionAndOrientation(robot, com_pos, com_orn, physicsClientId=client)
+
+
 def _link_frame_pose(
     robot: int, link: int, client: int, kin: _Kin
 ) -> tuple[np.ndarray, np.ndarray]:
@@ -185,44 +196,20 @@ def initial_walking_pose(com_height: float = 0.26) -> tuple[tuple[str, float], .
     """Bent-knee start pose: torso upright, soles flat, feet at the hips' y = ±0.05 m, CoM at
     ``com_height`` above the soles and horizontally above their midpoint.
 
-    Solved numerically (Newton, finite differences) on PyBullet's forward kinematics with the
-    torso fixed upright; ankle pitch = −(hip pitch + knee) keeps the soles flat.
+    Solved by Newton's method on pinocchio's forward kinematics of the same URDF (double
+    precision; PyBullet computes in single precision), torso frame fixed upright; ankle pitch
+    = −(hip pitch + knee) keeps the soles flat. Arms hang beside the body (``ARM_POSE``).
     """
-    client = p.connect(p.DIRECT)
-    try:
-        robot = _load_robot(client)  # free base: a fixed one reports mass 0
-        kin = _Kin(robot, client)
-        base = dict(ARM_POSE)
+    import pinocchio as pin
 
-        def residual(x: np.ndarray) -> np.ndarray:
-            hip, knee = x
-            pose = dict(base)
-            for s in ("L", "R"):
-                pose.update(
-                    {f"{s}HipPitch": hip, f"{s}KneePitch": knee, f"{s}AnklePitch": -(hip + knee)}
-                )
-            for name, value in pose.items():
-                p.resetJointState(robot, kin.joint_index[name], value, physicsClientId=client)
-            com = _com(robot, client, kin)
-            soles = [_frame_pose(robot, SOLE_FRAMES[s], client, kin)[0] for s in SIDES]
-            mid = 0.5 * (soles[0] + soles[1])
-            return np.array([com[2] - mid[2] - com_height, com[0] - mid[0]])
+    from walk_control.core.robot_model import nao_urdf_path
 
-        x = np.array([-0.4, 0.8])
-        for _ in range(30):
-            r = residual(x)
-            if np.max(np.abs(r)) < 1e-10:
-                break
-            J = np.empty((2, 2))
-            for k in range(2):
-                dx = np.zeros(2)
-                dx[k] = 1e-6
-                J[:, k] = (residual(x + dx) - r) / 1e-6
-            x = x - np.linalg.solve(J, r)
-        if not np.max(np.abs(residual(x))) < 1e-8:
-            raise RuntimeError(f"initial pose for com_height={com_height} did not converge")
-        hip, knee = (float(v) for v in x)
-        pose = dict(base)
+    model = pin.buildModelFromUrdf(str(nao_urdf_path()), pin.JointModelFreeFlyer())
+    data = model.createData()
+    sole_ids = [model.getFrameId(SOLE_FRAMES[s]) for s in SIDES]
+
+    def configuration(hip: float, knee: float) -> dict[str, float]:
+        pose = dict(ARM_POSE)
         for s in ("L", "R"):
             pose.update(
                 {
@@ -234,9 +221,32 @@ def initial_walking_pose(com_height: float = 0.26) -> tuple[tuple[str, float], .
                     f"{s}AnkleRoll": 0.0,
                 }
             )
-        return tuple((j, pose[j]) for j in BODY_JOINTS)
-    finally:
-        p.disconnect(client)
+        return pose
+
+    def residual(x: np.ndarray) -> np.ndarray:
+        q = pin.neutral(model)
+        for name, value in configuration(*x).items():
+            q[model.joints[model.getJointId(name)].idx_q] = value
+        com = pin.centerOfMass(model, data, q)
+        pin.framesForwardKinematics(model, data, q)
+        mid = 0.5 * (data.oMf[sole_ids[0]].translation + data.oMf[sole_ids[1]].translation)
+        return np.array([com[2] - mid[2] - com_height, com[0] - mid[0]])
+
+    x = np.array([-0.6, 1.0])
+    for _ in range(50):
+        r = residual(x)
+        if np.max(np.abs(r)) < 1e-12:
+            break
+        J = np.empty((2, 2))
+        for k in range(2):
+            dx = np.zeros(2)
+            dx[k] = 1e-7
+            J[:, k] = (residual(x + dx) - r) / 1e-7
+        x = x - np.clip(np.linalg.solve(J, r), -0.2, 0.2)
+    if not np.max(np.abs(residual(x))) < 1e-9:
+        raise RuntimeError(f"initial pose for com_height={com_height} did not converge")
+    pose = configuration(float(x[0]), float(x[1]))
+    return tuple((j, pose[j]) for j in BODY_JOINTS)
 
 
 class NaoWorld:
@@ -327,7 +337,7 @@ class NaoWorld:
         self._kp = [prm.actuator.position_gain] * len(BODY_JOINTS)
         self._kd = [prm.actuator.velocity_gain] * len(BODY_JOINTS)
         # spawn: sole midpoint at the origin, bottom of the lowest sole box on the ground
-        p.resetBasePositionAndOrientation(self.robot, [0, 0, 0], [0, 0, 0, 1], physicsClientId=c)
+        _place_torso(self.robot, c, kin, np.zeros(3), (0.0, 0.0, 0.0, 1.0))
         soles = [_frame_pose(self.robot, SOLE_FRAMES[s], c, kin)[0] for s in SIDES]
         torso_pos, _ = _link_frame_pose(self.robot, -1, c, kin)
         mid = 0.5 * (soles[0] + soles[1])
@@ -341,17 +351,23 @@ class NaoWorld:
         rel = torso_pos - mid
         rz = sensors.quat_to_matrix(np.array(p.getQuaternionFromEuler([0, 0, yaw])))
         torso_world = rz @ rel + offset + np.array([0.0, 0.0, lift + 1e-4])
-        orn = p.getQuaternionFromEuler([0, 0, yaw])
-        com_pos, com_orn = p.multiplyTransforms(
-            torso_world.tolist(), orn, kin.base_inertial_pos.tolist(), kin.base_inertial_orn
-        )
-        p.resetBasePositionAndOrientation(self.robot, com_pos, com_orn, physicsClientId=c)
+        _place_torso(self.robot, c, kin, torso_world, p.getQuaternionFromEuler([0, 0, yaw]))
         # sensors
         self._gyro_bias = self.rng.normal(0, prm.imu.gyro_bias, 3) if prm.imu.gyro_bias else 0.0
         self._acc_bias = self.rng.normal(0, prm.imu.acc_bias, 3) if prm.imu.acc_bias else 0.0
+        # settle into static equilibrium (joint sag under load, contact) before t = 0
+        self._pending_push: tuple[np.ndarray, np.ndarray] | None = None
+        self._push_done = True
+        self.fallen = False
+        self.fall_time = math.nan
         self.tick = 0
         self.time = 0.0
-        self._pending_push: tuple[np.ndarray, np.ndarray] | None = None
+        self._imu_vel = self._imu_velocity()
+        self._obs = self._observe(np.zeros(3))
+        for _ in range(round(prm.settle_time / prm.dt)):
+            self.step(None)
+        self.tick = 0
+        self.time = 0.0
         self._push_done = False
         self.pushes_applied = 0
         self.fallen = False
@@ -372,6 +388,7 @@ class NaoWorld:
             spinningFriction=cp.spinning_friction,
             rollingFriction=cp.rolling_friction,
             restitution=cp.restitution,
+            frictionAnchor=int(cp.friction_anchor),
             physicsClientId=self.client,
             **kw,
         )

@@ -1,0 +1,259 @@
+"""The simulated Nao (world level, no ROS): model, pose, standing, push, model error, seeds."""
+
+from __future__ import annotations
+
+import dataclasses
+
+import numpy as np
+import pytest
+
+from sim_bridge import sensors
+from sim_bridge.commands import CommandFilter
+from sim_bridge.metrics import standing_metrics, torso_roll_pitch
+from sim_bridge.model import fixed_frame_offsets, sole_box
+from sim_bridge.params import ImuParams, ParameterError, SimParams, load_sim_params
+from sim_bridge.world import NaoWorld, initial_walking_pose
+from walk_control.core.robot_model import (
+    BODY_JOINTS,
+    LEFT_FSR_FRAMES,
+    RIGHT_FSR_FRAMES,
+    nao_urdf_path,
+)
+
+G = 9.81
+
+
+@pytest.fixture(scope="module")
+def pose() -> dict[str, float]:
+    return dict(initial_walking_pose(0.26))
+
+
+@pytest.fixture(scope="module")
+def world() -> NaoWorld:
+    w = NaoWorld(load_sim_params())
+    yield w
+    w.close()
+
+
+def test_config_loads_and_rejects_bad_values() -> None:
+    """config/sim.yaml loads; NaN and too coarse physics steps are refused by name."""
+    prm = load_sim_params()
+    print(prm)
+    assert prm.dt == 0.01 and prm.dt / prm.substeps <= 1 / 240
+    with pytest.raises(ParameterError, match="substeps"):
+        SimParams(substeps=2)
+    with pytest.raises(ParameterError, match="gyro_noise"):
+        ImuParams(gyro_noise=float("nan"))
+
+
+def test_model_mass_inertia_and_sole_geometry(world: NaoWorld, pose: dict[str, float]) -> None:
+    """URDF mass kept (≈ 5.3 kg); CoM equals pinocchio's on the original URDF; FSRs in soles."""
+    import pinocchio as pin
+
+    obs = dataclasses.replace  # noqa: F841 (keeps import list honest)
+    w = NaoWorld(dataclasses.replace(world.params, settle_time=0.0))
+    o = w.reset()
+    mass = w.total_mass
+    model = pin.buildModelFromUrdf(str(nao_urdf_path()), pin.JointModelFreeFlyer())
+    data = model.createData()
+    q = pin.neutral(model)
+    for j, v in pose.items():
+        q[model.joints[model.getJointId(j)].idx_q] = v
+    com_pin = pin.centerOfMass(model, data, q)
+    R = sensors.quat_to_matrix(o.truth.torso_orientation)
+    com_sim = R.T @ (o.truth.com - o.truth.torso_position)
+    print(f"total mass {mass:.4f} kg (pinocchio {pin.computeTotalMass(model):.4f})")
+    print(f"CoM in torso frame: sim {com_sim}, pinocchio {com_pin}")
+    w.close()
+    assert abs(mass - pin.computeTotalMass(model)) < 1e-6
+    assert 5.2 < mass < 5.4
+    assert np.linalg.norm(com_sim - com_pin) < 1e-6
+    frames = fixed_frame_offsets((*LEFT_FSR_FRAMES, *RIGHT_FSR_FRAMES))
+    for side, names in (("left", LEFT_FSR_FRAMES), ("right", RIGHT_FSR_FRAMES)):
+        box = sole_box(side)
+        lo = np.array(box.center) - np.array(box.size) / 2
+        hi = np.array(box.center) + np.array(box.size) / 2
+        for name in names:
+            x = frames[name][1][:3, 3]
+            print(side, name, x, "box", lo, hi)
+            assert np.all(x[:2] > lo[:2]) and np.all(x[:2] < hi[:2])
+            assert lo[2] - 1e-9 <= x[2] <= hi[2]  # on the sole plane = the box's bottom face
+
+
+def test_initial_walking_pose(world: NaoWorld) -> None:
+    """Soles flat at y = ±0.05 on the ground, CoM 0.26 m above them and over their midpoint."""
+    o = world.reset()
+    soles = o.truth.sole_positions
+    com = o.truth.com
+    mid = soles.mean(axis=0)
+    roll, pitch = torso_roll_pitch(o)
+    print(f"soles {soles}, CoM {com}, torso roll/pitch {np.degrees([roll, pitch])} deg")
+    assert abs(soles[0, 1] - soles[1, 1] - 0.10) < 2e-3
+    assert abs(com[2] - mid[2] - 0.26) < 2e-3  # after settling under load
+    assert np.linalg.norm(com[:2] - mid[:2]) < 3e-3
+    assert abs(mid[2]) < 1e-3
+    assert max(abs(roll), abs(pitch)) < np.radians(0.5)
+
+
+def test_stand_10s(world: NaoWorld, pose: dict[str, float]) -> None:
+    """Standing 10 s: no fall, ΣFSR = m g ± 2 %, CoP(FSR) = CoP(contacts) ± 2 mm, IMU = g."""
+    world.reset()
+    obs = [world.step(pose) for _ in range(1000)]
+    m = standing_metrics(obs, world.total_mass, G)
+    print(f"mass {world.total_mass:.4f} kg, weight {world.total_mass * G:.3f} N")
+    print(
+        f"force err {100 * m['force_err']:.4f} %, CoP err {1000 * m['cop_err']:.4f} mm, "
+        f"acc err {m['acc_err']:.4f} m/s², tilt {np.degrees(m['tilt']):.3f} deg"
+    )
+    assert m["fallen"] == 0.0
+    assert m["force_err"] < 0.02
+    assert m["cop_err"] < 0.002
+    assert m["acc_err"] < 0.05
+    assert m["tilt"] < np.radians(0.5)
+    q_err = np.max(np.abs(np.array([o.q for o in obs]) - [pose[j] for j in BODY_JOINTS]))
+    print(f"max joint deviation from the held pose under load: {q_err:.5f} rad")
+    assert q_err < 0.01
+
+
+def test_joint_tracking_lag(world: NaoWorld, pose: dict[str, float]) -> None:
+    """A 1 Hz knee/hip/ankle squat streamed at 100 Hz is tracked within about one period."""
+    world.reset()
+    amp = 0.1
+    ref, meas = [], []
+    for k in range(200):
+        s = amp * np.sin(2 * np.pi * 1.0 * (k + 1) * 0.01)
+        t = dict(pose)
+        for side in ("L", "R"):
+            t[f"{side}KneePitch"] = pose[f"{side}KneePitch"] + s
+            t[f"{side}HipPitch"] = pose[f"{side}HipPitch"] - s / 2
+            t[f"{side}AnklePitch"] = pose[f"{side}AnklePitch"] - s / 2
+        o = world.step(t)
+        ref.append(t["LKneePitch"])
+        meas.append(o.q[BODY_JOINTS.index("LKneePitch")])
+    ref_a, meas_a = np.array(ref[50:]), np.array(meas[50:])
+    lags = range(0, 6)
+    errs = [np.max(np.abs(meas_a[lag:] - ref_a[: len(ref_a) - lag])) for lag in lags]
+    best = int(np.argmin(errs))
+    print(
+        f"knee tracking: max error {errs[0]:.4f} rad at lag 0; best lag {best} ticks "
+        f"({errs[best]:.4f} rad)"
+    )
+    assert errs[0] < 0.02  # amplitude 0.1 rad, 1 Hz
+    assert best <= 1
+    assert not world.get_observation().truth.fallen
+
+
+def _topples(world: NaoWorld, pose: dict[str, float], impulse: float) -> bool:
+    world.reset()
+    world.apply_push(impulse, (-1.0, 0.0, 0.0), (0.0, 0.0, 0.0))
+    for _ in range(250):
+        if world.step(pose).truth.fallen:
+            return True
+    return False
+
+
+def test_push_threshold_by_bisection(world: NaoWorld, pose: dict[str, float]) -> None:
+    """Smallest backward torso impulse toppling the frozen robot lies in (0.2, 3) N·s."""
+    assert not _topples(world, pose, 0.2)
+    lo, hi = 0.2, 3.0
+    assert _topples(world, pose, hi)
+    for _ in range(5):
+        mid = 0.5 * (lo + hi)
+        if _topples(world, pose, mid):
+            hi = mid
+        else:
+            lo = mid
+    print(
+        f"push threshold (backward, torso origin): {lo:.3f} .. {hi:.3f} N·s "
+        "(capture-point estimate ≈ 2 N·s)"
+    )
+    assert 0.2 < lo < hi < 3.0
+
+
+def test_left_sole_model_error_tilts(pose: dict[str, float]) -> None:
+    """§6.4: a 1 cm thicker simulated left sole makes the robot stand with a roll."""
+    w = NaoWorld(dataclasses.replace(load_sim_params(), left_sole_extra=0.01))
+    o = w.reset()
+    for _ in range(100):
+        o = w.step(pose)
+    roll, pitch = torso_roll_pitch(o)
+    print(
+        f"left sole +1 cm: torso roll {np.degrees(roll):.2f} deg, pitch "
+        f"{np.degrees(pitch):.2f} deg, feet {o.fsr_total} N, fallen {o.truth.fallen}"
+    )
+    w.close()
+    assert not o.truth.fallen
+    assert np.degrees(abs(roll)) > 2.0
+    assert roll > 0  # left side higher: positive roll about x (torso leans right)
+
+
+def test_same_seed_bit_identical(pose: dict[str, float]) -> None:
+    """Two runs with the same seed (noise, bias, random offset on) give identical streams."""
+    prm = dataclasses.replace(
+        load_sim_params(),
+        init_offset_xy=0.01,
+        init_offset_yaw=0.05,
+        imu=ImuParams(gyro_noise=0.01, acc_noise=0.05, gyro_bias=0.01, acc_bias=0.05),
+        settle_time=0.1,
+    )
+
+    def run(seed: int) -> np.ndarray:
+        w = NaoWorld(prm)
+        o = w.reset(seed)
+        rows = []
+        for _ in range(100):
+            o = w.step(pose)
+            rows.append(
+                np.concatenate(
+                    [o.q, o.dq, o.tau, o.imu_orientation, o.gyro, o.acc, o.fsr, o.truth.com]
+                )
+            )
+        w.close()
+        return np.array(rows)
+
+    a, b, c = run(7), run(7), run(8)
+    print(f"same seed: max |diff| {np.max(np.abs(a - b))}; other seed: {np.max(np.abs(a - c))}")
+    assert np.array_equal(a, b)
+    assert not np.array_equal(a, c)
+
+
+def test_fsr_distribution_preserves_sum_and_cop() -> None:
+    """Bilinear FSR split: sum and CoP exact inside the FSR quad; outside, CoP on its edge."""
+    frames = fixed_frame_offsets((*LEFT_FSR_FRAMES, "l_sole"))
+    quad = np.array([frames[f][1][:2, 3] for f in LEFT_FSR_FRAMES])
+    rng = np.random.default_rng(0)
+    for _ in range(50):
+        c = np.array([rng.uniform(-0.025, 0.065), rng.uniform(-0.015, 0.025)])
+        f = sensors.distribute_to_fsrs(40.0, c, quad)
+        total, cop = sensors.cop_from_fsrs(f, quad)
+        assert np.all(f >= 0) and abs(total - 40.0) < 1e-9 and np.linalg.norm(cop - c) < 1e-9
+    f = sensors.distribute_to_fsrs(40.0, np.array([0.1, 0.0]), quad)
+    total, cop = sensors.cop_from_fsrs(f, quad)
+    print("CoP outside (toe):", cop, f)
+    assert abs(total - 40.0) < 1e-9 and abs(cop[0] - 0.07025) < 1e-9 and np.all(f >= 0)
+
+
+def test_command_filter_rules() -> None:
+    """Unknown/NaN/inf ignored, out-of-limit clamped, HipYawPitch forced equal; all counted."""
+    limits = {"LHipYawPitch": (-1.0, 0.7), "RHipYawPitch": (-1.0, 0.7), "LKneePitch": (0.0, 2.0)}
+    f = CommandFilter(limits)
+    t = {"LHipYawPitch": 0.0, "RHipYawPitch": 0.0, "LKneePitch": 1.0}
+    f.apply(["Bogus", "LKneePitch"], [0.1, float("nan")], t)
+    f.apply(["LKneePitch"], [float("inf")], t)
+    f.apply(["LKneePitch"], [5.0], t)
+    assert t["LKneePitch"] == 2.0
+    f.apply(["LHipYawPitch", "RHipYawPitch"], [-0.2, -0.3], t)
+    assert t["LHipYawPitch"] == t["RHipYawPitch"] == -0.2
+    f.apply(["RHipYawPitch"], [-0.1], t)
+    assert t["LHipYawPitch"] == -0.1
+    f.apply(["LKneePitch", "RHipYawPitch"], [0.1], t)
+    c = f.counters.as_dict()
+    print(c)
+    assert c == {
+        "messages": 6,
+        "unknown": 1,
+        "non_finite": 2,
+        "clamped": 1,
+        "hip_mismatch": 1,
+        "malformed": 1,
+    }
