@@ -6,7 +6,7 @@ pattern_generator:
   ros__parameters:
     t_ss: 0.30                 # [s] T_ss single support (multiple of dt)
     t_ds: 0.08                 # [s] T_ds double support; cycle = 2 (T_ss + T_ds)
-    start_ds_duration: 0.30    # [s] weight shift in DS before the first step
+    start_ds_duration: 1.00    # [s] weight shift in DS before the first step
     stop_ds_duration: 0.30     # [s] DS after the closing step, ZMP back between the feet
     foot_width: 0.10           # [m] nominal lateral distance of the sole origins (Nao hip width)
     max_step_x: 0.06           # [m] forward step per step (relative to the stance foot)
@@ -52,4 +52,5 @@ swing_leg:
       compensate_roll: true
       lower_com_decays: true
       max_tilt: 0.6            # [rad] clip of the measured tilt
+      swing_blend: 0.05        # [s] after lift-off blend stored -> measured tilt (no jump)
       enabled: true

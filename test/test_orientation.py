@@ -17,7 +17,7 @@ from walk_control.core.orientation import (
     tilt_matrix,
 )
 from walk_control.core.params import ParameterError
-from walk_control.core.walk_planner import WalkPlanner
+from walk_control.core.walk_planner import WalkPlanner, WalkPlannerParams
 
 
 def tilt_about(pose: np.ndarray, pivot: np.ndarray, roll: float, pitch: float) -> np.ndarray:
@@ -91,6 +91,31 @@ def test_planner_applies_orientation():
     seen = tilt_about(swing, support[:3], 0.0, 0.05)
     print(f"swing z planned {planned[2]:.4f}, commanded {swing[2]:.4f}, after tilt {seen[2]:.4f}")
     assert np.allclose(seen, planned, atol=1e-9)
+
+
+def test_planner_swing_command_continuous_under_tilt():
+    """Constant torso tilt: the commanded swing foot does not jump at lift-off (blend)."""
+
+    def liftoff_change(blend: float, tilt: tuple[float, float]) -> float:
+        wp = WalkPlanner(WalkPlannerParams(orientation=OrientationParams(swing_blend=blend)))
+        outs = [wp.tick(k, (0.1, 0.0, 0.0), torso_tilt=tilt) for k in range(200)]
+        feet = np.array([np.stack([o.left_foot[:3], o.right_foot[:3]]) for o in outs])
+        change = np.abs(np.diff(feet, axis=0)).max(axis=(1, 2))
+        first = [
+            i for i, o in enumerate(outs) if o.swing_phase is not None and o.swing_phase < 0.2
+        ]
+        return float(max(change[i - 1] for i in first if i > 0))
+
+    level = liftoff_change(0.05, (0.0, 0.0))
+    blended = liftoff_change(0.05, (0.03, 0.08))
+    jump = liftoff_change(0.0, (0.03, 0.08))
+    print(
+        f"change at lift-off: level {level * 1e3:.3f} mm, tilted with blend "
+        f"{blended * 1e3:.3f} mm, without blend {jump * 1e3:.3f} mm"
+    )
+    # blend over 5 samples: at most a fifth of the full switch per sample
+    assert blended <= level + 0.25 * jump
+    assert jump > 1e-3
 
 
 def test_params():

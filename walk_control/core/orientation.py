@@ -17,7 +17,9 @@ Two phases (Fig. 5.6):
 
 Experiments (6.5) use ``λ1 = 0.7``, ``λ2 = 0.1``. Poses are 6-D ``(x, y, z, roll, pitch, yaw)``
 with ``R = Rz(yaw) Ry(pitch) Rx(roll)``; the tilt is ``R_φ = Ry(φ_y) Rx(φ_x)``.
-Non-finite tilt measurements count as zero tilt (never NaN towards the joints).
+Non-finite tilt measurements count as zero tilt (never NaN towards the joints). Our addition:
+after lift-off the swing foot's tilt blends from the stored to the measured one within
+``swing_blend`` seconds, so the command does not jump when phase 1 takes over.
 """
 
 from __future__ import annotations
@@ -49,6 +51,7 @@ class OrientationParams:
     compensate_roll: bool = True  # also compensate φ_x (the dissertation names φ_y)
     lower_com_decays: bool = True  # decay the CoM lowering with λ1^t_s too
     max_tilt: float = 0.6  # [rad] measured tilts are clipped to this (per axis)
+    swing_blend: float = 0.05  # [s] after lift-off, blend from the stored to the measured tilt
     enabled: bool = True
 
     def __post_init__(self) -> None:
@@ -56,6 +59,7 @@ class OrientationParams:
             raise ParameterError(f"lambda1 must be in [0, 1), got {self.lambda1!r}")
         require_nonnegative("lambda2", self.lambda2)
         require_positive("max_tilt", self.max_tilt)
+        require_nonnegative("swing_blend", self.swing_blend)
         for name in ("compensate_roll", "lower_com_decays", "enabled"):
             if not isinstance(getattr(self, name), bool):
                 raise ParameterError(f"{name} must be a bool, got {getattr(self, name)!r}")
@@ -159,19 +163,30 @@ class OrientationController:
         lower = self.params.lambda2 * mag * (decay if self.params.lower_com_decays else 1.0)
         return OrientationOutput(phi, ground, self.com_height - lower, self.t_s)
 
+    def swing_weight(self, time_in_air: float | None) -> float:
+        """0 on the ground, rising linearly to 1 within ``swing_blend`` after lift-off, so
+        the swing foot's command does not jump when phase 1 takes over (our addition)."""
+        if time_in_air is None:
+            return 0.0
+        if not (self.params.swing_blend > 0):
+            return 1.0
+        return float(min(max(time_in_air / self.params.swing_blend, 0.0), 1.0))
+
     @staticmethod
     def apply(
         out: OrientationOutput,
         stance_pose: np.ndarray,
         other_pose: np.ndarray,
-        other_in_air: bool,
+        swing_weight: float,
     ) -> tuple[np.ndarray, np.ndarray]:
-        """Adapted ``(stance, other)`` poses: both rotated about the stance foot's origin, the
-        other foot by the measured tilt if it is in the air, else by the stored one."""
+        """Adapted ``(stance, other)`` poses, both rotated about the stance foot's origin: the
+        stance foot by the stored tilt, the other foot by ``ground + w (measured − ground)``
+        (``w = 1``: in the air, phase 1; ``w = 0``: on the ground, phase 2)."""
         pivot = np.asarray(stance_pose, dtype=float)[:3]
         st = compensate(stance_pose, pivot, *out.ground_tilt)
-        tilt = out.swing_tilt if other_in_air else out.ground_tilt
-        ot = compensate(other_pose, pivot, *tilt)
+        g, m = np.asarray(out.ground_tilt), np.asarray(out.swing_tilt)
+        tilt = g + float(swing_weight) * (m - g)
+        ot = compensate(other_pose, pivot, float(tilt[0]), float(tilt[1]))
         return st, ot
 
 

@@ -213,7 +213,9 @@ class WalkPlanner:
         ori = self.orientation.update(touchdown=touchdown, roll=roll, pitch=pitch)
         if torso_tilt is not None:
             stance, other = (left, right) if support is Side.LEFT else (right, left)
-            st, ot = OrientationController.apply(ori, stance, other, other_in_air=s is not None)
+            air = None if s is None else s * self.params.pattern.t_ss
+            w = self.orientation.swing_weight(air)
+            st, ot = OrientationController.apply(ori, stance, other, swing_weight=w)
             left_c, right_c = (st, ot) if support is Side.LEFT else (ot, st)
         else:
             left_c, right_c = left, right
