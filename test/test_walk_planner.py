@@ -86,3 +86,45 @@ def test_non_finite_command_is_held():
     out = wp.tick(50, (float("nan"), 0.0, 0.0))
     assert np.all(np.isfinite(out.zmp_ref)) and wp.rejected_commands == 1
     assert np.all(np.isfinite(out.left_foot)) and np.all(np.isfinite(out.right_foot))
+
+
+def test_random_commands_and_modifications_stay_sane():
+    """Seeded random commands (stops, in-place, NaN), tilts and observer errors with
+    modifications: no exception, finite outputs, feet never crossed, soles never below ground."""
+    rng = np.random.default_rng(15)
+    wp = WalkPlanner()
+    pp = wp.params.pattern
+    lim = np.array(pp.max_velocity)[[0, 2, 3]]
+    bound = pp.foot_width * (1 + np.cos(pp.max_step_yaw)) / 2
+    bound -= wp.params.adjustment.p_max_m  # a modification may bring them closer
+    bound = max(bound, wp.params.adjustment.min_lateral_distance - 1e-9)
+    cmd, walk = np.zeros(3), None
+    n_mod = 0
+    min_lat = np.inf
+    for k in range(1500):
+        if k % 60 == 0:
+            choice = rng.integers(0, 5)
+            cmd = rng.uniform(-1, 1, 3) * lim if choice > 1 else np.zeros(3)
+            walk = True if choice == 1 else None
+            if choice == 4 and k % 120 == 0:
+                cmd = np.array([np.nan, 0.0, 0.0])
+        tilt = tuple(rng.normal(0, 0.03, 2))
+        out = wp.tick(k, cmd, torso_tilt=tilt, walk=walk)
+        for arr in (out.zmp_ref, out.left_foot, out.right_foot):
+            assert np.all(np.isfinite(arr))
+        assert out.left_foot_planned[2] >= 0.0 and out.right_foot_planned[2] >= 0.0
+        lf, rf = out.left_foot_planned, out.right_foot_planned
+        ref_foot = rf if out.support_side < 0 else lf
+        c, s = np.cos(ref_foot[5]), np.sin(ref_foot[5])
+        d = lf[:2] - rf[:2]
+        min_lat = min(min_lat, -s * d[0] + c * d[1])  # left foot to the left of the right one
+        e = np.zeros((3, 2))
+        if rng.random() < 0.05:
+            e[0] = rng.normal(0, 0.003, 2)
+            n_mod += wp.modify(e, DESIGN.G_e) is not None
+    print(
+        f"{n_mod} modifications, min lateral distance left-right {min_lat:.4f} m "
+        f"(bound {bound:.4f}), rejected commands {wp.rejected_commands}"
+    )
+    assert min_lat >= bound
+    assert n_mod > 10 and wp.rejected_commands > 0
