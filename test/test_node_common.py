@@ -280,6 +280,22 @@ def test_params_file_override_and_startup_validation(ros_context, tmp_path) -> N
         node.destroy_node()
 
 
+def test_config_defaults_with_real_core_dataclass(ros_context) -> None:
+    """Shipped config sections feed a real core dataclass: /** (dt, N) plus the node's own."""
+    from walk_control.core.preview_control import ControllerParams
+    from walk_control.nodes.common import config_defaults, declare_dataclass_parameters
+
+    defaults = config_defaults("zmp_controller", ["controller.yaml"])
+    node = _node(ros_context, "zmp_defaults")
+    try:
+        b = declare_dataclass_parameters(node, ControllerParams, defaults=defaults)
+        print(b.value)
+        assert b.value.dt == defaults["dt"] and b.value.q_e == defaults["q_e"]
+        assert b.value.preview_samples == defaults["preview_samples"]
+    finally:
+        node.destroy_node()
+
+
 def test_default_use_sim_time(ros_context) -> None:
     """Sim time unless the command line chose; the QoS profiles are what the README says."""
     from rclpy.qos import DurabilityPolicy, ReliabilityPolicy

@@ -25,6 +25,7 @@ import time
 import types
 import typing
 from collections.abc import Callable, Collection, Mapping, Sequence
+from pathlib import Path
 from typing import Any, Generic, TypeVar
 
 import rclpy
@@ -47,7 +48,7 @@ from rclpy.qos import (
 )
 from rclpy.signals import SignalHandlerOptions
 
-from walk_control.core.params import ParameterError, from_mapping
+from walk_control.core.params import ParameterError, config_path, from_mapping, load_section
 from walk_control.nodes.sync import StampSynchronizer, stamp_to_ns
 
 __all__ = [
@@ -59,6 +60,7 @@ __all__ = [
     "ParameterBinding",
     "RateLimitedLogger",
     "StampSynchronizer",
+    "config_defaults",
     "declare_dataclass_parameters",
     "default_use_sim_time",
     "run_node",
@@ -232,6 +234,20 @@ class ParameterBinding(Generic[T]):
         self.changes += 1
         if self._on_change is not None:
             self._on_change(self.value)
+
+
+def config_defaults(node_name: str, files: Sequence[str | Path]) -> dict[str, Any]:
+    """Parameters node ``node_name`` gets from shipped ``files`` (names in config/ or paths).
+
+    ``/**`` and the node's own section of each file, later files winning: what
+    ``--params-file`` would give, as ``defaults`` for :func:`declare_dataclass_parameters`
+    when a node is built without parameter files (tests, scripts).
+    """
+    out: dict[str, Any] = {}
+    for f in files:
+        path = Path(f)
+        out.update(load_section(path if path.is_file() else config_path(str(f)), node_name))
+    return out
 
 
 def declare_dataclass_parameters(
