@@ -25,7 +25,7 @@ after lift-off the swing foot's tilt blends from the stored to the measured one 
 from __future__ import annotations
 
 import math
-from dataclasses import dataclass
+from dataclasses import dataclass, field
 from pathlib import Path
 
 import numpy as np
@@ -46,12 +46,23 @@ PREFIX = "orientation."
 class OrientationParams:
     """λ1, λ2 of 5.5 and safety limits."""
 
-    lambda1: float = 0.7  # decay per control sample of the stored tilt, 0 <= λ1 < 1
-    lambda2: float = 0.1  # [m/rad] CoM lowering per tilt
-    compensate_roll: bool = True  # also compensate φ_x (the dissertation names φ_y)
-    lower_com_decays: bool = True  # decay the CoM lowering with λ1^t_s too
-    max_tilt: float = 0.6  # [rad] measured tilts are clipped to this (per axis)
-    swing_blend: float = 0.05  # [s] after lift-off, blend from the stored to the measured tilt
+    lambda1: float = field(
+        default=0.7, metadata={"doc": "decay per control sample of the stored tilt, 0 <= λ1 < 1"}
+    )
+    lambda2: float = field(default=0.1, metadata={"doc": "[m/rad] CoM lowering per tilt"})
+    compensate_roll: bool = field(
+        default=True, metadata={"doc": "also compensate φ_x (the dissertation names φ_y)"}
+    )
+    lower_com_decays: bool = field(
+        default=True, metadata={"doc": "decay the CoM lowering with λ1^t_s too"}
+    )
+    max_tilt: float = field(
+        default=0.6, metadata={"doc": "[rad] measured tilts are clipped to this (per axis)"}
+    )
+    swing_blend: float = field(
+        default=0.05,
+        metadata={"doc": "[s] after lift-off, blend from the stored to the measured tilt"},
+    )
     enabled: bool = True
 
     def __post_init__(self) -> None:

@@ -91,22 +91,44 @@ def _steps_of(name: str, value: float, dt: float) -> int:
 class PatternParams:
     """Gait timing and step limits (5.1). Units in brackets."""
 
-    dt: float = 0.01  # [s] control period (shared, config/controller.yaml /**)
-    t_ss: float = 0.30  # [s] T_ss, single-support duration
-    t_ds: float = 0.08  # [s] T_ds, double-support duration
-    start_ds_duration: float = 0.30  # [s] weight shift in DS before the first step
-    stop_ds_duration: float = 0.30  # [s] DS after the closing step, ZMP back to the rest point
-    foot_width: float = 0.10  # [m] nominal lateral distance between the sole origins
-    max_step_x: float = 0.06  # [m] forward step relative to the stance foot, per step
-    max_step_x_backward: float = 0.04  # [m] backward step, per step
-    max_step_y: float = 0.04  # [m] extra lateral opening of the outer foot, per step
-    max_step_yaw: float = 0.5  # [rad] opening of the outer foot, per step
-    max_acc_x: float = 0.3  # [m/s²] limit of the planned v_x change
-    max_acc_y: float = 0.2  # [m/s²]
-    max_acc_yaw: float = 1.0  # [rad/s²]
-    stop_threshold: float = 1e-4  # commands with all |v| below this mean "stop"
-    horizon_samples: int = 101  # plan at least this far ahead (N + 1, preview horizon)
-    margin_samples: int = 20  # ... plus this margin
+    dt: float = field(
+        default=0.01, metadata={"doc": "[s] control period (shared, config/controller.yaml /**)"}
+    )
+    t_ss: float = field(default=0.30, metadata={"doc": "[s] T_ss, single-support duration"})
+    t_ds: float = field(default=0.08, metadata={"doc": "[s] T_ds, double-support duration"})
+    start_ds_duration: float = field(
+        default=0.30, metadata={"doc": "[s] weight shift in DS before the first step"}
+    )
+    stop_ds_duration: float = field(
+        default=0.30, metadata={"doc": "[s] DS after the closing step, ZMP back to the rest point"}
+    )
+    foot_width: float = field(
+        default=0.10, metadata={"doc": "[m] nominal lateral distance between the sole origins"}
+    )
+    max_step_x: float = field(
+        default=0.06, metadata={"doc": "[m] forward step relative to the stance foot, per step"}
+    )
+    max_step_x_backward: float = field(
+        default=0.04, metadata={"doc": "[m] backward step, per step"}
+    )
+    max_step_y: float = field(
+        default=0.04, metadata={"doc": "[m] extra lateral opening of the outer foot, per step"}
+    )
+    max_step_yaw: float = field(
+        default=0.5, metadata={"doc": "[rad] opening of the outer foot, per step"}
+    )
+    max_acc_x: float = field(
+        default=0.3, metadata={"doc": "[m/s²] limit of the planned v_x change"}
+    )
+    max_acc_y: float = field(default=0.2, metadata={"doc": "[m/s²]"})
+    max_acc_yaw: float = field(default=1.0, metadata={"doc": "[rad/s²]"})
+    stop_threshold: float = field(
+        default=1e-4, metadata={"doc": 'commands with all |v| below this mean "stop"'}
+    )
+    horizon_samples: int = field(
+        default=101, metadata={"doc": "plan at least this far ahead (N + 1, preview horizon)"}
+    )
+    margin_samples: int = field(default=20, metadata={"doc": "... plus this margin"})
 
     def __post_init__(self) -> None:
         for name in ("dt", "t_ss", "t_ds", "start_ds_duration", "stop_ds_duration"):

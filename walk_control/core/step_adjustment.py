@@ -24,7 +24,7 @@ eq. 4.31) are skipped as well.
 from __future__ import annotations
 
 import math
-from dataclasses import dataclass
+from dataclasses import dataclass, field
 from pathlib import Path
 
 import numpy as np
@@ -46,13 +46,26 @@ PREFIX = "step_adjustment."
 class StepAdjustmentParams:
     """Fig. 5.5 bounds and the feasibility check (world units [m], [s])."""
 
-    p_max_m: float = 0.10  # [m] bound on |s_i + m_i| (Euclidean, x and y together)
-    i_max: int = 3  # candidates tried before giving up
-    swing_deadline: float = 0.05  # [s] current swing target frozen this long before touchdown
-    min_lateral_distance: float = 0.07  # [m] sole origins, towards the own side (no crossing)
-    max_step_x: float = 0.12  # [m] |x| of the modified foot in the previous foot's frame
-    max_lateral_distance: float = 0.22  # [m] lateral distance to the previous foot
-    min_norm: float = 0.0  # [m] modifications smaller than this are ignored (0: none)
+    p_max_m: float = field(
+        default=0.10, metadata={"doc": "[m] bound on |s_i + m_i| (Euclidean, x and y together)"}
+    )
+    i_max: int = field(default=3, metadata={"doc": "candidates tried before giving up"})
+    swing_deadline: float = field(
+        default=0.05,
+        metadata={"doc": "[s] current swing target frozen this long before touchdown"},
+    )
+    min_lateral_distance: float = field(
+        default=0.07, metadata={"doc": "[m] sole origins, towards the own side (no crossing)"}
+    )
+    max_step_x: float = field(
+        default=0.12, metadata={"doc": "[m] |x| of the modified foot in the previous foot's frame"}
+    )
+    max_lateral_distance: float = field(
+        default=0.22, metadata={"doc": "[m] lateral distance to the previous foot"}
+    )
+    min_norm: float = field(
+        default=0.0, metadata={"doc": "[m] modifications smaller than this are ignored (0: none)"}
+    )
 
     def __post_init__(self) -> None:
         require_positive("p_max_m", self.p_max_m)

@@ -46,11 +46,21 @@ class SwingParams:
     """Swing-foot B-spline shape (5.4). ``control_progress`` ∈ [0, 1] along the step line,
     ``control_height`` relative heights (scaled to ``step_height``); same length."""
 
-    step_height: float = 0.02  # [m] peak height of the sole above the ground
-    degree: int = 3
-    control_progress: tuple[float, ...] = (0.0, 0.0, 0.0, 0.15, 0.6, 1.0, 1.0, 1.0, 1.0, 1.0)
-    control_height: tuple[float, ...] = (0.0, 0.0, 0.6, 1.0, 1.0, 1.0, 0.7, 0.3, 0.0, 0.0)
-    samples_for_peak: int = field(default=2001)  # grid used to scale the height profile
+    step_height: float = field(
+        default=0.02, metadata={"doc": "[m] peak height of the sole above the ground"}
+    )
+    degree: int = field(default=3, metadata={"doc": "B-spline degree (5.4)"})
+    control_progress: tuple[float, ...] = field(
+        default=(0.0, 0.0, 0.0, 0.15, 0.6, 1.0, 1.0, 1.0, 1.0, 1.0),
+        metadata={"doc": "control points along the step line, 0 = lift-off, 1 = touchdown"},
+    )
+    control_height: tuple[float, ...] = field(
+        default=(0.0, 0.0, 0.6, 1.0, 1.0, 1.0, 0.7, 0.3, 0.0, 0.0),
+        metadata={"doc": "relative control-point heights, scaled so the peak is step_height"},
+    )
+    samples_for_peak: int = field(
+        default=2001, metadata={"doc": "grid used to scale the height profile"}
+    )
 
     def __post_init__(self) -> None:
         require_nonnegative("step_height", self.step_height)

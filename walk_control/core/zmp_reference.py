@@ -29,7 +29,7 @@ because their feet were planned from the modified one.
 
 from __future__ import annotations
 
-from dataclasses import dataclass
+from dataclasses import dataclass, field
 
 import numpy as np
 
@@ -56,13 +56,21 @@ class ZmpParams:
     x from the heel sensors to the toe sensors, y from the inner to the outer sensors.
     """
 
-    foot_usable_length: float = 0.08  # [m] l_f of 5.2: the SS ZMP travels at most this far
-    zmp_offset_x: float = 0.02  # [m] centre of the SS sagittal motion in the sole frame
-    lateral_control_points: tuple[float, ...] = (0.010, -0.004, -0.004, 0.010)  # p1..p4 inwards
-    support_x_min: float = -0.030  # [m] support polygon in the sole frame (checks, tests)
-    support_x_max: float = 0.070
-    support_y_inner: float = 0.019  # [m] towards the other foot
-    support_y_outer: float = 0.030  # [m] away from the other foot
+    foot_usable_length: float = field(
+        default=0.08, metadata={"doc": "[m] l_f of 5.2: the SS ZMP travels at most this far"}
+    )
+    zmp_offset_x: float = field(
+        default=0.02, metadata={"doc": "[m] centre of the SS sagittal motion in the sole frame"}
+    )
+    lateral_control_points: tuple[float, ...] = field(
+        default=(0.010, -0.004, -0.004, 0.010), metadata={"doc": "p1..p4 inwards"}
+    )
+    support_x_min: float = field(
+        default=-0.030, metadata={"doc": "[m] support polygon in the sole frame (checks, tests)"}
+    )
+    support_x_max: float = field(default=0.070, metadata={"doc": "[m] toe end of the support box"})
+    support_y_inner: float = field(default=0.019, metadata={"doc": "[m] towards the other foot"})
+    support_y_outer: float = field(default=0.030, metadata={"doc": "[m] away from the other foot"})
 
     def __post_init__(self) -> None:
         if not (self.foot_usable_length > 0) or not np.isfinite(self.foot_usable_length):
