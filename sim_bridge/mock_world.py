@@ -41,6 +41,7 @@ class MockWorld:
             except Exception:  # pragma: no cover
                 limits = {j: _DEFAULT_LIMIT for j in BODY_JOINTS}
         self.command_filter = CommandFilter(dict(limits), CommandCounters())
+        self._q = np.zeros(len(BODY_JOINTS))
         self.pushes: list[tuple[float, np.ndarray, np.ndarray]] = []
         self.obstacles: list[ObstacleParams] = []
         self._obs: Observation | None = None
@@ -57,9 +58,12 @@ class MockWorld:
         self.seed = self.params.seed if seed is None else int(seed)
         self.tick = 0
         self.time = 0.0
-        self._q = np.zeros(len(BODY_JOINTS))
-        if initial_joints:
-            self.set_targets(initial_joints)
+        from sim_bridge.world import initial_walking_pose
+
+        pose = dict(initial_walking_pose(self.params.com_height))
+        pose.update(initial_joints or {})
+        CommandFilter(self.command_filter.limits).apply(list(pose), list(pose.values()), pose)
+        self._q = np.array([pose[j] for j in BODY_JOINTS])
         self._obs = self._observe()
         return self._obs
 
