@@ -178,6 +178,23 @@ def test_process_dying_at_start_is_reported(tmp_path: Path) -> None:
     assert all(p.poll() is not None for p in g._procs.values())
 
 
+def test_process_dying_later_is_reported(tmp_path: Path) -> None:
+    """A node that dies while running makes wait_until raise NodeDiedError with its log."""
+    late = NodeSpec("late_crasher", f"{TESTING}:late_crasher_main", use_sim_time=False)
+    specs = [*toy_nodes("chatter"), late]
+    with Graph(specs, domain_id=DOMAIN, out_dir=tmp_path) as g:
+        t0 = time.monotonic()
+        with pytest.raises(NodeDiedError) as err:
+            g.wait_until(lambda: False, timeout=15)
+        dt = time.monotonic() - t0
+    print(f"after {dt:.2f} s: {err.value}\nexits {g.exits}")
+    assert err.value.name == "late_crasher" and dt < 10
+    assert "simulated failure while running" in err.value.log_tail
+    assert g.exits["late_crasher"].stopped_by == "exited"
+    assert g.exits["late_crasher"].returncode == 1
+    assert g.exits["talker"].clean and g.exits["listener"].clean
+
+
 def test_composed_dying_at_start_is_reported() -> None:
     """Composed: a failing constructor raises NodeStartError naming the node."""
     specs = [*toy_nodes("chatter"), NodeSpec("crasher", f"{TESTING}:crasher_main")]

@@ -6,7 +6,8 @@
   command stamped t_k comes back, event-driven, re-publishing tick k after a timeout; the
   joiner (controller stand-in) joins both streams with a :class:`StampSynchronizer` and
   answers with the command for that stamp.
-- ``crasher``: fails at start-up after logging a few lines (bring-up error reporting).
+- ``crasher``: fails at start-up after logging a few lines (bring-up error reporting);
+  ``late_crasher`` fails in a callback after a while.
 
 Run one with ``python -m walk_control.nodes._testing NAME [--ros-args ...]``.
 """
@@ -154,12 +155,25 @@ class CrasherNode(Node):
         raise ParameterError("crasher: simulated start-up failure (bad parameter 'model')")
 
 
+class LateCrasherNode(Node):
+    """Starts fine, then a timer callback raises after ``delay`` seconds (a node dying later)."""
+
+    def __init__(self, **kwargs: Any) -> None:
+        super().__init__("late_crasher", **kwargs)
+        delay = self.declare_parameter("delay", 0.5).value
+        self.timer = self.create_timer(delay, self._boom)
+
+    def _boom(self) -> None:
+        raise RuntimeError("late_crasher: simulated failure while running")
+
+
 NODES: dict[str, type[Node]] = {
     "talker": TalkerNode,
     "listener": ListenerNode,
     "ticker": TickerNode,
     "joiner": JoinerNode,
     "crasher": CrasherNode,
+    "late_crasher": LateCrasherNode,
 }
 
 
@@ -181,6 +195,10 @@ def joiner_main(args: list[str] | None = None) -> int:
 
 def crasher_main(args: list[str] | None = None) -> int:
     return run_node(CrasherNode, args, use_sim_time=False)
+
+
+def late_crasher_main(args: list[str] | None = None) -> int:
+    return run_node(LateCrasherNode, args, use_sim_time=False)
 
 
 def main(argv: list[str] | None = None) -> int:
