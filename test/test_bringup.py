@@ -254,6 +254,15 @@ def test_default_nodes_match_setup_py() -> None:
         sim_time = "use_sim_time:=false" if spec.name == "sim_bridge" else "use_sim_time:=true"
         assert sim_time in cmd
         assert cmd[cmd.index("-r") + 1] == f"__node:={spec.name}"
+    from walk_control.nodes.common import READY_MARKER as COMMON_MARKER
+
+    assert COMMON_MARKER == READY_MARKER  # run_node logs what bring-up waits for
+    script_graph = Graph(domain_id=DOMAIN, launcher="script")
+    script = Path(sys.executable).parent / "pattern_generator"  # pip's console script
+    if script.exists():
+        assert script_graph.command_for(default_nodes(["pattern_generator"])[0])[0] == str(script)
+    with pytest.raises(GraphError, match="no console script"):
+        script_graph.command_for(toy_nodes("chatter")[0])
     assert g.env()["ROS_AUTOMATIC_DISCOVERY_RANGE"] == "LOCALHOST"
     assert g.env()["ROS_DOMAIN_ID"] == str(DOMAIN)
     with pytest.raises(GraphError, match="unknown node"):

@@ -6,7 +6,8 @@ they all need lives here:
 - QoS profiles of the README's Interfaces section (:data:`LOCKSTEP_QOS`, :data:`SENSOR_QOS`,
   :data:`RELIABLE_QOS`, :data:`LATCHED_QOS`),
 - :func:`declare_dataclass_parameters`: a frozen core dataclass as ROS parameters, with
-  descriptors (doc, ranges, read-only), validation by the dataclass itself on every set,
+  descriptors (doc, ranges, read-only), validation by the dataclass itself on every set;
+  :func:`config_defaults` gives a node's sections of the shipped config files as defaults,
 - :func:`default_use_sim_time`: sim time unless the command line says otherwise,
 - :class:`RateLimitedLogger`: one warning per key per period, with a counter,
 - :func:`run_node`: the body of every ``main()`` (init, one SingleThreadedExecutor, clean
