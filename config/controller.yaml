@@ -13,3 +13,13 @@ zmp_controller:
     r: 1.0e-10             # R, input increment weight (eq. 3.37)
     observer_q: [1.0, 1.0, 1.0]   # Q_L: diagonal (3) or row-major 3x3 (9)
     observer_r: [1.0, 1.0]        # R_L: diagonal (2) or row-major 2x2 (4)
+    # Sensor feedback (Ch. 4): which measurements close the loop through the observer.
+    zmp_source: fsr        # fsr (eq. 4.2) | accelerometer (eq. 2.1) | none
+    com_source: joints     # joints (eq. 4.1) | imu (Fig. 4.2) | none
+    min_fsr_force: 5.0     # [N] below this summed force the FSR ZMP is undefined
+    # e_k is scaled by this factor. With the reference design (Q_L = I, R_L = I) the observer
+    # and the position-controlled simulated robot form an unstable loop (measured: divergence
+    # within 0.1 s standing; a ZMP error moves the CoM velocity estimate, whose change of
+    # acceleration moves the measured ZMP the same way with a gain of ~ c_z/(g dt) |L_21| ~ 1).
+    # 0.1 keeps that loop gain near 0.1; walks measured stable for 0.05..0.2.
+    observer_gain_scale: 0.1

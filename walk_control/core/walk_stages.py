@@ -9,13 +9,13 @@ from __future__ import annotations
 
 import math
 from collections.abc import Mapping
-from dataclasses import dataclass
+from dataclasses import dataclass, field
 from pathlib import Path
 
 import numpy as np
 
-from walk_control.core.kinematics import NaoKinematics
-from walk_control.core.leg_ik import LegIK
+from walk_control.core.kinematics import NaoKinematics, pose_inverse
+from walk_control.core.leg_ik import LegIK, LegIKParams
 from walk_control.core.observer import Observer
 from walk_control.core.orientation import pose_to_matrix
 from walk_control.core.params import ParameterError, config_path, from_mapping, load_section
@@ -49,10 +49,18 @@ class FeedbackParams:
     ZMP is used as the measurement (no correction on that axis).
     """
 
-    zmp_source: str = "fsr"
-    com_source: str = "joints"
-    min_fsr_force: float = 5.0  # [N]
-    observer_gain_scale: float = 1.0  # scales e_k; 0 = observer off
+    zmp_source: str = field(
+        default="fsr", metadata={"doc": "ZMP measurement: fsr (eq. 4.2), accelerometer, none"}
+    )
+    com_source: str = field(
+        default="joints", metadata={"doc": "CoM measurement: joints (eq. 4.1), imu, none"}
+    )
+    min_fsr_force: float = field(
+        default=5.0, metadata={"doc": "[N] summed FSR force below which no FSR ZMP"}
+    )
+    observer_gain_scale: float = field(
+        default=1.0, metadata={"doc": "scales e_k (4.5); 0 = observer off", "range": (0, 10)}
+    )
 
     def __post_init__(self) -> None:
         if self.zmp_source not in ZMP_SOURCES:
@@ -139,18 +147,25 @@ class ZmpIpStage:
         foot ("left"/"right"; in DS the foot of the last single support).
         """
         nan2 = np.full(2, np.nan)
-        st = self.kin.state(m.q)
         planned = left_world if stance == "left" else right_world
-        c_sole = st.com_in_sole(stance)
-        com_world = planned[:3, :3] @ c_sole + planned[:3, 3]
+        try:  # non-finite or unknown joints: no CoM measurement (and no IMU CoM) this tick
+            st = self.kin.state(m.q)
+        except ValueError:
+            st = None
+        if st is None:
+            com_world = np.full(3, np.nan)
+            c_imu = None
+        else:
+            c_sole = st.com_in_sole(stance)
+            com_world = planned[:3, :3] @ c_sole + planned[:3, 3]
+            c_imu = com_from_imu(
+                c_sole,
+                st.sole_in_torso[stance],
+                m.imu_orientation,
+                planned,
+                self.params.com_height,
+            )
         com = com_world[:2].copy()
-        c_imu = com_from_imu(
-            c_sole,
-            st.sole_in_torso[stance],
-            m.imu_orientation,
-            planned,
-            self.params.com_height,
-        )
         com_imu = nan2 if c_imu is None else c_imu[:2]
         fb = self.feedback
         zmp = None
@@ -201,19 +216,32 @@ class ZmpIpStage:
 
 @dataclass(frozen=True)
 class IkOutput:
+    """Joint targets; ``reachable`` ignores ``yaw_coupling`` (reported in ``yaw_coupling``).
+
+    The shared HipYawPitch cannot give both feet their yaw (11 DoF); with ``hip_yaw_from`` =
+    the stance side the stance leg is exact and the swing foot carries the residual, which is
+    a soft warning, not an unreachable target. ``torso_world`` is the eq. 5.1 torso pose
+    (4×4, world) the feet were transformed with (``None`` if the target was rejected).
+    """
+
     angles: dict[str, float]  # every BODY_JOINT
     reachable: bool
     reasons: tuple[str, ...]
+    yaw_coupling: bool = False
+    torso_world: np.ndarray | None = None
 
 
 class IkStage:
     """Eq. 5.1 into robot coordinates, leg IK with the shared HipYawPitch, arm swing (5.6)."""
 
     def __init__(
-        self, kinematics: NaoKinematics | None = None, arms: ArmSwingParams | None = None
+        self,
+        kinematics: NaoKinematics | None = None,
+        arms: ArmSwingParams | None = None,
+        ik_params: LegIKParams | None = None,
     ) -> None:
         self.kin = kinematics or NaoKinematics()
-        self.ik = LegIK(self.kin)
+        self.ik = LegIK(self.kin, ik_params)
         self.arms = arms or ArmSwingParams.from_file()
         self._last: dict[str, float] | None = None
 
@@ -224,31 +252,43 @@ class IkStage:
         right_world: np.ndarray,
         measured_q: Mapping[str, float],
         torso_rotation_world: np.ndarray | None = None,
+        hip_yaw_from: str = "mean",
     ) -> IkOutput:
-        """Joint targets for the CoM target (3,) and sole poses (6-D or 4×4, world)."""
-        TL = _as_matrix(left_world)
-        TR = _as_matrix(right_world)
-        c_b = self.kin.com_in_torso(measured_q)  # eq. 5.1: previous cycle's measured joints
+        """Joint targets for the CoM target (3,) and sole poses (6-D or 4×4, world).
+
+        ``hip_yaw_from``: ``"mean"``, ``"left"`` or ``"right"`` (pass the stance side, see
+        :class:`IkOutput`). Non-finite input (target or measured joints) → the previous
+        solution again with reason ``bad_target: ...``; raises only before any solution.
+        """
         try:
+            TL = _as_matrix(left_world)
+            TR = _as_matrix(right_world)
+            c = np.asarray(com_target_world, float)
+            c_b = self.kin.com_in_torso(measured_q)  # eq. 5.1: previous cycle's measured q
             left_r, right_r = feet_in_robot_frame(
-                np.asarray(com_target_world, float),
-                TL,
-                TR,
-                c_b,
-                torso_rotation_world=torso_rotation_world,
+                c, TL, TR, c_b, torso_rotation_world=torso_rotation_world
             )
         except ValueError as exc:
             if self._last is None:
                 raise
             return IkOutput(dict(self._last), False, (f"bad_target: {exc}",))
-        res = self.ik.solve(left_r, right_r)
+        res = self.ik.solve(left_r, right_r, hip_yaw_from=hip_yaw_from)
         angles = dict.fromkeys(BODY_JOINTS, 0.0)
         angles.update(arm_swing(left_r, right_r, self.arms))
         for name in HEAD_JOINTS:
             angles[name] = 0.0
         angles.update(res.angles)
         self._last = angles
-        return IkOutput(angles, bool(res.reachable), tuple(res.reasons))
+        hard = tuple(r for r in res.reasons if r != "yaw_coupling")
+        # torso pose of eq. 5.1: TL = torso @ left_r  →  torso = TL @ left_r⁻¹
+        torso = TL @ pose_inverse(left_r)
+        return IkOutput(
+            angles,
+            not hard,
+            tuple(res.reasons),
+            yaw_coupling="yaw_coupling" in res.reasons,
+            torso_world=torso,
+        )
 
 
 def _as_matrix(pose: np.ndarray) -> np.ndarray:

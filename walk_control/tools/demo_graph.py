@@ -1,0 +1,314 @@
+"""The demo through the node graph: bridge + four walk nodes, driven only via ``/cmd_vel``.
+
+The demo process owns one observer node (``demo_driver``, sim time): it publishes the scripted
+profile on ``/cmd_vel`` (the command for tick k+1 when ``/clock`` reports tick k, so it is
+always there before the pattern generator plans that tick), records every topic into a
+rosbag2 bag with the project's :class:`~walk_control.bag.recorder_node.BagRecorder`, and
+collects what the report needs from the topics (ground truth, controller state, foot
+targets, footsteps, diagnostics).
+"""
+
+from __future__ import annotations
+
+import argparse
+import math
+import os
+import sys
+import time
+from collections.abc import Sequence
+from pathlib import Path
+from typing import Any
+
+import numpy as np
+
+from walk_control.tools.walk_report import (
+    Segment,
+    build_report,
+    plot_walk,
+    profile_function,
+    write_report,
+)
+
+
+def _yaw_tilt(q: Any) -> tuple[float, float]:
+    x, y, z, w = q.x, q.y, q.z, q.w
+    yaw = math.atan2(2 * (w * z + x * y), 1 - 2 * (y * y + z * z))
+    r22 = 1 - 2 * (x * x + y * y)
+    return yaw, math.degrees(math.acos(max(-1.0, min(1.0, r22))))
+
+
+class DemoCollector:
+    """Per-stamp records from the topics (keyed by header stamp in ns)."""
+
+    def __init__(self) -> None:
+        self.truth: dict[int, tuple] = {}
+        self.com_true: dict[int, tuple] = {}
+        self.ctrl: dict[int, dict[str, float]] = {}
+        self.ref: dict[int, tuple[float, float]] = {}
+        self.feet: dict[int, tuple] = {}
+        self.footsteps: dict[tuple[str, int], tuple[float, float, float]] = {}
+        self.cmd: dict[int, tuple[float, float, float]] = {}
+        self.diagnostics: dict[str, dict[str, str]] = {}
+        self.fell = False
+        self.fall_time = math.nan
+        self.last_clock_ns = -1
+
+    def arrays(self) -> dict[str, np.ndarray]:
+        stamps = sorted(set(self.truth) & set(self.ctrl) & set(self.ref) & set(self.feet))
+        if not stamps:
+            return {}
+        nan2 = (math.nan, math.nan)
+
+        def get(c: dict[str, float], *names: str) -> tuple[float, ...]:
+            return tuple(c.get(n, math.nan) for n in names)
+
+        t = np.array([s * 1e-9 for s in stamps])
+        d: dict[str, np.ndarray] = {"t": t}
+        d["torso_true"] = np.array([self.truth[s][0] for s in stamps])
+        d["yaw_true"] = np.array([self.truth[s][1] for s in stamps])
+        d["tilt"] = np.array([self.truth[s][2] for s in stamps])
+        d["com_true"] = np.array([self.com_true.get(s, (math.nan,) * 3) for s in stamps])
+        d["com_model"] = np.array([get(self.ctrl[s], "com_x", "com_y") for s in stamps])
+        d["zmp_model"] = np.array([get(self.ctrl[s], "zmp_x", "zmp_y") for s in stamps])
+        d["zmp_measured"] = np.array(
+            [get(self.ctrl[s], "meas_zmp_x", "meas_zmp_y") for s in stamps]
+        )
+        d["zmp_ref"] = np.array([self.ref.get(s, nan2) for s in stamps])
+        d["left"] = np.array([self.feet[s][0] for s in stamps])
+        d["right"] = np.array([self.feet[s][1] for s in stamps])
+        d["cmd"] = np.array([self.cmd.get(s, (0.0, 0.0, 0.0)) for s in stamps])
+        return d
+
+    def landed_footsteps(self) -> list[tuple[str, float, float, float]]:
+        return [(side, *pose) for (side, _), pose in sorted(self.footsteps.items())]
+
+
+def _make_driver(segments: Sequence[Segment], collector: DemoCollector, context: Any = None):
+    from diagnostic_msgs.msg import DiagnosticArray
+    from geometry_msgs.msg import PointStamped, PoseArray, Twist
+    from nav_msgs.msg import Odometry
+    from nav_msgs.msg import Path as PathMsg
+    from rclpy.node import Node
+    from rclpy.parameter import Parameter
+    from rosgraph_msgs.msg import Clock
+    from sensor_msgs.msg import JointState
+    from std_msgs.msg import Header
+
+    from walk_control.nodes.common import LATCHED_QOS, LOCKSTEP_QOS, RELIABLE_QOS
+    from walk_control.nodes.sync import stamp_to_ns
+
+    profile = profile_function(segments)
+    kwargs = {} if context is None else {"context": context}
+    node = Node(
+        "demo_driver",
+        parameter_overrides=[Parameter("use_sim_time", value=True)],
+        **kwargs,
+    )
+    pub = node.create_publisher(Twist, "/cmd_vel", RELIABLE_QOS)
+    c = collector
+
+    def on_clock(msg: Clock) -> None:
+        ns = msg.clock.sec * 1_000_000_000 + msg.clock.nanosec
+        if ns == c.last_clock_ns:
+            return  # a re-published tick
+        c.last_clock_ns = ns
+        t_next = ns * 1e-9 + 0.01
+        v = profile(t_next)
+        tw = Twist()
+        tw.linear.x, tw.linear.y, tw.angular.z = (float(x) for x in v)
+        pub.publish(tw)
+        c.cmd[round(t_next * 1e9 / 1e7) * 10_000_000] = v
+
+    def on_truth(msg: Odometry) -> None:
+        p = msg.pose.pose.position
+        yaw, tilt = _yaw_tilt(msg.pose.pose.orientation)
+        c.truth[stamp_to_ns(msg.header.stamp)] = ((p.x, p.y, p.z), yaw, tilt)
+
+    def on_com(msg: PointStamped) -> None:
+        c.com_true[stamp_to_ns(msg.header.stamp)] = (msg.point.x, msg.point.y, msg.point.z)
+
+    def on_ctrl(msg: JointState) -> None:
+        c.ctrl[stamp_to_ns(msg.header.stamp)] = dict(zip(msg.name, msg.position, strict=False))
+
+    def on_ref(msg: PathMsg) -> None:
+        if msg.poses:
+            p = msg.poses[0].pose.position
+            c.ref[stamp_to_ns(msg.header.stamp)] = (p.x, p.y)
+
+    def on_feet(msg: PoseArray) -> None:
+        if len(msg.poses) >= 2:
+            lf, rf = msg.poses[0].position, msg.poses[1].position
+            c.feet[stamp_to_ns(msg.header.stamp)] = ((lf.x, lf.y, lf.z), (rf.x, rf.y, rf.z))
+
+    def on_steps(msg: PathMsg) -> None:
+        for ps in msg.poses:
+            q = ps.pose.orientation
+            yaw = math.atan2(2 * (q.w * q.z + q.x * q.y), 1 - 2 * (q.y * q.y + q.z * q.z))
+            c.footsteps[(ps.header.frame_id, stamp_to_ns(ps.header.stamp))] = (
+                ps.pose.position.x,
+                ps.pose.position.y,
+                yaw,
+            )
+
+    def on_fall(msg: Header) -> None:
+        c.fell = True
+        c.fall_time = msg.stamp.sec + msg.stamp.nanosec * 1e-9
+
+    def on_diag(msg: DiagnosticArray) -> None:
+        for st in msg.status:
+            c.diagnostics[st.name] = {kv.key: kv.value for kv in st.values}
+
+    node.create_subscription(Clock, "/clock", on_clock, LOCKSTEP_QOS)
+    node.create_subscription(Odometry, "/sim/ground_truth/odom", on_truth, LOCKSTEP_QOS)
+    node.create_subscription(PointStamped, "/sim/ground_truth/com", on_com, LOCKSTEP_QOS)
+    node.create_subscription(JointState, "/walk/controller_state", on_ctrl, LOCKSTEP_QOS)
+    node.create_subscription(PathMsg, "/walk/zmp_reference", on_ref, LOCKSTEP_QOS)
+    node.create_subscription(PoseArray, "/walk/foot_targets", on_feet, LOCKSTEP_QOS)
+    node.create_subscription(PathMsg, "/walk/footsteps", on_steps, LOCKSTEP_QOS)
+    node.create_subscription(Header, "/sim/fall", on_fall, LATCHED_QOS)
+    node.create_subscription(DiagnosticArray, "/diagnostics", on_diag, RELIABLE_QOS)
+    node.create_subscription(DiagnosticArray, "/sim/diagnostics", on_diag, RELIABLE_QOS)
+    return node
+
+
+def _diag_ms(diag: dict[str, dict[str, str]]) -> tuple[dict[str, dict], dict]:
+    """``node_compute_ms`` and ``latency_ms`` from the last diagnostics of every node."""
+    compute: dict[str, dict] = {}
+    latency: dict = {}
+    for name, kv in diag.items():
+        short = name.split(":")[0].strip().lstrip("/")
+        if "compute_median_ms" in kv:
+            compute[short] = {
+                "median": float(kv["compute_median_ms"]),
+                "p99": float(kv.get("compute_p99_ms", "nan")),
+                "n": int(float(kv.get("compute_n", "0"))),
+            }
+        if "latency_median_ms" in kv:
+            latency = {
+                "median": float(kv["latency_median_ms"]),
+                "p99": float(kv.get("latency_p99_ms", "nan")),
+                "n": int(float(kv.get("latency_n", "0"))),
+            }
+    return compute, latency
+
+
+def run_graph_backend(args: argparse.Namespace, segments: Sequence[Segment]) -> int:
+    import rclpy
+    from rclpy.executors import SingleThreadedExecutor
+
+    from walk_control.bag.recorder_node import BagRecorder
+    from walk_control.bringup import Graph, default_domain_id
+    from walk_control.tools.demo import _max_acc, _planner_lag, _print_summary
+
+    out: Path = args.out
+    out.mkdir(parents=True, exist_ok=True)
+    bag_dir = out / "bag"
+    if bag_dir.exists():
+        import shutil
+
+        shutil.rmtree(bag_dir)
+    duration = sum(s.duration for s in segments)
+    n_ticks = round(duration / 0.01)
+    domain = int(os.environ.get("WALK_DEMO_DOMAIN_ID", default_domain_id()))
+    gif = "" if args.no_gif else str((out / "walk.gif").resolve())
+    params = {"sim_bridge": {"seed": args.seed, "record_gif": gif}}
+    collector = DemoCollector()
+    t_wall = time.perf_counter()
+    print(f"[demo] starting the graph ({args.mode}, ROS_DOMAIN_ID={domain}) ...", flush=True)
+    graph = Graph(
+        mode=args.mode, domain_id=domain, out_dir=out / "logs", params=params, spin="manual"
+    )
+    own_context = None
+    executor = None
+    os.environ["ROS_DOMAIN_ID"] = str(domain)
+    os.environ["ROS_AUTOMATIC_DISCOVERY_RANGE"] = "LOCALHOST"
+    with graph:
+        if args.mode == "composed":
+            driver = _make_driver(segments, collector, context=graph.context)
+            graph.add_node(driver)
+
+            def spin() -> None:
+                graph.spin_once(0.01)
+        else:
+            own_context = rclpy.Context()
+            rclpy.init(context=own_context, domain_id=domain)
+            driver = _make_driver(segments, collector, context=own_context)
+            executor = SingleThreadedExecutor(context=own_context)
+            executor.add_node(driver)
+
+            def spin() -> None:
+                executor.spin_once(timeout_sec=0.01)
+                graph.check()
+
+        recorder = BagRecorder(driver, bag_dir)
+        last_print = 0.0
+        interactive = sys.stdout.isatty()
+        end_ns = round(duration * 1e9)
+        stalled_since = time.perf_counter()
+        last_ns = -1
+        try:
+            while collector.last_clock_ns < end_ns:
+                spin()
+                now = time.perf_counter()
+                if collector.last_clock_ns != last_ns:
+                    last_ns, stalled_since = collector.last_clock_ns, now
+                elif now - stalled_since > 60.0:
+                    raise RuntimeError(
+                        f"the graph stalled at sim time {last_ns * 1e-9:.2f} s for 60 s "
+                        f"(node logs in {out / 'logs'})"
+                    )
+                if collector.fell:
+                    break
+                if now - last_print > (0.5 if interactive else 5.0):
+                    last_print = now
+                    k = max(collector.last_clock_ns, 0) / 1e7
+                    el = now - t_wall
+                    line = (
+                        f"[demo] sim {k * 0.01:6.2f}/{duration:.0f} s "
+                        f"({100 * k / n_ticks:5.1f} %)  wall {el:6.1f} s"
+                    )
+                    print(
+                        ("\r" + line) if interactive else line,
+                        end="" if interactive else "\n",
+                        flush=True,
+                    )
+            # let the last diagnostics arrive
+            t_end = time.perf_counter() + 1.5
+            while time.perf_counter() < t_end:
+                spin()
+        finally:
+            recorder.stop()
+            if executor is not None:
+                executor.shutdown()
+                driver.destroy_node()
+                rclpy.try_shutdown(context=own_context)
+    print(flush=True)
+    data = collector.arrays()
+    if not data:
+        print("[demo] no data collected: the graph did not run (see logs)", file=sys.stderr)
+        return 2
+    compute, latency = _diag_ms(collector.diagnostics)
+    report = build_report(
+        data,
+        segments,
+        fell=collector.fell,
+        fall_time=collector.fall_time,
+        lag=_planner_lag(),
+        max_acc=_max_acc(),
+        node_compute_s={},
+        latency_s=[],
+        extra={
+            "backend": "graph",
+            "mode": args.mode,
+            "seed": args.seed,
+            "wall_time_s": time.perf_counter() - t_wall,
+            "bag": str(bag_dir),
+            "gif": gif or None,
+        },
+    )
+    report["node_compute_ms"] = compute
+    report["latency_ms"] = latency
+    write_report(report, out / "report.json")
+    plot_walk(data, out, footsteps=collector.landed_footsteps())
+    _print_summary(report, out)
+    return 1 if report["fell"] else 0
