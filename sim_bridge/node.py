@@ -9,7 +9,7 @@ instead). Real time: a wall timer steps whenever sim time is behind wall time (b
 catch-up, counted overruns) and applies the newest command.
 
 Before tick 0 the bridge waits (``wait_for_subscribers``) until ``/joint_states`` has a
-subscriber or ``/joint_commands`` a publisher; the watchdog's re-publish covers the rest.
+or ``/clock`` subscriber or ``/joint_commands`` a publisher; the watchdog's re-publish covers the rest.
 """
 
 from __future__ import annotations
@@ -197,6 +197,7 @@ class SimBridgeNode(Node):
             return True
         return (
             self.pub_joints.get_subscription_count() > 0
+            or self.pub_clock.get_subscription_count() > 0
             or self.count_publishers("/joint_commands") > 0
         )
 
