@@ -18,6 +18,8 @@ pattern_generator:
     max_acc_yaw: 1.0           # [rad/s^2]
     stop_threshold: 1.0e-4     # all |v| below this = stop command
     margin_samples: 20         # plan N + 1 + margin samples ahead
+    commit_samples: 101        # segments beginning within N + 1 samples are fixed: the preview
+                               # window never changes except by step modification
     zmp:
       foot_usable_length: 0.08 # [m] l_f (5.2): the SS ZMP travels at most l_f
       zmp_offset_x: 0.02       # [m] centre of the SS sagittal ZMP motion in the sole frame

@@ -71,10 +71,14 @@ def test_acceleration_limit(cmd):
     assert np.allclose(vel[-1], cmd, atol=1e-12)
 
 
+@pytest.mark.parametrize("commit", [0, P.commit_samples])
 @pytest.mark.parametrize("k_stop", [137, 170, 205, 233])
-def test_stop_side_by_side(k_stop):
-    """Stop: feet side by side at nominal width (≤ 1 mm) in ≤ 2 steps, ends in DS."""
-    pg, segs = run(lambda k: (0.12, 0.0, 0.3) if k < k_stop else (0.0, 0.0, 0.0), 500)
+def test_stop_side_by_side(k_stop, commit):
+    """Stop: feet side by side at nominal width (≤ 1 mm), ends in DS. Steps after the command:
+    ≤ 2 without commit horizon (the next newly planned step closes); with the horizon the
+    segments beginning within ``commit_samples`` are walked first."""
+    params = replace(P, commit_samples=commit)
+    pg, segs = run(lambda k: (0.12, 0.0, 0.3) if k < k_stop else (0.0, 0.0, 0.0), 700, params)
     landed_after = [s for s in segs if s.landed is not None and s.k_start > k_stop]
     stop = [s for s in segs if s.kind is SegmentKind.STOP]
     assert len(stop) == 1
@@ -82,12 +86,38 @@ def test_stop_side_by_side(k_stop):
     left, right = stop[0].left, stop[0].right
     rel = left.to_local(right.xy)
     width = -rel[1]
-    print(f"stop at {k_stop}: {n_steps} steps, width {width:.6f}, dx {rel[0]:.2e}")
-    assert n_steps <= 2
+    bound = 2 + math.ceil(commit / (P.n_ss + P.n_ds))
+    print(
+        f"commit {commit}, stop at {k_stop}: {n_steps} steps (bound {bound}), "
+        f"width {width:.6f}, dx {rel[0]:.2e}"
+    )
+    assert n_steps <= bound
     assert abs(width - P.foot_width) < 1e-3 and abs(rel[0]) < 1e-3
     assert abs(left.yaw - right.yaw) < 1e-9
     plan = pg.plan
-    assert plan.current.kind is SegmentKind.STAND and plan.phase(499) is SupportPhase.DOUBLE
+    assert plan.current.kind is SegmentKind.STAND and plan.phase(699) is SupportPhase.DOUBLE
+
+
+def test_commit_horizon_freezes_the_window():
+    """With commit_samples = N + 1 a command change never alters the first N + 1 samples of
+    the plan (only segments beginning later are planned with the new command)."""
+    from walk_control.core.zmp_reference import ZmpReference
+
+    zr = ZmpReference(t_ss=P.t_ss, dt=P.dt)
+    pg = PatternGenerator(P)
+    rng = np.random.default_rng(3)
+    prev = None
+    worst = 0.0
+    cmd = np.zeros(3)
+    for k in range(600):
+        if k % 50 == 0:
+            cmd = rng.uniform(-1, 1, 3) * np.array([0.15, 0.05, 0.6]) * (k % 200 != 0)
+        ref, _ = zr.window(pg.update(k, cmd), k, P.commit_samples - 1)
+        if prev is not None:
+            worst = max(worst, float(np.abs(ref[:-1] - prev[1:]).max()))
+        prev = ref
+    print(f"max change of an already-seen reference sample: {worst:.1e} m")
+    assert worst == 0.0
 
 
 def test_turn_in_place_full_circle():
@@ -180,13 +210,15 @@ def test_deterministic_and_committed_steps_frozen():
 
 
 def test_start_shifts_weight_first_outer_foot_first():
-    """From standstill a sideways command swings the outer foot first after a DS."""
+    """From standstill a sideways command swings the outer foot first after a DS weight
+    shift, which begins commit_samples after the command (preview window unchanged)."""
     for vy, side in ((0.05, Side.LEFT), (-0.05, Side.RIGHT)):
         pg = PatternGenerator(P)
         plan = pg.update(0, (0.0, vy, 0.0))
-        seg = plan.current
-        assert seg.kind is SegmentKind.START and seg.phase(0) is SupportPhase.DOUBLE
+        seg = next(s for s in plan.segments if s.kind is SegmentKind.START)
+        assert seg.k_start == P.commit_samples and seg.phase(seg.k_start) is SupportPhase.DOUBLE
         assert seg.swing_to is not None and seg.swing_to.side is side
+        assert plan.phase(0) is SupportPhase.DOUBLE
 
 
 def test_walk_in_place():
@@ -199,7 +231,8 @@ def test_walk_in_place():
     for s in segs:
         rel = s.stance.to_local(s.swing_to.xy)
         assert abs(rel[0]) < 1e-15 and abs(abs(rel[1]) - P.foot_width) < 1e-15
-    plan = pg.update(300, (0.0, 0.0, 0.0))  # walk=None: zero command stops
+    for k in range(300, 460):  # walk=None: zero command stops (after the committed steps)
+        plan = pg.update(k, (0.0, 0.0, 0.0))
     assert any(s.kind is SegmentKind.STOP for s in plan.segments)
 
 

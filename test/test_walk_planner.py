@@ -24,7 +24,7 @@ def test_closed_loop_zmp_in_support_and_stop(cmd):
     ctrl = ZmpIpController(DESIGN)
     worst = {"walk": np.inf, "stop": np.inf}
     k_stop = 450
-    for k in range(700):
+    for k in range(900):
         out = wp.tick(k, cmd if k < k_stop else (0.0, 0.0, 0.0))
         x = ctrl.step(out.zmp_ref)  # x̂_{k+1}; its ZMP belongs to sample k+1
         if out.phase is SupportPhase.DOUBLE:

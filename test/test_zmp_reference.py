@@ -172,15 +172,21 @@ def test_modification_shifts_reference_from_t0(step):
 
 
 def test_standing_and_start():
-    """Standing: reference between the feet; the start leaves it continuously."""
+    """Standing: reference between the feet; the start enters at the end of the preview
+    window (commit horizon) and leaves the rest point continuously."""
     pg = PatternGenerator(P)
     zr = ZmpReference(Z, t_ss=P.t_ss, dt=P.dt)
     ref, ph = zr.window(pg.update(0, (0.0, 0.0, 0.0)), 0, N)
     assert np.all(ref == 0.0) and np.all(ph == SupportPhase.DOUBLE)
-    ref, ph = zr.window(pg.update(1, (0.1, 0.0, 0.0)), 1, N)
-    print(f"first samples after the start: {ref[:3].tolist()}")
-    assert np.allclose(ref[0], 0.0) and np.linalg.norm(ref[1]) < 2e-3
-    assert ph[0] == SupportPhase.DOUBLE
+    plan = pg.update(1, (0.1, 0.0, 0.0))
+    start = next(s for s in plan.segments if s.kind is SegmentKind.START)
+    ref, ph = zr.window(plan, start.k_start, 3)
+    before, _ = zr.window(plan, 1, start.k_start - 2)
+    print(f"START at sample {start.k_start}; first samples {ref.tolist()}")
+    assert start.k_start == 1 + P.commit_samples
+    assert np.all(before == 0.0)
+    assert np.allclose(ref[0], 0.0) and np.linalg.norm(ref[1]) < 1e-3
+    assert np.all(ph == SupportPhase.DOUBLE)
 
 
 def test_params():

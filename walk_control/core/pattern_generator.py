@@ -125,6 +125,10 @@ class PatternParams:
     stop_threshold: float = field(
         default=1e-4, metadata={"doc": 'commands with all |v| below this mean "stop"'}
     )
+    commit_samples: int = field(
+        default=101,
+        metadata={"doc": "segments beginning within this many samples from now are fixed"},
+    )
     horizon_samples: int = field(
         default=101, metadata={"doc": "plan at least this far ahead (N + 1, preview horizon)"}
     )
@@ -148,6 +152,7 @@ class PatternParams:
         if not (self.max_step_yaw < math.pi / 2):
             raise ParameterError(f"max_step_yaw must be < pi/2, got {self.max_step_yaw!r}")
         require_int_at_least("horizon_samples", self.horizon_samples, 1)
+        require_int_at_least("commit_samples", self.commit_samples, 0)
         require_int_at_least("margin_samples", self.margin_samples, 0)
 
     @property
@@ -457,16 +462,18 @@ class PatternGenerator:
             raise ValueError(f"time went backwards: sample {k} < {self._k_last}")
         self._k_last = k
         stop = self._is_stop(cmd) if walk is None else not walk
-        # commit every segment that has begun
+        # commit every segment that begins by k + commit_samples
+        kc = k + self.params.commit_samples
         while True:
             cur = self._committed[-1]
-            if cur.kind is SegmentKind.STAND and cur.k_start <= k:
+            if cur.kind is SegmentKind.STAND and cur.k_start <= kc:
                 if stop:
                     break
-                self._committed[-1] = replace(cur, k_ss=k, k_end=k, committed=True)
-                self._committed.append(replace(self._start(cur, k, cmd), committed=True))
+                ks = max(cur.k_start, kc)
+                self._committed[-1] = replace(cur, k_ss=ks, k_end=ks, committed=True)
+                self._committed.append(replace(self._start(cur, ks, cmd), committed=True))
                 continue
-            if cur.k_end > k:
+            if cur.k_end > kc:
                 break
             self._committed.append(replace(self._next(cur, cmd, stop), committed=True))
         # drop segments that ended (keep the current one)
@@ -524,22 +531,35 @@ class PatternGenerator:
         for j, seg in enumerate(self._committed):
             if seg.swing_to is not None and seg.swing_to.index == footstep_index:
                 self._committed[j] = replace(seg, swing_to=seg.swing_to.shifted(off))
+                # committed segments after it were planned from the unmodified footstep
+                later = self._committed[j + 1 :]
+                self._committed = self._replay(self._committed[: j + 1], later, True)
+                break
         if self._plan is not None:
             # re-forecast with the decisions the forecast had (same command as last update)
             self._plan = self._reforecast(self._plan)
         return self.plan
 
     def _reforecast(self, old: Plan) -> Plan:
-        """Rebuild the forecast after a modification, keeping the forecast's velocities."""
-        segs = list(self._committed)
-        for seg in old.segments[len(self._committed) :]:
-            prev = segs[-1]
-            nxt = self._next_like(prev, seg)
-            segs.append(nxt)
+        """Rebuild the forecast after a modification, keeping the forecast's decisions."""
+        likes = [s for s in old.segments if not s.committed]
+        segs = self._replay(self._committed, likes, False)
         return Plan(k_now=old.k_now, segments=tuple(segs), dt=self.params.dt)
+
+    def _replay(self, base: list[Segment], likes: list[Segment], committed: bool) -> list[Segment]:
+        """Re-derive ``likes`` after ``base`` (which changed) with the same decisions."""
+        out = list(base)
+        for like in likes:
+            out.append(replace(self._next_like(out[-1], like), committed=committed))
+        return out
 
     def _next_like(self, prev: Segment, like: Segment) -> Segment:
         """``_next`` reproducing ``like``'s decision (stop or velocity) after ``prev`` moved."""
+        if like.kind is SegmentKind.START:
+            return self._start(prev, like.k_start, np.asarray(like.velocity))
+        if like.kind is SegmentKind.STAND:
+            seg = self._next(prev, np.zeros(3), True)
+            return replace(seg, k_ss=like.k_ss, k_end=like.k_end)
         seg = self._next(prev, np.zeros(3), like.closing)
         if like.kind is not SegmentKind.STEP or like.closing or seg.kind is not SegmentKind.STEP:
             return seg
