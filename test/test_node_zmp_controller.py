@@ -1,0 +1,349 @@
+"""The ``zmp_controller`` node in-process: same numbers as ZmpIpStage, NaN input, parameters.
+
+Plus the closed loop: sim_bridge + zmp_controller + ik + a fake planner/swing leg publishing a
+standing reference; the simulated Nao stands 3 s.
+"""
+
+from __future__ import annotations
+
+import math
+import time
+from collections.abc import Callable
+from typing import Any
+
+import numpy as np
+import pytest
+import rclpy
+from geometry_msgs.msg import PointStamped, PoseStamped
+from nav_msgs.msg import Path
+from rclpy.executors import SingleThreadedExecutor
+from rclpy.node import Node
+from rclpy.parameter import Parameter
+from rosgraph_msgs.msg import Clock
+from sensor_msgs.msg import Imu, JointState
+from std_msgs.msg import Header
+
+from walk_control.core.orientation import pose_to_matrix as pose6_to_matrix
+from walk_control.core.robot_frame import initial_walking_pose
+from walk_control.core.robot_model import FSR_FRAMES
+from walk_control.core.walk_stages import Measurement, ZmpIpStage
+from walk_control.nodes.common import LOCKSTEP_QOS, RELIABLE_QOS, stamp_to_ns
+from walk_control.nodes.conversions_control import (
+    CONTROLLER_STATE_NAMES,
+    controller_state_values,
+    foot_targets_msg,
+    matrix_to_pose,
+    ns_to_time,
+)
+
+TICK_NS = 10_000_000
+FOOT_Y = 0.05
+POSE = initial_walking_pose(0.26)
+
+
+@pytest.fixture
+def ros():
+    rclpy.init(args=[])
+    executor = SingleThreadedExecutor()
+    nodes: list[Node] = []
+
+    def add(node: Node) -> Node:
+        nodes.append(node)
+        executor.add_node(node)
+        return node
+
+    yield executor, add
+    for n in nodes:
+        executor.remove_node(n)
+        n.destroy_node()
+    executor.shutdown(timeout_sec=1.0)
+    rclpy.try_shutdown()
+
+
+def spin_until(executor: SingleThreadedExecutor, cond: Callable[[], bool], wall: float) -> bool:
+    t0 = time.monotonic()
+    while not cond() and time.monotonic() - t0 < wall:
+        executor.spin_once(timeout_sec=0.02)
+    return cond()
+
+
+# -- message builders ------------------------------------------------------------------------
+
+
+def sole(x: float, y: float, yaw: float = 0.0) -> np.ndarray:
+    return pose6_to_matrix(np.array([x, y, 0.0, 0.0, 0.0, yaw]))
+
+
+def footsteps_path(keys: list[tuple[str, int, np.ndarray]], stamp_ns: int) -> Path:
+    """Keyframes ``(frame, time_ns, 4x4)`` → ``/walk/footsteps``."""
+    path = Path(header=Header(stamp=ns_to_time(stamp_ns), frame_id="odom"))
+    for frame, t_ns, T in sorted(keys, key=lambda k: k[1]):
+        path.poses.append(
+            PoseStamped(
+                header=Header(stamp=ns_to_time(t_ns), frame_id=frame), pose=matrix_to_pose(T)
+            )
+        )
+    return path
+
+
+def reference_path(ref: np.ndarray, stamp_ns: int) -> Path:
+    path = Path(header=Header(stamp=ns_to_time(stamp_ns), frame_id="odom"))
+    for j, (x, y) in enumerate(ref):
+        ps = PoseStamped(header=Header(stamp=ns_to_time(stamp_ns + j * TICK_NS), frame_id="odom"))
+        ps.pose.position.x, ps.pose.position.y = float(x), float(y)
+        ps.pose.orientation.w = 1.0
+        path.poses.append(ps)
+    return path
+
+
+def sensor_msgs(stamp_ns: int, q: dict[str, float], quat, acc, fsr) -> tuple[Any, Any, Any]:
+    h = Header(stamp=ns_to_time(stamp_ns), frame_id="torso")
+    js = JointState(header=h, name=list(q), position=[float(v) for v in q.values()])
+    imu = Imu(header=h)
+    imu.orientation.x, imu.orientation.y, imu.orientation.z, imu.orientation.w = map(float, quat)
+    a = imu.linear_acceleration
+    a.x, a.y, a.z = map(float, acc)
+    raw = JointState(header=h, name=list(FSR_FRAMES), effort=[float(v) for v in fsr])
+    return js, imu, raw
+
+
+class Driver(Node):
+    """Publishes the controller's five inputs; records its outputs."""
+
+    def __init__(self) -> None:
+        super().__init__("test_zmp_driver")
+        self.pubs = {
+            t: self.create_publisher(m, t, LOCKSTEP_QOS)
+            for t, m in (
+                ("/joint_states", JointState),
+                ("/imu", Imu),
+                ("/fsr/raw", JointState),
+                ("/walk/zmp_reference", Path),
+                ("/walk/footsteps", Path),
+            )
+        }
+        self.state: list[JointState] = []
+        self.points: dict[str, list[PointStamped]] = {}
+        self.create_subscription(
+            JointState, "/walk/controller_state", self.state.append, LOCKSTEP_QOS
+        )
+        for t in ("/walk/com", "/walk/zmp", "/walk/zmp_measured"):
+            self.points[t] = []
+            self.create_subscription(PointStamped, t, self.points[t].append, RELIABLE_QOS)
+
+    def ready(self) -> bool:
+        return all(p.get_subscription_count() > 0 for p in self.pubs.values())
+
+
+def _scenario(k: int, rng: np.random.Generator) -> dict[str, Any]:
+    """Sensors of tick k: the walking pose with noise, level IMU, load shifting to the left."""
+    q = {n: v + float(rng.normal(0, 0.002)) for n, v in POSE.items()}
+    quat = np.array([0.01 * math.sin(k), 0.0, 0.0, 1.0])
+    quat /= np.linalg.norm(quat)
+    acc = np.array([0.05 * k, -0.1, 9.81])
+    share = min(1.0, 0.5 + 0.1 * k)
+    fsr = np.concatenate([np.full(4, 12.0 * share), np.full(4, 12.0 * (1 - share))])
+    fsr += rng.uniform(0, 0.5, 8)
+    return {"q": q, "quat": quat, "acc": acc, "fsr": fsr}
+
+
+def test_controller_node_equals_stage_and_handles_nan(ros) -> None:
+    """Node output == direct ZmpIpStage calls (exact) for 8 ticks incl. NaN joints/IMU/FSR."""
+    from walk_control.nodes.zmp_controller import ZmpControllerNode
+
+    executor, add = ros
+    node = add(ZmpControllerNode())
+    drv = add(Driver())
+    assert spin_until(executor, drv.ready, 10.0)
+    stage = ZmpIpStage(node.stage.params, node.stage.feedback)
+    n1 = stage.params.preview_samples + 1
+    rng = np.random.default_rng(3)
+    left0, right0 = sole(0.0, FOOT_Y), sole(0.0, -FOOT_Y)
+    left1 = sole(0.04, FOOT_Y)
+    # the left foot lifts off at t = 30 ms and lands at 0.5 s: stance right from tick 3 on,
+    # before that double support with the start convention "left"
+    keys = [("l_sole", 0, left0), ("r_sole", 0, right0), ("l_sole", 3 * TICK_NS, left0)]
+    keys.append(("l_sole", 50 * TICK_NS, left1))
+    expected_stance = ["left"] * 3 + ["right"] * 5
+    nan_at = {4: "joint_states", 5: "imu", 6: "fsr"}
+    expected_rows = []
+    for k in range(8):
+        s = _scenario(k, rng)
+        if nan_at.get(k) == "joint_states":
+            s["q"]["LKneePitch"] = math.nan
+        if nan_at.get(k) == "imu":
+            s["quat"] = np.array([math.nan, 0, 0, 1.0])
+        if nan_at.get(k) == "fsr":
+            s["fsr"][2] = math.nan
+        ns = k * TICK_NS
+        ref = np.column_stack([np.linspace(0, 0.02, n1) + 0.001 * k, np.full(n1, 0.01)])
+        js, imu, raw = sensor_msgs(ns, s["q"], s["quat"], s["acc"], s["fsr"])
+        drv.pubs["/walk/footsteps"].publish(footsteps_path(keys, ns))
+        drv.pubs["/walk/zmp_reference"].publish(reference_path(ref, ns))
+        drv.pubs["/joint_states"].publish(js)
+        drv.pubs["/imu"].publish(imu)
+        drv.pubs["/fsr/raw"].publish(raw)
+        assert spin_until(executor, lambda n=k + 1: len(drv.state) >= n, 10.0), k
+        # the same call directly; a non-finite part is NaN in the Measurement
+        if k == 0:
+            stage.reset(np.zeros(2), ref[0])
+        quat = s["quat"] if np.all(np.isfinite(s["quat"])) else np.full(4, np.nan)
+        acc = s["acc"] if np.all(np.isfinite(s["quat"])) else np.full(3, np.nan)
+        fsr = s["fsr"] if np.all(np.isfinite(s["fsr"])) else np.full(8, np.nan)
+        meas = Measurement(s["q"], quat, acc, fsr)
+        out = stage.step(ref, meas, expected_stance[k], left0, right0)
+        expected_rows.append(controller_state_values(out))
+    assert spin_until(
+        executor,
+        lambda: min(len(drv.points[t]) for t in ("/walk/com", "/walk/zmp")) >= 8,
+        5.0,
+    )
+    got = np.array([m.position for m in drv.state])
+    want = np.array(expected_rows)
+    print(
+        "controller_state k=7:", dict(zip(CONTROLLER_STATE_NAMES, got[-1].round(6), strict=True))
+    )
+    print("counters:", node.counters)
+    assert list(drv.state[0].name) == list(CONTROLLER_STATE_NAMES)
+    assert [stamp_to_ns(m.header.stamp) for m in drv.state] == [k * TICK_NS for k in range(8)]
+    np.testing.assert_array_equal(got, want)  # exact, NaN where not measured
+    idx = {n: i for i, n in enumerate(CONTROLLER_STATE_NAMES)}
+    assert math.isnan(got[4, idx["meas_com_x"]]) and math.isnan(got[4, idx["imu_com_x"]])
+    assert math.isnan(got[5, idx["imu_com_x"]]) and math.isfinite(got[5, idx["meas_com_x"]])
+    assert math.isnan(got[6, idx["meas_zmp_x"]]) and math.isfinite(got[6, idx["meas_com_x"]])
+    assert node.counters["bad_joint_states"] == 1
+    assert node.counters["bad_imu"] == 1 and node.counters["bad_fsr"] == 1
+    # com/zmp points: x̂_{k+1}, z = c_z, never NaN; zmp_measured only when measured
+    com = np.array([[p.point.x, p.point.y, p.point.z] for p in drv.points["/walk/com"]])
+    np.testing.assert_array_equal(com[:, :2], got[:, [idx["com_x"], idx["com_y"]]])
+    assert np.all(com[:, 2] == stage.params.com_height) and np.all(np.isfinite(com))
+    zmp = np.array([[p.point.x, p.point.y] for p in drv.points["/walk/zmp"]])
+    np.testing.assert_array_equal(zmp, got[:, [idx["zmp_x"], idx["zmp_y"]]])
+    spin_until(executor, lambda: len(drv.points["/walk/zmp_measured"]) >= 7, 2.0)
+    meas_stamps = [stamp_to_ns(p.header.stamp) for p in drv.points["/walk/zmp_measured"]]
+    print("zmp_measured stamps [ms]:", [s // 1_000_000 for s in meas_stamps])
+    assert 6 * TICK_NS not in meas_stamps and len(meas_stamps) == 7
+    d = node.diagnostics()
+    print("compute [ms]: median", d["compute_ms_median"], "p99", d["compute_ms_p99"])
+    assert d["ticks"] == 8 and d["compute_ms_median"] > 0
+
+
+def test_stance_from_footsteps() -> None:
+    """Stance of sample k from the keyframes: the foot that does not swing; None in DS."""
+    from walk_control.nodes.conversions_control import feet_at
+
+    left0, right0, left1 = sole(0, FOOT_Y), sole(0, -FOOT_Y), sole(0.05, FOOT_Y)
+    keys = [("l_sole", 0, left0), ("r_sole", 0, right0)]
+    keys += [("l_sole", 20 * TICK_NS, left0), ("l_sole", 60 * TICK_NS, left1)]
+    path = footsteps_path(keys, 0)
+    got = {k: feet_at(path, k * TICK_NS) for k in (0, 19, 20, 59, 60, 80)}
+    print({k: v.stance for k, v in got.items()})
+    assert [got[k].stance for k in (0, 19, 20, 59, 60, 80)] == [
+        None,
+        None,
+        "right",
+        "right",
+        None,
+        None,
+    ]
+    np.testing.assert_allclose(got[59].left, left0, atol=1e-12)  # swinging: its lift-off pose
+    np.testing.assert_allclose(got[60].left, left1, atol=1e-12)
+    with pytest.raises(ValueError, match="no keyframe"):
+        feet_at(footsteps_path([("l_sole", 5 * TICK_NS, left0)], 0), 0)
+
+
+def test_controller_parameters_refused_with_reason(ros) -> None:
+    """Bad feedback values and run-time changes of the design parameters are refused."""
+    from walk_control.nodes.zmp_controller import ZmpControllerNode
+
+    _, add = ros
+    node = add(ZmpControllerNode())
+    for name, value in (
+        ("zmp_source", "magic"),
+        ("com_source", "gps"),
+        ("observer_gain_scale", math.nan),
+        ("min_fsr_force", -1.0),
+        ("dt", 0.02),
+        ("q_e", 5.0),
+    ):
+        (res,) = node.set_parameters([Parameter(name, value=value)])
+        print(name, value, "->", res.successful, res.reason)
+        assert not res.successful and name in res.reason
+    fb = node.stage.feedback
+    assert fb.zmp_source == "fsr" and node.stage.params.dt == 0.01
+    (res,) = node.set_parameters([Parameter("com_source", value="imu")])
+    assert res.successful, res.reason
+    (res,) = node.set_parameters([Parameter("observer_gain_scale", value=0.0)])
+    assert res.successful, res.reason
+    print(node.stage.feedback)
+    assert node.stage.feedback.com_source == "imu"
+    assert node.stage.feedback.observer_gain_scale == 0.0 and not node.stage.feedback.observer_on
+
+
+# -- closed loop with the simulator ------------------------------------------------------------
+
+
+class FakePlanner(Node):
+    """pattern_generator + swing_leg stand-in: standing reference, feet fixed, CoM target = x̂."""
+
+    def __init__(self, n1: int, com_height: float) -> None:
+        super().__init__("test_fake_planner")
+        self.n1, self.cz = n1, com_height
+        self.left, self.right = sole(0.0, FOOT_Y), sole(0.0, -FOOT_Y)
+        self.pub_ref = self.create_publisher(Path, "/walk/zmp_reference", LOCKSTEP_QOS)
+        self.pub_steps = self.create_publisher(Path, "/walk/footsteps", LOCKSTEP_QOS)
+        from geometry_msgs.msg import PoseArray
+
+        self.pub_targets = self.create_publisher(PoseArray, "/walk/foot_targets", LOCKSTEP_QOS)
+        self.create_subscription(Clock, "/clock", self._on_clock, LOCKSTEP_QOS)
+        self.create_subscription(
+            JointState, "/walk/controller_state", self._on_state, LOCKSTEP_QOS
+        )
+        self.states: list[JointState] = []
+
+    def _on_clock(self, msg: Clock) -> None:
+        ns = stamp_to_ns(msg.clock)
+        keys = [("l_sole", 0, self.left), ("r_sole", 0, self.right)]
+        self.pub_steps.publish(footsteps_path(keys, ns))
+        self.pub_ref.publish(reference_path(np.zeros((self.n1, 2)), ns))
+
+    def _on_state(self, msg: JointState) -> None:
+        self.states.append(msg)
+        v = dict(zip(msg.name, msg.position, strict=True))
+        com = np.array([v["com_x"], v["com_y"], self.cz])
+        self.pub_targets.publish(foot_targets_msg(msg.header.stamp, self.left, self.right, com))
+
+
+def test_closed_loop_stands_3s_with_sim_bridge(ros) -> None:
+    """sim_bridge (lockstep) + zmp_controller + ik + fake planner: 300 ticks, no fall."""
+    from sim_bridge.node import SimBridgeNode
+    from walk_control.nodes.ik import IkNode
+    from walk_control.nodes.zmp_controller import ZmpControllerNode
+
+    executor, add = ros
+    ctrl = add(ZmpControllerNode())
+    ik = add(IkNode())
+    planner = add(FakePlanner(ctrl.stage.params.preview_samples + 1, ctrl.stage.params.com_height))
+    bridge = add(SimBridgeNode())
+    t0 = time.monotonic()
+    ok = spin_until(executor, lambda: bridge.obs.tick >= 300 or bridge.obs.truth.fallen, 90.0)
+    wall = time.monotonic() - t0
+    obs = bridge.obs
+    st = np.array([m.position for m in planner.states])
+    idx = {n: i for i, n in enumerate(CONTROLLER_STATE_NAMES)}
+    meas = st[:, [idx["meas_com_x"], idx["meas_com_y"]]]
+    print(
+        f"ticks {obs.tick} in {wall:.1f} s wall, fallen {obs.truth.fallen}, "
+        f"true CoM {obs.truth.com.round(4)}, model CoM {st[-1, :2].round(4)}, "
+        f"measured CoM range x {np.nanmin(meas[:, 0]):.4f}..{np.nanmax(meas[:, 0]):.4f}"
+    )
+    print("bridge", bridge.counters())
+    print("zmp_controller", ctrl.diagnostics())
+    print("ik", ik.diagnostics())
+    assert ok and obs.tick >= 300 and not obs.truth.fallen
+    assert bridge.counters()["timeouts"] == 0 and bridge.counters()["stale_commands"] == 0
+    assert ctrl.counters["ticks"] >= 300 and ik.counters["ticks"] >= 300
+    assert ik.counters["unreachable"] == 0 and ik.counters["held"] == 0
+    assert np.all(np.isfinite(st[:, :12]))
+    # standing still: the model CoM stays within 2 cm of the start point between the feet
+    assert np.max(np.abs(st[:, [idx["com_x"], idx["com_y"]]])) < 0.02

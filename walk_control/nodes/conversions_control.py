@@ -1,0 +1,377 @@
+"""Message ↔ core conversions of the ``zmp_controller`` and ``ik`` nodes (no scheduling here).
+
+- sensors (``/joint_states``, ``/imu``, ``/fsr/raw``) → :class:`Measurement` plus the list of
+  inputs that were not finite (the stage then measures nothing from them, see
+  :meth:`ZmpIpStage.measure`),
+- ``/walk/zmp_reference`` (Path) → ``(N+1, 2)`` reference window,
+- ``/walk/footsteps`` (Path) → stance side and planned sole poses of one sample (a small
+  reader of the keyframe contract; :mod:`walk_control.core.foot_timeline` replaces it when
+  present),
+- :class:`ControllerOutput` → ``/walk/controller_state`` named vector (contracts.md),
+- ``/walk/foot_targets`` (PoseArray) ↔ left/right sole 4×4, CoM target, torso rotation,
+- joint targets → ``/joint_commands``; torso pose → ``/odom``.
+
+Pure functions on message objects; rclpy is not imported (the message packages are).
+"""
+
+from __future__ import annotations
+
+import math
+from collections.abc import Mapping, Sequence
+from dataclasses import dataclass
+
+import numpy as np
+from builtin_interfaces.msg import Time
+from geometry_msgs.msg import Point, PointStamped, Pose, PoseArray, Quaternion
+from nav_msgs.msg import Odometry, Path
+from sensor_msgs.msg import Imu, JointState
+from std_msgs.msg import Header
+
+from walk_control.core.robot_model import BODY_JOINTS, FSR_FRAMES
+from walk_control.core.walk_stages import ControllerOutput, Measurement
+
+ODOM_FRAME = "odom"
+TORSO_FRAME = "torso"
+SOLE_FRAME_OF = {"left": "l_sole", "right": "r_sole"}
+SIDE_OF_FRAME = {v: k for k, v in SOLE_FRAME_OF.items()}
+
+#: ``/walk/controller_state`` names, in this order (contracts.md, "The walk graph's own topics").
+CONTROLLER_STATE_NAMES: tuple[str, ...] = (
+    "com_x",
+    "com_y",
+    "com_vx",
+    "com_vy",
+    "zmp_x",
+    "zmp_y",
+    "err_com_x",
+    "err_com_y",
+    "err_com_vx",
+    "err_com_vy",
+    "err_zmp_x",
+    "err_zmp_y",
+    "meas_com_x",
+    "meas_com_y",
+    "meas_zmp_x",
+    "meas_zmp_y",
+    "imu_com_x",
+    "imu_com_y",
+)
+
+
+def ns_to_time(ns: int) -> Time:
+    sec, nsec = divmod(int(ns), 1_000_000_000)
+    return Time(sec=sec, nanosec=nsec)
+
+
+def time_to_ns(t: Time) -> int:
+    return int(t.sec) * 1_000_000_000 + int(t.nanosec)
+
+
+# -- sensors ---------------------------------------------------------------------------------
+
+
+def measurement_from_msgs(
+    joints: JointState, imu: Imu, fsr_raw: JointState, known_joints: Sequence[str] = BODY_JOINTS
+) -> tuple[Measurement, list[str]]:
+    """One tick's :class:`Measurement` and the names of the inputs that are unusable.
+
+    Unusable (``"joint_states"``, ``"imu"``, ``"fsr"``): a NaN/inf value, names and values of
+    different lengths, missing FSR names. Such a part is passed on as NaN, so the stage
+    measures nothing from it (no correction); joints of other names are ignored.
+    """
+    bad: list[str] = []
+    known = set(known_joints)
+    names, pos = list(joints.name), list(joints.position)
+    if len(names) != len(pos):
+        bad.append("joint_states")
+        q = {n: math.nan for n in known_joints}
+    else:
+        q = {n: float(v) for n, v in zip(names, pos, strict=True) if n in known}
+        if not all(map(math.isfinite, q.values())) or not q:
+            bad.append("joint_states")
+    o, a = imu.orientation, imu.linear_acceleration
+    orientation = np.array([o.x, o.y, o.z, o.w], dtype=float)
+    acc = np.array([a.x, a.y, a.z], dtype=float)
+    norm = float(np.linalg.norm(orientation))
+    if not (np.all(np.isfinite(orientation)) and np.all(np.isfinite(acc)) and norm > 0.5):
+        bad.append("imu")
+        orientation = np.full(4, np.nan)
+        acc = np.full(3, np.nan)
+    fsr = np.full(len(FSR_FRAMES), np.nan)
+    fnames, forces = list(fsr_raw.name), list(fsr_raw.effort)
+    if len(fnames) == len(forces):
+        by_name = dict(zip(fnames, forces, strict=True))
+        if all(n in by_name for n in FSR_FRAMES):
+            fsr = np.array([by_name[n] for n in FSR_FRAMES], dtype=float)
+    if not np.all(np.isfinite(fsr)):
+        bad.append("fsr")
+        fsr = np.full(len(FSR_FRAMES), np.nan)
+    return Measurement(q, orientation, acc, fsr), bad
+
+
+def zmp_reference_from_path(path: Path, expected: int) -> np.ndarray:
+    """``(N+1, 2)`` reference window from ``/walk/zmp_reference``; ``ValueError`` if unusable."""
+    n = len(path.poses)
+    if n != expected:
+        raise ValueError(f"zmp_reference has {n} poses, expected N+1 = {expected}")
+    ref = np.array([(p.pose.position.x, p.pose.position.y) for p in path.poses], dtype=float)
+    if not np.all(np.isfinite(ref)):
+        raise ValueError("zmp_reference contains non-finite values")
+    return ref
+
+
+# -- footsteps: stance side and planned soles of one sample -----------------------------------
+
+
+def pose_to_matrix(p: Pose) -> np.ndarray:
+    """geometry_msgs/Pose → 4×4."""
+    q = p.orientation
+    x, y, z, w = q.x, q.y, q.z, q.w
+    T = np.eye(4)
+    T[:3, :3] = [
+        [1 - 2 * (y * y + z * z), 2 * (x * y - z * w), 2 * (x * z + y * w)],
+        [2 * (x * y + z * w), 1 - 2 * (x * x + z * z), 2 * (y * z - x * w)],
+        [2 * (x * z - y * w), 2 * (y * z + x * w), 1 - 2 * (x * x + y * y)],
+    ]
+    T[:3, 3] = (p.position.x, p.position.y, p.position.z)
+    return T
+
+
+def matrix_to_pose(T: np.ndarray) -> Pose:
+    """4×4 → geometry_msgs/Pose (quaternion from the rotation, w ≥ 0)."""
+    R = np.asarray(T, float)[:3, :3]
+    x, y, z, w = rotation_to_quaternion(R)
+    p = Pose()
+    p.position = Point(x=float(T[0, 3]), y=float(T[1, 3]), z=float(T[2, 3]))
+    p.orientation = Quaternion(x=x, y=y, z=z, w=w)
+    return p
+
+
+def rotation_to_quaternion(R: np.ndarray) -> tuple[float, float, float, float]:
+    """3×3 rotation → (x, y, z, w), Shepperd's method."""
+    m = np.asarray(R, float)
+    tr = m[0, 0] + m[1, 1] + m[2, 2]
+    if tr > 0:
+        s = 2.0 * math.sqrt(tr + 1.0)
+        w, x = 0.25 * s, (m[2, 1] - m[1, 2]) / s
+        y, z = (m[0, 2] - m[2, 0]) / s, (m[1, 0] - m[0, 1]) / s
+    elif m[0, 0] > m[1, 1] and m[0, 0] > m[2, 2]:
+        s = 2.0 * math.sqrt(1.0 + m[0, 0] - m[1, 1] - m[2, 2])
+        w, x = (m[2, 1] - m[1, 2]) / s, 0.25 * s
+        y, z = (m[0, 1] + m[1, 0]) / s, (m[0, 2] + m[2, 0]) / s
+    elif m[1, 1] > m[2, 2]:
+        s = 2.0 * math.sqrt(1.0 + m[1, 1] - m[0, 0] - m[2, 2])
+        w, x = (m[0, 2] - m[2, 0]) / s, (m[0, 1] + m[1, 0]) / s
+        y, z = 0.25 * s, (m[1, 2] + m[2, 1]) / s
+    else:
+        s = 2.0 * math.sqrt(1.0 + m[2, 2] - m[0, 0] - m[1, 1])
+        w, x = (m[1, 0] - m[0, 1]) / s, (m[0, 2] + m[2, 0]) / s
+        y, z = (m[1, 2] + m[2, 1]) / s, 0.25 * s
+    if w < 0:
+        x, y, z, w = -x, -y, -z, -w
+    return float(x), float(y), float(z), float(w)
+
+
+@dataclass(frozen=True)
+class FeetAtSample:
+    """What the controller needs from the footsteps of one sample."""
+
+    stance: str | None  # "left"/"right" while the other foot swings, None in DS
+    left: np.ndarray  # 4×4 planned world sole pose (a swinging foot: its lift-off pose)
+    right: np.ndarray
+
+
+def feet_at(path: Path, t_ns: int) -> FeetAtSample:
+    """Stance side and planned soles at time ``t_ns`` from the ``/walk/footsteps`` keyframes.
+
+    Per foot: the last keyframe at or before ``t_ns`` gives the pose; if the next keyframe has
+    a different pose the foot swings (lift-off ≤ t < touchdown). ``ValueError`` if a foot
+    has no keyframe at or before ``t_ns`` or a pose is not finite.
+    """
+    frames: dict[str, list[tuple[int, np.ndarray]]] = {"left": [], "right": []}
+    for ps in path.poses:
+        side = SIDE_OF_FRAME.get(ps.header.frame_id)
+        if side is None:
+            continue
+        T = pose_to_matrix(ps.pose)
+        if not np.all(np.isfinite(T)):
+            raise ValueError(f"footsteps: non-finite pose for {ps.header.frame_id}")
+        frames[side].append((time_to_ns(ps.header.stamp), T))
+    poses: dict[str, np.ndarray] = {}
+    swinging: dict[str, bool] = {}
+    for side, keys in frames.items():
+        keys.sort(key=lambda kv: kv[0])
+        before = [kv for kv in keys if kv[0] <= t_ns]
+        if not before:
+            raise ValueError(f"footsteps: no keyframe of the {side} foot at or before {t_ns} ns")
+        poses[side] = before[-1][1]
+        after = [kv for kv in keys if kv[0] > t_ns]
+        swinging[side] = bool(after) and not np.allclose(after[0][1], before[-1][1], atol=1e-9)
+    stance = None
+    if swinging["right"] and not swinging["left"]:
+        stance = "left"
+    elif swinging["left"] and not swinging["right"]:
+        stance = "right"
+    return FeetAtSample(stance, poses["left"], poses["right"])
+
+
+# -- controller output ----------------------------------------------------------------------
+
+
+def controller_state_values(out: ControllerOutput) -> list[float]:
+    """The named vector's values in :data:`CONTROLLER_STATE_NAMES` order."""
+    x, e = out.state_next, out.error
+    vals = [*x[0], *x[1], *x[2], *e[0], *e[1], *e[2]]
+    vals += [*out.measured_com, *out.measured_zmp, *out.com_imu]
+    return [float(v) for v in vals]
+
+
+def controller_state_msg(stamp: Time, out: ControllerOutput) -> JointState:
+    return JointState(
+        header=Header(stamp=stamp, frame_id=ODOM_FRAME),
+        name=list(CONTROLLER_STATE_NAMES),
+        position=controller_state_values(out),
+    )
+
+
+def controller_state_from_msg(msg: JointState) -> dict[str, float]:
+    return dict(zip(msg.name, msg.position, strict=True))
+
+
+def point_msg(stamp: Time, x: float, y: float, z: float, frame: str = ODOM_FRAME) -> PointStamped:
+    ps = PointStamped(header=Header(stamp=stamp, frame_id=frame))
+    ps.point = Point(x=float(x), y=float(y), z=float(z))
+    return ps
+
+
+# -- foot targets, commands, odometry --------------------------------------------------------
+
+
+@dataclass(frozen=True)
+class FootTargets:
+    """``/walk/foot_targets`` decoded: world soles (4×4), CoM target (3,), torso R (3×3)."""
+
+    left: np.ndarray
+    right: np.ndarray
+    com: np.ndarray
+    torso_rotation: np.ndarray
+
+
+def foot_targets_from_msg(msg: PoseArray) -> FootTargets:
+    """``ValueError`` unless there are 3 poses with finite values and a unit quaternion."""
+    if len(msg.poses) != 3:
+        raise ValueError(f"foot_targets needs 3 poses (left, right, CoM), got {len(msg.poses)}")
+    for i, p in enumerate(msg.poses):
+        q = p.orientation
+        n = math.sqrt(q.x * q.x + q.y * q.y + q.z * q.z + q.w * q.w)
+        if not (abs(n - 1.0) < 1e-3):  # NaN fails too
+            raise ValueError(f"foot_targets pose {i}: quaternion norm {n} is not 1")
+    TL, TR, TC = (pose_to_matrix(p) for p in msg.poses)
+    for name, T in (("left", TL), ("right", TR), ("com", TC)):
+        if not np.all(np.isfinite(T)):
+            raise ValueError(f"foot_targets: {name} pose is not finite")
+    return FootTargets(TL, TR, TC[:3, 3].copy(), TC[:3, :3].copy())
+
+
+def foot_targets_msg(
+    stamp: Time,
+    left: np.ndarray,
+    right: np.ndarray,
+    com: np.ndarray,
+    torso_rotation: np.ndarray | None = None,
+) -> PoseArray:
+    """The inverse of :func:`foot_targets_from_msg` (swing_leg's side; tests)."""
+    TC = np.eye(4)
+    if torso_rotation is not None:
+        TC[:3, :3] = torso_rotation
+    TC[:3, 3] = com
+    return PoseArray(
+        header=Header(stamp=stamp, frame_id=ODOM_FRAME),
+        poses=[matrix_to_pose(left), matrix_to_pose(right), matrix_to_pose(TC)],
+    )
+
+
+def joint_command_msg(stamp: Time, angles: Mapping[str, float]) -> JointState:
+    """``/joint_commands``: every BODY_JOINT, ``header.stamp`` = the sensor tick's (lockstep)."""
+    return JointState(
+        header=Header(stamp=stamp, frame_id=TORSO_FRAME),
+        name=list(BODY_JOINTS),
+        position=[float(angles[n]) for n in BODY_JOINTS],
+    )
+
+
+def odometry_msg(
+    stamp: Time, torso: np.ndarray, previous: np.ndarray | None, dt: float
+) -> Odometry:
+    """``/odom``: torso pose in ``odom``; twist (child frame ``torso``) by finite differences."""
+    odom = Odometry(header=Header(stamp=stamp, frame_id=ODOM_FRAME), child_frame_id=TORSO_FRAME)
+    odom.pose.pose = matrix_to_pose(torso)
+    if previous is not None and dt > 0:
+        R = torso[:3, :3]
+        v_world = (torso[:3, 3] - previous[:3, 3]) / dt
+        dR = previous[:3, :3].T @ R  # rotation from the previous to this pose, in the body
+        w_body = _log_so3(dR) / dt
+        v_body = R.T @ v_world
+        tw = odom.twist.twist
+        tw.linear.x, tw.linear.y, tw.linear.z = (float(v) for v in v_body)
+        tw.angular.x, tw.angular.y, tw.angular.z = (float(v) for v in w_body)
+    return odom
+
+
+def _log_so3(R: np.ndarray) -> np.ndarray:
+    """Rotation vector of ``R`` (small angles per tick)."""
+    c = max(-1.0, min(1.0, (float(np.trace(R)) - 1.0) / 2.0))
+    theta = math.acos(c)
+    v = np.array([R[2, 1] - R[1, 2], R[0, 2] - R[2, 0], R[1, 0] - R[0, 1]])
+    if theta < 1e-9:
+        return 0.5 * v
+    return theta / (2.0 * math.sin(theta)) * v
+
+
+# -- diagnostics -----------------------------------------------------------------------------
+
+
+class CycleTimer:
+    """Per-cycle compute times (perf_counter around the step) over the last ``window`` cycles."""
+
+    def __init__(self, window: int = 1000) -> None:
+        self._buf = np.zeros(int(window))
+        self._n = 0
+
+    def add(self, seconds: float) -> None:
+        self._buf[self._n % len(self._buf)] = seconds
+        self._n += 1
+
+    @property
+    def count(self) -> int:
+        return self._n
+
+    def stats_ms(self) -> dict[str, float]:
+        """``median``, ``p99``, ``max`` [ms] of the window (NaN before the first cycle)."""
+        if self._n == 0:
+            return {"median": math.nan, "p99": math.nan, "max": math.nan}
+        v = self._buf[: min(self._n, len(self._buf))] * 1e3
+        return {
+            "median": float(np.median(v)),
+            "p99": float(np.percentile(v, 99)),
+            "max": float(v.max()),
+        }
+
+
+def diagnostics_msg(
+    stamp: Time, name: str, counters: Mapping[str, int], timer: CycleTimer, message: str = ""
+):  # -> DiagnosticArray
+    """``/diagnostics``: one status with the counters and ``compute_ms_median/p99/max``."""
+    from diagnostic_msgs.msg import DiagnosticArray, DiagnosticStatus, KeyValue
+
+    warn = any(v for k, v in counters.items() if k not in ("ticks", "republished"))
+    status = DiagnosticStatus(
+        level=DiagnosticStatus.WARN if warn else DiagnosticStatus.OK,
+        name=name,
+        message=message or ("counters non-zero" if warn else "ok"),
+        hardware_id="walk_control",
+    )
+    status.values = [KeyValue(key=k, value=str(v)) for k, v in counters.items()]
+    for k, v in timer.stats_ms().items():
+        status.values.append(KeyValue(key=f"compute_ms_{k}", value=f"{v:.4f}"))
+    return DiagnosticArray(header=Header(stamp=stamp), status=[status])

@@ -1,0 +1,253 @@
+"""``zmp_controller`` node: the ZMP/IP controller with observer (Ch. 3, 4.2) in the walk graph.
+
+Per lockstep tick k it joins ``/joint_states``, ``/imu``, ``/fsr/raw`` (sensors of t_k),
+``/walk/zmp_reference`` and ``/walk/footsteps`` (planned for t_k) by stamp and makes exactly
+the call of :func:`walk_control.walk_loop.run_walk`::
+
+    out = ZmpIpStage.step(zmp_ref, Measurement, stance_k, left_planned_k, right_planned_k)
+
+then publishes ``/walk/controller_state`` (x̂_{k+1}, e_k, measurements; contracts.md) and, for
+plots, ``/walk/com``, ``/walk/zmp`` (model, x̂_{k+1}) and ``/walk/zmp_measured``, all stamped
+t_k. The stance side of sample k comes from the footsteps (the foot that does not swing; in
+double support the stance of the last single support, "left" before the first step).
+
+Parameters: :class:`ControllerParams` (read-only: the gains are designed once at start-up)
+and :class:`FeedbackParams` (sensor sources, ``min_fsr_force``, ``observer_gain_scale``;
+changeable at run time, validated). Non-finite sensor values: that measurement is not used
+(no correction), counted, rate-limited warning; NaN never reaches the com/zmp outputs.
+"""
+
+from __future__ import annotations
+
+import time
+from typing import Any
+
+import numpy as np
+from diagnostic_msgs.msg import DiagnosticArray
+from geometry_msgs.msg import PointStamped
+from nav_msgs.msg import Path
+from rclpy.node import Node
+from sensor_msgs.msg import Imu, JointState
+
+from walk_control.core.preview_control import ControllerParams
+from walk_control.core.walk_stages import (
+    ControllerOutput,
+    FeedbackParams,
+    ZmpIpStage,
+)
+from walk_control.nodes.common import (
+    LOCKSTEP_QOS,
+    RELIABLE_QOS,
+    RateLimitedLogger,
+    StampSynchronizer,
+    config_defaults,
+    declare_dataclass_parameters,
+    run_node,
+    stamp_to_ns,
+)
+from walk_control.nodes.conversions_control import (
+    CycleTimer,
+    controller_state_msg,
+    diagnostics_msg,
+    feet_at,
+    measurement_from_msgs,
+    ns_to_time,
+    point_msg,
+    zmp_reference_from_path,
+)
+
+NODE_NAME = "zmp_controller"
+SENSOR_TOPICS = ("/joint_states", "/imu", "/fsr/raw")
+PLAN_TOPICS = ("/walk/zmp_reference", "/walk/footsteps")
+DIAGNOSTICS_PERIOD_NS = 1_000_000_000  # every second of sim (stamp) time
+
+
+class ZmpControllerNode(Node):
+    """See the module docstring. ``counters`` and ``timer`` are public (tests, diagnostics)."""
+
+    def __init__(self, **kwargs: Any) -> None:
+        super().__init__(NODE_NAME, **kwargs)
+        defaults = config_defaults(NODE_NAME, ["controller.yaml"])
+        ro = [f for f in ControllerParams.__dataclass_fields__]
+        self.controller_params = declare_dataclass_parameters(
+            self, ControllerParams, defaults=defaults, read_only=ro
+        ).value
+        self.feedback_binding = declare_dataclass_parameters(
+            self, FeedbackParams, defaults=defaults, on_change=self._on_feedback
+        )
+        self.stage = ZmpIpStage(self.controller_params, self.feedback_binding.value)
+        self.log = RateLimitedLogger(self.get_logger(), period=1.0)
+        self.timer = CycleTimer()
+        self.counters: dict[str, int] = {
+            "ticks": 0,
+            "republished": 0,
+            "bad_joint_states": 0,
+            "bad_imu": 0,
+            "bad_fsr": 0,
+            "bad_reference": 0,
+            "bad_footsteps": 0,
+            "step_errors": 0,
+            "skipped": 0,
+            "restarts": 0,
+        }
+        self._started = False
+        self._stance = "left"  # before the first single support (walk_loop's convention)
+        self._last_stamp: int | None = None
+        self._last_ref: np.ndarray | None = None
+        self._last_feet: tuple[np.ndarray, np.ndarray] | None = None
+        self._cached: list[tuple[Any, Any]] = []
+        self._next_diag_ns = 0
+        self.last_output: ControllerOutput | None = None
+
+        self.pub_state = self.create_publisher(JointState, "/walk/controller_state", LOCKSTEP_QOS)
+        self.pub_com = self.create_publisher(PointStamped, "/walk/com", RELIABLE_QOS)
+        self.pub_zmp = self.create_publisher(PointStamped, "/walk/zmp", RELIABLE_QOS)
+        self.pub_zmp_meas = self.create_publisher(PointStamped, "/walk/zmp_measured", RELIABLE_QOS)
+        self.pub_diag = self.create_publisher(DiagnosticArray, "/diagnostics", RELIABLE_QOS)
+        self.sync = StampSynchronizer(SENSOR_TOPICS + PLAN_TOPICS, self._on_tick, refire=True)
+        for topic, mtype in (
+            ("/joint_states", JointState),
+            ("/imu", Imu),
+            ("/fsr/raw", JointState),
+            ("/walk/zmp_reference", Path),
+            ("/walk/footsteps", Path),
+        ):
+            self.create_subscription(
+                mtype, topic, lambda m, t=topic: self._on_msg(t, m), LOCKSTEP_QOS
+            )
+
+    # ------------------------------------------------------------------ parameters
+    def _on_feedback(self, value: FeedbackParams) -> None:
+        self.stage.feedback = value
+        self.get_logger().info(f"feedback changed: {value}")
+
+    # ------------------------------------------------------------------ input
+    def _on_msg(self, topic: str, msg: Any) -> None:
+        ns = stamp_to_ns(msg.header.stamp)
+        last = self.sync.last_fired
+        if topic == "/joint_states" and last is not None and ns < last:
+            # time went backwards: the simulation was reset; start the controller again
+            self.counters["restarts"] += 1
+            self.get_logger().warning(f"stamp {ns} ns before the last tick {last} ns: restart")
+            self.sync.reset()
+            self._started = False
+            self._stance = "left"
+            self._last_stamp = None
+        self.sync.add(ns, topic, msg)
+
+    def _on_tick(self, stamp_ns: int, msgs: dict[str, Any]) -> None:
+        if stamp_ns == self._last_stamp:  # the bridge re-published tick k: same answer again
+            self.counters["republished"] += 1
+            for pub, msg in self._cached:
+                pub.publish(msg)
+            return
+        tic = time.perf_counter()
+        out = self._compute(stamp_ns, msgs)
+        self.timer.add(time.perf_counter() - tic)
+        if out is None:
+            self.counters["skipped"] += 1
+            return
+        self._publish(stamp_ns, out)
+
+    def _compute(self, stamp_ns: int, msgs: dict[str, Any]) -> ControllerOutput | None:
+        stage = self.stage
+        n1 = stage.params.preview_samples + 1
+        try:
+            ref = zmp_reference_from_path(msgs["/walk/zmp_reference"], n1)
+            self._last_ref = ref
+        except ValueError as exc:
+            self.counters["bad_reference"] += 1
+            self.log.warning("reference", f"reference rejected: {exc}")
+            if self._last_ref is None:
+                return None
+            ref = np.vstack([self._last_ref[1:], self._last_ref[-1:]])  # previous, shifted
+            self._last_ref = ref
+        try:
+            feet = feet_at(msgs["/walk/footsteps"], stamp_ns)
+            if feet.stance is not None:
+                self._stance = feet.stance
+            left, right = feet.left, feet.right
+            self._last_feet = (left, right)
+        except ValueError as exc:
+            self.counters["bad_footsteps"] += 1
+            self.log.warning("footsteps", f"footsteps rejected: {exc}")
+            if self._last_feet is None:
+                return None
+            left, right = self._last_feet
+        meas, bad = measurement_from_msgs(
+            msgs["/joint_states"], msgs["/imu"], msgs["/fsr/raw"], tuple(stage.kin.joint_limits)
+        )
+        for name in bad:
+            key = "bad_" + name
+            self.counters[key] += 1
+            self.log.warning(key, f"non-finite {name} at {stamp_ns} ns: not measured this tick")
+        if not self._started:
+            mid = 0.5 * (left[:2, 3] + right[:2, 3])
+            stage.reset(mid, ref[0])
+            self._started = True
+        try:
+            out = stage.step(ref, meas, self._stance, left, right)
+        except ValueError as exc:  # the controller leaves its state unchanged
+            self.counters["step_errors"] += 1
+            self.log.warning("step", f"controller step failed ({exc}); open loop this tick")
+            try:
+                out = stage.step(ref, None, self._stance, left, right)
+            except ValueError:
+                return None
+        if not np.all(np.isfinite(out.state_next)):  # pragma: no cover - the core guards this
+            self.counters["step_errors"] += 1
+            return None
+        return out
+
+    # ------------------------------------------------------------------ output
+    def _publish(self, stamp_ns: int, out: ControllerOutput) -> None:
+        stamp = ns_to_time(stamp_ns)
+        cz = self.stage.params.com_height
+        x = out.state_next
+        msgs: list[tuple[Any, Any]] = [
+            (self.pub_state, controller_state_msg(stamp, out)),
+            (self.pub_com, point_msg(stamp, x[0, 0], x[0, 1], cz)),
+            (self.pub_zmp, point_msg(stamp, x[2, 0], x[2, 1], 0.0)),
+        ]
+        if np.all(np.isfinite(out.measured_zmp)):
+            msgs.append((self.pub_zmp_meas, point_msg(stamp, *out.measured_zmp, 0.0)))
+        for pub, msg in msgs:
+            pub.publish(msg)
+        self._cached = msgs
+        self._last_stamp = stamp_ns
+        self.last_output = out
+        self.counters["ticks"] += 1
+        if stamp_ns >= self._next_diag_ns:
+            self._next_diag_ns = stamp_ns + DIAGNOSTICS_PERIOD_NS
+            self.publish_diagnostics(stamp_ns)
+
+    def diagnostics(self) -> dict[str, Any]:
+        """Counters, synchronizer counters and compute-time statistics [ms]."""
+        out: dict[str, Any] = dict(self.counters)
+        out.update({f"sync_{k}": v for k, v in vars(self.sync.counters).items()})
+        out.update({f"compute_ms_{k}": v for k, v in self.timer.stats_ms().items()})
+        return out
+
+    def publish_diagnostics(self, stamp_ns: int) -> None:
+        counters = dict(self.counters)
+        counters.update({f"sync_{k}": v for k, v in vars(self.sync.counters).items()})
+        self.pub_diag.publish(
+            diagnostics_msg(ns_to_time(stamp_ns), NODE_NAME, counters, self.timer)
+        )
+
+    def destroy_node(self) -> None:
+        self.get_logger().info(f"zmp_controller: {self.diagnostics()}")
+        super().destroy_node()
+
+
+NODE_CLASS = ZmpControllerNode
+
+
+def main(args: list[str] | None = None) -> int:
+    return run_node(ZmpControllerNode, args)
+
+
+if __name__ == "__main__":
+    import sys
+
+    sys.exit(main())
