@@ -24,10 +24,18 @@ Footstep rule (per step, ``T = T_ss + T_ds``, ``σ = +1`` left / ``−1`` right 
 - a zero command makes the next *newly planned* step the closing step (feet side by side at the
   nominal width) with no deceleration limit (5.1, "Stoppen ist jederzeit möglich").
 
-Incremental and deterministic: a segment is *committed* when it begins (its swing target is
-then fixed, except by step modification); the segments after it are a forecast re-planned from
-the latest command every cycle, long enough to cover the preview horizon. Time is counted in
-integer samples ``k`` (``t = k dt``) so that phase boundaries never suffer rounding.
+Incremental and deterministic: a segment is *committed* when it begins within
+``commit_samples`` of now (default ``N + 1``, the preview window); its footsteps are then fixed
+(except by step modification). The segments after it are a forecast re-planned from the latest
+command every cycle, long enough to cover the preview horizon. With the default the reference
+ZMP inside the controller's preview window never changes between cycles except by a step
+modification: the preview controller (3.2) reacts to a change ``j`` samples ahead with
+``G_d,j``, and with the shipped weights an unforeseen weight shift at the start of the window
+makes the model ZMP jump by ~0.6 m for one sample (measured; ≤ 0.5 mm tracking error with the
+horizon). The price: a new command (including a stop, and the start from standing) takes
+effect ``commit_samples`` later. ``commit_samples = 0`` commits a segment only when it begins
+(the stop then needs ≤ 2 steps). Time is counted in integer samples ``k`` (``t = k dt``) so
+that phase boundaries never suffer rounding.
 """
 
 from __future__ import annotations

@@ -18,7 +18,9 @@ CoM the controller hands on, Ch. 3) as 6-D ``(x, y, z, roll, pitch, yaw)`` array
 shifted reference appears in the window of ``tick(k+1)`` from sample ``k + t0`` on (eq. 4.10).
 
 Start state: standing in DS with the sole origins at ``(0, ±foot_width/2)``, ZMP reference at
-``(0, 0)``; a non-zero command starts with the weight shift (START segment).
+``(0, 0)``; a non-zero command starts with the weight shift (START segment), which begins
+``commit_samples`` (default N + 1) after the command so that it enters the preview window at its
+far end.
 """
 
 from __future__ import annotations
