@@ -8,8 +8,9 @@ after ``timeout`` seconds (counted; with ``step_on_timeout`` it steps with the l
 instead). Real time: a wall timer steps whenever sim time is behind wall time (bounded
 catch-up, counted overruns) and applies the newest command.
 
-Before tick 0 the bridge waits (``wait_for_subscribers``) until ``/joint_states`` has a
-or ``/clock`` subscriber or ``/joint_commands`` a publisher; the watchdog's re-publish covers the rest.
+Before tick 0 the bridge waits (``wait_for_subscribers``) until ``/joint_states`` or
+``/clock`` has a subscriber or ``/joint_commands`` a publisher; the watchdog's re-publish
+covers the rest.
 """
 
 from __future__ import annotations

@@ -334,6 +334,8 @@ class NaoWorld:
         self._queue: deque[np.ndarray] = deque([self._command.copy()] * prm.actuator.delay_cycles)
         self._forces = np.array([kin.effort[j] for j in BODY_JOINTS]) * prm.actuator.effort_scale
         self._vmax = np.array([kin.velocity[j] for j in BODY_JOINTS]) * prm.actuator.velocity_scale
+        self._forces_list = self._forces.tolist()
+        self._sent: np.ndarray | None = None
         self._kp = [prm.actuator.position_gain] * len(BODY_JOINTS)
         self._kd = [prm.actuator.velocity_gain] * len(BODY_JOINTS)
         # spawn: sole midpoint at the origin, bottom of the lowest sole box on the ground
@@ -463,16 +465,19 @@ class NaoWorld:
                 self._output = np.clip(self._output, self._target - half, self._target + half)
             else:
                 self._output = self._target
-            p.setJointMotorControlArray(
-                self.robot,
-                self._idx,
-                p.POSITION_CONTROL,
-                targetPositions=self._output.tolist(),
-                forces=self._forces.tolist(),
-                positionGains=self._kp,
-                velocityGains=self._kd,
-                physicsClientId=c,
-            )
+            if self._sent is None or not np.array_equal(self._output, self._sent):
+                # motor settings persist in PyBullet: send only when the target changes
+                p.setJointMotorControlArray(
+                    self.robot,
+                    self._idx,
+                    p.POSITION_CONTROL,
+                    targetPositions=self._output.tolist(),
+                    forces=self._forces_list,
+                    positionGains=self._kp,
+                    velocityGains=self._kd,
+                    physicsClientId=c,
+                )
+                self._sent = self._output.copy()
             if sub == 0 and self._pending_push is not None:
                 impulse, point = self._pending_push
                 self._pending_push = None
