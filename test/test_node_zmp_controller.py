@@ -224,8 +224,8 @@ def test_controller_node_equals_stage_and_handles_nan(ros) -> None:
     print("zmp_measured stamps [ms]:", [s // 1_000_000 for s in meas_stamps])
     assert 6 * TICK_NS not in meas_stamps and len(meas_stamps) == 7
     d = node.diagnostics()
-    print("compute [ms]: median", d["compute_ms_median"], "p99", d["compute_ms_p99"])
-    assert d["ticks"] == 8 and d["compute_ms_median"] > 0
+    print("compute [ms]: median", d["compute_median_ms"], "p99", d["compute_p99_ms"])
+    assert d["ticks"] == 8 and d["compute_median_ms"] > 0 and d["compute_n"] == 8
 
 
 def test_stance_from_footsteps() -> None:
@@ -347,3 +347,46 @@ def test_closed_loop_stands_3s_with_sim_bridge(ros) -> None:
     assert np.all(np.isfinite(st[:, :12]))
     # standing still: the model CoM stays within 2 cm of the start point between the feet
     assert np.max(np.abs(st[:, [idx["com_x"], idx["com_y"]]])) < 0.02
+
+
+def test_controller_republished_tick_and_restart(ros) -> None:
+    """A re-published tick gets the same answer without a second step; time going back resets."""
+    from walk_control.nodes.zmp_controller import ZmpControllerNode
+
+    executor, add = ros
+    node = add(ZmpControllerNode())
+    drv = add(Driver())
+    assert spin_until(executor, drv.ready, 10.0)
+    n1 = node.stage.params.preview_samples + 1
+    keys = [("l_sole", 0, sole(0, FOOT_Y)), ("r_sole", 0, sole(0, -FOOT_Y))]
+    rng = np.random.default_rng(5)
+    scen = [_scenario(k, rng) for k in range(2)]
+
+    def tick(k: int, plan: bool = True) -> None:
+        ns = k * TICK_NS
+        s = scen[k]
+        if plan:
+            drv.pubs["/walk/footsteps"].publish(footsteps_path(keys, ns))
+            drv.pubs["/walk/zmp_reference"].publish(reference_path(np.zeros((n1, 2)), ns))
+        for topic, msg in zip(
+            SENSOR, sensor_msgs(ns, s["q"], s["quat"], s["acc"], s["fsr"]), strict=True
+        ):
+            drv.pubs[topic].publish(msg)
+
+    tick(0)
+    assert spin_until(executor, lambda: len(drv.state) >= 1, 10.0)
+    tick(0, plan=False)  # the bridge re-publishes tick 0 (its command was lost)
+    assert spin_until(executor, lambda: len(drv.state) >= 4, 5.0)
+    k_after = node.stage.k
+    tick(1)
+    assert spin_until(executor, lambda: len(drv.state) >= 5, 5.0)
+    tick(0)  # the simulation was reset: time goes back
+    assert spin_until(executor, lambda: len(drv.state) >= 6, 5.0)
+    got = [list(m.position) for m in drv.state]
+    print("counters:", node.counters, "stage.k after the re-published tick:", k_after)
+    assert k_after == 1 and node.counters["republished"] == 3  # one per sensor message
+    assert got[1] == got[0] and got[3] == got[0] and got[4] != got[0]
+    assert node.counters["restarts"] == 1 and got[5] == got[0]
+
+
+SENSOR = ("/joint_states", "/imu", "/fsr/raw")

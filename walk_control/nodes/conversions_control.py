@@ -346,22 +346,27 @@ class CycleTimer:
     def count(self) -> int:
         return self._n
 
-    def stats_ms(self) -> dict[str, float]:
-        """``median``, ``p99``, ``max`` [ms] of the window (NaN before the first cycle)."""
-        if self._n == 0:
-            return {"median": math.nan, "p99": math.nan, "max": math.nan}
-        v = self._buf[: min(self._n, len(self._buf))] * 1e3
+    def stats(self) -> dict[str, float]:
+        """``compute_{median,p99,max}_ms`` of the window (NaN before the first cycle) and
+        ``compute_n`` (cycles in the window): the keys the demo report reads."""
+        n = min(self._n, len(self._buf))
+        if n == 0:
+            med = p99 = mx = math.nan
+        else:
+            v = self._buf[:n] * 1e3
+            med, p99, mx = float(np.median(v)), float(np.percentile(v, 99)), float(v.max())
         return {
-            "median": float(np.median(v)),
-            "p99": float(np.percentile(v, 99)),
-            "max": float(v.max()),
+            "compute_median_ms": med,
+            "compute_p99_ms": p99,
+            "compute_max_ms": mx,
+            "compute_n": n,
         }
 
 
 def diagnostics_msg(
     stamp: Time, name: str, counters: Mapping[str, int], timer: CycleTimer, message: str = ""
 ):  # -> DiagnosticArray
-    """``/diagnostics``: one status with the counters and ``compute_ms_median/p99/max``."""
+    """``/diagnostics``: one status named ``name``: counters and :meth:`CycleTimer.stats`."""
     from diagnostic_msgs.msg import DiagnosticArray, DiagnosticStatus, KeyValue
 
     warn = any(v for k, v in counters.items() if k not in ("ticks", "republished"))
@@ -372,6 +377,6 @@ def diagnostics_msg(
         hardware_id="walk_control",
     )
     status.values = [KeyValue(key=k, value=str(v)) for k, v in counters.items()]
-    for k, v in timer.stats_ms().items():
-        status.values.append(KeyValue(key=f"compute_ms_{k}", value=f"{v:.4f}"))
+    for k, v in timer.stats().items():
+        status.values.append(KeyValue(key=k, value=f"{v:.4f}" if isinstance(v, float) else str(v)))
     return DiagnosticArray(header=Header(stamp=stamp), status=[status])

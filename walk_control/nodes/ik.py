@@ -121,6 +121,7 @@ class IkNode(Node):
         }
         self._stance = "left"
         self._last_stamp: int | None = None
+        self._past: dict[int, dict[str, Any]] = {}
         self._prev_torso: tuple[int, np.ndarray] | None = None
         self._last_angles: dict[str, float] | None = None
         self._cached: list[tuple[Any, Any]] = []
@@ -157,6 +158,12 @@ class IkNode(Node):
     def _on_msg(self, topic: str, msg: Any) -> None:
         ns = stamp_to_ns(msg.header.stamp)
         last = self.sync.last_fired
+        if last is not None and ns < last and topic != "/joint_states":
+            # older than the last tick: late, or the first message after a simulation reset
+            # (replayed below once /joint_states shows that time went back)
+            self._past.setdefault(ns, {})[topic] = msg
+            while len(self._past) > 10:
+                del self._past[min(self._past)]
         if topic == "/joint_states" and last is not None and ns < last:
             self.counters["restarts"] += 1
             self.get_logger().warning(f"stamp {ns} ns before the last tick {last} ns: restart")
@@ -164,6 +171,9 @@ class IkNode(Node):
             self._last_stamp = None
             self._prev_torso = None
             self._stance = "left"
+            for t, m in self._past.pop(ns, {}).items():
+                self.sync.add(ns, t, m)
+            self._past.clear()
         self.sync.add(ns, topic, msg)
 
     def _hip_yaw_from(self, left_z: float, right_z: float) -> str:
@@ -191,7 +201,8 @@ class IkNode(Node):
         q: dict[str, float] = {}
         if len(js.name) == len(js.position):
             q = {n: float(v) for n, v in zip(js.name, js.position, strict=True)}
-        if not q or not all(map(math.isfinite, q.values())):
+        joints_ok = bool(q) and all(map(math.isfinite, q.values()))
+        if not joints_ok:
             self.counters["bad_joint_states"] += 1
             self.log.warning("joints", f"non-finite /joint_states at {stamp_ns} ns")
             q = {BODY_JOINTS[0]: math.nan}  # the stage then repeats its previous solution
@@ -209,9 +220,10 @@ class IkNode(Node):
             self.log.warning("targets", f"IK input rejected: {exc}")
             return self._hold(), None
         self.last_output = out
-        if out.torso_world is None:
-            self.counters["bad_targets"] += 1
-            self.log.warning("targets", f"IK input rejected: {out.reasons}")
+        if out.torso_world is None:  # the stage repeated its previous solution
+            if joints_ok:
+                self.counters["bad_targets"] += 1
+                self.log.warning("targets", f"IK input rejected: {out.reasons}")
         elif not out.reachable:
             self.counters["unreachable"] += 1
             self.log.warning("unreachable", f"IK target not reachable: {out.reasons}")
@@ -254,7 +266,7 @@ class IkNode(Node):
     def diagnostics(self) -> dict[str, Any]:
         out: dict[str, Any] = dict(self.counters)
         out.update({f"sync_{k}": v for k, v in vars(self.sync.counters).items()})
-        out.update({f"compute_ms_{k}": v for k, v in self.timer.stats_ms().items()})
+        out.update(self.timer.stats())
         return out
 
     def publish_diagnostics(self, stamp_ns: int) -> None:

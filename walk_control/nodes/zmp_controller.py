@@ -93,6 +93,7 @@ class ZmpControllerNode(Node):
         self._started = False
         self._stance = "left"  # before the first single support (walk_loop's convention)
         self._last_stamp: int | None = None
+        self._past: dict[int, dict[str, Any]] = {}
         self._last_ref: np.ndarray | None = None
         self._last_feet: tuple[np.ndarray, np.ndarray] | None = None
         self._cached: list[tuple[Any, Any]] = []
@@ -125,6 +126,12 @@ class ZmpControllerNode(Node):
     def _on_msg(self, topic: str, msg: Any) -> None:
         ns = stamp_to_ns(msg.header.stamp)
         last = self.sync.last_fired
+        if last is not None and ns < last and topic != "/joint_states":
+            # older than the last tick: late, or the first message after a simulation reset
+            # (replayed below once /joint_states shows that time went back)
+            self._past.setdefault(ns, {})[topic] = msg
+            while len(self._past) > 10:
+                del self._past[min(self._past)]
         if topic == "/joint_states" and last is not None and ns < last:
             # time went backwards: the simulation was reset; start the controller again
             self.counters["restarts"] += 1
@@ -133,6 +140,9 @@ class ZmpControllerNode(Node):
             self._started = False
             self._stance = "left"
             self._last_stamp = None
+            for t, m in self._past.pop(ns, {}).items():
+                self.sync.add(ns, t, m)
+            self._past.clear()
         self.sync.add(ns, topic, msg)
 
     def _on_tick(self, stamp_ns: int, msgs: dict[str, Any]) -> None:
@@ -225,7 +235,7 @@ class ZmpControllerNode(Node):
         """Counters, synchronizer counters and compute-time statistics [ms]."""
         out: dict[str, Any] = dict(self.counters)
         out.update({f"sync_{k}": v for k, v in vars(self.sync.counters).items()})
-        out.update({f"compute_ms_{k}": v for k, v in self.timer.stats_ms().items()})
+        out.update(self.timer.stats())
         return out
 
     def publish_diagnostics(self, stamp_ns: int) -> None:
