@@ -1,0 +1,171 @@
+"""FootTimeline (the plan on /walk/footsteps): built from a Plan and rebuilt from message rows
+it gives exactly WalkPlanner's phases, stance sides and planned foot poses."""
+
+from __future__ import annotations
+
+import numpy as np
+import pytest
+
+from walk_control.core.foot_timeline import FootTimeline, Keyframe, Mark, TimelineError
+from walk_control.core.pattern_generator import Side
+from walk_control.core.swing_leg import SwingTrajectory
+from walk_control.core.walk_planner import WalkPlanner, load_walk_planner_params
+
+PARAMS = load_walk_planner_params()
+
+
+def _forward(k: int) -> tuple[float, float, float]:
+    return (0.0, 0.0, 0.0) if k < 10 or k > 450 else (0.1, 0.0, 0.0)
+
+
+def _sideways(k: int) -> tuple[float, float, float]:
+    return (0.0, 0.0, 0.0) if k < 10 or k > 450 else (0.0, -0.05, 0.0)
+
+
+def _turning(k: int) -> tuple[float, float, float]:
+    return (0.0, 0.0, 0.0) if k < 10 or k > 450 else (0.05, 0.02, 0.4)
+
+
+def _stop_and_go(k: int) -> tuple[float, float, float]:
+    # start, stop, restart before the feet are at rest, accelerate, stop again
+    if k < 5 or 260 <= k < 300 or k > 520:
+        return (0.0, 0.0, 0.0)
+    return (0.12, 0.0, -0.3) if k > 400 else (0.08, 0.03, 0.0)
+
+
+PROFILES = {"forward": _forward, "sideways": _sideways, "turning": _turning, "stop": _stop_and_go}
+
+
+def _reference(scratch: WalkPlanner, plan, kk: int):
+    """WalkPlanner's own answer for sample kk of plan (fresh swing trajectories)."""
+    scratch._swings.clear()
+    left, right, s = scratch.feet_at(plan, kk)
+    seg = plan.segment_at(kk)
+    return seg.phase(kk), WalkPlanner._support_side(seg, kk), left, right, s
+
+
+def _timeline_feet(tl: FootTimeline, shape, kk: int):
+    left, right, sw = tl.feet(kk)
+    if sw is not None:
+        pose = SwingTrajectory(sw.liftoff.pose, sw.touchdown.pose, shape).pose(sw.s)
+        if sw.side is Side.LEFT:
+            left = pose
+        else:
+            right = pose
+    return left, right, None if sw is None else sw.s
+
+
+@pytest.mark.parametrize("name", list(PROFILES))
+def test_round_trip_matches_walk_planner(name: str) -> None:
+    """Every 3rd tick, every sample of the N+1 horizon: phase, stance side, both feet (and
+    the swing phase) from the rebuilt timeline equal WalkPlanner's exactly."""
+    profile = PROFILES[name]
+    wp, scratch = WalkPlanner(PARAMS), WalkPlanner(PARAMS)
+    n = PARAMS.preview_samples
+    checked = mismatches = 0
+    worst = 0.0
+    kinds = set()
+    for k in range(0, 720):
+        out = wp.tick(k, profile(k))
+        if k % 3:
+            continue
+        tl = FootTimeline.from_rows(FootTimeline.from_plan(out.plan).rows(), k_now=k)
+        for kk in range(k, k + n + 1):
+            phase, side, left, right, s = _reference(scratch, out.plan, kk)
+            kinds.add(out.plan.segment_at(kk).kind.value)
+            tleft, tright, ts = _timeline_feet(tl, scratch.shape, kk)
+            err = max(np.abs(tleft - left).max(), np.abs(tright - right).max())
+            worst = max(worst, err)
+            checked += 1
+            same_s = (s is None and ts is None) or (s is not None and ts == s)
+            if tl.phase(kk) != phase or tl.support_side(kk) != side or err > 0 or not same_s:
+                mismatches += 1
+    print(f"{name}: {checked} samples checked, {mismatches} mismatches, worst pose {worst:.1e}")
+    print(f"  segment kinds seen: {sorted(kinds)}")
+    assert mismatches == 0 and worst == 0.0
+    assert {"step", "stand"} <= kinds
+    if name == "stop":
+        assert {"start", "stop"} <= kinds
+
+
+def test_walking_in_place_swings_with_equal_poses() -> None:
+    """Stepping in place (walk=True at zero speed, 6.5): lift-off and touchdown poses are
+    equal, the foot still swings between them (pairs, not pose differences)."""
+    wp, scratch = WalkPlanner(PARAMS), WalkPlanner(PARAMS)
+    swings = 0
+    for k in range(400):
+        out = wp.tick(k, (0.0, 0.0, 0.0), walk=True)
+    tl = FootTimeline.from_rows(FootTimeline.from_plan(out.plan).rows(), k_now=k)
+    for kk in range(k, k + 101):
+        phase, side, left, right, _s = _reference(scratch, out.plan, kk)
+        tleft, tright, ts = _timeline_feet(tl, scratch.shape, kk)
+        assert tl.phase(kk) == phase and tl.support_side(kk) == side
+        assert np.array_equal(tleft, left) and np.array_equal(tright, right)
+        swings += ts is not None
+    lift = [kf for kf in tl.keyframes(Side.LEFT)[1:]]
+    print(f"in place: {swings} swing samples in the horizon; left keyframes {lift}")
+    assert swings > 50
+    assert np.allclose(lift[0].pose, lift[1].pose)
+
+
+def test_future_steps_are_walk_planner_candidates() -> None:
+    """future_steps(k) gives WalkPlanner.candidates' touchdowns, stance feet and t0."""
+    wp = WalkPlanner(PARAMS)
+    compared = 0
+    for k in range(600):
+        out = wp.tick(k, _turning(k))
+        if k % 7:
+            continue
+        tl = FootTimeline.from_plan(out.plan)
+        fut = tl.future_steps(k)
+        cands = wp.candidates()
+        assert len(fut) == len(cands)
+        for f, c in zip(fut, cands, strict=True):
+            assert int(f.side) == c.side and f.k_touchdown - k == c.t0
+            assert (f.pose[0], f.pose[1]) == c.xy
+            assert (f.stance[0], f.stance[1]) == c.previous_xy and f.stance[2] == c.previous_yaw
+            swinging = f.k_liftoff <= k < f.k_touchdown
+            assert swinging == (c.in_swing_remaining is not None)
+            compared += 1
+    print(f"{compared} future footsteps compared with WalkPlanner.candidates")
+    assert compared > 100
+
+
+def test_rows_sorted_and_marks() -> None:
+    """Rows are sorted by time; the first row of each foot is at or before now; marks."""
+    wp = WalkPlanner(PARAMS)
+    for k in range(30):
+        out = wp.tick(k, (0.1, 0.0, 0.0))
+    tl = FootTimeline.from_plan(out.plan)
+    rows = tl.rows()
+    ks = [r[1] for r in rows]
+    print(rows[:6], tl.marks, tl.end)
+    assert ks == sorted(ks)
+    assert all(tl.keyframes(s)[0].k <= k for s in Side)
+    assert [m for _, m in tl.marks][:2] == [Mark.STAND, Mark.START]
+    assert tl.end >= k + PARAMS.preview_samples
+
+
+def test_invalid_timelines_are_refused() -> None:
+    """Missing foot, both feet in the air, non-increasing times, NaN → TimelineError."""
+    L, R = Side.LEFT, Side.RIGHT
+    good = [Keyframe(0, L, 0, 0.05, 0), Keyframe(0, R, 0, -0.05, 0)]
+    FootTimeline(good)
+    cases = {
+        "no right foot": [Keyframe(0, L, 0, 0.05, 0)],
+        "flight": [
+            *good,
+            Keyframe(5, L, 0, 0.05, 0),
+            Keyframe(20, L, 0.1, 0.05, 0),
+            Keyframe(10, R, 0, -0.05, 0),
+            Keyframe(30, R, 0.1, -0.05, 0),
+        ],
+        "same time": [*good, Keyframe(0, L, 0, 0.05, 0)],
+        "nan": [Keyframe(0, L, float("nan"), 0.05, 0), Keyframe(0, R, 0, -0.05, 0)],
+    }
+    for why, keys in cases.items():
+        with pytest.raises(TimelineError) as err:
+            FootTimeline(keys)
+        print(why, "->", err.value)
+    with pytest.raises(TimelineError):
+        FootTimeline.from_rows([(None, 3, 0.0, 0.0, 0.0, None)])

@@ -1,0 +1,178 @@
+"""PatternStage + SwingLegStage (the graph's split of WalkPlanner): through the timeline's
+message rows they reproduce WalkPlanner.tick/modify; the reference of a sample never changes
+once it is inside the preview window (except by a step modification)."""
+
+from __future__ import annotations
+
+import numpy as np
+import pytest
+
+from walk_control.core.foot_timeline import FootTimeline
+from walk_control.core.pattern_generator import Side
+from walk_control.core.planner_stages import (
+    ModificationRefusedError,
+    PatternStage,
+    SwingLegStage,
+)
+from walk_control.core.preview_control import design, load_controller_params
+from walk_control.core.walk_planner import WalkPlanner, load_walk_planner_params
+
+PARAMS = load_walk_planner_params()
+G_E = design(load_controller_params()).G_e
+N = PARAMS.preview_samples
+
+
+def _command(k: int) -> tuple[float, float, float]:
+    if k < 20:
+        return (0.0, 0.0, 0.0)
+    if k < 450:
+        return (0.1, 0.0, 0.0)
+    if k < 750:
+        return (0.05, 0.04, 0.3)
+    if k < 950:
+        return (0.0, -0.05, -0.4)
+    return (0.0, 0.0, 0.0)
+
+
+def _errors(seed: int) -> dict[int, np.ndarray]:
+    rng = np.random.default_rng(seed)
+    ticks = (230, 300, 303, 380, 560, 650, 651, 830, 900, 1010)
+    return {k: rng.normal(0.0, 0.004, (3, 2)) for k in ticks}
+
+
+def test_stages_reproduce_walk_planner() -> None:
+    """Scripted commands, synthetic error impulses and torso tilts: windows, both feet, c_z
+    and every modification equal WalkPlanner's to 1e-12 (timeline through message rows)."""
+    wp = WalkPlanner(PARAMS)
+    ps, sl = PatternStage(PARAMS), SwingLegStage(PARAMS, G_E)
+    errors = _errors(1)
+    worst = {"zmp_ref": 0.0, "feet": 0.0, "com_height": 0.0, "offset": 0.0}
+    mods = []
+    for k in range(1200):
+        tilt = (0.02 * np.sin(0.05 * k), 0.03 * np.cos(0.031 * k))
+        e = errors.get(k, np.zeros((3, 2)))
+        out = wp.tick(k, _command(k), torso_tilt=tilt)
+        ref, tl = ps.tick(k, _command(k))
+        tl = FootTimeline.from_rows(tl.rows(), k_now=k)
+        left, right, c_z, mod = sl.step(k, tl, e, tilt)
+        expected = wp.modify(e, G_E)
+        worst["zmp_ref"] = max(worst["zmp_ref"], np.abs(ref - out.zmp_ref).max())
+        feet = max(np.abs(left - out.left_foot).max(), np.abs(right - out.right_foot).max())
+        worst["feet"] = max(worst["feet"], feet)
+        worst["com_height"] = max(worst["com_height"], abs(c_z - out.com_height))
+        assert (mod is None) == (expected is None), k
+        if mod is not None:
+            assert (mod.step, mod.t0) == (expected.step, expected.t0)
+            d = np.abs(np.subtract(mod.offset, expected.offset)).max()
+            worst["offset"] = max(worst["offset"], d)
+            mods.append((k, mod.step, mod.t0, mod.side.name, mod.touchdown_k))
+            applied = ps.apply_modification(*mod.target)
+            assert np.allclose(applied, expected.offset, atol=1e-15, rtol=0)
+    print(f"modifications (k, step, t0, foot, touchdown): {mods}")
+    print(f"worst differences: {worst}")
+    assert len(mods) >= 5 and any(m[1] > 0 for m in mods)
+    assert all(v < 1e-12 for v in worst.values())
+
+
+def test_apply_modification_refused() -> None:
+    """A landed, unknown or non-finite target is refused with a reason; the plan stays."""
+    ps = PatternStage(PARAMS)
+    for k in range(300):
+        _ref, tl = ps.tick(k, (0.1, 0.0, 0.0))
+    fut = tl.future_steps(k)
+    past = [kf for s in Side for kf in tl.keyframes(s) if kf.kind.value == "touchdown"]
+    past = [kf for kf in past if kf.k <= k]
+    before = ps.plan
+    bad = [(fut[0].side.other, fut[0].k_touchdown, (0.0, 0.0)), (fut[0].side, k + 7, (0, 0))]
+    bad.append((fut[0].side, fut[0].k_touchdown, (np.nan, 0.0)))
+    if past:
+        bad.append((past[-1].side, past[-1].k, (0.0, 0.0)))
+    for args in bad:
+        with pytest.raises(ModificationRefusedError) as err:
+            ps.apply_modification(*args)
+        print(args, "->", err.value)
+    assert ps.plan is before and ps.modifications_refused == len(bad)
+    off = ps.apply_modification(
+        fut[1].side, fut[1].k_touchdown, fut[1].pose[:2] + np.array([0.01, 0.0])
+    )
+    print("applied", off)
+    assert np.allclose(off, (0.01, 0.0)) and ps.modifications_applied == 1
+
+
+def test_swing_stage_without_modification() -> None:
+    """step_modification=False: never a modification, feet still planned."""
+    ps, sl = PatternStage(PARAMS), SwingLegStage(PARAMS, G_E, step_modification=False)
+    big = np.full((3, 2), 0.02)
+    heights = []
+    for k in range(400):
+        _, tl = ps.tick(k, (0.1, 0.0, 0.0))
+        out = sl.step(k, tl, big, None)
+        assert out.modification is None
+        heights.append(max(out.left[2], out.right[2]))
+    print(f"max swing height {max(heights):.4f} m")
+    assert max(heights) == pytest.approx(PARAMS.swing.step_height, abs=1e-6)
+
+
+def _window_changes(profile, ticks: int, walk=None) -> tuple[float, int]:
+    """Largest change of the reference of a sample while it is inside the window."""
+    ps = PatternStage(PARAMS)
+    prev = None
+    worst, where = 0.0, -1
+    for k in range(ticks):
+        ref, _ = ps.tick(k, profile(k), walk)
+        if prev is not None:
+            d = float(np.abs(ref[:N] - prev[1:]).max())
+            if d > worst:
+                worst, where = d, k
+        prev = ref
+    return worst, where
+
+
+@pytest.mark.parametrize(
+    "name, profile",
+    [
+        ("start 0 -> 0.1", lambda k: (0.0, 0.0, 0.0) if k < 50 else (0.1, 0.0, 0.0)),
+        (
+            "speed change while walking",
+            lambda k: (0.05, 0.0, 0.0) if k < 400 else (0.15, 0.04, 0.4),
+        ),
+        ("stop", lambda k: (0.1, 0.0, 0.0) if k < 400 else (0.0, 0.0, 0.0)),
+        ("stop and restart", lambda k: (0.1, 0.0, 0.0) if k < 300 or k > 330 else (0, 0, 0)),
+    ],
+)
+def test_reference_inside_window_never_changes(name, profile) -> None:
+    """window(k+1)[j] == window(k)[j+1] for j < N (commands only change what enters the
+    window at its far end, 4.3's preview assumption)."""
+    worst, where = _window_changes(profile, 800)
+    print(f"{name}: max change of an in-window reference sample {worst:.3e} m (tick {where})")
+    assert worst == 0.0
+
+
+def test_phase_names() -> None:
+    """/walk/support_phase values: stand before the start, all four while walking."""
+    ps = PatternStage(PARAMS)
+    seen = []
+    for k in range(800):
+        ps.tick(k, (0.1, 0.0, 0.0) if k < 350 else (0.0, 0.0, 0.0))
+        name = ps.phase_name()
+        if not seen or seen[-1] != name:
+            seen.append(name)
+    print(seen)
+    assert seen[0] == "stand" and seen[-1] == "stand"
+    assert {"double", "single_left", "single_right"} <= set(seen)
+
+
+def test_window_check_detects_a_short_commit_horizon() -> None:
+    """Control for the test above: with commit_samples=0 (only begun segments fixed) the
+    0 → 0.1 m/s step changes in-window references by centimetres."""
+    from dataclasses import replace
+
+    global PARAMS
+    saved = PARAMS
+    try:
+        PARAMS = replace(saved, pattern=replace(saved.pattern, commit_samples=0))
+        worst, where = _window_changes(lambda k: (0.0, 0.0, 0.0) if k < 50 else (0.1, 0, 0), 300)
+    finally:
+        PARAMS = saved
+    print(f"commit_samples=0: in-window change {worst:.3f} m at tick {where}")
+    assert worst > 0.01

@@ -1,0 +1,268 @@
+"""Message ↔ core conversions of the planning nodes (``pattern_generator``, ``swing_leg``).
+
+Formats are those of ``docs/contracts.md`` ("The walk graph's own topics"); stamps are sample
+times ``t = k dt`` in integer nanoseconds, so ``k = round(t / dt)`` is exact.
+
+- :func:`timeline_to_path` / :func:`timeline_from_path`: ``/walk/footsteps`` ↔
+  :class:`~walk_control.core.foot_timeline.FootTimeline` (the other nodes read footsteps with
+  :func:`timeline_from_path`),
+- :func:`zmp_reference_to_path`: ``(N+1, 2)`` window → ``/walk/zmp_reference``,
+- :func:`modifications_to_path` / :func:`modifications_from_path`: ``/walk/step_modification``,
+- :func:`controller_error_from_msg`: ``/walk/controller_state`` → ``e_k`` (3, 2), CoM of
+  ``x̂_{k+1}``,
+- :func:`tilt_from_imu`: ``/imu`` orientation → torso tilt ``(roll, pitch)`` (5.5),
+- :func:`foot_targets_to_msg`: 6-D soles + CoM target → ``/walk/foot_targets``,
+- :func:`markers_msg`: footsteps and reference ZMP for RViz.
+
+Pure functions on message objects; rclpy is not imported (the message packages are).
+"""
+
+from __future__ import annotations
+
+import math
+from collections.abc import Iterable, Sequence
+
+import numpy as np
+from builtin_interfaces.msg import Duration, Time
+from geometry_msgs.msg import Point, Pose, PoseArray, PoseStamped, Quaternion
+from nav_msgs.msg import Path
+from sensor_msgs.msg import Imu, JointState
+from std_msgs.msg import ColorRGBA, Header
+from visualization_msgs.msg import Marker, MarkerArray
+
+from walk_control.core.foot_timeline import FootTimeline, Mark, Row, TimelineError
+from walk_control.core.orientation import pose_to_matrix
+from walk_control.core.pattern_generator import Side
+
+ODOM_FRAME = "odom"
+FRAME_OF_SIDE = {Side.LEFT: "l_sole", Side.RIGHT: "r_sole"}
+SIDE_OF_FRAME = {v: k for k, v in FRAME_OF_SIDE.items()}
+MARK_OF_FRAME = {m.value: m for m in Mark}
+
+#: Row names of ``e_k`` and ``x̂_{k+1}`` in ``/walk/controller_state`` (rows c, ċ, p).
+ERROR_NAMES = (
+    ("err_com_x", "err_com_y"),
+    ("err_com_vx", "err_com_vy"),
+    ("err_zmp_x", "err_zmp_y"),
+)
+STATE_NAMES = (("com_x", "com_y"), ("com_vx", "com_vy"), ("zmp_x", "zmp_y"))
+
+
+# -- time ------------------------------------------------------------------------------------
+
+
+def dt_ns(dt: float) -> int:
+    return round(dt * 1e9)
+
+
+def ns_to_time(ns: int) -> Time:
+    sec, nsec = divmod(int(ns), 1_000_000_000)
+    return Time(sec=sec, nanosec=nsec)
+
+
+def time_to_ns(t: Time) -> int:
+    return int(t.sec) * 1_000_000_000 + int(t.nanosec)
+
+
+def sample_of(t: Time | int, dt: float) -> int:
+    """Sample index ``k = round(t / dt)`` of a stamp (or integer nanoseconds)."""
+    ns = t if isinstance(t, int) else time_to_ns(t)
+    return round(ns / dt_ns(dt))
+
+
+def sample_time(k: int, dt: float) -> Time:
+    return ns_to_time(int(k) * dt_ns(dt))
+
+
+def yaw_quaternion(yaw: float) -> Quaternion:
+    return Quaternion(x=0.0, y=0.0, z=math.sin(yaw / 2.0), w=math.cos(yaw / 2.0))
+
+
+def quaternion_yaw(q: Quaternion) -> float:
+    """Yaw of a quaternion (ZYX Euler)."""
+    return math.atan2(2.0 * (q.w * q.z + q.x * q.y), 1.0 - 2.0 * (q.y * q.y + q.z * q.z))
+
+
+# -- /walk/footsteps -------------------------------------------------------------------------
+
+
+def timeline_to_path(timeline: FootTimeline, dt: float, stamp: Time) -> Path:
+    """``/walk/footsteps``: one pose per row, sorted by time. Foot keyframes have
+    ``frame_id`` ``l_sole``/``r_sole``; phase marks ``stand``/``start`` (position = 0)."""
+    path = Path(header=Header(stamp=stamp, frame_id=ODOM_FRAME))
+    poses = []
+    for side, k, x, y, yaw, mark in timeline.rows():
+        frame = mark.value if mark is not None else FRAME_OF_SIDE[side]  # type: ignore[index]
+        ps = PoseStamped(header=Header(stamp=sample_time(k, dt), frame_id=frame))
+        ps.pose.position = Point(x=float(x), y=float(y), z=0.0)
+        ps.pose.orientation = yaw_quaternion(yaw) if mark is None else Quaternion(w=1.0)
+        poses.append(ps)
+    path.poses = poses
+    return path
+
+
+def timeline_from_path(path: Path, dt: float) -> FootTimeline:
+    """Rebuild the timeline of ``/walk/footsteps``; ``k_now`` from ``header.stamp``.
+
+    Raises :class:`~walk_control.core.foot_timeline.TimelineError` (a ``ValueError``) for
+    unknown frame ids, non-finite values or keyframes that do not form a timeline.
+    """
+    rows: list[Row] = []
+    for ps in path.poses:
+        fid = ps.header.frame_id
+        k = sample_of(ps.header.stamp, dt)
+        if fid in SIDE_OF_FRAME:
+            p, q = ps.pose.position, ps.pose.orientation
+            vals = (p.x, p.y, q.x, q.y, q.z, q.w)
+            if not all(math.isfinite(v) for v in vals):
+                raise TimelineError(f"footsteps: non-finite pose of {fid} at sample {k}")
+            rows.append((SIDE_OF_FRAME[fid], k, p.x, p.y, quaternion_yaw(q), None))
+        elif fid in MARK_OF_FRAME:
+            rows.append((None, k, 0.0, 0.0, 0.0, MARK_OF_FRAME[fid]))
+        else:
+            raise TimelineError(f"footsteps: unknown frame_id {fid!r} at sample {k}")
+    return FootTimeline.from_rows(rows, k_now=sample_of(path.header.stamp, dt))
+
+
+# -- /walk/zmp_reference ---------------------------------------------------------------------
+
+
+def zmp_reference_to_path(ref: np.ndarray, k: int, dt: float, stamp: Time) -> Path:
+    """N+1 poses: ``poses[j].header.stamp`` = t_{k+j}, position = p_ref of sample k+j."""
+    path = Path(header=Header(stamp=stamp, frame_id=ODOM_FRAME))
+    poses = []
+    for j, (x, y) in enumerate(np.asarray(ref, dtype=float)):
+        ps = PoseStamped(header=Header(stamp=sample_time(k + j, dt), frame_id=ODOM_FRAME))
+        ps.pose.position = Point(x=float(x), y=float(y), z=0.0)
+        ps.pose.orientation = Quaternion(w=1.0)
+        poses.append(ps)
+    path.poses = poses
+    return path
+
+
+# -- /walk/step_modification -----------------------------------------------------------------
+
+
+def modifications_to_path(
+    mods: Iterable[tuple[Side, int, tuple[float, float]]], dt: float, stamp: Time
+) -> Path:
+    """Each ``(side, touchdown_k, new_xy)`` as one pose (stamp = touchdown, frame = foot);
+    no modification → empty ``poses`` (published every tick anyway)."""
+    path = Path(header=Header(stamp=stamp, frame_id=ODOM_FRAME))
+    poses = []
+    for side, k, (x, y) in mods:
+        ps = PoseStamped(header=Header(stamp=sample_time(k, dt), frame_id=FRAME_OF_SIDE[side]))
+        ps.pose.position = Point(x=float(x), y=float(y), z=0.0)
+        ps.pose.orientation = Quaternion(w=1.0)
+        poses.append(ps)
+    path.poses = poses
+    return path
+
+
+def modifications_from_path(path: Path, dt: float) -> list[tuple[Side, int, tuple[float, float]]]:
+    """``[(side, touchdown_k, new_xy)]``; ``ValueError`` on unknown frames / non-finite xy."""
+    out = []
+    for ps in path.poses:
+        side = SIDE_OF_FRAME.get(ps.header.frame_id)
+        if side is None:
+            raise ValueError(f"step_modification: unknown frame_id {ps.header.frame_id!r}")
+        x, y = ps.pose.position.x, ps.pose.position.y
+        if not (math.isfinite(x) and math.isfinite(y)):
+            raise ValueError("step_modification: non-finite target")
+        out.append((side, sample_of(ps.header.stamp, dt), (float(x), float(y))))
+    return out
+
+
+# -- /walk/controller_state, /imu ------------------------------------------------------------
+
+
+def controller_error_from_msg(msg: JointState) -> tuple[np.ndarray, np.ndarray]:
+    """``(e_k (3, 2), x̂_{k+1} (3, 2))`` from the named vector; ``ValueError`` if a name is
+    missing, names and values differ in length, or a value is not finite."""
+    if len(msg.name) != len(msg.position):
+        raise ValueError("controller_state: names and positions differ in length")
+    d = dict(zip(msg.name, msg.position, strict=True))
+    out = []
+    for names in (ERROR_NAMES, STATE_NAMES):
+        try:
+            a = np.array([[d[n] for n in row] for row in names], dtype=float)
+        except KeyError as exc:
+            raise ValueError(f"controller_state: missing {exc.args[0]!r}") from None
+        if not np.all(np.isfinite(a)):
+            raise ValueError(f"controller_state: non-finite values in {names}")
+        out.append(a)
+    return out[0], out[1]
+
+
+def tilt_from_imu(msg: Imu) -> tuple[float, float] | None:
+    """Torso tilt ``(roll, pitch)`` (ZYX Euler of the world orientation), ``None`` if the
+    quaternion is not finite or not a unit quaternion."""
+    q = msg.orientation
+    vals = (q.x, q.y, q.z, q.w)
+    n = math.sqrt(sum(v * v for v in vals))
+    if not all(math.isfinite(v) for v in vals) or not (abs(n - 1.0) < 1e-2):
+        return None
+    x, y, z, w = (v / n for v in vals)
+    roll = math.atan2(2.0 * (w * x + y * z), 1.0 - 2.0 * (x * x + y * y))
+    pitch = math.asin(max(-1.0, min(1.0, 2.0 * (w * y - z * x))))
+    return roll, pitch
+
+
+# -- /walk/foot_targets ----------------------------------------------------------------------
+
+
+def _pose6_msg(pose6: np.ndarray) -> Pose:
+    from walk_control.nodes.conversions_control import matrix_to_pose
+
+    return matrix_to_pose(pose_to_matrix(pose6))
+
+
+def foot_targets_to_msg(
+    stamp: Time, left: np.ndarray, right: np.ndarray, com: Sequence[float]
+) -> PoseArray:
+    """``poses[0]`` left sole, ``poses[1]`` right sole (6-D world → Pose), ``poses[2]`` CoM
+    target with the torso orientation target (upright, yaw = mean of the feet's yaw)."""
+    yl, yr = float(left[5]), float(right[5])
+    yaw = math.atan2(math.sin(yl) + math.sin(yr), math.cos(yl) + math.cos(yr))
+    c = Pose()
+    c.position = Point(x=float(com[0]), y=float(com[1]), z=float(com[2]))
+    c.orientation = yaw_quaternion(yaw)
+    return PoseArray(
+        header=Header(stamp=stamp, frame_id=ODOM_FRAME),
+        poses=[_pose6_msg(left), _pose6_msg(right), c],
+    )
+
+
+# -- RViz ------------------------------------------------------------------------------------
+
+_FOOT = (0.10, 0.05, 0.005)  # [m] drawn sole size (Nao sole ≈ 0.16 × 0.09; smaller for clarity)
+
+
+def markers_msg(timeline: FootTimeline, ref: np.ndarray, stamp: Time) -> MarkerArray:
+    """Footsteps (touchdown poses) as cubes, the reference ZMP window as a line strip."""
+    out = MarkerArray()
+    out.markers.append(Marker(action=Marker.DELETEALL))
+    header = Header(stamp=stamp, frame_id=ODOM_FRAME)
+    colours = {Side.LEFT: ColorRGBA(r=0.2, g=0.4, b=1.0, a=0.6)}
+    colours[Side.RIGHT] = ColorRGBA(r=1.0, g=0.3, b=0.2, a=0.6)
+    i = 0
+    for side in Side:
+        for kf in timeline.keyframes(side):
+            if kf.kind.value == "liftoff":
+                continue
+            m = Marker(header=header, ns="footsteps", id=i, type=Marker.CUBE, action=Marker.ADD)
+            m.pose.position = Point(x=kf.x, y=kf.y, z=_FOOT[2] / 2)
+            m.pose.orientation = yaw_quaternion(kf.yaw)
+            m.scale.x, m.scale.y, m.scale.z = _FOOT
+            m.color = colours[side]
+            m.lifetime = Duration(sec=0)
+            out.markers.append(m)
+            i += 1
+    line = Marker(header=header, ns="zmp_reference", id=0, type=Marker.LINE_STRIP)
+    line.action = Marker.ADD
+    line.scale.x = 0.004
+    line.color = ColorRGBA(r=0.1, g=0.8, b=0.1, a=1.0)
+    line.pose.orientation = Quaternion(w=1.0)
+    line.points = [Point(x=float(x), y=float(y), z=0.001) for x, y in np.asarray(ref)]
+    out.markers.append(line)
+    return out
