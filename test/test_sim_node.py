@@ -20,6 +20,7 @@ from rosgraph_msgs.msg import Clock
 from sensor_msgs.msg import Imu, JointState
 from std_msgs.msg import Header, String
 
+from sim_bridge.metrics import torso_roll_pitch
 from sim_bridge.mock_world import MockWorld
 from sim_bridge.node import SimBridgeNode
 from sim_bridge.params import SimParams
@@ -310,6 +311,20 @@ def test_node_disturbance_topics(ros) -> None:
     assert len(listener.msgs["/sim/fall"]) == 1
     t_fall = stamp_to_ns(listener.msgs["/sim/fall"][0].stamp) * 1e-9
     assert 0.2 < t_fall < 3.0 and bridge.obs.truth.fallen
+    # re-spawn with the §6.4 model error through /sim/reset: stands again, tilted
+    reset = trig.create_publisher(String, "/sim/reset", RELIABLE_QOS)
+    _spin_until(executor, lambda: reset.get_subscription_count() > 0, 5.0)
+    reset.publish(String(data=json.dumps({"seed": 1, "left_sole_extra": 0.01})))
+    _spin_until(executor, lambda: bridge.counts["resets"] == 1, 5.0)
+    # a fresh tick 0 is published once the watchdog sees the commander: lockstep resumes
+    _spin_until(
+        executor, lambda: bridge.counts["resets"] == 1 and 50 <= bridge.obs.tick < 60, 30.0
+    )
+    roll = math.degrees(torso_roll_pitch(bridge.obs)[0])
+    print(
+        f"after /sim/reset with left_sole_extra 0.01: tick {bridge.obs.tick}, roll {roll:.2f} deg"
+    )
+    assert bridge.obs.tick >= 50 and not bridge.obs.truth.fallen and roll > 2.0
     del commander
 
 

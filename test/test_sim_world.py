@@ -257,3 +257,62 @@ def test_command_filter_rules() -> None:
         "hip_mismatch": 1,
         "malformed": 1,
     }
+
+
+def test_obstacles_are_placed_as_configured() -> None:
+    """A 1 cm step and a 5 mm bar appear where the parameters put them (AABB)."""
+    import pybullet as p
+
+    from sim_bridge.params import ObstacleParams
+
+    prm = dataclasses.replace(
+        load_sim_params(), settle_time=0.0, obstacle=ObstacleParams(kind="step", x=0.2)
+    )
+    w = NaoWorld(prm)
+    w.reset()
+    w.add_obstacle(ObstacleParams(kind="bar", x=0.5, height=0.005, y_min=0.0, y_max=0.3))
+    boxes = [np.array(p.getAABB(b, physicsClientId=w.client)) for b in w.obstacles]
+    print("step AABB", boxes[0].round(4).tolist(), "bar AABB", boxes[1].round(4).tolist())
+    w.close()
+    tol = 2e-3  # PyBullet's collision margin
+    assert np.allclose(boxes[0], [[0.2, -0.5, 0.0], [2.2, 0.5, 0.01]], atol=tol)
+    assert np.allclose(boxes[1], [[0.5, 0.0, 0.0], [0.52, 0.3, 0.005]], atol=tol)
+
+
+def test_gif_frames_show_the_robot(tmp_path) -> None:
+    """Headless TinyRenderer frames show the coloured primitives; the GIF is written."""
+    from sim_bridge.recorder import GifRecorder
+
+    w = NaoWorld(dataclasses.replace(load_sim_params(), settle_time=0.0))
+    w.reset()
+    rec = GifRecorder(tmp_path / "run.gif", every=5, width=320, height=240)
+    for k in range(1, 11):
+        w.step(None)
+        rec.maybe_capture(w, k)
+    path = rec.save()
+    frame = rec.frames[-1]
+    # the thighs and upper arms are blue (0.2, 0.4, 0.9): count clearly blue pixels
+    r, g, b = (frame[..., i].astype(int) for i in range(3))
+    blue = int(np.sum((b > 150) & (r < 100) & (g < 140)))
+    print(f"{len(rec.frames)} frames, {path.stat().st_size} bytes, {blue} robot-blue pixels")
+    w.close()
+    assert len(rec.frames) == 2 and path.stat().st_size > 1000
+    assert blue > 200
+
+
+def test_world_code_does_not_import_rclpy() -> None:
+    """sim_bridge's world modules are ROS-free (only node.py imports rclpy)."""
+    import subprocess
+    import sys
+
+    code = (
+        "import sys, importlib\n"
+        "for m in ('model', 'params', 'sensors', 'commands', 'world', 'mock_world', "
+        "'recorder', 'metrics'):\n"
+        "    importlib.import_module('sim_bridge.' + m)\n"
+        "bad = [m for m in sys.modules if m.startswith('rclpy')]\n"
+        "print(sorted(bad)); sys.exit(1 if bad else 0)\n"
+    )
+    out = subprocess.run([sys.executable, "-c", code], capture_output=True, text=True)
+    print(out.stdout, out.stderr[-500:])
+    assert out.returncode == 0
