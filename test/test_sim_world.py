@@ -316,3 +316,28 @@ def test_world_code_does_not_import_rclpy() -> None:
     out = subprocess.run([sys.executable, "-c", code], capture_output=True, text=True)
     print(out.stdout, out.stderr[-500:])
     assert out.returncode == 0
+
+
+def test_actuator_delay_and_backlash(pose: dict[str, float]) -> None:
+    """Command delay shifts the response by whole cycles; backlash leaves half the play."""
+    from sim_bridge.params import ActuatorParams
+
+    def head_yaw(act: ActuatorParams, targets: list[float]) -> list[float]:
+        w = NaoWorld(dataclasses.replace(load_sim_params(), settle_time=0.0, actuator=act))
+        w.reset()
+        out = []
+        for t in targets:
+            o = w.step({**pose, "HeadYaw": t})
+            out.append(float(o.q[BODY_JOINTS.index("HeadYaw")]))
+        w.close()
+        return out
+
+    steps = [0.3] * 6
+    plain = head_yaw(ActuatorParams(), steps)
+    delayed = head_yaw(ActuatorParams(delay_cycles=2), steps)
+    print("no delay", np.round(plain, 4), "delay 2", np.round(delayed, 4))
+    assert max(abs(v) for v in delayed[:2]) < 1e-3 and plain[0] > 0.02
+    assert np.max(np.abs(np.array(delayed[2:]) - plain[:-2])) < 1e-3
+    back = head_yaw(ActuatorParams(backlash=0.1), [0.3] * 30 + [0.0] * 30)
+    print(f"backlash 0.1 rad: at +0.3 -> {back[29]:.4f}, back at 0 -> {back[-1]:.4f}")
+    assert abs(back[29] - 0.25) < 0.01 and abs(back[-1] - 0.05) < 0.01
