@@ -23,16 +23,18 @@ from rosgraph_msgs.msg import Clock
 from sensor_msgs.msg import Imu, JointState
 from std_msgs.msg import Header
 
+from walk_control.core.foot_timeline import FootTimeline, Keyframe, Mark
 from walk_control.core.orientation import pose_to_matrix as pose6_to_matrix
+from walk_control.core.pattern_generator import Side
 from walk_control.core.robot_frame import initial_walking_pose
 from walk_control.core.robot_model import FSR_FRAMES
 from walk_control.core.walk_stages import Measurement, ZmpIpStage
 from walk_control.nodes.common import LOCKSTEP_QOS, RELIABLE_QOS, stamp_to_ns
+from walk_control.nodes.conversions import timeline_to_path
 from walk_control.nodes.conversions_control import (
     CONTROLLER_STATE_NAMES,
     controller_state_values,
     foot_targets_msg,
-    matrix_to_pose,
     ns_to_time,
 )
 
@@ -74,16 +76,17 @@ def sole(x: float, y: float, yaw: float = 0.0) -> np.ndarray:
     return pose6_to_matrix(np.array([x, y, 0.0, 0.0, 0.0, yaw]))
 
 
-def footsteps_path(keys: list[tuple[str, int, np.ndarray]], stamp_ns: int) -> Path:
-    """Keyframes ``(frame, time_ns, 4x4)`` → ``/walk/footsteps``."""
-    path = Path(header=Header(stamp=ns_to_time(stamp_ns), frame_id="odom"))
-    for frame, t_ns, T in sorted(keys, key=lambda k: k[1]):
-        path.poses.append(
-            PoseStamped(
-                header=Header(stamp=ns_to_time(t_ns), frame_id=frame), pose=matrix_to_pose(T)
-            )
-        )
-    return path
+def footsteps_path(
+    keys: list[tuple[str, int, np.ndarray]], stamp_ns: int, mark: Mark = Mark.START
+) -> Path:
+    """Keyframes ``(frame, time_ns, 4x4)`` → ``/walk/footsteps`` (pattern generator's format)
+    with a phase mark at 0 (``START``: weight shift onto the first stance foot; ``STAND``)."""
+    side = {"l_sole": Side.LEFT, "r_sole": Side.RIGHT}
+    frames = [
+        Keyframe(t // TICK_NS, side[f], T[0, 3], T[1, 3], math.atan2(T[1, 0], T[0, 0]))
+        for f, t, T in keys
+    ]
+    return timeline_to_path(FootTimeline(frames, [(0, mark)]), 0.01, ns_to_time(stamp_ns))
 
 
 def reference_path(ref: np.ndarray, stamp_ns: int) -> Path:
@@ -160,11 +163,11 @@ def test_controller_node_equals_stage_and_handles_nan(ros) -> None:
     rng = np.random.default_rng(3)
     left0, right0 = sole(0.0, FOOT_Y), sole(0.0, -FOOT_Y)
     left1 = sole(0.04, FOOT_Y)
-    # the left foot lifts off at t = 30 ms and lands at 0.5 s: stance right from tick 3 on,
-    # before that double support with the start convention "left"
+    # weight shift onto the right foot (start), the left foot lifts off at t = 30 ms and
+    # lands at 0.5 s: stance right throughout
     keys = [("l_sole", 0, left0), ("r_sole", 0, right0), ("l_sole", 3 * TICK_NS, left0)]
     keys.append(("l_sole", 50 * TICK_NS, left1))
-    expected_stance = ["left"] * 3 + ["right"] * 5
+    expected_stance = ["right"] * 8
     nan_at = {4: "joint_states", 5: "imu", 6: "fsr"}
     expected_rows = []
     for k in range(8):
@@ -229,27 +232,26 @@ def test_controller_node_equals_stage_and_handles_nan(ros) -> None:
 
 
 def test_stance_from_footsteps() -> None:
-    """Stance of sample k from the keyframes: the foot that does not swing; None in DS."""
-    from walk_control.nodes.conversions_control import feet_at
+    """Stance and planned soles of sample k from the footsteps timeline (contract format)."""
+    from walk_control.nodes.conversions_control import feet_of_sample
 
-    left0, right0, left1 = sole(0, FOOT_Y), sole(0, -FOOT_Y), sole(0.05, FOOT_Y)
+    left0, right0 = sole(0, FOOT_Y), sole(0, -FOOT_Y)
+    left1, right1 = sole(0.05, FOOT_Y), sole(0.1, -FOOT_Y)
     keys = [("l_sole", 0, left0), ("r_sole", 0, right0)]
     keys += [("l_sole", 20 * TICK_NS, left0), ("l_sole", 60 * TICK_NS, left1)]
+    keys += [("r_sole", 80 * TICK_NS, right0), ("r_sole", 120 * TICK_NS, right1)]
     path = footsteps_path(keys, 0)
-    got = {k: feet_at(path, k * TICK_NS) for k in (0, 19, 20, 59, 60, 80)}
-    print({k: v.stance for k, v in got.items()})
-    assert [got[k].stance for k in (0, 19, 20, 59, 60, 80)] == [
-        None,
-        None,
-        "right",
-        "right",
-        None,
-        None,
-    ]
-    np.testing.assert_allclose(got[59].left, left0, atol=1e-12)  # swinging: its lift-off pose
-    np.testing.assert_allclose(got[60].left, left1, atol=1e-12)
-    with pytest.raises(ValueError, match="no keyframe"):
-        feet_at(footsteps_path([("l_sole", 5 * TICK_NS, left0)], 0), 0)
+    ks = (0, 19, 20, 59, 60, 79, 80, 119, 120, 150)
+    got = {k: feet_of_sample(path, k, 0.01) for k in ks}
+    print({k: v[0] for k, v in got.items()})
+    assert [got[k][0] for k in ks] == ["right"] * 6 + ["left"] * 4
+    np.testing.assert_allclose(got[59][1], left0, atol=1e-12)  # swinging: its lift-off pose
+    np.testing.assert_allclose(got[60][1], left1, atol=1e-12)
+    np.testing.assert_allclose(got[150][2], right1, atol=1e-12)
+    bad = footsteps_path(keys, 0)
+    bad.poses[0].header.frame_id = "x_sole"
+    with pytest.raises(ValueError, match="frame_id"):
+        feet_of_sample(bad, 0, 0.01)
 
 
 def test_controller_parameters_refused_with_reason(ros) -> None:
@@ -304,7 +306,7 @@ class FakePlanner(Node):
     def _on_clock(self, msg: Clock) -> None:
         ns = stamp_to_ns(msg.clock)
         keys = [("l_sole", 0, self.left), ("r_sole", 0, self.right)]
-        self.pub_steps.publish(footsteps_path(keys, ns))
+        self.pub_steps.publish(footsteps_path(keys, ns, Mark.STAND))
         self.pub_ref.publish(reference_path(np.zeros((self.n1, 2)), ns))
 
     def _on_state(self, msg: JointState) -> None:

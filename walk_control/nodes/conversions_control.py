@@ -4,9 +4,8 @@
   inputs that were not finite (the stage then measures nothing from them, see
   :meth:`ZmpIpStage.measure`),
 - ``/walk/zmp_reference`` (Path) → ``(N+1, 2)`` reference window,
-- ``/walk/footsteps`` (Path) → stance side and planned sole poses of one sample (a small
-  reader of the keyframe contract; :mod:`walk_control.core.foot_timeline` replaces it when
-  present),
+- ``/walk/footsteps`` (Path) → stance side and planned sole poses of one sample (through
+  :class:`~walk_control.core.foot_timeline.FootTimeline`),
 - :class:`ControllerOutput` → ``/walk/controller_state`` named vector (contracts.md),
 - ``/walk/foot_targets`` (PoseArray) ↔ left/right sole 4×4, CoM target, torso rotation,
 - joint targets → ``/joint_commands``; torso pose → ``/odom``.
@@ -27,13 +26,14 @@ from nav_msgs.msg import Odometry, Path
 from sensor_msgs.msg import Imu, JointState
 from std_msgs.msg import Header
 
+from walk_control.core.orientation import pose_to_matrix as pose6_to_matrix
+from walk_control.core.pattern_generator import Side
 from walk_control.core.robot_model import BODY_JOINTS, FSR_FRAMES
 from walk_control.core.walk_stages import ControllerOutput, Measurement
+from walk_control.nodes.conversions import timeline_from_path
 
 ODOM_FRAME = "odom"
 TORSO_FRAME = "torso"
-SOLE_FRAME_OF = {"left": "l_sole", "right": "r_sole"}
-SIDE_OF_FRAME = {v: k for k, v in SOLE_FRAME_OF.items()}
 
 #: ``/walk/controller_state`` names, in this order (contracts.md, "The walk graph's own topics").
 CONTROLLER_STATE_NAMES: tuple[str, ...] = (
@@ -172,47 +172,16 @@ def rotation_to_quaternion(R: np.ndarray) -> tuple[float, float, float, float]:
     return float(x), float(y), float(z), float(w)
 
 
-@dataclass(frozen=True)
-class FeetAtSample:
-    """What the controller needs from the footsteps of one sample."""
-
-    stance: str | None  # "left"/"right" while the other foot swings, None in DS
-    left: np.ndarray  # 4×4 planned world sole pose (a swinging foot: its lift-off pose)
-    right: np.ndarray
-
-
-def feet_at(path: Path, t_ns: int) -> FeetAtSample:
-    """Stance side and planned soles at time ``t_ns`` from the ``/walk/footsteps`` keyframes.
-
-    Per foot: the last keyframe at or before ``t_ns`` gives the pose; if the next keyframe has
-    a different pose the foot swings (lift-off ≤ t < touchdown). ``ValueError`` if a foot
-    has no keyframe at or before ``t_ns`` or a pose is not finite.
-    """
-    frames: dict[str, list[tuple[int, np.ndarray]]] = {"left": [], "right": []}
-    for ps in path.poses:
-        side = SIDE_OF_FRAME.get(ps.header.frame_id)
-        if side is None:
-            continue
-        T = pose_to_matrix(ps.pose)
-        if not np.all(np.isfinite(T)):
-            raise ValueError(f"footsteps: non-finite pose for {ps.header.frame_id}")
-        frames[side].append((time_to_ns(ps.header.stamp), T))
-    poses: dict[str, np.ndarray] = {}
-    swinging: dict[str, bool] = {}
-    for side, keys in frames.items():
-        keys.sort(key=lambda kv: kv[0])
-        before = [kv for kv in keys if kv[0] <= t_ns]
-        if not before:
-            raise ValueError(f"footsteps: no keyframe of the {side} foot at or before {t_ns} ns")
-        poses[side] = before[-1][1]
-        after = [kv for kv in keys if kv[0] > t_ns]
-        swinging[side] = bool(after) and not np.allclose(after[0][1], before[-1][1], atol=1e-9)
-    stance = None
-    if swinging["right"] and not swinging["left"]:
-        stance = "left"
-    elif swinging["left"] and not swinging["right"]:
-        stance = "right"
-    return FeetAtSample(stance, poses["left"], poses["right"])
+def feet_of_sample(path: Path, k: int, dt: float) -> tuple[str, np.ndarray, np.ndarray]:
+    """Stance side (``"left"``/``"right"``) and planned world soles (4×4) of sample ``k``
+    from ``/walk/footsteps``: :meth:`FootTimeline.support_side` (in DS the foot of the last
+    single support) and :meth:`FootTimeline.ground_pose6` (a swinging foot: its lift-off
+    pose). ``ValueError`` (``TimelineError``) if the keyframes do not form a timeline."""
+    tl = timeline_from_path(path, dt)
+    stance = "left" if tl.support_side(k) is Side.LEFT else "right"
+    left = pose6_to_matrix(tl.ground_pose6(Side.LEFT, k))
+    right = pose6_to_matrix(tl.ground_pose6(Side.RIGHT, k))
+    return stance, left, right
 
 
 # -- controller output ----------------------------------------------------------------------

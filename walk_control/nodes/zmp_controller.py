@@ -8,8 +8,9 @@ the call of :func:`walk_control.walk_loop.run_walk`::
 
 then publishes ``/walk/controller_state`` (x̂_{k+1}, e_k, measurements; contracts.md) and, for
 plots, ``/walk/com``, ``/walk/zmp`` (model, x̂_{k+1}) and ``/walk/zmp_measured``, all stamped
-t_k. The stance side of sample k comes from the footsteps (the foot that does not swing; in
-double support the stance of the last single support, "left" before the first step).
+t_k. Stance side and planned soles of sample k come from the footsteps
+(:class:`~walk_control.core.foot_timeline.FootTimeline`: ``support_side(k)``, ``ground_pose6``;
+a swinging foot's entry is its lift-off pose).
 
 Parameters: :class:`ControllerParams` (read-only: the gains are designed once at start-up)
 and :class:`FeedbackParams` (sensor sources, ``min_fsr_force``, ``observer_gain_scale``;
@@ -45,11 +46,12 @@ from walk_control.nodes.common import (
     run_node,
     stamp_to_ns,
 )
+from walk_control.nodes.conversions import sample_of
 from walk_control.nodes.conversions_control import (
     CycleTimer,
     controller_state_msg,
     diagnostics_msg,
-    feet_at,
+    feet_of_sample,
     measurement_from_msgs,
     ns_to_time,
     point_msg,
@@ -91,11 +93,10 @@ class ZmpControllerNode(Node):
             "restarts": 0,
         }
         self._started = False
-        self._stance = "left"  # before the first single support (walk_loop's convention)
         self._last_stamp: int | None = None
         self._past: dict[int, dict[str, Any]] = {}
         self._last_ref: np.ndarray | None = None
-        self._last_feet: tuple[np.ndarray, np.ndarray] | None = None
+        self._last_feet: tuple[str, np.ndarray, np.ndarray] | None = None
         self._cached: list[tuple[Any, Any]] = []
         self._next_diag_ns = 0
         self.last_output: ControllerOutput | None = None
@@ -138,7 +139,6 @@ class ZmpControllerNode(Node):
             self.get_logger().warning(f"stamp {ns} ns before the last tick {last} ns: restart")
             self.sync.reset()
             self._started = False
-            self._stance = "left"
             self._last_stamp = None
             for t, m in self._past.pop(ns, {}).items():
                 self.sync.add(ns, t, m)
@@ -173,17 +173,15 @@ class ZmpControllerNode(Node):
             ref = np.vstack([self._last_ref[1:], self._last_ref[-1:]])  # previous, shifted
             self._last_ref = ref
         try:
-            feet = feet_at(msgs["/walk/footsteps"], stamp_ns)
-            if feet.stance is not None:
-                self._stance = feet.stance
-            left, right = feet.left, feet.right
-            self._last_feet = (left, right)
+            self._last_feet = feet_of_sample(
+                msgs["/walk/footsteps"], sample_of(stamp_ns, stage.params.dt), stage.params.dt
+            )
         except ValueError as exc:
             self.counters["bad_footsteps"] += 1
             self.log.warning("footsteps", f"footsteps rejected: {exc}")
             if self._last_feet is None:
                 return None
-            left, right = self._last_feet
+        stance, left, right = self._last_feet
         meas, bad = measurement_from_msgs(
             msgs["/joint_states"], msgs["/imu"], msgs["/fsr/raw"], tuple(stage.kin.joint_limits)
         )
@@ -196,12 +194,12 @@ class ZmpControllerNode(Node):
             stage.reset(mid, ref[0])
             self._started = True
         try:
-            out = stage.step(ref, meas, self._stance, left, right)
+            out = stage.step(ref, meas, stance, left, right)
         except ValueError as exc:  # the controller leaves its state unchanged
             self.counters["step_errors"] += 1
             self.log.warning("step", f"controller step failed ({exc}); open loop this tick")
             try:
-                out = stage.step(ref, None, self._stance, left, right)
+                out = stage.step(ref, None, stance, left, right)
             except ValueError:
                 return None
         if not np.all(np.isfinite(out.state_next)):  # pragma: no cover - the core guards this
