@@ -328,6 +328,22 @@ def test_node_disturbance_topics(ros) -> None:
     del commander
 
 
+def test_node_records_gif_on_shutdown(ros, tmp_path) -> None:
+    """record_gif: one frame every record_every ticks, written when the node is destroyed."""
+    executor, add = ros
+    path = tmp_path / "run.gif"
+    bridge = _bridge({"record_gif": str(path), "record_every": 5}, NaoWorld)
+    executor.add_node(bridge)
+    commander = add(Commander())
+    _spin_until(executor, lambda: bridge.obs.tick >= 20, 20.0)
+    n = len(bridge.recorder.frames)
+    executor.remove_node(bridge)
+    bridge.destroy_node()
+    print(f"{n} frames for ticks 0..20, GIF {path.stat().st_size} bytes")
+    assert n == 5 and path.stat().st_size > 1000
+    del commander
+
+
 @pytest.mark.slow
 def test_realtime_mode_holds_100hz(ros) -> None:
     """Real-time mode: /clock advances at 100 Hz ± 1 % of wall time over 30 s."""

@@ -11,11 +11,17 @@ import argparse
 import time
 
 
-def _world_rtf(seconds: float) -> dict[str, float]:
+def _world_rtf(seconds: float, fast: bool = False) -> dict[str, float]:
+    import dataclasses
+
     from sim_bridge.params import load_sim_params
     from sim_bridge.world import NaoWorld, initial_walking_pose
 
     prm = load_sim_params()
+    if fast:  # the cheaper physics: 3 sub-steps (300 Hz), 10 solver iterations
+        prm = dataclasses.replace(
+            prm, substeps=3, contact=dataclasses.replace(prm.contact, solver_iterations=10)
+        )
     pose = dict(initial_walking_pose(prm.com_height))
     world = NaoWorld(prm)
     t0 = time.perf_counter()
@@ -92,13 +98,19 @@ def main(argv: list[str]) -> int:
     )
     parser.add_argument("--seconds", type=float, default=10.0, help="simulated seconds [10]")
     parser.add_argument("--ros", action="store_true", help="also through the sim_bridge node")
-    args = parser.parse_args(argv)
-    w = _world_rtf(args.seconds)
-    print(
-        f"sim world lockstep: {w['ticks']} ticks ({w['substeps']} sub-steps each) in "
-        f"{w['wall_s']:.2f} s: {w['ms_per_tick']:.2f} ms/tick, real-time factor "
-        f"{w['rtf']:.2f}x (target >= 5x); reset {w['reset_s']:.2f} s; mass {w['mass_kg']:.3f} kg"
+    parser.add_argument(
+        "--fast", action="store_true", help="also the cheaper physics (3 sub-steps, 10 iterations)"
     )
+    args = parser.parse_args(argv)
+    for fast in (False, True) if args.fast else (False,):
+        w = _world_rtf(args.seconds, fast)
+        label = "fast physics" if fast else "config/sim.yaml"
+        print(
+            f"sim world lockstep ({label}): {w['ticks']} ticks ({w['substeps']} sub-steps each)"
+            f" in {w['wall_s']:.2f} s: {w['ms_per_tick']:.2f} ms/tick, real-time factor "
+            f"{w['rtf']:.2f}x (target >= 5x); reset {w['reset_s']:.2f} s; "
+            f"mass {w['mass_kg']:.3f} kg"
+        )
     if args.ros:
         r = _ros_rtf(args.seconds)
         print(
