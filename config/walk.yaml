@@ -6,10 +6,10 @@ pattern_generator:
   ros__parameters:
     t_ss: 0.30                 # [s] T_ss single support (multiple of dt)
     t_ds: 0.08                 # [s] T_ds double support; cycle = 2 (T_ss + T_ds)
-    start_ds_duration: 1.00    # [s] weight shift in DS before the first step
+    start_ds_duration: 0.30    # [s] weight shift in DS before the first step
     stop_ds_duration: 0.30     # [s] DS after the closing step, ZMP back between the feet
     foot_width: 0.10           # [m] nominal lateral distance of the sole origins (Nao hip width)
-    max_step_x: 0.06           # [m] forward step per step (relative to the stance foot)
+    max_step_x: 0.08           # [m] forward step per step (relative to the stance foot)
     max_step_x_backward: 0.04  # [m] backward step per step
     max_step_y: 0.04           # [m] lateral opening of the outer foot per step
     max_step_yaw: 0.5          # [rad] turning opening of the outer foot per step
@@ -29,7 +29,7 @@ pattern_generator:
       support_y_inner: 0.019
       support_y_outer: 0.030
     cmd_limits:                # velocity-command filter (walk_control.core.velocity_command)
-      v_x: 0.15                # [m/s] max |v_x|
+      v_x: 0.25                # [m/s] max |v_x|
       v_y: 0.05                # [m/s] max |v_y|
       omega: 0.5               # [rad/s] max |omega|
       timeout: 0.5             # [s] no valid command this long -> zero command (stop)
@@ -47,7 +47,9 @@ swing_leg:
       min_lateral_distance: 0.07   # [m] no leg crossing (sole origins)
       max_step_x: 0.12         # [m] reach along x from the previous foot
       max_lateral_distance: 0.22   # [m] reach sideways from the previous foot
-      min_norm: 0.0            # [m] ignore smaller modifications
+      min_norm: 0.01           # [m] per-cycle modifications smaller than this are left to the
+                               # controller (normal walking: median 0.8 mm, 90 % < 4 mm;
+                               # 0.005 let systematic touchdown errors drift the walk sideways)
     orientation:               # 5.5
       lambda1: 0.7             # decay of the stored tilt per control sample (6.5: 0.7)
       lambda2: 0.1             # [m/rad] CoM lowering per tilt (6.5: 0.1)

@@ -17,7 +17,11 @@ import numpy as np
 from walk_control.core.orientation import pose_to_matrix
 from walk_control.core.pattern_generator import Side
 from walk_control.core.robot_frame import initial_walking_pose
-from walk_control.core.walk_planner import WalkPlanner, load_walk_planner_params
+from walk_control.core.walk_planner import (
+    WalkPlanner,
+    WalkPlannerParams,
+    load_walk_planner_params,
+)
 from walk_control.core.walk_stages import (
     FeedbackParams,
     IkStage,
@@ -71,18 +75,20 @@ def run_walk(
     seed: int = 0,
     on_tick: Callable[[int, object], None] | None = None,
     stop_on_fall: bool = True,
+    planner_params: WalkPlannerParams | None = None,
+    initial_joints: dict[str, float] | None = None,
 ) -> WalkLog:
     """Walk ``profile(t) -> (v_x, v_y, ω)`` for ``duration`` s; returns the log."""
     from sim_bridge.world import NaoWorld
 
-    planner = WalkPlanner(load_walk_planner_params())
+    planner = WalkPlanner(planner_params or load_walk_planner_params())
     ctrl = ZmpIpStage(feedback=feedback or load_feedback_params())
     ik = IkStage(kinematics=ctrl.kin)
     q0 = initial_walking_pose(ctrl.params.com_height, kinematics=ctrl.kin, arms=ik.arms)
     world = NaoWorld(sim_params)
     log = WalkLog()
     try:
-        obs = world.reset(seed=seed, initial_joints=q0)
+        obs = world.reset(seed=seed, initial_joints=initial_joints or q0)
         ctrl.reset(np.zeros(2), np.zeros(2))
         G_e = ctrl.design.G_e
         dt = ctrl.params.dt

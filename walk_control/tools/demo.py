@@ -77,8 +77,8 @@ def run_loop_backend(args: argparse.Namespace, segments: tuple[Segment, ...]) ->
         segments,
         fell=log.fell,
         fall_time=log.fall_time,
-        lag=_planner_lag(),
         max_acc=_max_acc(),
+        **planner_timing(),
         node_compute_s={"loop_total": log.compute_s},
         latency_s=[],
         extra={"backend": "loop", "seed": args.seed, "modifications": len(log.modifications)},
@@ -90,14 +90,16 @@ def run_loop_backend(args: argparse.Namespace, segments: tuple[Segment, ...]) ->
     return 1 if report["fell"] else 0
 
 
-def _planner_lag() -> float:
+def planner_timing() -> dict[str, float]:
+    """How late a command takes effect: the commit horizon, the start weight shift, one step."""
     from walk_control.core.walk_planner import load_walk_planner_params
 
-    p = load_walk_planner_params()
-    lead = getattr(p.pattern, "start_lead", None)
-    if lead is None:
-        return 0.5
-    return float(lead) * p.pattern.dt if isinstance(lead, int) else float(lead)
+    p = load_walk_planner_params().pattern
+    return {
+        "lag": p.commit_samples * p.dt,
+        "start_lag": p.start_ds_duration,
+        "step_time": p.t_ss + p.t_ds,
+    }
 
 
 def _max_acc() -> tuple[float, float, float]:

@@ -12,10 +12,10 @@ from __future__ import annotations
 
 import argparse
 import math
-import os
 import sys
 import time
 from collections.abc import Sequence
+from dataclasses import dataclass
 from pathlib import Path
 from typing import Any
 
@@ -192,15 +192,39 @@ def _diag_ms(diag: dict[str, dict[str, str]]) -> tuple[dict[str, dict], dict]:
     return compute, latency
 
 
-def run_graph_backend(args: argparse.Namespace, segments: Sequence[Segment]) -> int:
+@dataclass
+class GraphRun:
+    """What one profile run through the graph produced."""
+
+    collector: DemoCollector
+    report: dict[str, Any]
+    data: dict[str, np.ndarray]
+    out_dir: Path
+    exits: dict[str, Any]
+
+
+def run_profile_on_graph(
+    segments: Sequence[Segment],
+    out: Path,
+    *,
+    mode: str = "processes",
+    seed: int = 0,
+    bag: bool = True,
+    gif: bool = False,
+    domain_id: int | None = None,
+    params: dict[str, dict[str, Any]] | None = None,
+    stop_on_fall: bool = True,
+    progress: bool = True,
+    stall_timeout: float = 60.0,
+) -> GraphRun:
+    """Start the graph, drive ``segments`` on ``/cmd_vel``, collect, stop; build the report."""
     import rclpy
     from rclpy.executors import SingleThreadedExecutor
 
     from walk_control.bag.recorder_node import BagRecorder
     from walk_control.bringup import Graph, default_domain_id
-    from walk_control.tools.demo import _max_acc, _planner_lag, _print_summary
+    from walk_control.tools.demo import _max_acc, planner_timing
 
-    out: Path = args.out
     out.mkdir(parents=True, exist_ok=True)
     bag_dir = out / "bag"
     if bag_dir.exists():
@@ -209,26 +233,27 @@ def run_graph_backend(args: argparse.Namespace, segments: Sequence[Segment]) -> 
         shutil.rmtree(bag_dir)
     duration = sum(s.duration for s in segments)
     n_ticks = round(duration / 0.01)
-    domain = int(os.environ.get("WALK_DEMO_DOMAIN_ID", default_domain_id()))
-    gif = "" if args.no_gif else str((out / "walk.gif").resolve())
-    params = {"sim_bridge": {"seed": args.seed, "record_gif": gif}}
+    domain = int(domain_id if domain_id is not None else default_domain_id())
+    gif_path = str((out / "walk.gif").resolve()) if gif else ""
+    node_params: dict[str, dict[str, Any]] = {k: dict(v) for k, v in (params or {}).items()}
+    node_params.setdefault("sim_bridge", {}).update({"seed": seed, "record_gif": gif_path})
     collector = DemoCollector()
     t_wall = time.perf_counter()
-    print(f"[demo] starting the graph ({args.mode}, ROS_DOMAIN_ID={domain}) ...", flush=True)
+    if progress:
+        print(f"[walk] starting the graph ({mode}, ROS_DOMAIN_ID={domain}) ...", flush=True)
     graph = Graph(
-        mode=args.mode, domain_id=domain, out_dir=out / "logs", params=params, spin="manual"
+        mode=mode, domain_id=domain, out_dir=out / "logs", params=node_params, spin="manual"
     )
     own_context = None
     executor = None
-    os.environ["ROS_DOMAIN_ID"] = str(domain)
-    os.environ["ROS_AUTOMATIC_DISCOVERY_RANGE"] = "LOCALHOST"
     with graph:
-        if args.mode == "composed":
+        if mode == "composed":
             driver = _make_driver(segments, collector, context=graph.context)
             graph.add_node(driver)
 
             def spin() -> None:
                 graph.spin_once(0.01)
+
         else:
             own_context = rclpy.Context()
             rclpy.init(context=own_context, domain_id=domain)
@@ -240,7 +265,7 @@ def run_graph_backend(args: argparse.Namespace, segments: Sequence[Segment]) -> 
                 executor.spin_once(timeout_sec=0.01)
                 graph.check()
 
-        recorder = BagRecorder(driver, bag_dir)
+        recorder = BagRecorder(driver, bag_dir) if bag else None
         last_print = 0.0
         interactive = sys.stdout.isatty()
         end_ns = round(duration * 1e9)
@@ -252,63 +277,71 @@ def run_graph_backend(args: argparse.Namespace, segments: Sequence[Segment]) -> 
                 now = time.perf_counter()
                 if collector.last_clock_ns != last_ns:
                     last_ns, stalled_since = collector.last_clock_ns, now
-                elif now - stalled_since > 60.0:
+                elif now - stalled_since > stall_timeout:
                     raise RuntimeError(
-                        f"the graph stalled at sim time {last_ns * 1e-9:.2f} s for 60 s "
-                        f"(node logs in {out / 'logs'})"
+                        f"the graph stalled at sim time {last_ns * 1e-9:.2f} s for "
+                        f"{stall_timeout:.0f} s (node logs in {out / 'logs'})"
                     )
-                if collector.fell:
+                if collector.fell and stop_on_fall:
                     break
-                if now - last_print > (0.5 if interactive else 5.0):
+                if progress and now - last_print > (0.5 if interactive else 5.0):
                     last_print = now
                     k = max(collector.last_clock_ns, 0) / 1e7
-                    el = now - t_wall
                     line = (
-                        f"[demo] sim {k * 0.01:6.2f}/{duration:.0f} s "
-                        f"({100 * k / n_ticks:5.1f} %)  wall {el:6.1f} s"
+                        f"[walk] sim {k * 0.01:6.2f}/{duration:.0f} s "
+                        f"({100 * k / n_ticks:5.1f} %)  wall {now - t_wall:6.1f} s"
                     )
                     print(
                         ("\r" + line) if interactive else line,
                         end="" if interactive else "\n",
                         flush=True,
                     )
-            # let the last diagnostics arrive
-            t_end = time.perf_counter() + 1.5
+            t_end = time.perf_counter() + 1.5  # let the last diagnostics arrive
             while time.perf_counter() < t_end:
                 spin()
         finally:
-            recorder.stop()
+            if recorder is not None:
+                recorder.stop()
             if executor is not None:
                 executor.shutdown()
                 driver.destroy_node()
                 rclpy.try_shutdown(context=own_context)
-    print(flush=True)
+    if progress:
+        print(flush=True)
     data = collector.arrays()
     if not data:
-        print("[demo] no data collected: the graph did not run (see logs)", file=sys.stderr)
-        return 2
+        raise RuntimeError(f"no data collected: the graph did not run (logs in {out / 'logs'})")
     compute, latency = _diag_ms(collector.diagnostics)
     report = build_report(
         data,
         segments,
         fell=collector.fell,
         fall_time=collector.fall_time,
-        lag=_planner_lag(),
         max_acc=_max_acc(),
+        **planner_timing(),
         node_compute_s={},
         latency_s=[],
         extra={
             "backend": "graph",
-            "mode": args.mode,
-            "seed": args.seed,
+            "mode": mode,
+            "seed": seed,
             "wall_time_s": time.perf_counter() - t_wall,
-            "bag": str(bag_dir),
-            "gif": gif or None,
+            "bag": str(bag_dir) if bag else None,
+            "gif": gif_path or None,
         },
     )
     report["node_compute_ms"] = compute
     report["latency_ms"] = latency
-    write_report(report, out / "report.json")
-    plot_walk(data, out, footsteps=collector.landed_footsteps())
-    _print_summary(report, out)
-    return 1 if report["fell"] else 0
+    return GraphRun(collector, report, data, out, dict(graph.exits))
+
+
+def run_graph_backend(args: argparse.Namespace, segments: Sequence[Segment]) -> int:
+    from walk_control.tools.demo import _print_summary
+
+    run = run_profile_on_graph(
+        segments, args.out, mode=args.mode, seed=args.seed, bag=True, gif=not args.no_gif
+    )
+    write_report(run.report, args.out / "report.json")
+    plot_walk(run.data, args.out, footsteps=run.collector.landed_footsteps())
+    _print_summary(run.report, args.out)
+    return 1 if run.report["fell"] else 0

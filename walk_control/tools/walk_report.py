@@ -56,8 +56,15 @@ def achieved_velocities(
     segments: Sequence[Segment],
     lag: float,
     max_acc: tuple[float, float, float],
+    start_lag: float = 0.0,
+    step_time: float = 0.0,
 ) -> list[dict[str, Any]]:
-    """Per segment: commanded and achieved mean ``[v_x, v_y, ω]`` (robot frame), window used."""
+    """Per segment: commanded and achieved mean ``[v_x, v_y, ω]`` (robot frame), window used.
+
+    The window starts ``lag`` (+ ``start_lag`` when the robot was standing) + the ramp time of
+    the acceleration limit + one ``step_time`` (the limit acts per step) after the segment
+    start, and ends ``lag`` after the segment end.
+    """
     t = np.asarray(data["t"])
     pos = np.asarray(data["torso_true"])[:, :2]
     yaw = _unwrap(np.asarray(data["yaw_true"]))
@@ -67,7 +74,9 @@ def achieved_velocities(
     for seg in segments:
         c = np.asarray(seg.command, float)
         ramp = max(abs(c[i] - prev[i]) / max_acc[i] for i in range(3))
-        w0, w1 = start + lag + ramp, start + seg.duration + lag
+        standing = not any(abs(v) > 1e-9 for v in prev)
+        w0 = start + lag + (start_lag if standing else 0.0) + ramp + step_time
+        w1 = start + seg.duration + lag
         m = (t >= w0) & (t <= w1)
         entry: dict[str, Any] = {
             "name": seg.name,
@@ -124,17 +133,26 @@ def build_report(
     node_compute_s: Mapping[str, Sequence[float]],
     latency_s: Sequence[float],
     extra: Mapping[str, Any] | None = None,
+    start_lag: float = 0.0,
+    step_time: float = 0.0,
 ) -> dict[str, Any]:
     t = np.asarray(data["t"])
     pos = np.asarray(data["torso_true"])[:, :2]
-    dist = float(np.sum(np.hypot(*np.diff(pos, axis=0).T))) if len(pos) > 1 else 0.0
+    # path length of the torso with the lateral sway of the steps averaged out (one gait cycle)
+    win = max(round(2 * step_time / max(float(t[1] - t[0]), 1e-9)), 1) if len(t) > 1 else 1
+    if len(pos) > win:
+        kern = np.ones(win) / win
+        smooth = np.column_stack([np.convolve(pos[:, i], kern, mode="valid") for i in range(2)])
+    else:
+        smooth = pos
+    dist = float(np.sum(np.hypot(*np.diff(smooth, axis=0).T))) if len(smooth) > 1 else 0.0
     rep: dict[str, Any] = {
         "fell": bool(fell),
         "fall_time_s": None if not math.isfinite(fall_time) else float(fall_time),
         "duration_s": float(t[-1] - t[0] + (t[1] - t[0] if len(t) > 1 else 0.0)),
         "distance_m": dist,
         "net_displacement_m": float(np.hypot(*(pos[-1] - pos[0]))) if len(pos) else 0.0,
-        "segments": achieved_velocities(data, segments, lag, max_acc),
+        "segments": achieved_velocities(data, segments, lag, max_acc, start_lag, step_time),
         "max_torso_tilt_deg": float(np.nanmax(data["tilt"])),
         "node_compute_ms": {k: percentiles_ms(v) for k, v in node_compute_s.items()},
         "latency_ms": percentiles_ms(latency_s),
