@@ -529,7 +529,7 @@ class NaoWorld:
             "torso_pos": torso_pos_a,
             "R_torso": R_torso,
             "R_imu": R_torso @ imu_T[:3, :3],
-            "imu_vel": v_com_a + np.cross(w_a, imu_pos - com_base_a),
+            "imu_vel": v_com_a + _cross(w_a, imu_pos - com_base_a),
         }
 
     def _imu_velocity(self) -> np.ndarray:
@@ -612,7 +612,7 @@ class NaoWorld:
         vels = np.vstack([st["v_com"], np.array([s[6] for s in states])])
         com = kin.masses @ pts / kin.total_mass
         com_vel = kin.masses @ vels / kin.total_mass
-        v_torso = st["v_com"] + np.cross(w, torso_pos - st["com_base"])
+        v_torso = st["v_com"] + _cross(w, torso_pos - st["com_base"])
         if not self.fallen and (
             sensors.tilt_angle(R_torso) > prm.fall_tilt or torso_pos[2] < prm.fall_height
         ):
@@ -689,6 +689,13 @@ class NaoWorld:
         )
         rgba = np.reshape(np.asarray(img[2], dtype=np.uint8), (height, width, 4))
         return rgba[:, :, :3].copy()
+
+
+def _cross(a: np.ndarray, b: np.ndarray) -> np.ndarray:
+    """3-vector cross product (np.cross is ~20x slower for one pair)."""
+    return np.array(
+        [a[1] * b[2] - a[2] * b[1], a[2] * b[0] - a[0] * b[2], a[0] * b[1] - a[1] * b[0]]
+    )
 
 
 def _matrix_to_quat(R: np.ndarray) -> np.ndarray:
