@@ -1,0 +1,347 @@
+"""``pattern_generator`` node: velocity command → footsteps (5.1) → reference ZMP (5.2).
+
+Per lockstep tick k (``k = round(t / dt)`` of the ``/clock`` stamp) it calls
+:meth:`PatternStage.tick` with the filtered ``/cmd_vel`` (:class:`VelocityCommandFilter`:
+limits ``cmd_limits.*``, NaN/inf rejected, no valid command for ``cmd_limits.timeout`` → zero
+→ the walk stops with the feet side by side) and publishes, stamped t_k:
+
+- ``/walk/zmp_reference`` (``nav_msgs/Path``, N+1 poses, samples k..k+N),
+- ``/walk/footsteps`` (``nav_msgs/Path``, foot keyframes + phase marks, see
+  :mod:`walk_control.core.foot_timeline`),
+- ``/walk/support_phase`` (``std_msgs/String``: ``double``/``single_left``/``single_right``/
+  ``stand`` at sample k), ``/walk/markers`` (RViz, every ``markers_every`` ticks),
+- ``/diagnostics`` (every second of sim time: the counters below).
+
+Lockstep (contracts.md): after publishing tick k−1 it plans tick k only when it has ``/clock``
+t_k **and** ``/walk/step_modification`` t_{k−1} (applied first: the footstep and all later
+ones move, 4.8–4.10), or after ``modification_timeout`` wall seconds (counted, logged). It
+waits only once the chain runs (a ``/walk/step_modification`` has been received), so the node
+also runs alone. A re-published ``/clock`` t_k (bridge watchdog) re-publishes tick k's
+messages; a clock going backwards restarts the plan (simulation reset).
+
+Counters (``node.counters``, also on ``/diagnostics``): ``ticks``, ``republished``,
+``restarts``, ``cmd_received``, ``cmd_rejected`` (NaN/inf), ``cmd_clamped`` (beyond the
+limits), ``cmd_timeouts``, ``modification_timeouts``, ``modifications_applied``,
+``modifications_refused``, ``modifications_late``, ``modifications_duplicate``,
+``bad_modification_msgs``.
+"""
+
+from __future__ import annotations
+
+import dataclasses
+import time
+from dataclasses import dataclass, field
+from typing import Any
+
+from diagnostic_msgs.msg import DiagnosticArray
+from geometry_msgs.msg import Twist, TwistStamped
+from nav_msgs.msg import Path
+from rclpy.clock import Clock, ClockType
+from rclpy.node import Node
+from rosgraph_msgs.msg import Clock as ClockMsg
+from std_msgs.msg import String
+from visualization_msgs.msg import MarkerArray
+
+from walk_control.core.params import require_int_at_least, require_nonnegative
+from walk_control.core.pattern_generator import PatternParams
+from walk_control.core.planner_stages import ModificationRefusedError, PatternStage
+from walk_control.core.velocity_command import VelocityCommandFilter, VelocityCommandParams
+from walk_control.core.walk_planner import WalkPlannerParams
+from walk_control.core.zmp_reference import ZmpParams
+from walk_control.nodes.common import (
+    LOCKSTEP_QOS,
+    RELIABLE_QOS,
+    RateLimitedLogger,
+    config_defaults,
+    declare_dataclass_parameters,
+    run_node,
+)
+from walk_control.nodes.conversions import (
+    markers_msg,
+    modifications_from_path,
+    sample_of,
+    sample_time,
+    timeline_to_path,
+    zmp_reference_to_path,
+)
+from walk_control.nodes.conversions_control import CycleTimer, diagnostics_msg
+
+NODE_NAME = "pattern_generator"
+DIAGNOSTICS_PERIOD = 100  # ticks (1 s of sim time at dt = 0.01)
+
+
+@dataclass(frozen=True)
+class PatternNodeParams:
+    """Node-level parameters (the planner's are :class:`PatternParams`, ``zmp.*``)."""
+
+    preview_samples: int = field(
+        default=100, metadata={"range": (1, 100000), "doc": "N (shared /**)", "read_only": True}
+    )
+    cmd_vel_stamped: bool = field(
+        default=False,
+        metadata={"doc": "/cmd_vel is geometry_msgs/TwistStamped", "read_only": True},
+    )
+    wait_for_modification: bool = field(
+        default=True, metadata={"doc": "plan t_k only after /walk/step_modification t_(k-1)"}
+    )
+    modification_timeout: float = field(
+        default=1.0,
+        metadata={"range": (0.0, 3600.0), "doc": "[s wall] give up waiting for the modification"},
+    )
+    markers_every: int = field(
+        default=10, metadata={"range": (0, 100000), "doc": "/walk/markers every n ticks (0: off)"}
+    )
+
+    def __post_init__(self) -> None:
+        require_int_at_least("preview_samples", self.preview_samples, 1)
+        require_nonnegative("modification_timeout", self.modification_timeout)
+        require_int_at_least("markers_every", self.markers_every, 0)
+
+
+class PatternGeneratorNode(Node):
+    """See the module docstring; ``stage`` (:class:`PatternStage`), ``filter`` and
+    ``counters`` are public (tests, diagnostics)."""
+
+    def __init__(self, **kwargs: Any) -> None:
+        super().__init__(NODE_NAME, **kwargs)
+        defaults = config_defaults(NODE_NAME, ["controller.yaml", "walk.yaml"])
+        self.node_params = declare_dataclass_parameters(
+            self, PatternNodeParams, defaults=defaults, on_change=self._on_node_params
+        ).value
+        n = self.node_params.preview_samples
+        fixed = [f.name for f in dataclasses.fields(PatternParams)]
+        pattern = declare_dataclass_parameters(
+            self, PatternParams, defaults=defaults, read_only=fixed
+        ).value
+        if pattern.horizon_samples < n + 1:
+            pattern = dataclasses.replace(pattern, horizon_samples=n + 1)
+        zmp = declare_dataclass_parameters(
+            self,
+            ZmpParams,
+            defaults=defaults,
+            prefix="zmp.",
+            read_only=[f.name for f in dataclasses.fields(ZmpParams)],
+        ).value
+        cmd = declare_dataclass_parameters(
+            self,
+            VelocityCommandParams,
+            defaults=defaults,
+            prefix="cmd_limits.",
+            on_change=self._on_cmd_limits,
+        ).value
+        self.dt = pattern.dt
+        self.planner_params = WalkPlannerParams(
+            pattern=pattern,
+            zmp=zmp,
+            preview_samples=n,
+            com_height=float(defaults.get("com_height", 0.26)),
+        )
+        self.log = RateLimitedLogger(self.get_logger(), period=1.0)
+        # the filter rate-limits its own warnings (cmd_limits.warn_period)
+        self.filter = VelocityCommandFilter(cmd, warn=self.get_logger().warning)
+        self.stage = PatternStage(self.planner_params)
+        self.timer = CycleTimer()
+        self.counters: dict[str, int] = {
+            k: 0
+            for k in (
+                "ticks",
+                "republished",
+                "restarts",
+                "cmd_received",
+                "modification_timeouts",
+                "modifications_applied",
+                "modifications_refused",
+                "modifications_late",
+                "modifications_duplicate",
+                "bad_modification_msgs",
+            )
+        }
+        self._last_k: int | None = None  # last planned (published) tick
+        self._pending_k: int | None = None  # /clock tick waiting to be planned
+        self._waiting_since: float | None = None
+        self._mod_k: int | None = None  # last tick whose /walk/step_modification was handled
+        self._chain_runs = False
+        self._t_clock = 0.0
+        self._cached: list[tuple[Any, Any]] = []
+
+        self.pub_ref = self.create_publisher(Path, "/walk/zmp_reference", LOCKSTEP_QOS)
+        self.pub_steps = self.create_publisher(Path, "/walk/footsteps", LOCKSTEP_QOS)
+        self.pub_phase = self.create_publisher(String, "/walk/support_phase", RELIABLE_QOS)
+        self.pub_markers = self.create_publisher(MarkerArray, "/walk/markers", RELIABLE_QOS)
+        self.pub_diag = self.create_publisher(DiagnosticArray, "/diagnostics", RELIABLE_QOS)
+        if self.node_params.cmd_vel_stamped:
+            self.create_subscription(
+                TwistStamped, "/cmd_vel", lambda m: self._on_cmd(m.twist), RELIABLE_QOS
+            )
+        else:
+            self.create_subscription(Twist, "/cmd_vel", self._on_cmd, RELIABLE_QOS)
+        self.create_subscription(ClockMsg, "/clock", self._on_clock, LOCKSTEP_QOS)
+        self.create_subscription(
+            Path, "/walk/step_modification", self._on_modification, LOCKSTEP_QOS
+        )
+        self._wall = self.create_timer(
+            0.02, self._poll, clock=Clock(clock_type=ClockType.STEADY_TIME)
+        )
+
+    # ------------------------------------------------------------------ parameters
+    def _on_cmd_limits(self, value: VelocityCommandParams) -> None:
+        self.filter.params = value
+        self.get_logger().info(f"cmd_limits changed: {value}")
+
+    def _on_node_params(self, value: PatternNodeParams) -> None:
+        self.node_params = value
+
+    # ------------------------------------------------------------------ input
+    def _on_cmd(self, tw: Twist) -> None:
+        self.counters["cmd_received"] += 1
+        self.filter.update(self._t_clock, tw.linear.x, tw.linear.y, tw.angular.z)
+
+    def _on_clock(self, msg: ClockMsg) -> None:
+        k = sample_of(msg.clock, self.dt)
+        if self._last_k is not None and k == self._last_k:
+            self.counters["republished"] += 1
+            for pub, m in self._cached:
+                pub.publish(m)
+            return
+        if self._last_k is not None and k < self._last_k:
+            self._restart(k)
+        self._t_clock = k * self.dt
+        if self._pending_k is None or k > self._pending_k:
+            self._pending_k = k
+        if self._waiting_since is None:
+            self._waiting_since = time.monotonic()
+        self._try_plan()
+
+    def _restart(self, k: int) -> None:
+        self.counters["restarts"] += 1
+        self.get_logger().warning(f"clock went back to sample {k} (< {self._last_k}): restart")
+        self.stage = PatternStage(self.planner_params)
+        self.filter.reset()
+        self._last_k = self._pending_k = self._mod_k = None
+        self._waiting_since = None
+        self._cached = []
+
+    def _on_modification(self, msg: Path) -> None:
+        self._chain_runs = True
+        k_m = sample_of(msg.header.stamp, self.dt)
+        if self._mod_k is not None and k_m <= self._mod_k:
+            self.counters["modifications_duplicate"] += 1
+            return
+        if self._last_k is None or k_m > self._last_k:
+            # not a tick we planned (e.g. after a restart): ignore
+            self.counters["bad_modification_msgs"] += 1
+            return
+        try:
+            mods = modifications_from_path(msg, self.dt)
+        except ValueError as exc:
+            self.counters["bad_modification_msgs"] += 1
+            self.log.warning("bad_mod", f"step_modification rejected: {exc}")
+            mods = []
+        if k_m < self._last_k and mods:
+            self.counters["modifications_late"] += 1
+            self.log.warning("late_mod", f"step modification of tick {k_m} arrived late")
+        for side, k_td, xy in mods:
+            try:
+                self.stage.apply_modification(side, k_td, xy)
+                self.counters["modifications_applied"] += 1
+            except ModificationRefusedError as exc:
+                self.counters["modifications_refused"] += 1
+                self.log.warning("refused_mod", f"step modification refused: {exc}")
+        self._mod_k = k_m
+        self._try_plan()
+
+    def _poll(self) -> None:
+        """Wall-clock check of the lockstep wait."""
+        if self._pending_k is None or self._waiting_since is None:
+            return
+        if time.monotonic() - self._waiting_since > self.node_params.modification_timeout:
+            self._try_plan(timed_out=True)
+
+    # ------------------------------------------------------------------ planning
+    def _waiting(self) -> bool:
+        return (
+            self.node_params.wait_for_modification
+            and self._chain_runs
+            and self._last_k is not None
+            and self._mod_k != self._last_k
+        )
+
+    def _try_plan(self, timed_out: bool = False) -> None:
+        if self._pending_k is None:
+            return
+        if self._waiting():
+            if not timed_out:
+                return
+            self.counters["modification_timeouts"] += 1
+            self.log.warning(
+                "mod_timeout",
+                f"no /walk/step_modification for tick {self._last_k} within "
+                f"{self.node_params.modification_timeout} s: planning tick {self._pending_k}",
+            )
+        k, self._pending_k, self._waiting_since = self._pending_k, None, None
+        self._plan(k)
+
+    def _plan(self, k: int) -> None:
+        tic = time.perf_counter()
+        cmd = self.filter.current(k * self.dt)
+        ref, timeline = self.stage.tick(k, (cmd.v_x, cmd.v_y, cmd.omega))
+        stamp = sample_time(k, self.dt)
+        msgs: list[tuple[Any, Any]] = [
+            (self.pub_ref, zmp_reference_to_path(ref, k, self.dt, stamp)),
+            (self.pub_steps, timeline_to_path(timeline, self.dt, stamp)),
+            (self.pub_phase, String(data=self.stage.phase_name(k))),
+        ]
+        self.timer.add(time.perf_counter() - tic)
+        for pub, m in msgs:
+            pub.publish(m)
+        every = self.node_params.markers_every
+        if every and k % every == 0:
+            self.pub_markers.publish(markers_msg(timeline, ref, stamp))
+        self._cached = msgs
+        self._last_k = k
+        self.counters["ticks"] += 1
+        if self.counters["ticks"] % DIAGNOSTICS_PERIOD == 1:
+            self.publish_diagnostics(k)
+
+    # ------------------------------------------------------------------ diagnostics
+    def diagnostics(self) -> dict[str, int]:
+        """Node counters plus the command filter's (``cmd_rejected``: NaN/inf,
+        ``cmd_clamped``: beyond the limits, ``cmd_timeouts``)."""
+        out = dict(self.counters)
+        c = self.filter.counters
+        out.update(
+            cmd_accepted=c.accepted,
+            cmd_rejected=c.rejected,
+            cmd_clamped=c.clamped,
+            cmd_timeouts=c.timeouts,
+            cmd_clamped_v_x=c.clamped_axes["v_x"],
+            cmd_clamped_v_y=c.clamped_axes["v_y"],
+            cmd_clamped_omega=c.clamped_axes["omega"],
+        )
+        return out
+
+    def publish_diagnostics(self, k: int) -> None:
+        """Problem counters as key/values (level WARN if any is non-zero); the normal
+        traffic counters in the message text."""
+        counters = self.diagnostics()
+        normal = ("cmd_received", "cmd_accepted", "modifications_applied")
+        text = ", ".join(f"{key} {counters.pop(key)}" for key in normal)
+        msg = diagnostics_msg(sample_time(k, self.dt), NODE_NAME, counters, self.timer, text)
+        self.pub_diag.publish(msg)
+
+    def destroy_node(self) -> None:
+        self.get_logger().info(f"pattern_generator: {self.diagnostics()}")
+        super().destroy_node()
+
+
+NODE_CLASS = PatternGeneratorNode
+
+
+def main(args: list[str] | None = None) -> int:
+    return run_node(PatternGeneratorNode, args)
+
+
+if __name__ == "__main__":
+    import sys
+
+    sys.exit(main())

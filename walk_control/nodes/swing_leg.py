@@ -1,0 +1,292 @@
+"""``swing_leg`` node: swing trajectories (5.4), step modification (Fig. 5.5), orientation (5.5).
+
+Per lockstep tick k it joins ``/walk/controller_state`` (x̂_{k+1}, e_k), ``/walk/footsteps``
+and ``/imu`` (torso tilt) of stamp t_k with a :class:`StampSynchronizer` and calls
+:meth:`SwingLegStage.step` (``k = round(t_k / dt)``), then publishes, stamped t_k:
+
+- ``/walk/step_modification`` (``nav_msgs/Path``, every tick; empty ``poses`` = none): the new
+  world target of the footstep chosen by Fig. 5.5 (``m = G_{e,t0} e_k``, eq. 4.30), for the
+  pattern generator to apply before it plans tick k+1 — published first;
+- ``/walk/foot_targets`` (``geometry_msgs/PoseArray``): left sole, right sole (sample k+1,
+  world, after the orientation controller), CoM target (x̂_{k+1} CoM, height ``c_z`` lowered
+  per 5.5) with the torso orientation target (upright, yaw = mean feet yaw).
+
+The ``G_e`` table is designed at start-up from the controller weights of
+``config/controller.yaml`` (section ``zmp_controller``) with this node's ``dt``,
+``com_height`` and ``preview_samples``. Parameters: :class:`SwingParams`,
+``step_adjustment.*`` (:class:`StepAdjustmentParams`), ``orientation.*``
+(:class:`OrientationParams`), all changeable at run time (validated); ``step_modification``
+turns Fig. 5.5 on/off, ``use_imu_tilt`` feeds the measured tilt to the orientation controller
+(off: no compensation, as :func:`walk_control.walk_loop.run_walk`).
+
+Bad input: an unusable footsteps message → the last good timeline is used (it covers the
+horizon); unusable controller state → no modification this tick, the last CoM target; a bad
+IMU → no tilt this tick. Everything counted (``counters``, ``/diagnostics``), rate-limited
+warnings. A re-fired stamp re-publishes the cached answer; a stamp going back restarts.
+"""
+
+from __future__ import annotations
+
+import time
+from dataclasses import dataclass, field
+from typing import Any
+
+import numpy as np
+from diagnostic_msgs.msg import DiagnosticArray
+from geometry_msgs.msg import PoseArray
+from nav_msgs.msg import Path
+from rclpy.node import Node
+from sensor_msgs.msg import Imu, JointState
+
+from walk_control.core.foot_timeline import FootTimeline
+from walk_control.core.orientation import OrientationParams
+from walk_control.core.params import require_int_at_least, require_positive
+from walk_control.core.pattern_generator import PatternParams
+from walk_control.core.planner_stages import SwingLegStage
+from walk_control.core.preview_control import design, load_controller_params
+from walk_control.core.step_adjustment import StepAdjustmentParams
+from walk_control.core.swing_leg import SwingParams, SwingShape
+from walk_control.core.walk_planner import WalkPlannerParams
+from walk_control.nodes.common import (
+    LOCKSTEP_QOS,
+    RELIABLE_QOS,
+    RateLimitedLogger,
+    StampSynchronizer,
+    config_defaults,
+    declare_dataclass_parameters,
+    run_node,
+    stamp_to_ns,
+)
+from walk_control.nodes.conversions import (
+    controller_error_from_msg,
+    foot_targets_to_msg,
+    modifications_to_path,
+    ns_to_time,
+    sample_of,
+    tilt_from_imu,
+    timeline_from_path,
+)
+from walk_control.nodes.conversions_control import CycleTimer, diagnostics_msg
+
+NODE_NAME = "swing_leg"
+TOPICS = ("/walk/controller_state", "/walk/footsteps", "/imu")
+DIAGNOSTICS_PERIOD = 100  # ticks
+
+
+@dataclass(frozen=True)
+class SwingNodeParams:
+    """Node-level parameters; ``dt``, ``com_height``, ``preview_samples`` come from ``/**``."""
+
+    dt: float = field(default=0.01, metadata={"doc": "[s] control period", "read_only": True})
+    com_height: float = field(default=0.26, metadata={"doc": "[m] c_z", "read_only": True})
+    preview_samples: int = field(default=100, metadata={"doc": "N", "read_only": True})
+    step_modification: bool = field(
+        default=True, metadata={"doc": "Fig. 5.5 step modification on/off"}
+    )
+    use_imu_tilt: bool = field(
+        default=True, metadata={"doc": "feed the /imu tilt to the orientation controller (5.5)"}
+    )
+
+    def __post_init__(self) -> None:
+        require_positive("dt", self.dt)
+        require_positive("com_height", self.com_height)
+        require_int_at_least("preview_samples", self.preview_samples, 1)
+
+
+class SwingLegNode(Node):
+    """See the module docstring; ``stage``, ``counters``, ``last_output`` are public."""
+
+    def __init__(self, **kwargs: Any) -> None:
+        super().__init__(NODE_NAME, **kwargs)
+        defaults = config_defaults(NODE_NAME, ["controller.yaml", "walk.yaml"])
+        self.node_params = declare_dataclass_parameters(
+            self, SwingNodeParams, defaults=defaults, on_change=self._on_node_params
+        ).value
+        swing = declare_dataclass_parameters(
+            self, SwingParams, defaults=defaults, on_change=self._on_swing
+        ).value
+        adjustment = declare_dataclass_parameters(
+            self,
+            StepAdjustmentParams,
+            defaults=defaults,
+            prefix="step_adjustment.",
+            on_change=self._on_adjustment,
+        ).value
+        orientation = declare_dataclass_parameters(
+            self,
+            OrientationParams,
+            defaults=defaults,
+            prefix="orientation.",
+            on_change=self._on_orientation,
+        ).value
+        p = self.node_params
+        self.dt = p.dt
+        self.planner_params = WalkPlannerParams(
+            pattern=PatternParams(dt=p.dt, horizon_samples=p.preview_samples + 1),
+            swing=swing,
+            adjustment=adjustment,
+            orientation=orientation,
+            preview_samples=p.preview_samples,
+            com_height=p.com_height,
+        )
+        ctrl = load_controller_params(
+            overrides={
+                "dt": p.dt,
+                "com_height": p.com_height,
+                "preview_samples": p.preview_samples,
+            }
+        )
+        self.gain_table = design(ctrl).G_e
+        self.stage = self._new_stage()
+        self.log = RateLimitedLogger(self.get_logger(), period=1.0)
+        self.timer = CycleTimer()
+        self.counters: dict[str, int] = {
+            k: 0
+            for k in (
+                "ticks",
+                "republished",
+                "restarts",
+                "modifications",
+                "bad_footsteps",
+                "bad_controller_state",
+                "bad_imu",
+                "skipped",
+            )
+        }
+        self._last_stamp: int | None = None
+        self._timeline: FootTimeline | None = None
+        self._com: np.ndarray | None = None
+        self._cached: list[tuple[Any, Any]] = []
+        self.last_output = None
+
+        self.pub_mod = self.create_publisher(Path, "/walk/step_modification", LOCKSTEP_QOS)
+        self.pub_targets = self.create_publisher(PoseArray, "/walk/foot_targets", LOCKSTEP_QOS)
+        self.pub_diag = self.create_publisher(DiagnosticArray, "/diagnostics", RELIABLE_QOS)
+        self.sync = StampSynchronizer(TOPICS, self._on_tick, refire=True)
+        for topic, mtype in zip(TOPICS, (JointState, Path, Imu), strict=True):
+            self.create_subscription(
+                mtype, topic, lambda m, t=topic: self._on_msg(t, m), LOCKSTEP_QOS
+            )
+
+    def _new_stage(self) -> SwingLegStage:
+        return SwingLegStage(
+            self.planner_params,
+            self.gain_table,
+            step_modification=self.node_params.step_modification,
+        )
+
+    # ------------------------------------------------------------------ parameters
+    def _on_node_params(self, value: SwingNodeParams) -> None:
+        self.node_params = value
+        self.stage.step_modification = value.step_modification
+
+    def _on_swing(self, value: SwingParams) -> None:
+        self.stage.shape = SwingShape(value)  # new swings; those in the air keep theirs
+
+    def _on_adjustment(self, value: StepAdjustmentParams) -> None:
+        self.stage.adjuster.params = value
+
+    def _on_orientation(self, value: OrientationParams) -> None:
+        self.stage.orientation.params = value
+
+    # ------------------------------------------------------------------ input
+    def _on_msg(self, topic: str, msg: Any) -> None:
+        ns = stamp_to_ns(msg.header.stamp)
+        last = self.sync.last_fired
+        if topic == "/walk/footsteps" and last is not None and ns < last:
+            self.counters["restarts"] += 1
+            self.get_logger().warning(f"stamp {ns} ns before the last tick {last} ns: restart")
+            self.sync.reset()
+            self.stage = self._new_stage()
+            self._last_stamp = None
+            self._timeline = None
+            self._com = None
+        self.sync.add(ns, topic, msg)
+
+    def _on_tick(self, stamp_ns: int, msgs: dict[str, Any]) -> None:
+        if stamp_ns == self._last_stamp:
+            self.counters["republished"] += 1
+            for pub, m in self._cached:
+                pub.publish(m)
+            return
+        tic = time.perf_counter()
+        k = sample_of(stamp_ns, self.dt)
+        try:
+            self._timeline = timeline_from_path(msgs["/walk/footsteps"], self.dt)
+        except ValueError as exc:
+            self.counters["bad_footsteps"] += 1
+            self.log.warning("footsteps", f"footsteps rejected ({exc}); using the last ones")
+        if self._timeline is None:
+            self.counters["skipped"] += 1
+            return
+        error = None
+        try:
+            error, x_next = controller_error_from_msg(msgs["/walk/controller_state"])
+            self._com = x_next[0].copy()
+        except ValueError as exc:
+            self.counters["bad_controller_state"] += 1
+            self.log.warning("state", f"controller state rejected ({exc})")
+        if self._com is None:
+            self.counters["skipped"] += 1
+            return
+        tilt = None
+        if self.node_params.use_imu_tilt:
+            tilt = tilt_from_imu(msgs["/imu"])
+            if tilt is None:
+                self.counters["bad_imu"] += 1
+                self.log.warning("imu", "imu orientation unusable: no tilt compensation")
+                tilt = (0.0, 0.0)
+        try:
+            out = self.stage.step(k, self._timeline, error, tilt)
+        except ValueError as exc:  # a timeline that does not cover k+1 (stale)
+            self.counters["skipped"] += 1
+            self.log.warning("step", f"swing-leg step failed: {exc}")
+            return
+        stamp = ns_to_time(stamp_ns)
+        mods = [] if out.modification is None else [out.modification.target]
+        com = (float(self._com[0]), float(self._com[1]), out.com_height)
+        self._cached = [
+            (self.pub_mod, modifications_to_path(mods, self.dt, stamp)),
+            (self.pub_targets, foot_targets_to_msg(stamp, out.left, out.right, com)),
+        ]
+        self.timer.add(time.perf_counter() - tic)
+        for pub, m in self._cached:
+            pub.publish(m)
+        if out.modification is not None:
+            self.counters["modifications"] += 1
+        self._last_stamp = stamp_ns
+        self.last_output = out
+        self.counters["ticks"] += 1
+        if self.counters["ticks"] % DIAGNOSTICS_PERIOD == 1:
+            self.publish_diagnostics(stamp_ns)
+
+    # ------------------------------------------------------------------ diagnostics
+    def diagnostics(self) -> dict[str, int]:
+        out = dict(self.counters)
+        out.update({f"sync_{k}": v for k, v in vars(self.sync.counters).items()})
+        return out
+
+    def publish_diagnostics(self, stamp_ns: int) -> None:
+        counters = self.diagnostics()
+        normal = ("modifications", "sync_received", "sync_fired")
+        text = ", ".join(f"{key} {counters.pop(key)}" for key in normal)
+        self.pub_diag.publish(
+            diagnostics_msg(ns_to_time(stamp_ns), NODE_NAME, counters, self.timer, text)
+        )
+
+    def destroy_node(self) -> None:
+        self.get_logger().info(f"swing_leg: {self.diagnostics()}")
+        super().destroy_node()
+
+
+NODE_CLASS = SwingLegNode
+
+
+def main(args: list[str] | None = None) -> int:
+    return run_node(SwingLegNode, args)
+
+
+if __name__ == "__main__":
+    import sys
+
+    sys.exit(main())
