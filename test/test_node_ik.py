@@ -9,9 +9,9 @@ from collections.abc import Callable
 import numpy as np
 import pytest
 import rclpy
-from diagnostic_msgs.msg import DiagnosticArray
+from diagnostic_msgs.msg import DiagnosticArray, DiagnosticStatus
 from geometry_msgs.msg import PoseArray
-from nav_msgs.msg import Odometry
+from nav_msgs.msg import Odometry, Path
 from rclpy.executors import SingleThreadedExecutor
 from rclpy.node import Node
 from rclpy.parameter import Parameter
@@ -65,6 +65,7 @@ class Driver(Node):
         super().__init__("test_ik_driver")
         self.pub_targets = self.create_publisher(PoseArray, "/walk/foot_targets", LOCKSTEP_QOS)
         self.pub_joints = self.create_publisher(JointState, "/joint_states", LOCKSTEP_QOS)
+        self.pub_steps = self.create_publisher(Path, "/walk/footsteps", LOCKSTEP_QOS)
         self.cmds: list[JointState] = []
         self.odom: list[Odometry] = []
         self.diag: list[DiagnosticArray] = []
@@ -83,6 +84,19 @@ class Driver(Node):
         h = Header(stamp=ns_to_time(ns), frame_id="torso")
         self.pub_joints.publish(JointState(header=h, name=list(q), position=list(q.values())))
         self.pub_targets.publish(targets)
+
+
+def _right_swing_footsteps(start_ns: int, k_from: int):
+    """Footsteps in which the right foot swings from tick ``k_from`` on (stance left)."""
+    from walk_control.core.foot_timeline import FootTimeline, Keyframe, Mark
+    from walk_control.core.pattern_generator import Side
+    from walk_control.nodes.conversions import timeline_to_path
+
+    k0 = start_ns // TICK_NS
+    keys = [Keyframe(0, Side.LEFT, 0.0, 0.05, 0.0), Keyframe(0, Side.RIGHT, 0.0, -0.05, 0.0)]
+    keys += [Keyframe(k0 + k_from, Side.RIGHT, 0.0, -0.05, 0.0)]
+    keys += [Keyframe(k0 + 40, Side.RIGHT, 0.05, -0.05, 0.0)]
+    return timeline_to_path(FootTimeline(keys, [(0, Mark.START)]), 0.01, ns_to_time(start_ns))
 
 
 def _targets(k: int) -> tuple[np.ndarray, np.ndarray, np.ndarray, np.ndarray]:
@@ -107,15 +121,27 @@ def test_ik_node_equals_stage_stamps_odometry(ros) -> None:
     want: list[list[float]] = []
     torsos: list[np.ndarray] = []
     start = 7 * TICK_NS  # any stamp: the command carries the input's
+    # ticks 4, 5 come with footsteps whose timeline has the right foot swinging at k+1: the
+    # stance then comes from them (left), not from the lower sole target (right)
+    steps = _right_swing_footsteps(start, 4)
     for k in range(6):
         ns = start + k * TICK_NS
         left, right, com, R = _targets(k)
         msg = foot_targets_msg(ns_to_time(ns), left, right, com, R)
         q = {n: v + float(rng.normal(0, 0.003)) for n, v in POSE.items()}
+        if k >= 4:
+            steps.header.stamp = ns_to_time(ns)
+            drv.pub_steps.publish(steps)
+            assert spin_until(
+                executor,
+                lambda ns=ns: "/walk/footsteps" in node.sync.pending.get(ns, {}),
+                5.0,
+            )
         drv.send(ns, msg, q)
         assert spin_until(executor, lambda n=k + 1: len(drv.cmds) >= n, 10.0), k
         ft = foot_targets_from_msg(msg)
-        side = "right" if k else "left"  # left sole lifted from k = 1 on; before: start rule
+        # left sole lifted from k = 1 on; before: the start rule; k >= 4: the footsteps
+        side = "left" if k >= 4 else "right" if k else "left"
         out = stage.step(ft.com, ft.left, ft.right, q, ft.torso_rotation, hip_yaw_from=side)
         want.append([out.angles[n] for n in BODY_JOINTS])
         torsos.append(out.torso_world)
@@ -128,7 +154,7 @@ def test_ik_node_equals_stage_stamps_odometry(ros) -> None:
     assert stamps == [start + k * TICK_NS for k in range(6)]
     np.testing.assert_array_equal(got, np.array(want))
     assert node.counters["yaw_coupling"] >= 1  # the turned left foot: the swing leg's residual
-    assert node.counters["unreachable"] == 0
+    assert node.counters["unreachable"] == 0 and node.counters["stance_from_targets"] == 4
     # odometry: torso pose of eq. 5.1, twist from consecutive poses (child frame torso)
     o = drv.odom
     assert [stamp_to_ns(m.header.stamp) for m in o] == stamps
@@ -148,6 +174,7 @@ def test_ik_node_equals_stage_stamps_odometry(ros) -> None:
     kv = {v.key: v.value for v in drv.diag[0].status[0].values}
     print("diagnostics:", drv.diag[0].status[0].name, kv)
     assert drv.diag[0].status[0].name == "ik" and "compute_median_ms" in kv
+    assert drv.diag[0].status[0].level == DiagnosticStatus.OK  # no fault counter yet
     d = node.diagnostics()
     print(f"ik compute: median {d['compute_median_ms']:.3f} ms, p99 {d['compute_p99_ms']:.3f} ms")
 

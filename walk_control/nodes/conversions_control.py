@@ -300,6 +300,10 @@ def _log_so3(R: np.ndarray) -> np.ndarray:
 # -- diagnostics -----------------------------------------------------------------------------
 
 
+#: Counters whose non-zero value makes the diagnostics status WARN (others are informative).
+FAULT_COUNTER_PREFIXES = ("bad_", "sync_dropped", "step_errors", "skipped", "unreachable", "held")
+
+
 class CycleTimer:
     """Per-cycle compute times (perf_counter around the step) over the last ``window`` cycles."""
 
@@ -338,7 +342,7 @@ def diagnostics_msg(
     """``/diagnostics``: one status named ``name``: counters and :meth:`CycleTimer.stats`."""
     from diagnostic_msgs.msg import DiagnosticArray, DiagnosticStatus, KeyValue
 
-    warn = any(v for k, v in counters.items() if k not in ("ticks", "republished"))
+    warn = any(v for k, v in counters.items() if k.startswith(FAULT_COUNTER_PREFIXES))
     status = DiagnosticStatus(
         level=DiagnosticStatus.WARN if warn else DiagnosticStatus.OK,
         name=name,

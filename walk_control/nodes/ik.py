@@ -8,10 +8,12 @@ bridge) and ``/odom`` (the eq. 5.1 torso pose in ``odom``, child ``torso``, twis
 differences of consecutive ticks).
 
 The shared HipYawPitch takes its yaw from the stance leg (``hip_yaw_from: stance``): the
-stance sole is the lower of the two targets (by more than 0.1 mm), otherwise the previous
-stance is kept. ``yaw_coupling`` (the swing foot's yaw residual) is counted separately from
-unreachable targets. An unreachable target still gives the nearest solution (finite, within
-the limits); bad input gives the previous command again. Never a NaN joint.
+stance of sample k+1 from ``/walk/footsteps`` of t_k (optional input, used when it arrived
+before the targets; ``FootTimeline.support_side``), otherwise the lower of the two sole
+targets (by more than 0.1 mm; equal: the previous stance is kept; counted).
+``yaw_coupling`` (the swing foot's yaw residual) is counted separately from unreachable
+targets. An unreachable target still gives the nearest solution (finite, within the limits);
+bad input gives the previous command again. Never a NaN joint.
 """
 
 from __future__ import annotations
@@ -24,12 +26,13 @@ from typing import Any
 import numpy as np
 from diagnostic_msgs.msg import DiagnosticArray
 from geometry_msgs.msg import PoseArray
-from nav_msgs.msg import Odometry
+from nav_msgs.msg import Odometry, Path
 from rclpy.node import Node
 from sensor_msgs.msg import JointState
 
 from walk_control.core.leg_ik import LegIKParams
 from walk_control.core.params import ParameterError
+from walk_control.core.pattern_generator import Side
 from walk_control.core.robot_frame import ArmSwingParams, initial_walking_pose
 from walk_control.core.robot_model import BODY_JOINTS
 from walk_control.core.walk_stages import IkOutput, IkStage
@@ -43,8 +46,10 @@ from walk_control.nodes.common import (
     run_node,
     stamp_to_ns,
 )
+from walk_control.nodes.conversions import sample_of, timeline_from_path
 from walk_control.nodes.conversions_control import (
     CycleTimer,
+    FootTargets,
     diagnostics_msg,
     foot_targets_from_msg,
     joint_command_msg,
@@ -69,12 +74,17 @@ class IkNodeParams:
     com_height: float = field(
         default=0.26, metadata={"doc": "[m] c_z for the start-up pose (from /**)"}
     )
+    dt: float = field(
+        default=0.01, metadata={"doc": "[s] control period (from /**)", "read_only": True}
+    )
 
     def __post_init__(self) -> None:
         if self.hip_yaw_from not in HIP_YAW_MODES:
             raise ParameterError(
                 f"hip_yaw_from must be one of {HIP_YAW_MODES}, got {self.hip_yaw_from!r}"
             )
+        if not (0.0 < self.dt < 1.0):
+            raise ParameterError(f"dt must be in (0, 1) s, got {self.dt}")
         if not (0.0 < self.com_height < 1.0):
             raise ParameterError(f"com_height must be in (0, 1) m, got {self.com_height}")
 
@@ -118,6 +128,7 @@ class IkNode(Node):
             "bad_joint_states": 0,
             "held": 0,
             "restarts": 0,
+            "stance_from_targets": 0,
         }
         self._stance = "left"
         self._last_stamp: int | None = None
@@ -132,7 +143,13 @@ class IkNode(Node):
         self.pub_odom = self.create_publisher(Odometry, "/odom", RELIABLE_QOS)
         self.pub_diag = self.create_publisher(DiagnosticArray, "/diagnostics", RELIABLE_QOS)
         self.sync = StampSynchronizer(
-            ("/walk/foot_targets", "/joint_states"), self._on_tick, refire=True
+            ("/walk/foot_targets", "/joint_states"),
+            self._on_tick,
+            optional=("/walk/footsteps",),
+            refire=True,
+        )
+        self.create_subscription(
+            Path, "/walk/footsteps", lambda m: self._on_msg("/walk/footsteps", m), LOCKSTEP_QOS
         )
         self.create_subscription(
             PoseArray,
@@ -176,11 +193,26 @@ class IkNode(Node):
             self._past.clear()
         self.sync.add(ns, topic, msg)
 
-    def _hip_yaw_from(self, left_z: float, right_z: float) -> str:
+    def _hip_yaw_from(self, stamp_ns: int, msgs: dict[str, Any], ft: FootTargets) -> str:
+        """Stance of sample k+1 (the targets' sample): from the footsteps of t_k if they came
+        before the targets (``FootTimeline.support_side``, as the planner's), else the lower
+        sole (kept in double support)."""
         mode = self.node_params.value.hip_yaw_from
         if mode != "stance":
             return mode
-        self._stance = stance_from_targets(left_z, right_z, self._stance)
+        steps = msgs.get("/walk/footsteps")
+        if steps is not None:
+            dt = self.node_params.value.dt
+            try:
+                tl = timeline_from_path(steps, dt)
+                side = tl.support_side(sample_of(stamp_ns, dt) + 1)
+                self._stance = "left" if side is Side.LEFT else "right"
+                return self._stance
+            except ValueError as exc:
+                self.log.warning("footsteps", f"footsteps unusable for the stance: {exc}")
+        self.counters["stance_from_targets"] += 1
+        lz, rz = float(ft.left[2, 3]), float(ft.right[2, 3])
+        self._stance = stance_from_targets(lz, rz, self._stance)
         return self._stance
 
     def _on_tick(self, stamp_ns: int, msgs: dict[str, Any]) -> None:
@@ -212,7 +244,7 @@ class IkNode(Node):
             self.counters["bad_targets"] += 1
             self.log.warning("targets", f"foot targets rejected: {exc}")
             return self._hold(), None
-        side = self._hip_yaw_from(float(ft.left[2, 3]), float(ft.right[2, 3]))
+        side = self._hip_yaw_from(stamp_ns, msgs, ft)
         try:
             out = self.stage.step(ft.com, ft.left, ft.right, q, ft.torso_rotation, side)
         except ValueError as exc:  # before any solution: nothing to fall back on
