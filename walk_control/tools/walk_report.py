@@ -81,7 +81,7 @@ def achieved_velocities(
         entry: dict[str, Any] = {
             "name": seg.name,
             "commanded": [float(v) for v in c],
-            "window_s": [round(w0, 3), round(w1, 3)],
+            "window_s": [round(float(w0), 3), round(float(w1), 3)],
         }
         if m.sum() >= 3:
             idx = np.nonzero(m)[0]
