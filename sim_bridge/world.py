@@ -310,6 +310,10 @@ class NaoWorld:
             (self.robot, self._foot_links[1]),
         ]:
             self._set_contact(body, link)
+        for link in range(-1, kin.n_links):  # PyBullet's default 0.04 drag is not physical
+            p.changeDynamics(
+                self.robot, link, linearDamping=0.0, angularDamping=0.0, physicsClientId=c
+            )
         self.obstacles: list[int] = []
         if prm.obstacle.kind != "none":
             self.add_obstacle(prm.obstacle)

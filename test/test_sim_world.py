@@ -341,3 +341,29 @@ def test_actuator_delay_and_backlash(pose: dict[str, float]) -> None:
     back = head_yaw(ActuatorParams(backlash=0.1), [0.3] * 30 + [0.0] * 30)
     print(f"backlash 0.1 rad: at +0.3 -> {back[29]:.4f}, back at 0 -> {back[-1]:.4f}")
     assert abs(back[29] - 0.25) < 0.01 and abs(back[-1] - 0.05) < 0.01
+
+
+def test_scheduled_push_from_config(pose: dict[str, float]) -> None:
+    """push.* from the parameters: applied once, at that tick, Δp = J (robot in free fall)."""
+    import pybullet as p
+
+    from sim_bridge.params import PushParams
+
+    push = PushParams(time=0.2, impulse=0.5, direction=(0.0, 1.0, 0.0))
+    w = NaoWorld(dataclasses.replace(load_sim_params(), push=push, settle_time=0.0))
+    w.reset()
+    p.removeBody(w.plane, physicsClientId=w.client)  # no ground: no friction impulse
+    obs = [w.step(pose) for _ in range(30)]
+    m = w.total_mass
+    p_y = np.array([m * o.truth.com_velocity[1] for o in obs])
+    k = int(np.argmax(np.diff(p_y))) + 1
+    dp = p_y[k] - p_y[k - 1]
+    print(
+        f"push at t = {obs[k].time:.2f} s: Δp_y = {dp:.5f} N·s (J = 0.5 N·s), "
+        f"pushes applied {w.pushes_applied}"
+    )
+    w.close()
+    assert w.pushes_applied == 1 and abs(obs[k].time - 0.21) < 1e-9
+    assert abs(dp - 0.5) < 5e-3
+    others = np.delete(np.diff(p_y), k - 1)
+    assert np.max(np.abs(others)) < 1e-3  # nothing else changes the momentum in y
