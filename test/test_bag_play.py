@@ -190,3 +190,45 @@ def test_player_rejects_bad_options(ros, bag_path: Path):
     with pytest.raises(BagError, match="sim-time play needs"):
         BagPlayer(node, bag, mode="sim").play(None)
     node.destroy_node()
+
+
+def test_record_with_sim_time_stamps_by_clock(ros, bag_path: Path, tmp_path: Path):
+    """A use_sim_time recorder stamps messages with /clock (here driven by a --clock play)."""
+    from rclpy.parameter import Parameter
+
+    from walk_control.bag import BagRecorder
+
+    node = rclpy.create_node("bag_sim_player")
+    rec_node = rclpy.create_node(
+        "bag_sim_recorder", parameter_overrides=[Parameter("use_sim_time", value=True)]
+    )
+    executor = SingleThreadedExecutor()
+    executor.add_node(node)
+    executor.add_node(rec_node)
+    bag = load_bag(bag_path, ["/joint_states"])
+    player = BagPlayer(node, bag, rate=4.0, publish_clock=True)
+    recorder = BagRecorder(rec_node, tmp_path / "sim", topics=["/joint_states"])
+    _drain(
+        executor,
+        lambda: (
+            "/joint_states" in recorder.recorded_topics
+            and player._pubs["/joint_states"].get_subscription_count() > 0
+        ),
+    )
+    for _ in range(20):
+        executor.spin_once(timeout_sec=0.005)
+    player.play(executor)
+    _drain(executor, lambda: recorder.received == N)
+    recorder.stop()
+    got = load_bag(tmp_path / "sim").messages
+    lag = [T0 + k * DT - m.timestamp for k, m in enumerate(got)]
+    print(
+        f"sim-time stamps: {len(got)} messages, (header - bag stamp) in "
+        f"[{min(lag) / 1e6:.0f}, {max(lag) / 1e6:.0f}] ms, {lag.count(0)} exact"
+    )
+    assert len(got) == N
+    # receive time on the sim clock: the stamp of this or the previous /clock (one tick)
+    assert all(0 <= d <= DT for d in lag)
+    player.close()
+    node.destroy_node()
+    rec_node.destroy_node()

@@ -120,6 +120,7 @@ class BagPlayer:
                 Clock, self.remap.get(clock_topic, clock_topic), QoSProfile(depth=10)
             )
         self._index = 0
+        self._last_clock: int | None = None
         self._sim_now: int | None = None
         self._clock_sub = None
         self.stats = PlayStats(per_topic=dict.fromkeys(self._pubs, 0))
@@ -134,7 +135,8 @@ class BagPlayer:
     # --- publishing ----------------------------------------------------------------------
 
     def _publish(self, message: BagMessage) -> None:
-        if self._clock_pub is not None:
+        if self._clock_pub is not None and message.timestamp != self._last_clock:
+            self._last_clock = message.timestamp
             sec, nsec = divmod(message.timestamp, 1_000_000_000)
             self._clock_msg.clock.sec = sec
             self._clock_msg.clock.nanosec = nsec

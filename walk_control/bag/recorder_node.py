@@ -52,7 +52,12 @@ class BagRecorder:
         self._clock = node.get_clock()
         self.callback_time_s = 0.0
         self.received = 0
-        self._timer = node.create_timer(discovery_period, self.discover)
+        from rclpy.clock import Clock, ClockType
+
+        # steady clock: under use_sim_time a ROS-time timer would not fire before /clock runs
+        self._timer = node.create_timer(
+            discovery_period, self.discover, clock=Clock(clock_type=ClockType.STEADY_TIME)
+        )
         self.discover()
 
     @property

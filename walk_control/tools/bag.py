@@ -166,7 +166,10 @@ def _info(args: argparse.Namespace) -> int:
     from walk_control.bag.info import bag_info, format_info
 
     info = bag_info(args.bag)
-    print(json.dumps(info, indent=2) if args.json else format_info(info))
+    try:
+        print(json.dumps(info, indent=2) if args.json else format_info(info))
+    except BrokenPipeError:  # `nao-walk bag info BAG | head`
+        sys.stderr.close()
     return 0
 
 
