@@ -5,8 +5,9 @@ Lockstep (default, contracts.md): the bridge publishes ``/clock`` and the sensor
 message stamped t_k arrives — inside the command callback, never a blocking wait, so it also
 runs with every node in one SingleThreadedExecutor. A wall-clock watchdog re-publishes tick k
 after ``timeout`` seconds (counted; with ``step_on_timeout`` it steps with the last command
-instead). Real time: a wall timer steps whenever sim time is behind wall time (bounded
-catch-up, counted overruns) and applies the newest command.
+instead). Real time: a wall timer polling at 4x the tick rate steps once whenever sim time is
+behind wall time (more than ``max_lag`` ticks behind: skip ahead, counted overrun) and applies
+the newest command.
 
 Before tick 0 the bridge waits (``wait_for_subscribers``) until ``/joint_states`` or
 ``/clock`` has a subscriber or ``/joint_commands`` a publisher; the watchdog's re-publish
@@ -59,7 +60,7 @@ class BridgeParams:
     step_on_timeout: bool = False
     wait_for_subscribers: bool = True
     diagnostics_period: float = 1.0  # [s wall]
-    max_catch_up: int = 10  # realtime: at most this many steps per timer call
+    max_lag: int = 50  # realtime: ticks behind wall time before skipping ahead (overrun)
     record_gif: str = ""
     record_every: int = 5
     record_width: int = 320
@@ -72,8 +73,8 @@ class BridgeParams:
             raise ParameterError(f"timeout must be a finite number > 0, got {self.timeout!r}")
         if not (self.diagnostics_period > 0):
             raise ParameterError("diagnostics_period must be > 0")
-        if self.max_catch_up < 1 or self.record_every < 1:
-            raise ParameterError("max_catch_up and record_every must be >= 1")
+        if self.max_lag < 1 or self.record_every < 1:
+            raise ParameterError("max_lag and record_every must be >= 1")
 
 
 def _flat_defaults(obj: Any, prefix: str = "") -> dict[str, Any]:
@@ -159,7 +160,9 @@ class SimBridgeNode(Node):
         if self.bridge.mode == "lockstep":
             self.create_timer(min(0.02, self.bridge.timeout / 2), self._watchdog)
         else:
-            self.create_timer(self.sim_params.dt, self._realtime_tick)
+            # poll at 4x the tick rate and step at most once per call, so that catching up
+            # after a stall never publishes a burst (other callbacks run in between)
+            self.create_timer(self.sim_params.dt / 4, self._realtime_tick)
         self.create_timer(self.bridge.diagnostics_period, self._publish_diagnostics)
         self.get_logger().info(
             f"sim_bridge: mode={self.bridge.mode}, mass={self._mass():.3f} kg, "
@@ -351,11 +354,11 @@ class SimBridgeNode(Node):
             self._publish_tick()
             return
         due = int((now - self._rt_start) / self.sim_params.dt) - self._rt_steps
-        if due > self.bridge.max_catch_up:
+        if due > self.bridge.max_lag:
             self.counts["overruns"] += 1
-            self._rt_start += (due - self.bridge.max_catch_up) * self.sim_params.dt
-            due = self.bridge.max_catch_up
-        for _ in range(max(due, 0)):
+            self._rt_start += (due - 1) * self.sim_params.dt  # give up the lost time
+            due = 1
+        if due >= 1:
             self._rt_steps += 1
             self._step(None)
 
