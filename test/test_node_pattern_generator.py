@@ -1,0 +1,272 @@
+"""The pattern_generator node in-process: reference and footsteps per /clock tick, walking and
+the /cmd_vel timeout stop, bad commands counted, parameters refused with a reason, the
+lockstep wait for /walk/step_modification (applied before the next tick; wall timeout)."""
+
+from __future__ import annotations
+
+import math
+import time
+from collections.abc import Callable
+
+import numpy as np
+import pytest
+import rclpy
+from diagnostic_msgs.msg import DiagnosticArray
+from geometry_msgs.msg import Twist, TwistStamped
+from nav_msgs.msg import Path
+from rclpy.executors import SingleThreadedExecutor
+from rclpy.node import Node
+from rclpy.parameter import Parameter
+from rosgraph_msgs.msg import Clock
+from std_msgs.msg import String
+
+from walk_control.core.foot_timeline import rows_equal
+from walk_control.core.pattern_generator import Side
+from walk_control.core.planner_stages import PatternStage
+from walk_control.nodes.common import LOCKSTEP_QOS, RELIABLE_QOS, sim_time_parameter
+from walk_control.nodes.conversions import (
+    modifications_to_path,
+    sample_time,
+    timeline_from_path,
+)
+from walk_control.nodes.pattern_generator import PatternGeneratorNode
+
+DT = 0.01
+
+
+class Driver(Node):
+    """Bridge + swing-leg stand-in: /clock, /cmd_vel, /walk/step_modification; records."""
+
+    def __init__(self, stamped: bool = False) -> None:
+        super().__init__("pg_driver")
+        self.refs: dict[int, Path] = {}
+        self.steps: dict[int, Path] = {}
+        self.phases: list[str] = []
+        self.diags: list[DiagnosticArray] = []
+        self.clock = self.create_publisher(Clock, "/clock", LOCKSTEP_QOS)
+        self.cmd = self.create_publisher(
+            TwistStamped if stamped else Twist, "/cmd_vel", RELIABLE_QOS
+        )
+        self.mod = self.create_publisher(Path, "/walk/step_modification", LOCKSTEP_QOS)
+        self.create_subscription(Path, "/walk/zmp_reference", self._ref, LOCKSTEP_QOS)
+        self.create_subscription(Path, "/walk/footsteps", self._steps, LOCKSTEP_QOS)
+        self.create_subscription(String, "/walk/support_phase", self._phase, RELIABLE_QOS)
+        self.create_subscription(DiagnosticArray, "/diagnostics", self.diags.append, RELIABLE_QOS)
+
+    def _ref(self, m: Path) -> None:
+        self.refs[round((m.header.stamp.sec * 1e9 + m.header.stamp.nanosec) / 1e7)] = m
+
+    def _steps(self, m: Path) -> None:
+        self.steps[round((m.header.stamp.sec * 1e9 + m.header.stamp.nanosec) / 1e7)] = m
+
+    def _phase(self, m: String) -> None:
+        self.phases.append(m.data)
+
+
+@pytest.fixture
+def graph():
+    rclpy.init(args=[])
+    executor = SingleThreadedExecutor()
+    nodes: list[Node] = []
+
+    def make(**overrides) -> tuple[PatternGeneratorNode, Driver]:
+        params = [sim_time_parameter(True)]
+        params += [Parameter(k, value=v) for k, v in overrides.items()]
+        pg = PatternGeneratorNode(parameter_overrides=params)
+        drv = Driver(stamped=bool(overrides.get("cmd_vel_stamped", False)))
+        for n in (pg, drv):
+            nodes.append(n)
+            executor.add_node(n)
+        spin_until(executor, lambda: drv.clock.get_subscription_count() > 0, 5.0)
+        spin_until(executor, lambda: drv.cmd.get_subscription_count() > 0, 5.0)
+        return pg, drv
+
+    yield executor, make
+    for n in nodes:
+        executor.remove_node(n)
+        n.destroy_node()
+    executor.shutdown(timeout_sec=1.0)
+    rclpy.try_shutdown()
+
+
+def spin_until(executor, cond: Callable[[], bool], wall: float) -> bool:
+    t0 = time.monotonic()
+    while not cond() and time.monotonic() - t0 < wall:
+        executor.spin_once(timeout_sec=0.01)
+    return cond()
+
+
+def tick(executor, drv: Driver, k: int, wall: float = 2.0) -> bool:
+    drv.clock.publish(Clock(clock=sample_time(k, DT)))
+    return spin_until(executor, lambda: k in drv.refs and k in drv.steps, wall)
+
+
+def twist(vx: float, vy: float = 0.0, w: float = 0.0) -> Twist:
+    t = Twist()
+    t.linear.x, t.linear.y, t.angular.z = vx, vy, w
+    return t
+
+
+def settle(executor, n: int = 5) -> None:
+    for _ in range(n):
+        executor.spin_once(timeout_sec=0.001)
+
+
+def test_reference_and_footsteps_for_a_tick(graph) -> None:
+    """One /clock tick: N+1 reference poses stamped t_k..t_{k+N}, footsteps equal to the
+    stage's timeline, support phase 'stand'."""
+    executor, make = graph
+    pg, drv = make()
+    assert tick(executor, drv, 7)
+    ref, steps = drv.refs[7], drv.steps[7]
+    n = pg.node_params.preview_samples
+    stamps = [round((p.header.stamp.sec * 1e9 + p.header.stamp.nanosec) / 1e7) for p in ref.poses]
+    print(len(ref.poses), stamps[:3], stamps[-1], len(steps.poses), drv.phases)
+    assert len(ref.poses) == n + 1 and stamps == list(range(7, 7 + n + 1))
+    assert ref.header.frame_id == "odom" and steps.header.frame_id == "odom"
+    stage = PatternStage(pg.planner_params)
+    want_ref, want_tl = stage.tick(7, (0.0, 0.0, 0.0))
+    got = np.array([(p.pose.position.x, p.pose.position.y) for p in ref.poses])
+    assert np.array_equal(got, want_ref)
+    tl = timeline_from_path(steps, DT)
+    assert tl.k_now == 7 and rows_equal(tl.rows(), want_tl.rows(), tol=1e-15)
+    spin_until(executor, lambda: drv.phases, 1.0)
+    assert drv.phases[-1] == "stand"
+
+
+def test_walks_then_stops_after_cmd_timeout(graph) -> None:
+    """/cmd_vel 0.1 m/s every tick for 1.5 s: the footsteps advance; then silence: after the
+    0.5 s timeout the command is zero and the walk ends with the feet side by side."""
+    executor, make = graph
+    pg, drv = make()
+    first_x = None
+    n_cmd, n = 150, 410
+    stand_from = None
+    for k in range(n):
+        if k < n_cmd:
+            drv.cmd.publish(twist(0.1))
+            settle(executor, 1)
+        assert tick(executor, drv, k), k
+        if k == 0:
+            first_x = timeline_from_path(drv.steps[0], DT).future_steps(0)
+        if k == n_cmd:
+            walked = timeline_from_path(drv.steps[n_cmd], DT)
+        if pg.stage.phase_name(k) == "stand" and k > n_cmd and stand_from is None:
+            stand_from = k
+    tl = timeline_from_path(drv.steps[n - 1], DT)
+    left, right = tl.ground_pose(Side.LEFT, n - 1), tl.ground_pose(Side.RIGHT, n - 1)
+    fut = walked.future_steps(n_cmd)
+    d = pg.diagnostics()
+    print(f"at tick {n_cmd}: {len(fut)} future footsteps, last x {fut[-1].pose[0]:.3f} m")
+    print(f"standing again from tick {stand_from}; plan time {pg.timer.stats()}")
+    print(f"end: left {left}, right {right}, phase {drv.phases[-1]}; {d}")
+    assert first_x  # the command came before tick 0: the first step is planned at once
+    assert fut and max(f.pose[0] for f in fut) > 0.1
+    assert d["cmd_timeouts"] == 1 and d["cmd_received"] == n_cmd
+    assert drv.phases[-1] == "stand" and stand_from is not None
+    assert left[0] == pytest.approx(right[0], abs=1e-9) and left[0] > 0.1
+    assert left[1] - right[1] == pytest.approx(pg.planner_params.pattern.foot_width, abs=1e-9)
+
+
+def test_bad_cmd_vel_rejected_or_clamped_and_counted(graph) -> None:
+    """NaN and inf are rejected (previous command kept), beyond-limit values clamped; all
+    counted, and the counters reach /diagnostics."""
+    executor, make = graph
+    pg, drv = make()
+    lim = pg.filter.params
+    sent = [twist(0.05), twist(math.nan), twist(0.05, math.inf), twist(0.05, 0.0, -math.inf)]
+    sent += [twist(10.0, 0.0, 0.0), twist(0.05, -1.0, 0.0)]
+    for i, msg in enumerate(sent):
+        drv.cmd.publish(msg)
+        spin_until(executor, lambda i=i: pg.counters["cmd_received"] > i, 2.0)
+        if i == 3:
+            cur = pg.filter.current(0.0)
+            print("after NaN/inf:", cur)
+            assert (cur.v_x, cur.v_y, cur.omega) == (0.05, 0.0, 0.0)
+    cur = pg.filter.current(0.0)
+    d = pg.diagnostics()
+    print("after clamps:", cur, d)
+    assert d["cmd_rejected"] == 3 and d["cmd_clamped"] == 2
+    assert d["cmd_clamped_v_x"] == 1 and d["cmd_clamped_v_y"] == 1
+    assert (cur.v_x, cur.v_y) == (0.05, -lim.v_y)
+    assert tick(executor, drv, 0)
+    assert spin_until(executor, lambda: drv.diags, 2.0)
+    vals = {kv.key: kv.value for kv in drv.diags[-1].status[0].values}
+    print(drv.diags[-1].status[0].message, vals)
+    assert vals["cmd_rejected"] == "3" and vals["cmd_clamped"] == "2"
+
+
+def test_bad_parameters_refused_with_reason(graph) -> None:
+    """Invalid cmd_limits and read-only planner timing are refused; a valid limit is used."""
+    _executor, make = graph
+    pg, _ = make()
+    for name, value in (("cmd_limits.v_x", -0.1), ("cmd_limits.timeout", 0.0), ("t_ss", 0.2)):
+        (res,) = pg.set_parameters([Parameter(name, value=value)])
+        print(name, value, "->", res.successful, res.reason)
+        assert not res.successful
+        assert name.split(".")[-1] in res.reason or "read-only" in res.reason
+    (res,) = pg.set_parameters([Parameter("cmd_limits.v_x", value=0.08)])
+    assert res.successful and pg.filter.params.v_x == 0.08
+
+
+def test_lockstep_waits_for_the_modification_and_applies_it(graph) -> None:
+    """Once the chain runs, tick k is planned only after /walk/step_modification t_(k-1); its
+    footstep target is in the plan of tick k; without it the wall timeout lets the plan go on."""
+    executor, make = graph
+    pg, drv = make(modification_timeout=5.0)
+    drv.cmd.publish(twist(0.1))
+    settle(executor)
+    k_walk = 130
+    for k in range(k_walk):
+        assert tick(executor, drv, k)
+        if k < k_walk - 1:  # the swing leg answers every tick but the last
+            drv.mod.publish(modifications_to_path([], DT, sample_time(k, DT)))
+            spin_until(executor, lambda k=k: pg._mod_k == k, 1.0)
+        drv.cmd.publish(twist(0.1))
+    tl = timeline_from_path(drv.steps[k_walk - 1], DT)
+    f = tl.future_steps(k_walk - 1)[1]
+    # clock t_k without the modification of k-1: nothing is planned
+    drv.clock.publish(Clock(clock=sample_time(k_walk, DT)))
+    waited = spin_until(executor, lambda: k_walk in drv.refs, 0.3)
+    print("planned without the modification:", waited)
+    assert not waited
+    new_xy = (float(f.pose[0]) + 0.02, float(f.pose[1]) - 0.01)
+    drv.mod.publish(
+        modifications_to_path([(f.side, f.k_touchdown, new_xy)], DT, sample_time(k_walk - 1, DT))
+    )
+    assert spin_until(executor, lambda: k_walk in drv.refs and k_walk in drv.steps, 2.0)
+    after = timeline_from_path(drv.steps[k_walk], DT)
+    moved = next(g for g in after.future_steps(k_walk) if g.k_touchdown == f.k_touchdown)
+    later = [g for g in after.future_steps(k_walk) if g.k_touchdown > f.k_touchdown]
+    print(f"footstep {f.side.name} @ {f.k_touchdown}: {f.pose[:2]} -> {moved.pose[:2]}")
+    assert moved.pose[:2] == pytest.approx(new_xy, abs=1e-12)
+    assert pg.counters["modifications_applied"] == 1 and later
+    # the wall-clock timeout: no modification for tick k_walk
+    pg.set_parameters([Parameter("modification_timeout", value=0.2)])
+    t0 = time.monotonic()
+    assert tick(executor, drv, k_walk + 1, wall=3.0)
+    waited = time.monotonic() - t0
+    print(f"planned after {waited:.2f} s wall; counters {pg.counters}")
+    assert pg.counters["modification_timeouts"] == 1 and waited >= 0.2
+    # a duplicate modification message for an old tick is ignored
+    drv.mod.publish(
+        modifications_to_path([(f.side, f.k_touchdown, new_xy)], DT, sample_time(k_walk - 1, DT))
+    )
+    assert spin_until(executor, lambda: pg.counters["modifications_duplicate"] == 1, 2.0)
+    assert pg.counters["modifications_applied"] == 1
+
+
+def test_republished_clock_and_stamped_cmd_vel(graph) -> None:
+    """cmd_vel_stamped=true takes TwistStamped; a re-published /clock t_k re-sends tick k."""
+    executor, make = graph
+    pg, drv = make(cmd_vel_stamped=True)
+    msg = TwistStamped()
+    msg.twist.linear.x = 0.1
+    drv.cmd.publish(msg)
+    assert spin_until(executor, lambda: pg.counters["cmd_received"] == 1, 2.0)
+    assert tick(executor, drv, 3)
+    del drv.refs[3]
+    assert tick(executor, drv, 3)
+    print(pg.counters)
+    assert pg.counters["republished"] == 1 and pg.counters["ticks"] == 1
+    assert pg.filter.current(0.03).v_x == 0.1
