@@ -2,6 +2,7 @@
 
 from __future__ import annotations
 
+import dataclasses
 import math
 from dataclasses import dataclass, field
 from pathlib import Path
@@ -11,6 +12,7 @@ from walk_control.core.params import (
     ParameterError,
     config_path,
     from_mapping,
+    load_file,
     load_section,
     require_finite,
     require_int_at_least,
@@ -19,6 +21,20 @@ from walk_control.core.params import (
 )
 
 OBSTACLE_KINDS = ("none", "step", "bar")
+# Keys of the sim_bridge section that belong to the node (sim_bridge.node.BridgeParams).
+NODE_KEYS = (
+    "mode",
+    "timeout",
+    "step_on_timeout",
+    "wait_for_subscribers",
+    "diagnostics_period",
+    "max_lag",
+    "record_gif",
+    "record_every",
+    "record_width",
+    "record_height",
+    "use_sim_time",
+)
 
 
 @dataclass(frozen=True)
@@ -187,12 +203,26 @@ def sim_params_from_mapping(values: dict[str, Any], source: str = "parameters") 
     }
     top = {k: v for k, v in values.items() if "." not in k}
     base = from_mapping(SimParams, top, source=source)
-    import dataclasses
-
     return dataclasses.replace(base, **subs)
 
 
+def sim_param_keys() -> tuple[str, ...]:
+    """Every flat key of :class:`SimParams` (``dt``, ``actuator.position_gain``, ...)."""
+    keys = [f.name for f in dataclasses.fields(SimParams) if f.name not in _SUBSECTIONS]
+    for name, cls in _SUBSECTIONS.items():
+        keys += [f"{name}.{f.name}" for f in dataclasses.fields(cls)]
+    return tuple(keys)
+
+
 def load_sim_params(path: str | Path | None = None, node: str = "sim_bridge") -> SimParams:
-    """Load ``config/sim.yaml`` (or ``path``), section ``node`` merged with ``/**``."""
+    """Load ``config/sim.yaml`` (or ``path``), section ``node`` merged with ``/**``.
+
+    Unknown keys of the ``node`` section (typos) raise, naming the key.
+    """
     path = Path(path) if path is not None else config_path("sim.yaml")
+    own = load_file(path).get(node, {})
+    known = set(sim_param_keys()) | set(NODE_KEYS)
+    unknown = sorted(k for k in own if k not in known)
+    if unknown:
+        raise ParameterError(f"{path}: unknown parameter(s) {unknown} in section {node!r}")
     return sim_params_from_mapping(load_section(path, node), source=str(path))

@@ -46,6 +46,20 @@ def test_config_loads_and_rejects_bad_values() -> None:
         ImuParams(gyro_noise=float("nan"))
 
 
+def test_config_typo_is_named(tmp_path) -> None:
+    """A misspelt key in the sim_bridge section fails loudly; node keys match the node's."""
+    import dataclasses as dc
+
+    from sim_bridge.node import BridgeParams
+    from sim_bridge.params import NODE_KEYS
+
+    bad = tmp_path / "sim.yaml"
+    bad.write_text("sim_bridge:\n  ros__parameters:\n    actuator:\n      positon_gain: 0.3\n")
+    with pytest.raises(ParameterError, match=r"actuator\.positon_gain"):
+        load_sim_params(bad)
+    assert {f.name for f in dc.fields(BridgeParams)} == set(NODE_KEYS) - {"use_sim_time"}
+
+
 def test_model_mass_inertia_and_sole_geometry(world: NaoWorld, pose: dict[str, float]) -> None:
     """URDF mass kept (≈ 5.3 kg); CoM equals pinocchio's on the original URDF; FSRs in soles."""
     import pinocchio as pin
