@@ -52,6 +52,7 @@ class BagRecorder:
         self._clock = node.get_clock()
         self.callback_time_s = 0.0
         self.received = 0
+        self._warned_zero = False
         from rclpy.clock import Clock, ClockType
 
         # steady clock: under use_sim_time a ROS-time timer would not fire before /clock runs
@@ -111,7 +112,13 @@ class BagRecorder:
 
     def _on_message(self, topic: str, data: bytes) -> None:
         t0 = time.perf_counter()
-        self.writer.write(topic, self._clock.now().nanoseconds, data)
+        stamp = self._clock.now().nanoseconds
+        if stamp == 0 and not self._warned_zero:
+            self._warned_zero = True
+            self.node.get_logger().warning(
+                f"bag: use_sim_time but no /clock yet: {topic} recorded with bag time 0"
+            )
+        self.writer.write(topic, stamp, data)
         self.received += 1
         self.callback_time_s += time.perf_counter() - t0
 
