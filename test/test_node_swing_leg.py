@@ -1,0 +1,222 @@
+"""The swing_leg node in-process: foot targets for synthetic controller state + footsteps +
+IMU equal SwingLegStage's; a large observer error gives a step modification; the switch and
+bad inputs."""
+
+from __future__ import annotations
+
+import time
+from collections.abc import Callable
+
+import numpy as np
+import pytest
+import rclpy
+from geometry_msgs.msg import PoseArray
+from nav_msgs.msg import Path
+from rclpy.executors import SingleThreadedExecutor
+from rclpy.node import Node
+from rclpy.parameter import Parameter
+from sensor_msgs.msg import Imu, JointState
+from std_msgs.msg import Header
+
+from walk_control.core.orientation import matrix_to_pose
+from walk_control.core.planner_stages import PatternStage, SwingLegStage
+from walk_control.nodes.common import LOCKSTEP_QOS, sim_time_parameter
+from walk_control.nodes.conversions import (
+    modifications_from_path,
+    sample_time,
+    timeline_from_path,
+    timeline_to_path,
+)
+from walk_control.nodes.conversions_control import CONTROLLER_STATE_NAMES, pose_to_matrix
+from walk_control.nodes.swing_leg import SwingLegNode
+
+DT = 0.01
+
+
+class Driver(Node):
+    """Controller/planner stand-in: publishes the three inputs, records the two outputs."""
+
+    def __init__(self) -> None:
+        super().__init__("sl_driver")
+        self.targets: dict[int, PoseArray] = {}
+        self.mods: dict[int, Path] = {}
+        self.state = self.create_publisher(JointState, "/walk/controller_state", LOCKSTEP_QOS)
+        self.steps = self.create_publisher(Path, "/walk/footsteps", LOCKSTEP_QOS)
+        self.imu = self.create_publisher(Imu, "/imu", LOCKSTEP_QOS)
+        self.create_subscription(PoseArray, "/walk/foot_targets", self._t, LOCKSTEP_QOS)
+        self.create_subscription(Path, "/walk/step_modification", self._m, LOCKSTEP_QOS)
+
+    @staticmethod
+    def _k(h: Header) -> int:
+        return round((h.stamp.sec * 1e9 + h.stamp.nanosec) / 1e7)
+
+    def _t(self, m: PoseArray) -> None:
+        self.targets[self._k(m.header)] = m
+
+    def _m(self, m: Path) -> None:
+        self.mods[self._k(m.header)] = m
+
+
+@pytest.fixture
+def graph():
+    rclpy.init(args=[])
+    executor = SingleThreadedExecutor()
+    nodes: list[Node] = []
+
+    def make(**overrides) -> tuple[SwingLegNode, Driver]:
+        params = [sim_time_parameter(True)]
+        params += [Parameter(k, value=v) for k, v in overrides.items()]
+        sl = SwingLegNode(parameter_overrides=params)
+        drv = Driver()
+        for n in (sl, drv):
+            nodes.append(n)
+            executor.add_node(n)
+        for pub in (drv.state, drv.steps, drv.imu):
+            spin_until(executor, lambda pub=pub: pub.get_subscription_count() > 0, 5.0)
+        return sl, drv
+
+    yield executor, make
+    for n in nodes:
+        executor.remove_node(n)
+        n.destroy_node()
+    executor.shutdown(timeout_sec=1.0)
+    rclpy.try_shutdown()
+
+
+def spin_until(executor, cond: Callable[[], bool], wall: float) -> bool:
+    t0 = time.monotonic()
+    while not cond() and time.monotonic() - t0 < wall:
+        executor.spin_once(timeout_sec=0.01)
+    return cond()
+
+
+def state_msg(k: int, x_next: np.ndarray, error: np.ndarray) -> JointState:
+    """/walk/controller_state with x̂_{k+1} and e_k (3, 2); measurements NaN (not available)."""
+    vals = dict.fromkeys(CONTROLLER_STATE_NAMES, float("nan"))
+    rows = ("com_{}", "com_v{}", "zmp_{}")
+    for r, name in enumerate(rows):
+        for a, ax in enumerate("xy"):
+            vals[name.format(ax)] = float(x_next[r, a])
+            vals["err_" + name.format(ax)] = float(error[r, a])
+    return JointState(
+        header=Header(stamp=sample_time(k, DT), frame_id="odom"),
+        name=list(vals),
+        position=list(vals.values()),
+    )
+
+
+def imu_msg(k: int, roll: float, pitch: float) -> Imu:
+    # orientation Ry(pitch) Rx(roll) as a quaternion (w, x, y, z)
+    cr, sr, cp, sp = np.cos(roll / 2), np.sin(roll / 2), np.cos(pitch / 2), np.sin(pitch / 2)
+    m = Imu(header=Header(stamp=sample_time(k, DT), frame_id="torso"))
+    m.orientation.w, m.orientation.x = cp * cr, cp * sr
+    m.orientation.y, m.orientation.z = sp * cr, -sp * sr
+    return m
+
+
+def publish(executor, drv: Driver, k: int, steps: Path, state: JointState, imu: Imu) -> bool:
+    drv.steps.publish(steps)
+    drv.imu.publish(imu)
+    drv.state.publish(state)
+    return spin_until(executor, lambda: k in drv.targets and k in drv.mods, 2.0)
+
+
+def pose6(p) -> np.ndarray:
+    return matrix_to_pose(pose_to_matrix(p))
+
+
+def test_foot_targets_equal_the_stage(graph) -> None:
+    """Walking footsteps, zero error, a small tilt: the node's foot targets and CoM target are
+    SwingLegStage's (through the message conversions); no modification (empty Path)."""
+    executor, make = graph
+    sl, drv = make()
+    ps = PatternStage(sl.planner_params)
+    ref_stage = SwingLegStage(sl.planner_params, sl.gain_table)
+    worst, z_max = 0.0, 0.0
+    com = np.zeros((3, 2))
+    for k in range(260):
+        _, tl = ps.tick(k, (0.1, 0.0, 0.0))
+        if k < 100:  # standing: nothing to compare before the start
+            continue
+        steps = timeline_to_path(tl, DT, sample_time(k, DT))
+        com[0] = (0.001 * k, 0.0)
+        roll, pitch = 0.01 * np.sin(0.1 * k), -0.02
+        assert publish(
+            executor, drv, k, steps, state_msg(k, com, np.zeros((3, 2))), imu_msg(k, roll, pitch)
+        )
+        left, right, c_z, mod = ref_stage.step(
+            k, timeline_from_path(steps, DT), np.zeros((3, 2)), (roll, pitch)
+        )
+        got = drv.targets[k]
+        gl, gr, gc = (pose6(p) for p in got.poses)
+        d = max(np.abs(gl[:3] - left[:3]).max(), np.abs(gr[:3] - right[:3]).max())
+        d = max(
+            d, np.abs(np.sin(gl[3:] - left[3:])).max(), np.abs(np.sin(gr[3:] - right[3:])).max()
+        )
+        worst = max(worst, d)
+        z_max = max(z_max, gl[2], gr[2])
+        assert np.allclose(gc[:3], (com[0, 0], com[0, 1], c_z), atol=1e-12)
+        assert mod is None and drv.mods[k].poses == []
+    print(
+        f"160 ticks: worst pose difference node vs stage {worst:.2e}, max sole height {z_max:.4f}"
+    )
+    print(sl.diagnostics())
+    assert worst < 1e-9 and z_max > 0.015 and sl.counters["ticks"] == 160
+
+
+@pytest.mark.parametrize("enabled", [True, False])
+def test_large_error_gives_a_modification(graph, enabled: bool) -> None:
+    """A 1 cm CoM error while walking: /walk/step_modification carries the footstep chosen by
+    Fig. 5.5 (foot, touchdown stamp, target = the stage's); step_modification=false: none."""
+    executor, make = graph
+    sl, drv = make(step_modification=enabled)
+    ps = PatternStage(sl.planner_params)
+    ref_stage = SwingLegStage(sl.planner_params, sl.gain_table)
+    T = 230
+    e = np.zeros((3, 2))
+    e[0] = (0.01, -0.005)
+    com = np.zeros((3, 2))
+    for k in range(T + 1):
+        _, tl = ps.tick(k, (0.1, 0.0, 0.0))
+        steps = timeline_to_path(tl, DT, sample_time(k, DT))
+        if k < T - 5:  # the node sees the last ticks only (its state builds up from there)
+            continue
+        err = e if k == T else np.zeros((3, 2))
+        assert publish(executor, drv, k, steps, state_msg(k, com, err), imu_msg(k, 0.0, 0.0))
+        out = ref_stage.step(k, timeline_from_path(steps, DT), err, (0.0, 0.0))
+    mods = modifications_from_path(drv.mods[T], DT)
+    print(f"step_modification={enabled}: {mods}; counters {sl.counters}")
+    if not enabled:
+        assert mods == [] and sl.counters["modifications"] == 0
+        return
+    m = out.modification
+    assert m is not None and len(mods) == 1 and sl.counters["modifications"] == 1
+    side, k_td, xy = mods[0]
+    assert (side, k_td) == (m.side, m.touchdown_k) and k_td > T
+    assert xy == pytest.approx(m.xy, abs=1e-12)
+    print(f"modified step {m.step} of the {side.name} foot at {k_td}: offset {m.offset}")
+    assert np.hypot(*m.offset) > 0.005
+
+
+def test_bad_inputs_counted(graph) -> None:
+    """Unknown footstep frame → the last good timeline; NaN controller state → no decision,
+    last CoM; bad IMU quaternion → no tilt; all counted, targets still published."""
+    executor, make = graph
+    sl, drv = make()
+    ps = PatternStage(sl.planner_params)
+    com = np.zeros((3, 2))
+    for k in range(3):
+        _, tl = ps.tick(k, (0.1, 0.0, 0.0))
+        steps = timeline_to_path(tl, DT, sample_time(k, DT))
+        state, imu = state_msg(k, com, np.zeros((3, 2))), imu_msg(k, 0.0, 0.0)
+        if k == 1:
+            steps.poses[0].header.frame_id = "somewhere"
+            state.position[0] = float("nan")
+            imu.orientation.w = float("nan")
+        assert publish(executor, drv, k, steps, state, imu)
+    print(sl.counters)
+    assert sl.counters["bad_footsteps"] == 1 and sl.counters["bad_controller_state"] == 1
+    assert sl.counters["bad_imu"] == 1 and sl.counters["ticks"] == 3
+    (res,) = sl.set_parameters([Parameter("step_adjustment.p_max_m", value=-1.0)])
+    print("p_max_m -1 ->", res.reason)
+    assert not res.successful and "p_max_m" in res.reason
