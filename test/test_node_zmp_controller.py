@@ -14,7 +14,7 @@ from typing import Any
 import numpy as np
 import pytest
 import rclpy
-from geometry_msgs.msg import PointStamped, PoseStamped
+from geometry_msgs.msg import PointStamped, PoseArray, PoseStamped
 from nav_msgs.msg import Path
 from rclpy.executors import SingleThreadedExecutor
 from rclpy.node import Node
@@ -34,6 +34,7 @@ from walk_control.nodes.conversions import timeline_to_path
 from walk_control.nodes.conversions_control import (
     CONTROLLER_STATE_NAMES,
     controller_state_values,
+    foot_targets_from_msg,
     foot_targets_msg,
     ns_to_time,
 )
@@ -125,6 +126,7 @@ class Driver(Node):
                 ("/walk/footsteps", Path),
             )
         }
+        self.pub_targets = self.create_publisher(PoseArray, "/walk/foot_targets", LOCKSTEP_QOS)
         self.state: list[JointState] = []
         self.points: dict[str, list[PointStamped]] = {}
         self.create_subscription(
@@ -181,6 +183,14 @@ def test_controller_node_equals_stage_and_handles_nan(ros) -> None:
         ns = k * TICK_NS
         ref = np.column_stack([np.linspace(0, 0.02, n1) + 0.001 * k, np.full(n1, 0.01)])
         js, imu, raw = sensor_msgs(ns, s["q"], s["quat"], s["acc"], s["fsr"])
+        left_k = left0  # planned left sole of sample k: lift-off pose unless the swing leg
+        if k >= 5:  # published its target for sample k (foot_targets of tick k-1)
+            lifted = sole(0.004 * k, FOOT_Y + 0.001 * k)
+            lifted[2, 3] = 0.01
+            targets = foot_targets_msg(ns_to_time(ns - TICK_NS), lifted, right0, np.zeros(3))
+            drv.pub_targets.publish(targets)
+            assert spin_until(executor, lambda t=ns - TICK_NS: t in node._targets, 5.0)
+            left_k = foot_targets_from_msg(targets).left
         drv.pubs["/walk/footsteps"].publish(footsteps_path(keys, ns))
         drv.pubs["/walk/zmp_reference"].publish(reference_path(ref, ns))
         drv.pubs["/joint_states"].publish(js)
@@ -194,7 +204,7 @@ def test_controller_node_equals_stage_and_handles_nan(ros) -> None:
         acc = s["acc"] if np.all(np.isfinite(s["quat"])) else np.full(3, np.nan)
         fsr = s["fsr"] if np.all(np.isfinite(s["fsr"])) else np.full(8, np.nan)
         meas = Measurement(s["q"], quat, acc, fsr)
-        out = stage.step(ref, meas, expected_stance[k], left0, right0)
+        out = stage.step(ref, meas, expected_stance[k], left_k, right0)
         expected_rows.append(controller_state_values(out))
     assert spin_until(
         executor,
@@ -215,6 +225,7 @@ def test_controller_node_equals_stage_and_handles_nan(ros) -> None:
     assert math.isnan(got[5, idx["imu_com_x"]]) and math.isfinite(got[5, idx["meas_com_x"]])
     assert math.isnan(got[6, idx["meas_zmp_x"]]) and math.isfinite(got[6, idx["meas_com_x"]])
     assert node.counters["bad_joint_states"] == 1
+    assert node.counters["swing_pose_from_footsteps"] == 2  # ticks 3, 4 (no targets yet)
     assert node.counters["bad_imu"] == 1 and node.counters["bad_fsr"] == 1
     # com/zmp points: x̂_{k+1}, z = c_z, never NaN; zmp_measured only when measured
     com = np.array([[p.point.x, p.point.y, p.point.z] for p in drv.points["/walk/com"]])
@@ -294,8 +305,6 @@ class FakePlanner(Node):
         self.left, self.right = sole(0.0, FOOT_Y), sole(0.0, -FOOT_Y)
         self.pub_ref = self.create_publisher(Path, "/walk/zmp_reference", LOCKSTEP_QOS)
         self.pub_steps = self.create_publisher(Path, "/walk/footsteps", LOCKSTEP_QOS)
-        from geometry_msgs.msg import PoseArray
-
         self.pub_targets = self.create_publisher(PoseArray, "/walk/foot_targets", LOCKSTEP_QOS)
         self.create_subscription(Clock, "/clock", self._on_clock, LOCKSTEP_QOS)
         self.create_subscription(

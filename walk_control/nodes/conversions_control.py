@@ -18,6 +18,7 @@ from __future__ import annotations
 import math
 from collections.abc import Mapping, Sequence
 from dataclasses import dataclass
+from typing import NamedTuple
 
 import numpy as np
 from builtin_interfaces.msg import Time
@@ -172,7 +173,16 @@ def rotation_to_quaternion(R: np.ndarray) -> tuple[float, float, float, float]:
     return float(x), float(y), float(z), float(w)
 
 
-def feet_of_sample(path: Path, k: int, dt: float) -> tuple[str, np.ndarray, np.ndarray]:
+class SampleFeet(NamedTuple):
+    """Stance side, planned world soles (4×4) and the swinging foot (or None) of a sample."""
+
+    stance: str
+    left: np.ndarray
+    right: np.ndarray
+    swinging: str | None
+
+
+def feet_of_sample(path: Path, k: int, dt: float) -> SampleFeet:
     """Stance side (``"left"``/``"right"``) and planned world soles (4×4) of sample ``k``
     from ``/walk/footsteps``: :meth:`FootTimeline.support_side` (in DS the foot of the last
     single support) and :meth:`FootTimeline.ground_pose6` (a swinging foot: its lift-off
@@ -181,7 +191,12 @@ def feet_of_sample(path: Path, k: int, dt: float) -> tuple[str, np.ndarray, np.n
     stance = "left" if tl.support_side(k) is Side.LEFT else "right"
     left = pose6_to_matrix(tl.ground_pose6(Side.LEFT, k))
     right = pose6_to_matrix(tl.ground_pose6(Side.RIGHT, k))
-    return stance, left, right
+    swinging = None
+    if tl.swing(Side.LEFT, k) is not None:
+        swinging = "left"
+    elif tl.swing(Side.RIGHT, k) is not None:
+        swinging = "right"
+    return SampleFeet(stance, left, right, swinging)
 
 
 # -- controller output ----------------------------------------------------------------------

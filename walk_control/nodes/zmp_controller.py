@@ -9,8 +9,9 @@ the call of :func:`walk_control.walk_loop.run_walk`::
 then publishes ``/walk/controller_state`` (x̂_{k+1}, e_k, measurements; contracts.md) and, for
 plots, ``/walk/com``, ``/walk/zmp`` (model, x̂_{k+1}) and ``/walk/zmp_measured``, all stamped
 t_k. Stance side and planned soles of sample k come from the footsteps
-(:class:`~walk_control.core.foot_timeline.FootTimeline`: ``support_side(k)``, ``ground_pose6``;
-a swinging foot's entry is its lift-off pose).
+(:class:`~walk_control.core.foot_timeline.FootTimeline`: ``support_side(k)``, ``ground_pose6``);
+a swinging foot's pose is the one ``/walk/foot_targets`` of tick k-1 gave for sample k (as
+``walk_loop`` uses the planner's pose of sample k), else its lift-off pose (counted).
 
 Parameters: :class:`ControllerParams` (read-only: the gains are designed once at start-up)
 and :class:`FeedbackParams` (sensor sources, ``min_fsr_force``, ``observer_gain_scale``;
@@ -25,7 +26,7 @@ from typing import Any
 
 import numpy as np
 from diagnostic_msgs.msg import DiagnosticArray
-from geometry_msgs.msg import PointStamped
+from geometry_msgs.msg import PointStamped, PoseArray
 from nav_msgs.msg import Path
 from rclpy.node import Node
 from sensor_msgs.msg import Imu, JointState
@@ -49,9 +50,11 @@ from walk_control.nodes.common import (
 from walk_control.nodes.conversions import sample_of
 from walk_control.nodes.conversions_control import (
     CycleTimer,
+    FootTargets,
     controller_state_msg,
     diagnostics_msg,
     feet_of_sample,
+    foot_targets_from_msg,
     measurement_from_msgs,
     ns_to_time,
     point_msg,
@@ -91,12 +94,16 @@ class ZmpControllerNode(Node):
             "step_errors": 0,
             "skipped": 0,
             "restarts": 0,
+            "swing_pose_from_footsteps": 0,
+            "bad_foot_targets": 0,
         }
         self._started = False
         self._last_stamp: int | None = None
         self._past: dict[int, dict[str, Any]] = {}
         self._last_ref: np.ndarray | None = None
         self._last_feet: tuple[str, np.ndarray, np.ndarray] | None = None
+        self._targets: dict[int, FootTargets] = {}  # /walk/foot_targets by stamp (last few)
+        self._dt_ns = round(self.controller_params.dt * 1e9)
         self._cached: list[tuple[Any, Any]] = []
         self._next_diag_ns = 0
         self.last_output: ControllerOutput | None = None
@@ -106,6 +113,7 @@ class ZmpControllerNode(Node):
         self.pub_zmp = self.create_publisher(PointStamped, "/walk/zmp", RELIABLE_QOS)
         self.pub_zmp_meas = self.create_publisher(PointStamped, "/walk/zmp_measured", RELIABLE_QOS)
         self.pub_diag = self.create_publisher(DiagnosticArray, "/diagnostics", RELIABLE_QOS)
+        self.create_subscription(PoseArray, "/walk/foot_targets", self._on_targets, LOCKSTEP_QOS)
         self.sync = StampSynchronizer(SENSOR_TOPICS + PLAN_TOPICS, self._on_tick, refire=True)
         for topic, mtype in (
             ("/joint_states", JointState),
@@ -124,6 +132,17 @@ class ZmpControllerNode(Node):
         self.get_logger().info(f"feedback changed: {value}")
 
     # ------------------------------------------------------------------ input
+    def _on_targets(self, msg: PoseArray) -> None:
+        """Keep the swing leg's targets: those of tick k-1 are the planned soles of sample k."""
+        try:
+            ft = foot_targets_from_msg(msg)
+        except ValueError:
+            self.counters["bad_foot_targets"] += 1
+            return
+        self._targets[stamp_to_ns(msg.header.stamp)] = ft
+        while len(self._targets) > 5:
+            del self._targets[min(self._targets)]
+
     def _on_msg(self, topic: str, msg: Any) -> None:
         ns = stamp_to_ns(msg.header.stamp)
         last = self.sync.last_fired
@@ -139,6 +158,7 @@ class ZmpControllerNode(Node):
             self.get_logger().warning(f"stamp {ns} ns before the last tick {last} ns: restart")
             self.sync.reset()
             self._started = False
+            self._targets.clear()
             self._last_stamp = None
             for t, m in self._past.pop(ns, {}).items():
                 self.sync.add(ns, t, m)
@@ -173,9 +193,19 @@ class ZmpControllerNode(Node):
             ref = np.vstack([self._last_ref[1:], self._last_ref[-1:]])  # previous, shifted
             self._last_ref = ref
         try:
-            self._last_feet = feet_of_sample(
+            feet = feet_of_sample(
                 msgs["/walk/footsteps"], sample_of(stamp_ns, stage.params.dt), stage.params.dt
             )
+            stance, left, right = feet.stance, feet.left, feet.right
+            if feet.swinging is not None:  # its pose at sample k: the targets of tick k-1
+                prev = self._targets.get(stamp_ns - self._dt_ns)
+                if prev is None:
+                    self.counters["swing_pose_from_footsteps"] += 1
+                elif feet.swinging == "left":
+                    left = prev.left
+                else:
+                    right = prev.right
+            self._last_feet = (stance, left, right)
         except ValueError as exc:
             self.counters["bad_footsteps"] += 1
             self.log.warning("footsteps", f"footsteps rejected: {exc}")
