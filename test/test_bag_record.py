@@ -77,6 +77,23 @@ def test_rclpy_cdr_with_empty_trailing_arrays_is_rejected_by_rosbags_and_normali
     )
 
 
+def test_cdr_length_walker_agrees_with_rosbags_and_catches_truncation():
+    """The fast layout walker gives rosbags' parsed length; every truncation is an error."""
+    from walk_control.bag import BagError
+    from walk_control.bag.common import _rosbags_length, cdr_length
+
+    checked = 0
+    for topic, msgtype, msg in sample_messages():
+        raw = serialize_message(msg)
+        assert cdr_length(raw, msgtype) == _rosbags_length(raw, msgtype), topic
+        exact = normalize_cdr(raw, msgtype)
+        for cut in range(4, len(exact) - 3):
+            with pytest.raises(BagError):
+                cdr_length(exact[:cut], msgtype)
+            checked += 1
+    print(f"{len(sample_messages())} types/cases agree; {checked} truncations all rejected")
+
+
 def test_converter_round_trips_every_sample_type():
     """rclpy msg → rosbags dataclass → rclpy msg is the identity for every sample."""
     store = get_typestore(Stores.ROS2_JAZZY)

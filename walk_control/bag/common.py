@@ -8,6 +8,7 @@ from __future__ import annotations
 
 import importlib
 import math
+import struct
 from collections.abc import Iterable, Mapping
 from dataclasses import fields, is_dataclass
 from functools import cache
@@ -28,6 +29,7 @@ from rosbags.typesys.store import Typestore
 __all__ = [
     "HIDDEN_TOPICS",
     "BagError",
+    "cdr_length",
     "flatten",
     "from_rosbags",
     "normalize_cdr",
@@ -75,27 +77,147 @@ def normalize_cdr(raw: bytes | memoryview, msgtype: str, *, canonical: bool = Fa
     serializer's size *estimate* (4 to 8 bytes more, uninitialised memory), and alignment
     padding inside is uninitialised too.  Fast-CDR ignores the tail, but rosbags' strict
     reader rejects it ("CDR message size mismatch").  Bytes received over DDS from a typed
-    publisher are exact.  We parse the message with rosbags (which validates it), then keep
-    exactly the parsed length; ``canonical=True`` re-serialises instead, which also zeroes
-    the padding (deterministic bytes, about twice the cost).
+    publisher are exact.  We walk the message's CDR layout (``cdr_length``; bounds-checked,
+    rosbags' alignment rules) and keep its length rounded up to 4 bytes, as DDS sends it;
+    ``canonical=True`` instead parses and re-serialises with rosbags, which also zeroes the
+    padding (deterministic bytes, several times the cost).
     """
-    store = typestore()
     data = bytes(raw)
     if len(data) < 4 or data[:2] not in (b"\x00\x00", b"\x00\x01"):
         raise BagError(f"{msgtype}: not a CDR message (bad encapsulation header)")
+    little = bool(data[1])
+    if canonical:
+        store = typestore()
+        try:
+            message = store.deserialize_cdr(data[: 4 + _rosbags_length(data, msgtype)], msgtype)
+        except BagError:
+            raise
+        except Exception as exc:
+            raise BagError(f"{msgtype}: CDR data does not parse ({exc})") from exc
+        return bytes(store.serialize_cdr(message, msgtype, little_endian=little))
+    try:
+        end = cdr_length(data, msgtype)
+    except _UnsupportedError:
+        end = _rosbags_length(data, msgtype)
+    return data[: min(len(data), 4 + ((end + 3) & ~3))]
+
+
+def _rosbags_length(data: bytes, msgtype: str) -> int:
+    """Length of the CDR body by a full rosbags parse (validates everything)."""
+    store = typestore()
     msgdef = store.get_msgdef(msgtype)
     func = msgdef.deserialize_cdr_le if data[1] else msgdef.deserialize_cdr_be
     try:
-        message, pos = func(data[4:], 0, msgdef.cls, store)
+        _, pos = func(data[4:], 0, msgdef.cls, store)
     except Exception as exc:  # struct.error, UnicodeDecodeError, IndexError, ValueError
-        raise BagError(
-            f"{msgtype}: CDR data does not parse ({type(exc).__name__}: {exc})"
-        ) from exc
+        problem = f"{type(exc).__name__}: {exc}"
+        raise BagError(f"{msgtype}: CDR data does not parse ({problem})") from None
     if pos + 4 > len(data):
         raise BagError(f"{msgtype}: CDR data truncated ({len(data)} bytes, need {pos + 4})")
-    if canonical:
-        return bytes(store.serialize_cdr(message, msgtype, little_endian=bool(data[1])))
-    return data[: pos + 4]
+    return pos
+
+
+# --- a fast CDR length walker ----------------------------------------------------------------
+
+_PRIM_SIZE = {
+    "bool": 1, "byte": 1, "char": 1, "int8": 1, "uint8": 1, "int16": 2, "uint16": 2,
+    "int32": 4, "uint32": 4, "float32": 4, "int64": 8, "uint64": 8, "float64": 8,
+}  # fmt: skip
+_MAX_SEQUENCE = 1 << 28
+
+
+class _UnsupportedError(Exception):
+    """A layout the walker does not handle (wstring): use the rosbags parser."""
+
+
+@cache
+def _plan(msgtype: str) -> tuple[tuple[Any, ...], ...]:
+    """The message's fields as walker ops (compiled once per type)."""
+    ops: list[tuple[Any, ...]] = []
+    for _, (node, spec) in typestore().fielddefs[msgtype][1]:
+        kind = node.name
+        if kind == "BASE":
+            ops.append(_base_op(spec[0], "", 0))
+        elif kind == "NAME":
+            ops.append(("msg", _plan(spec)))
+        else:
+            (inner_node, inner_spec), count = spec
+            mode = "seq" if kind == "SEQUENCE" else "arr"
+            if inner_node.name == "BASE":
+                ops.append(_base_op(inner_spec[0], mode, count))
+            else:
+                ops.append((f"{mode}msg", count, _plan(inner_spec)))
+    return tuple(ops)
+
+
+def _base_op(name: str, mode: str, count: int) -> tuple[Any, ...]:
+    if name == "string":
+        return (f"{mode}str", count)
+    if name in _PRIM_SIZE:
+        return (f"{mode}prim", count, _PRIM_SIZE[name])
+    raise _UnsupportedError(name)
+
+
+def _walk(data: bytes, pos: int, plan: tuple[tuple[Any, ...], ...], unpack: Any) -> int:
+    """Position after a message starting at ``pos`` (offsets relative to the CDR body)."""
+    n_data = len(data)
+    for op in plan:
+        kind = op[0]
+        if kind == "prim":
+            size = op[2]
+            pos = ((pos + size - 1) & -size) + size
+        elif kind == "str":
+            pos = (pos + 3) & -4
+            (length,) = unpack(data, pos + 4)
+            if length < 1:
+                raise ValueError(f"string length {length}")
+            pos += 4 + length
+        elif kind == "msg":
+            pos = _walk(data, pos, op[1], unpack)
+        else:
+            if kind.startswith("seq"):
+                pos = (pos + 3) & -4
+                (count,) = unpack(data, pos + 4)
+                pos += 4
+                if count > _MAX_SEQUENCE or count > n_data - 4 - pos:
+                    raise ValueError(f"sequence of {count} in {n_data} bytes")
+            else:
+                count = op[1]
+            sub = kind[3:]
+            if sub == "prim":
+                size = op[2]
+                if count:
+                    pos = ((pos + size - 1) & -size) + count * size
+            elif sub == "str":
+                for _ in range(count):
+                    pos = (pos + 3) & -4
+                    (length,) = unpack(data, pos + 4)
+                    if length < 1:
+                        raise ValueError(f"string length {length}")
+                    pos += 4 + length
+            else:
+                for _ in range(count):
+                    pos = _walk(data, pos, op[2], unpack)
+        if pos + 4 > n_data:
+            raise ValueError(f"needs {pos + 4} bytes, has {n_data}")
+    return pos
+
+
+def cdr_length(data: bytes, msgtype: str) -> int:
+    """Length of the CDR body (after the 4-byte header) of a ``msgtype`` message.
+
+    Follows rosbags' (= Fast-CDR's) layout: every primitive aligned to its size, string
+    lengths and sequence counts to 4, the elements of an empty sequence not aligned. Raises
+    ``BagError`` if the data are too short for what the layout announces.
+    """
+    if msgtype not in typestore().fielddefs:
+        raise BagError(f"unknown message type {msgtype!r}")
+    plan = _plan(msgtype)
+    unpack = struct.Struct("<I" if data[1] else ">I").unpack_from
+    try:
+        return _walk(data, 0, plan, unpack)
+    except (ValueError, struct.error) as exc:
+        raise BagError(f"{msgtype}: CDR data truncated or corrupt ({exc})") from None
 
 
 def ensure_type(msgtype: str, msgdef: str | None = None) -> bool:
