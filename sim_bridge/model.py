@@ -6,7 +6,11 @@ spheres; all ``<inertial>`` elements, joints and limits stay as they are, so mas
 and kinematics are the URDF's. The sole boxes lie around ``l_sole``/``r_sole`` (bottom face on
 the sole plane) and cover the four FSR frames of each foot. The root ``base_link`` (mass 1e-10,
 zero inertia, fixed to ``torso``) is removed so that ``torso`` is PyBullet's base; the frames
-coincide (contracts: robot coordinates = ``torso`` = ``base_link``).
+coincide (contracts: robot coordinates = ``torso`` = ``base_link``). Hands and fingers (not
+in ``BODY_JOINTS``) become fixed joints held at 0, and every fixed-joint child (sensor frames,
+fingers, soles) is merged into its moving parent with exact mass, CoM and inertia, leaving the
+24 body joints: 3x fewer bodies for PyBullet. Sensor frames are recovered from the original
+URDF by :func:`fixed_frame_offsets`.
 
 Model error of §6.4: ``left_sole_extra`` makes the simulated left sole box thicker (downwards)
 while the kinematic URDF the controller loads stays unchanged.
