@@ -40,9 +40,21 @@ def _errors(seed: int) -> dict[int, np.ndarray]:
     return {k: rng.normal(0.0, 0.004, (3, 2)) for k in ticks}
 
 
-def test_stages_reproduce_walk_planner() -> None:
+def _through_rows(tl: FootTimeline, k: int) -> FootTimeline:
+    return FootTimeline.from_rows(tl.rows(), k_now=k)
+
+
+def _through_messages(tl: FootTimeline, k: int) -> FootTimeline:
+    from walk_control.nodes.conversions import sample_time, timeline_from_path, timeline_to_path
+
+    return timeline_from_path(timeline_to_path(tl, 0.01, sample_time(k, 0.01)), 0.01)
+
+
+@pytest.mark.parametrize("transport", [_through_rows, _through_messages])
+def test_stages_reproduce_walk_planner(transport) -> None:
     """Scripted commands, synthetic error impulses and torso tilts: windows, both feet, c_z
-    and every modification equal WalkPlanner's to 1e-12 (timeline through message rows)."""
+    and every modification equal WalkPlanner's to 1e-12 (timeline through message rows, or
+    through the nav_msgs/Path of /walk/footsteps: yaw via the quaternion)."""
     wp = WalkPlanner(PARAMS)
     ps, sl = PatternStage(PARAMS), SwingLegStage(PARAMS, G_E)
     errors = _errors(1)
@@ -53,8 +65,7 @@ def test_stages_reproduce_walk_planner() -> None:
         e = errors.get(k, np.zeros((3, 2)))
         out = wp.tick(k, _command(k), torso_tilt=tilt)
         ref, tl = ps.tick(k, _command(k))
-        tl = FootTimeline.from_rows(tl.rows(), k_now=k)
-        left, right, c_z, mod = sl.step(k, tl, e, tilt)
+        left, right, c_z, mod = sl.step(k, transport(tl, k), e, tilt)
         expected = wp.modify(e, G_E)
         worst["zmp_ref"] = max(worst["zmp_ref"], np.abs(ref - out.zmp_ref).max())
         feet = max(np.abs(left - out.left_foot).max(), np.abs(right - out.right_foot).max())
@@ -68,7 +79,7 @@ def test_stages_reproduce_walk_planner() -> None:
             mods.append((k, mod.step, mod.t0, mod.side.name, mod.touchdown_k))
             applied = ps.apply_modification(*mod.target)
             assert np.allclose(applied, expected.offset, atol=1e-15, rtol=0)
-    print(f"modifications (k, step, t0, foot, touchdown): {mods}")
+    print(f"{transport.__name__}: modifications (k, step, t0, foot, touchdown): {mods}")
     print(f"worst differences: {worst}")
     assert len(mods) >= 5 and any(m[1] > 0 for m in mods)
     assert all(v < 1e-12 for v in worst.values())
@@ -176,3 +187,30 @@ def test_window_check_detects_a_short_commit_horizon() -> None:
         PARAMS = saved
     print(f"commit_samples=0: in-window change {worst:.3f} m at tick {where}")
     assert worst > 0.01
+
+
+def test_start_does_not_kick_the_model_zmp() -> None:
+    """0 → 0.1 m/s: the preview controller's model ZMP does not jump at the command (the START
+    enters at the far end of the window); with commit_samples=0 it jumps by decimetres."""
+    from dataclasses import replace
+
+    from walk_control.core.preview_control import ZmpIpController
+
+    d = design(load_controller_params())
+    out = {}
+    for cs in (0, PARAMS.pattern.commit_samples):
+        params = replace(PARAMS, pattern=replace(PARAMS.pattern, commit_samples=cs))
+        ps, ctrl = PatternStage(params), ZmpIpController(d)
+        prev, jumps = None, []
+        for k in range(70):
+            ref, _ = ps.tick(k, (0.0, 0.0, 0.0) if k < 50 else (0.1, 0.0, 0.0))
+            x = ctrl.step(ref)
+            if prev is not None:
+                jumps.append(float(np.abs(x[2] - prev).max()))
+            prev = x[2].copy()
+        out[cs] = max(jumps[48:])
+        print(
+            f"commit_samples={cs}: largest model-ZMP change per tick after the command "
+            f"{out[cs] * 1e3:.3f} mm"
+        )
+    assert out[PARAMS.pattern.commit_samples] < 1e-3 and out[0] > 0.05
