@@ -342,11 +342,12 @@ class NaoWorld:
         self._sent: np.ndarray | None = None
         self._kp = [prm.actuator.position_gain] * len(BODY_JOINTS)
         self._kd = [prm.actuator.velocity_gain] * len(BODY_JOINTS)
-        # spawn: sole midpoint at the origin, bottom of the lowest sole box on the ground
+        # spawn: soles' midpoint above the origin, the lower sole (box bottom) on the ground
         _place_torso(self.robot, c, kin, np.zeros(3), (0.0, 0.0, 0.0, 1.0))
         soles = [_frame_pose(self.robot, SOLE_FRAMES[s], c, kin)[0] for s in SIDES]
         torso_pos, _ = _link_frame_pose(self.robot, -1, c, kin)
         mid = 0.5 * (soles[0] + soles[1])
+        mid[2] = min(soles[0][2], soles[1][2])  # the lower sole rests on the ground
         lift = max(-sole_box("left", prm.left_sole_extra).bottom_z_in_sole, 0.0)
         offset = np.zeros(3)
         yaw = 0.0
