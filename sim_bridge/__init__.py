@@ -1,1 +1,30 @@
-"""The simulated Nao: PyBullet world and sensors (no rclpy) plus its ROS node (``node``)."""
+"""The simulated Nao: PyBullet world and sensors (no rclpy) plus its ROS node (``node``).
+
+Public API (imported lazily, so ``import sim_bridge`` stays cheap)::
+
+    from sim_bridge import NaoWorld, MockWorld, SimParams, load_sim_params, initial_walking_pose
+"""
+
+from __future__ import annotations
+
+import importlib
+from typing import Any
+
+_API = {
+    "NaoWorld": "sim_bridge.world",
+    "Observation": "sim_bridge.world",
+    "GroundTruth": "sim_bridge.world",
+    "initial_walking_pose": "sim_bridge.world",
+    "MockWorld": "sim_bridge.mock_world",
+    "SimParams": "sim_bridge.params",
+    "load_sim_params": "sim_bridge.params",
+    "GifRecorder": "sim_bridge.recorder",
+    "CommandFilter": "sim_bridge.commands",
+}
+__all__ = sorted(_API)
+
+
+def __getattr__(name: str) -> Any:
+    if name in _API:
+        return getattr(importlib.import_module(_API[name]), name)
+    raise AttributeError(f"module 'sim_bridge' has no attribute {name!r}")
