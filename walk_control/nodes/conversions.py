@@ -83,6 +83,20 @@ def quaternion_yaw(q: Quaternion) -> float:
     return math.atan2(2.0 * (q.w * q.z + q.x * q.y), 1.0 - 2.0 * (q.y * q.y + q.z * q.z))
 
 
+def _pose_stamped(ns: int, frame: str, x: float, y: float, yaw: float = 0.0) -> PoseStamped:
+    """A PoseStamped on the ground (z = 0), filled in place (nested constructors are slow)."""
+    ps = PoseStamped()
+    h = ps.header
+    h.frame_id = frame
+    h.stamp.sec, h.stamp.nanosec = divmod(int(ns), 1_000_000_000)
+    p = ps.pose.position
+    p.x, p.y = float(x), float(y)
+    if yaw:
+        q = ps.pose.orientation
+        q.z, q.w = math.sin(yaw / 2.0), math.cos(yaw / 2.0)
+    return ps
+
+
 # -- /walk/footsteps -------------------------------------------------------------------------
 
 
@@ -90,13 +104,13 @@ def timeline_to_path(timeline: FootTimeline, dt: float, stamp: Time) -> Path:
     """``/walk/footsteps``: one pose per row, sorted by time. Foot keyframes have
     ``frame_id`` ``l_sole``/``r_sole``; phase marks ``stand``/``start`` (position = 0)."""
     path = Path(header=Header(stamp=stamp, frame_id=ODOM_FRAME))
+    step = dt_ns(dt)
     poses = []
     for side, k, x, y, yaw, mark in timeline.rows():
-        frame = mark.value if mark is not None else FRAME_OF_SIDE[side]  # type: ignore[index]
-        ps = PoseStamped(header=Header(stamp=sample_time(k, dt), frame_id=frame))
-        ps.pose.position = Point(x=float(x), y=float(y), z=0.0)
-        ps.pose.orientation = yaw_quaternion(yaw) if mark is None else Quaternion(w=1.0)
-        poses.append(ps)
+        if mark is not None:
+            poses.append(_pose_stamped(k * step, mark.value, 0.0, 0.0))
+        else:
+            poses.append(_pose_stamped(k * step, FRAME_OF_SIDE[side], x, y, yaw))  # type: ignore[index]
     path.poses = poses
     return path
 
@@ -130,13 +144,9 @@ def timeline_from_path(path: Path, dt: float) -> FootTimeline:
 def zmp_reference_to_path(ref: np.ndarray, k: int, dt: float, stamp: Time) -> Path:
     """N+1 poses: ``poses[j].header.stamp`` = t_{k+j}, position = p_ref of sample k+j."""
     path = Path(header=Header(stamp=stamp, frame_id=ODOM_FRAME))
-    poses = []
-    for j, (x, y) in enumerate(np.asarray(ref, dtype=float)):
-        ps = PoseStamped(header=Header(stamp=sample_time(k + j, dt), frame_id=ODOM_FRAME))
-        ps.pose.position = Point(x=float(x), y=float(y), z=0.0)
-        ps.pose.orientation = Quaternion(w=1.0)
-        poses.append(ps)
-    path.poses = poses
+    step = dt_ns(dt)
+    rows = np.asarray(ref, dtype=float).tolist()
+    path.poses = [_pose_stamped((k + j) * step, ODOM_FRAME, x, y) for j, (x, y) in enumerate(rows)]
     return path
 
 
@@ -149,13 +159,8 @@ def modifications_to_path(
     """Each ``(side, touchdown_k, new_xy)`` as one pose (stamp = touchdown, frame = foot);
     no modification → empty ``poses`` (published every tick anyway)."""
     path = Path(header=Header(stamp=stamp, frame_id=ODOM_FRAME))
-    poses = []
-    for side, k, (x, y) in mods:
-        ps = PoseStamped(header=Header(stamp=sample_time(k, dt), frame_id=FRAME_OF_SIDE[side]))
-        ps.pose.position = Point(x=float(x), y=float(y), z=0.0)
-        ps.pose.orientation = Quaternion(w=1.0)
-        poses.append(ps)
-    path.poses = poses
+    step = dt_ns(dt)
+    path.poses = [_pose_stamped(k * step, FRAME_OF_SIDE[side], x, y) for side, k, (x, y) in mods]
     return path
 
 
