@@ -401,3 +401,94 @@ def test_controller_republished_tick_and_restart(ros) -> None:
 
 
 SENSOR = ("/joint_states", "/imu", "/fsr/raw")
+
+
+@pytest.mark.slow
+def test_full_graph_reproduces_walk_loop(ros) -> None:
+    """sim_bridge + pattern_generator + zmp_controller + swing_leg + ik vs ``run_walk``.
+
+    Same world start (walk_loop's initial pose), walking 0.1 m/s from 0.2 s without step
+    modification and tilt compensation (as ``run_walk(modification=False)``): model state and
+    measurements agree to 1e-12 for 3 s (standing, weight shift, swings of both feet; measured:
+    bit-exact). With modifications the two drift apart after the first one by chaos from
+    1e-17 rounding (a modification crosses the graph as an absolute footstep target).
+    """
+
+    from geometry_msgs.msg import Twist
+
+    from sim_bridge.node import SimBridgeNode
+    from sim_bridge.world import NaoWorld
+    from walk_control.nodes.ik import IkNode
+    from walk_control.nodes.pattern_generator import PatternGeneratorNode
+    from walk_control.nodes.swing_leg import SwingLegNode
+    from walk_control.nodes.zmp_controller import ZmpControllerNode
+    from walk_control.walk_loop import run_walk
+
+    n_ticks = 300
+
+    def profile(t: float) -> tuple[float, float, float]:
+        return (0.1, 0.0, 0.0) if t >= 0.2 else (0.0, 0.0, 0.0)
+
+    class LoopStartWorld(NaoWorld):
+        def reset(self, seed=None, initial_joints=None):  # type: ignore[no-untyped-def]
+            return super().reset(seed, initial_joints or POSE)
+
+    class Driver(Node):
+        def __init__(self) -> None:
+            super().__init__("test_graph_driver")
+            self.pub = self.create_publisher(Twist, "/cmd_vel", RELIABLE_QOS)
+            self.create_subscription(Clock, "/clock", self._on_clock, LOCKSTEP_QOS)
+            self.create_subscription(JointState, "/walk/controller_state", self._on, LOCKSTEP_QOS)
+            self.states: dict[int, np.ndarray] = {}
+
+        def _on_clock(self, msg: Clock) -> None:
+            tw = Twist()
+            tw.linear.x, tw.linear.y, tw.angular.z = profile(stamp_to_ns(msg.clock) * 1e-9 + 0.01)
+            self.pub.publish(tw)
+
+        def _on(self, msg: JointState) -> None:
+            self.states[stamp_to_ns(msg.header.stamp)] = np.array(msg.position)
+
+    executor, add = ros
+    drv = add(Driver())
+    # as run_walk(modification=False): no step modification, no tilt compensation
+    no_mod = [
+        Parameter("step_modification", value=False),
+        Parameter("use_imu_tilt", value=False),
+    ]
+    nodes = [
+        add(PatternGeneratorNode()),
+        add(ZmpControllerNode()),
+        add(SwingLegNode(parameter_overrides=no_mod)),
+        add(IkNode()),
+    ]
+    bridge = add(SimBridgeNode(LoopStartWorld))
+    assert spin_until(executor, lambda: len(drv.states) >= n_ticks, 120.0)
+    log = run_walk(profile, n_ticks * 0.01, modification=False)
+    a = log.arrays()
+    g = np.array([drv.states[k * TICK_NS] for k in range(n_ticks)])
+    idx = {n: i for i, n in enumerate(CONTROLLER_STATE_NAMES)}
+    pairs = {
+        "com": (g[:, [idx["com_x"], idx["com_y"]]], a["com_model"]),
+        "zmp": (g[:, [idx["zmp_x"], idx["zmp_y"]]], a["zmp_model"]),
+        "meas_com": (g[:, [idx["meas_com_x"], idx["meas_com_y"]]], a["com_measured"]),
+        "meas_zmp": (g[:, [idx["meas_zmp_x"], idx["meas_zmp_y"]]], a["zmp_measured"]),
+    }
+    swing = {s: int(np.sum(a[s][:, 2] > 0)) for s in ("left", "right")}
+    print(f"swing samples in the loop: {swing}")
+    print("ik", nodes[3].diagnostics(), "zmp", nodes[1].diagnostics())
+    worst = {}
+    for name, (x, y) in pairs.items():
+        both_nan = np.isnan(x) & np.isnan(y)
+        d = np.where(both_nan, 0.0, np.abs(x - y))
+        d = np.where(np.isnan(d), np.inf, d)
+        first = int(np.argmax(d.max(axis=1) > 0)) if np.max(d) > 0 else None
+        print(f"{name}: max |graph - loop| = {np.max(d):.3g}, first differing tick {first}")
+        if first is not None:
+            print("   graph", x[first], "loop", y[first])
+        worst[name] = float(np.max(d))
+    assert max(worst.values()) <= 1e-12, worst
+    assert min(swing.values()) > 10  # the comparison covers swings of both feet
+    assert nodes[1].counters["swing_pose_from_footsteps"] == 0
+    assert nodes[3].counters["stance_from_targets"] == 0
+    assert not bridge.obs.truth.fallen

@@ -232,7 +232,8 @@ class IkNode(Node):
         js: JointState = msgs["/joint_states"]
         q: dict[str, float] = {}
         if len(js.name) == len(js.position):
-            q = {n: float(v) for n, v in zip(js.name, js.position, strict=True)}
+            known = self.stage.kin.joint_limits  # other names (e.g. grippers) are ignored
+            q = {n: float(v) for n, v in zip(js.name, js.position, strict=True) if n in known}
         joints_ok = bool(q) and all(map(math.isfinite, q.values()))
         if not joints_ok:
             self.counters["bad_joint_states"] += 1
