@@ -23,7 +23,12 @@ Counters (``node.counters``, also on ``/diagnostics``): ``ticks``, ``republished
 ``restarts``, ``cmd_received``, ``cmd_rejected`` (NaN/inf), ``cmd_clamped`` (beyond the
 limits), ``cmd_timeouts``, ``modification_timeouts``, ``modifications_applied``,
 ``modifications_refused``, ``modifications_late``, ``modifications_duplicate``,
-``bad_modification_msgs``.
+``bad_modification_msgs``, ``plan_errors``.
+
+The start of a walk and every command change enter the reference at the far end of the
+preview window: the pattern generator commits every segment that begins within
+``commit_samples`` (default N + 1) samples, so a START begins ``commit_samples`` after the
+command arrives (``test_planner_stages.py``: no in-window reference sample ever changes).
 """
 
 from __future__ import annotations
@@ -154,8 +159,14 @@ class PatternGeneratorNode(Node):
                 "modifications_late",
                 "modifications_duplicate",
                 "bad_modification_msgs",
+                "plan_errors",
             )
         }
+        if pattern.commit_samples < n + 1:
+            self.get_logger().warning(
+                f"commit_samples={pattern.commit_samples} < preview_samples + 1 = {n + 1}: a "
+                "command can change the reference inside the preview window"
+            )
         self._last_k: int | None = None  # last planned (published) tick
         self._pending_k: int | None = None  # /clock tick waiting to be planned
         self._waiting_since: float | None = None
@@ -284,7 +295,12 @@ class PatternGeneratorNode(Node):
     def _plan(self, k: int) -> None:
         tic = time.perf_counter()
         cmd = self.filter.current(k * self.dt)
-        ref, timeline = self.stage.tick(k, (cmd.v_x, cmd.v_y, cmd.omega))
+        try:
+            ref, timeline = self.stage.tick(k, (cmd.v_x, cmd.v_y, cmd.omega))
+        except ValueError as exc:  # the core refuses (e.g. time went backwards): skip the tick
+            self.counters["plan_errors"] += 1
+            self.log.warning("plan", f"tick {k} not planned: {exc}")
+            return
         stamp = sample_time(k, self.dt)
         msgs: list[tuple[Any, Any]] = [
             (self.pub_ref, zmp_reference_to_path(ref, k, self.dt, stamp)),
