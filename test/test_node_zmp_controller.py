@@ -244,7 +244,7 @@ def test_controller_node_equals_stage_and_handles_nan(ros) -> None:
 
 def test_stance_from_footsteps() -> None:
     """Stance and planned soles of sample k from the footsteps timeline (contract format)."""
-    from walk_control.nodes.conversions_control import feet_of_sample
+    from walk_control.nodes.conversions_control import TimelineCache, feet_of_sample
 
     left0, right0 = sole(0, FOOT_Y), sole(0, -FOOT_Y)
     left1, right1 = sole(0.05, FOOT_Y), sole(0.1, -FOOT_Y)
@@ -263,6 +263,17 @@ def test_stance_from_footsteps() -> None:
     bad.poses[0].header.frame_id = "x_sole"
     with pytest.raises(ValueError, match="frame_id"):
         feet_of_sample(bad, 0, 0.01)
+    # the cache rebuilds only for changed keyframes; the answers are the same
+    cache = TimelineCache()
+    for k in ks:
+        assert feet_of_sample(footsteps_path(keys, k * TICK_NS), k, 0.01, cache)[0] == got[k][0]
+    assert cache.rebuilds == 1
+    moved = footsteps_path(keys[:-1] + [("r_sole", 120 * TICK_NS, sole(0.12, -FOOT_Y))], 0)
+    np.testing.assert_allclose(feet_of_sample(moved, 150, 0.01, cache)[2][0, 3], 0.12)
+    with pytest.raises(ValueError, match="frame_id"):
+        feet_of_sample(bad, 0, 0.01, cache)
+    print("timeline rebuilds:", cache.rebuilds)
+    assert cache.rebuilds == 2
 
 
 def test_controller_parameters_refused_with_reason(ros) -> None:

@@ -27,6 +27,7 @@ from nav_msgs.msg import Odometry, Path
 from sensor_msgs.msg import Imu, JointState
 from std_msgs.msg import Header
 
+from walk_control.core.foot_timeline import FootTimeline
 from walk_control.core.orientation import pose_to_matrix as pose6_to_matrix
 from walk_control.core.pattern_generator import Side
 from walk_control.core.robot_model import BODY_JOINTS, FSR_FRAMES
@@ -182,12 +183,49 @@ class SampleFeet(NamedTuple):
     swinging: str | None
 
 
-def feet_of_sample(path: Path, k: int, dt: float) -> SampleFeet:
+class TimelineCache:
+    """``/walk/footsteps`` → :class:`FootTimeline`, rebuilt only when the keyframes change.
+
+    The pattern generator sends the footsteps every tick but they change only when a step is
+    committed or modified; comparing the raw fields is ~7× cheaper than rebuilding. The
+    cached timeline's ``k_now`` is the first message's: query with explicit samples.
+    """
+
+    def __init__(self) -> None:
+        self._key: tuple | None = None
+        self._timeline: FootTimeline | None = None
+        self.rebuilds = 0
+
+    def get(self, path: Path, dt: float) -> FootTimeline:
+        key = tuple(
+            (
+                ps.header.frame_id,
+                ps.header.stamp.sec,
+                ps.header.stamp.nanosec,
+                ps.pose.position.x,
+                ps.pose.position.y,
+                ps.pose.orientation.x,
+                ps.pose.orientation.y,
+                ps.pose.orientation.z,
+                ps.pose.orientation.w,
+            )
+            for ps in path.poses
+        )
+        if key != self._key or self._timeline is None:
+            self._timeline = timeline_from_path(path, dt)  # raises before the cache changes
+            self._key = key
+            self.rebuilds += 1
+        return self._timeline
+
+
+def feet_of_sample(
+    path: Path, k: int, dt: float, cache: TimelineCache | None = None
+) -> SampleFeet:
     """Stance side (``"left"``/``"right"``) and planned world soles (4×4) of sample ``k``
     from ``/walk/footsteps``: :meth:`FootTimeline.support_side` (in DS the foot of the last
     single support) and :meth:`FootTimeline.ground_pose6` (a swinging foot: its lift-off
     pose). ``ValueError`` (``TimelineError``) if the keyframes do not form a timeline."""
-    tl = timeline_from_path(path, dt)
+    tl = timeline_from_path(path, dt) if cache is None else cache.get(path, dt)
     stance = "left" if tl.support_side(k) is Side.LEFT else "right"
     left = pose6_to_matrix(tl.ground_pose6(Side.LEFT, k))
     right = pose6_to_matrix(tl.ground_pose6(Side.RIGHT, k))

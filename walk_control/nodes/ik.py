@@ -46,10 +46,11 @@ from walk_control.nodes.common import (
     run_node,
     stamp_to_ns,
 )
-from walk_control.nodes.conversions import sample_of, timeline_from_path
+from walk_control.nodes.conversions import sample_of
 from walk_control.nodes.conversions_control import (
     CycleTimer,
     FootTargets,
+    TimelineCache,
     diagnostics_msg,
     foot_targets_from_msg,
     joint_command_msg,
@@ -133,6 +134,7 @@ class IkNode(Node):
         self._stance = "left"
         self._last_stamp: int | None = None
         self._past: dict[int, dict[str, Any]] = {}
+        self._timelines = TimelineCache()
         self._prev_torso: tuple[int, np.ndarray] | None = None
         self._last_angles: dict[str, float] | None = None
         self._cached: list[tuple[Any, Any]] = []
@@ -204,7 +206,7 @@ class IkNode(Node):
         if steps is not None:
             dt = self.node_params.value.dt
             try:
-                tl = timeline_from_path(steps, dt)
+                tl = self._timelines.get(steps, dt)
                 side = tl.support_side(sample_of(stamp_ns, dt) + 1)
                 self._stance = "left" if side is Side.LEFT else "right"
                 return self._stance

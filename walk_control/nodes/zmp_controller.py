@@ -51,6 +51,7 @@ from walk_control.nodes.conversions import sample_of
 from walk_control.nodes.conversions_control import (
     CycleTimer,
     FootTargets,
+    TimelineCache,
     controller_state_msg,
     diagnostics_msg,
     feet_of_sample,
@@ -102,6 +103,7 @@ class ZmpControllerNode(Node):
         self._past: dict[int, dict[str, Any]] = {}
         self._last_ref: np.ndarray | None = None
         self._last_feet: tuple[str, np.ndarray, np.ndarray] | None = None
+        self._timelines = TimelineCache()
         self._targets: dict[int, FootTargets] = {}  # /walk/foot_targets by stamp (last few)
         self._dt_ns = round(self.controller_params.dt * 1e9)
         self._cached: list[tuple[Any, Any]] = []
@@ -194,7 +196,10 @@ class ZmpControllerNode(Node):
             self._last_ref = ref
         try:
             feet = feet_of_sample(
-                msgs["/walk/footsteps"], sample_of(stamp_ns, stage.params.dt), stage.params.dt
+                msgs["/walk/footsteps"],
+                sample_of(stamp_ns, stage.params.dt),
+                stage.params.dt,
+                self._timelines,
             )
             stance, left, right = feet.stance, feet.left, feet.right
             if feet.swinging is not None:  # its pose at sample k: the targets of tick k-1
