@@ -268,7 +268,7 @@ def test_stance_from_footsteps() -> None:
     for k in ks:
         assert feet_of_sample(footsteps_path(keys, k * TICK_NS), k, 0.01, cache)[0] == got[k][0]
     assert cache.rebuilds == 1
-    moved = footsteps_path(keys[:-1] + [("r_sole", 120 * TICK_NS, sole(0.12, -FOOT_Y))], 0)
+    moved = footsteps_path([*keys[:-1], ("r_sole", 120 * TICK_NS, sole(0.12, -FOOT_Y))], 0)
     np.testing.assert_allclose(feet_of_sample(moved, 150, 0.01, cache)[2][0, 3], 0.12)
     with pytest.raises(ValueError, match="frame_id"):
         feet_of_sample(bad, 0, 0.01, cache)
