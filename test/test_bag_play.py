@@ -183,6 +183,12 @@ def test_player_rejects_bad_options(ros, bag_path: Path):
     bag = load_bag(bag_path)
     with pytest.raises(BagError, match="start"):
         BagPlayer(node, bag, start=float("nan"))
+    with pytest.raises(BagError, match="rate"):
+        BagPlayer(node, bag, rate=float("nan"))
+    with pytest.raises(BagError, match="rate"):
+        BagPlayer(node, bag, rate=-1.0)
+    with pytest.raises(BagError, match="cannot also drive"):
+        BagPlayer(node, bag, mode="sim", publish_clock=True)
     with pytest.raises(BagError, match="not playable"):
         BagPlayer(node, bag, topics=["/nope"])
     with pytest.raises(BagError, match="FROM:=TO"):

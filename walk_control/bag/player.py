@@ -14,6 +14,7 @@ from the bag times (the bag's own ``/clock`` topic is then not replayed).
 
 from __future__ import annotations
 
+import math
 import time
 from collections.abc import Callable, Iterable, Mapping
 from dataclasses import dataclass, field
@@ -71,8 +72,14 @@ class BagPlayer:
             raise BagError(f"play mode {mode!r}: expected 'wall' or 'sim'")
         if not (start >= 0.0):
             raise BagError(f"start {start!r}: must be >= 0 s")
+        if not (rate >= 0.0) or math.isinf(rate):
+            raise BagError(f"rate {rate!r}: must be a finite number >= 0 (0 = maximum rate)")
+        if not (math.isfinite(lead) and math.isfinite(sim_offset)):
+            raise BagError(f"lead {lead!r} / sim_offset {sim_offset!r}: must be finite")
         if mode == "sim" and loop:
             raise BagError("loop: not possible when synchronised to the simulation clock")
+        if mode == "sim" and publish_clock:
+            raise BagError("clock: the sim-time player follows /clock, it cannot also drive it")
         self.node = node
         self.bag = bag
         self.rate = float(rate)
