@@ -220,3 +220,51 @@ def test_bad_inputs_counted(graph) -> None:
     (res,) = sl.set_parameters([Parameter("step_adjustment.p_max_m", value=-1.0)])
     print("p_max_m -1 ->", res.reason)
     assert not res.successful and "p_max_m" in res.reason
+
+
+def test_conversions_round_trip_and_refusals() -> None:
+    """Footsteps, modifications, controller state and IMU conversions: exact round trips,
+    clear ValueErrors for unknown frames, missing names and NaN."""
+    from walk_control.core.foot_timeline import TimelineError
+    from walk_control.core.pattern_generator import Side
+    from walk_control.nodes.conversions import (
+        controller_error_from_msg,
+        modifications_to_path,
+        tilt_from_imu,
+    )
+
+    ps = PatternStage()
+    for k in range(260):
+        _, tl = ps.tick(k, (0.08, 0.02, 0.3))
+    path = timeline_to_path(tl, DT, sample_time(k, DT))
+    back = timeline_from_path(path, DT)
+    err = max(
+        abs(a[i] - b[i]) for a, b in zip(tl.rows(), back.rows(), strict=True) for i in (2, 3, 4)
+    )
+    print(f"{len(path.poses)} footstep rows, worst round-trip error {err:.1e}, k_now {back.k_now}")
+    assert err < 1e-15 and back.k_now == k
+    assert [r[:2] for r in tl.rows()] == [r[:2] for r in back.rows()]
+    path.poses[2].header.frame_id = "elsewhere"
+    with pytest.raises(TimelineError, match="elsewhere"):
+        timeline_from_path(path, DT)
+    mods = [(Side.RIGHT, 301, (0.25, -0.04))]
+    assert modifications_from_path(modifications_to_path(mods, DT, sample_time(k, DT)), DT) == mods
+    bad = modifications_to_path(mods, DT, sample_time(k, DT))
+    bad.poses[0].pose.position.x = float("nan")
+    with pytest.raises(ValueError, match="non-finite"):
+        modifications_from_path(bad, DT)
+    x = np.arange(6.0).reshape(3, 2)
+    e = -np.arange(6.0).reshape(3, 2) / 100
+    got_e, got_x = controller_error_from_msg(state_msg(k, x, e))
+    assert np.array_equal(got_e, e) and np.array_equal(got_x, x)
+    msg = state_msg(k, x, e)
+    msg.name = [n for n in msg.name if n != "err_zmp_y"]
+    msg.position = list(msg.position)[: len(msg.name)]
+    with pytest.raises(ValueError, match="err_zmp_y"):
+        controller_error_from_msg(msg)
+    roll, pitch = tilt_from_imu(imu_msg(k, 0.05, -0.1))
+    print(f"tilt from the IMU quaternion: roll {roll:.6f}, pitch {pitch:.6f}")
+    assert roll == pytest.approx(0.05, abs=1e-12) and pitch == pytest.approx(-0.1, abs=1e-12)
+    nan_imu = imu_msg(k, 0.0, 0.0)
+    nan_imu.orientation.w = float("nan")
+    assert tilt_from_imu(nan_imu) is None
