@@ -270,3 +270,20 @@ def test_republished_clock_and_stamped_cmd_vel(graph) -> None:
     print(pg.counters)
     assert pg.counters["republished"] == 1 and pg.counters["ticks"] == 1
     assert pg.filter.current(0.03).v_x == 0.1
+
+
+@pytest.mark.parametrize("in_place", [True, False])
+def test_step_in_place(graph, in_place: bool) -> None:
+    """step_in_place=true: a zero /cmd_vel keeps (starts) stepping on the spot (6.5); false:
+    zero means stand."""
+    executor, make = graph
+    pg, drv = make(step_in_place=in_place)
+    drv.cmd.publish(twist(0.0))
+    assert spin_until(executor, lambda: pg.counters["cmd_received"] == 1, 2.0)
+    assert tick(executor, drv, 0)
+    fut = timeline_from_path(drv.steps[0], DT).future_steps(0)
+    print(f"step_in_place={in_place}: {[(f.side.name, f.k_touchdown, f.pose) for f in fut]}")
+    assert bool(fut) == in_place
+    for f in fut:
+        lateral = np.array([0.0, 2 * int(f.side) * 0.05, 0.0])
+        assert np.allclose(f.pose, f.stance + lateral, atol=1e-12)

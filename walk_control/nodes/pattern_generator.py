@@ -96,6 +96,10 @@ class PatternNodeParams:
     markers_every: int = field(
         default=10, metadata={"range": (0, 100000), "doc": "/walk/markers every n ticks (0: off)"}
     )
+    step_in_place: bool = field(
+        default=False,
+        metadata={"doc": "keep stepping at zero speed while commands arrive (6.5 pendulum)"},
+    )
 
     def __post_init__(self) -> None:
         require_int_at_least("preview_samples", self.preview_samples, 1)
@@ -295,8 +299,9 @@ class PatternGeneratorNode(Node):
     def _plan(self, k: int) -> None:
         tic = time.perf_counter()
         cmd = self.filter.current(k * self.dt)
+        walk = True if self.node_params.step_in_place and not cmd.timed_out else None
         try:
-            ref, timeline = self.stage.tick(k, (cmd.v_x, cmd.v_y, cmd.omega))
+            ref, timeline = self.stage.tick(k, (cmd.v_x, cmd.v_y, cmd.omega), walk)
         except ValueError as exc:  # the core refuses (e.g. time went backwards): skip the tick
             self.counters["plan_errors"] += 1
             self.log.warning("plan", f"tick {k} not planned: {exc}")
