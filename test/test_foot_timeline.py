@@ -55,12 +55,18 @@ def _timeline_feet(tl: FootTimeline, shape, kk: int):
     return left, right, None if sw is None else sw.s
 
 
-@pytest.mark.parametrize("name", list(PROFILES))
-def test_round_trip_matches_walk_planner(name: str) -> None:
+@pytest.mark.parametrize("name, commit", [(n, None) for n in PROFILES] + [("stop", 0)])
+def test_round_trip_matches_walk_planner(name: str, commit: int | None) -> None:
     """Every 3rd tick, every sample of the N+1 horizon: phase, stance side, both feet (and
-    the swing phase) from the rebuilt timeline equal WalkPlanner's exactly."""
+    the swing phase) from the rebuilt timeline equal WalkPlanner's exactly (also with
+    commit_samples=0: a START that begins at the command's sample)."""
+    from dataclasses import replace
+
     profile = PROFILES[name]
-    wp, scratch = WalkPlanner(PARAMS), WalkPlanner(PARAMS)
+    params = PARAMS
+    if commit is not None:
+        params = replace(PARAMS, pattern=replace(PARAMS.pattern, commit_samples=commit))
+    wp, scratch = WalkPlanner(params), WalkPlanner(params)
     n = PARAMS.preview_samples
     checked = mismatches = 0
     worst = 0.0
@@ -80,7 +86,10 @@ def test_round_trip_matches_walk_planner(name: str) -> None:
             same_s = (s is None and ts is None) or (s is not None and ts == s)
             if tl.phase(kk) != phase or tl.support_side(kk) != side or err > 0 or not same_s:
                 mismatches += 1
-    print(f"{name}: {checked} samples checked, {mismatches} mismatches, worst pose {worst:.1e}")
+    print(
+        f"{name} (commit {commit}): {checked} samples checked, {mismatches} mismatches, "
+        f"worst pose {worst:.1e}"
+    )
     print(f"  segment kinds seen: {sorted(kinds)}")
     assert mismatches == 0 and worst == 0.0
     assert {"step", "stand"} <= kinds
