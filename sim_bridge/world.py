@@ -34,21 +34,22 @@ from walk_control.core.robot_model import (
 )
 
 SIDES = ("left", "right")
-# Arms hanging beside the body, head straight (the walk moves the arms itself later).
-ARM_POSE: dict[str, float] = {
-    "HeadYaw": 0.0,
-    "HeadPitch": 0.0,
-    "LShoulderPitch": 1.45,
-    "LShoulderRoll": 0.15,
-    "LElbowYaw": -1.2,
-    "LElbowRoll": -0.4,
-    "LWristYaw": 0.0,
-    "RShoulderPitch": 1.45,
-    "RShoulderRoll": -0.15,
-    "RElbowYaw": 1.2,
-    "RElbowRoll": 0.4,
-    "RWristYaw": 0.0,
-}
+
+
+def _arm_pose() -> dict[str, float]:
+    """Head straight, arms in the walk's own base pose (``arm_swing`` in config/kinematics.yaml),
+    so the robot spawns exactly in the pose the walk starts from (no jump at the first command).
+    """
+    import numpy as _np
+
+    from walk_control.core.robot_frame import ArmSwingParams, arm_swing
+
+    pose = {"HeadYaw": 0.0, "HeadPitch": 0.0}
+    pose.update(arm_swing(_np.eye(4), _np.eye(4), ArmSwingParams.from_file()))
+    return pose
+
+
+ARM_POSE: dict[str, float] = _arm_pose()
 
 
 def _ro(a: np.ndarray | list[float] | tuple[float, ...]) -> np.ndarray:

@@ -418,7 +418,7 @@ SENSOR = ("/joint_states", "/imu", "/fsr/raw")
 def test_full_graph_reproduces_walk_loop(ros) -> None:
     """sim_bridge + pattern_generator + zmp_controller + swing_leg + ik vs ``run_walk``.
 
-    Same world start (walk_loop's initial pose), walking 0.1 m/s from 0.2 s without step
+    Same world start (the bridge's spawn pose), walking 0.1 m/s from 0.2 s without step
     modification and tilt compensation (as ``run_walk(modification=False)``): model state and
     measurements agree to 1e-12 for 3 s (standing, weight shift, swings of both feet; measured:
     bit-exact). With modifications the two drift apart after the first one by chaos from
@@ -439,10 +439,6 @@ def test_full_graph_reproduces_walk_loop(ros) -> None:
 
     def profile(t: float) -> tuple[float, float, float]:
         return (0.1, 0.0, 0.0) if t >= 0.2 else (0.0, 0.0, 0.0)
-
-    class LoopStartWorld(NaoWorld):
-        def reset(self, seed=None, initial_joints=None):  # type: ignore[no-untyped-def]
-            return super().reset(seed, initial_joints or POSE)
 
     class Driver(Node):
         def __init__(self) -> None:
@@ -473,9 +469,9 @@ def test_full_graph_reproduces_walk_loop(ros) -> None:
         add(SwingLegNode(parameter_overrides=no_mod)),
         add(IkNode()),
     ]
-    bridge = add(SimBridgeNode(LoopStartWorld))
+    bridge = add(SimBridgeNode(NaoWorld))
     assert spin_until(executor, lambda: len(drv.states) >= n_ticks, 120.0)
-    log = run_walk(profile, n_ticks * 0.01, modification=False)
+    log = run_walk(profile, n_ticks * 0.01, modification=False, use_imu_tilt=False)
     a = log.arrays()
     g = np.array([drv.states[k * TICK_NS] for k in range(n_ticks)])
     idx = {n: i for i, n in enumerate(CONTROLLER_STATE_NAMES)}

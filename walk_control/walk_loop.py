@@ -16,7 +16,6 @@ import numpy as np
 
 from walk_control.core.orientation import pose_to_matrix
 from walk_control.core.pattern_generator import Side
-from walk_control.core.robot_frame import initial_walking_pose
 from walk_control.core.walk_planner import (
     WalkPlanner,
     WalkPlannerParams,
@@ -77,18 +76,23 @@ def run_walk(
     stop_on_fall: bool = True,
     planner_params: WalkPlannerParams | None = None,
     initial_joints: dict[str, float] | None = None,
+    use_imu_tilt: bool = True,
 ) -> WalkLog:
-    """Walk ``profile(t) -> (v_x, v_y, ω)`` for ``duration`` s; returns the log."""
+    """Walk ``profile(t) -> (v_x, v_y, ω)`` for ``duration`` s; returns the log.
+
+    As the node graph does by default: the IMU tilt feeds the orientation controller (5.5,
+    ``use_imu_tilt``) and the shared HipYawPitch follows the stance leg of sample k+1.
+    """
     from sim_bridge.world import NaoWorld
 
     planner = WalkPlanner(planner_params or load_walk_planner_params())
     ctrl = ZmpIpStage(feedback=feedback or load_feedback_params())
     ik = IkStage(kinematics=ctrl.kin)
-    q0 = initial_walking_pose(ctrl.params.com_height, kinematics=ctrl.kin, arms=ik.arms)
     world = NaoWorld(sim_params)
     log = WalkLog()
     try:
-        obs = world.reset(seed=seed, initial_joints=initial_joints or q0)
+        # the bridge's own spawn pose (the walk's arms; legs solved for the same c_z)
+        obs = world.reset(seed=seed, initial_joints=initial_joints)
         ctrl.reset(np.zeros(2), np.zeros(2))
         G_e = ctrl.design.G_e
         dt = ctrl.params.dt
@@ -99,7 +103,8 @@ def run_walk(
             tic = time.perf_counter()
             cmd = profile(t)
             q = dict(zip(obs.joint_names, obs.q.tolist(), strict=True))
-            out = planner.tick(k, cmd)
+            tilt = _tilt(obs.imu_orientation) if use_imu_tilt else None
+            out = planner.tick(k, cmd, torso_tilt=tilt)
             if prev is None:
                 lw = pose_to_matrix(out.left_foot_planned)
                 rw = pose_to_matrix(out.right_foot_planned)
@@ -115,7 +120,8 @@ def run_walk(
                 if mod is not None:
                     log.modifications.append((t, mod.step, *mod.offset))
             com_target = np.array([*c.state_next[0], out.com_height])
-            res = ik.step(com_target, out.left_foot, out.right_foot, q)
+            side = "left" if out.support_side is Side.LEFT else "right"
+            res = ik.step(com_target, out.left_foot, out.right_foot, q, hip_yaw_from=side)
             log.compute_s.append(time.perf_counter() - tic)
             if not res.reachable:
                 log.unreachable += 1
@@ -148,6 +154,16 @@ def run_walk(
     finally:
         world.close()
     return log
+
+
+def _tilt(q: np.ndarray) -> tuple[float, float]:
+    """Torso roll and pitch (ZYX Euler of the IMU orientation), as the swing_leg node."""
+    x, y, z, w = (float(v) for v in q)
+    n = math.sqrt(x * x + y * y + z * z + w * w)
+    x, y, z, w = x / n, y / n, z / n, w / n
+    roll = math.atan2(2.0 * (w * x + y * z), 1.0 - 2.0 * (x * x + y * y))
+    pitch = math.asin(max(-1.0, min(1.0, 2.0 * (w * y - z * x))))
+    return roll, pitch
 
 
 def _quat_to_matrix(q: np.ndarray) -> np.ndarray:
