@@ -22,7 +22,8 @@ from walk_control import cli
 from walk_control.bag import BagWriter, compare_bags, load_bag
 from walk_control.bag.samples import LEG_JOINTS, write_synthetic_walk
 
-DOMAIN = 22  # the sub-processes and this module talk on their own domain
+# The run's own domain (Makefile/conftest: per process), shared with the sub-processes.
+DOMAIN = int(os.environ.get("ROS_DOMAIN_ID", "22"))
 NAO_WALK = [sys.executable, "-m", "walk_control.cli"]
 
 

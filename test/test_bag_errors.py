@@ -3,6 +3,7 @@
 from __future__ import annotations
 
 import logging
+import os
 import shutil
 import time
 from pathlib import Path
@@ -17,7 +18,9 @@ from walk_control.bag import BagError, BagWriter, load_bag
 from walk_control.bag.common import typestore
 from walk_control.bag.samples import write_synthetic_walk
 
-DOMAIN = 21
+# The run's own domain (Makefile/conftest: per process; 21 when exported by hand), so that
+# two concurrent test runs do not cross-talk.
+DOMAIN = int(os.environ.get("ROS_DOMAIN_ID", "21"))
 
 
 @pytest.fixture(scope="module")

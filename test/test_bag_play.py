@@ -3,6 +3,7 @@
 from __future__ import annotations
 
 import itertools
+import os
 import statistics
 import time
 from pathlib import Path
@@ -18,7 +19,9 @@ from std_msgs.msg import String
 from walk_control.bag import BagError, BagPlayer, BagWriter, load_bag
 from walk_control.bag.common import qos_from_rclpy
 
-DOMAIN = 21
+# The run's own domain (Makefile/conftest: per process; 21 when exported by hand), so that
+# two concurrent test runs do not cross-talk.
+DOMAIN = int(os.environ.get("ROS_DOMAIN_ID", "21"))
 T0 = 5_000_000_000  # bag start [ns]: sim time 5 s
 N = 26
 DT = 40_000_000  # 40 ms between joint states: 1.0 s of bag

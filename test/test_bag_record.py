@@ -3,6 +3,7 @@
 from __future__ import annotations
 
 import math
+import os
 import time
 from pathlib import Path
 
@@ -27,7 +28,9 @@ from walk_control.bag import (
 from walk_control.bag.common import rclpy_class
 from walk_control.bag.samples import sample_messages
 
-DOMAIN = 21
+# The run's own domain (Makefile/conftest: per process; 21 when exported by hand), so that
+# two concurrent test runs do not cross-talk.
+DOMAIN = int(os.environ.get("ROS_DOMAIN_ID", "21"))
 
 
 @pytest.fixture(scope="module")
