@@ -88,6 +88,7 @@ def test_compare_identical_perturbed_reordered_and_dropped(tmp_path: Path, capsy
     same = compare_bags(a, _command_bag(tmp_path / "same"), "/joint_commands")
     print(f"identical: max {same.max_abs_diff}, matched {same.matched}, by {same.matched_by}")
     assert same.ok and same.max_abs_diff == 0.0 and same.matched == 50
+    assert same.first_difference == {}
     assert same.matched_by == "header.stamp"
     assert compare_bags(
         a, _command_bag(tmp_path / "rev", reverse_names=True), "/joint_commands"
@@ -105,6 +106,8 @@ def test_compare_identical_perturbed_reordered_and_dropped(tmp_path: Path, capsy
         (0.1 * LEG_JOINTS.index("RKneePitch") + delta) - 0.1 * LEG_JOINTS.index("RKneePitch")
     )
     assert report["max_abs_diff"] == pytest.approx(expected, rel=1e-12)
+    assert report["first_difference"]["stamp_ns"] == 10_000_000 * 20  # the perturbed message
+    assert report["first_difference"]["field"] == "position[RKneePitch]"
     others = {k: v for k, v in report["field_max_abs_diff"].items() if k != "position[RKneePitch]"}
     assert max(others.values()) == 0.0
     ok = cli.main(

@@ -37,6 +37,8 @@ class CompareReport:
     field_max_abs_diff: dict[str, float] = field(default_factory=dict)
     non_numeric_mismatches: dict[str, int] = field(default_factory=dict)
     missing_fields: dict[str, int] = field(default_factory=dict)
+    # the earliest matched message (by stamp) that differs beyond the tolerance
+    first_difference: dict[str, Any] = field(default_factory=dict)
 
     @property
     def ok(self) -> bool:
@@ -78,6 +80,15 @@ def _keyed(bag: LoadedBag, topic: str) -> tuple[dict[tuple[int, int], dict[str, 
     return out, by
 
 
+def _where(report: CompareReport, key: tuple[int, int], name: str, what: Any) -> dict[str, Any]:
+    by = "stamp_ns" if report.matched_by == "header.stamp" else "index"
+    return {by: key[0], "occurrence": key[1], "field": name, "difference": _json_value(what)}
+
+
+def _json_value(x: Any) -> Any:
+    return _finite(x) if isinstance(x, float) else x
+
+
 def compare_bags(
     a: str | Path | LoadedBag,
     b: str | Path | LoadedBag,
@@ -115,7 +126,7 @@ def compare_bags(
     fmax: dict[str, float] = {}
     for key in sorted(common):
         fa, fb = msgs_a[key], msgs_b[key]
-        for name in fa.keys() | fb.keys():
+        for name in sorted(fa.keys() | fb.keys()):
             if name not in fa or name not in fb:
                 report.missing_fields[name] = report.missing_fields.get(name, 0) + 1
                 continue
@@ -125,9 +136,13 @@ def compare_bags(
                     report.non_numeric_mismatches[name] = (
                         report.non_numeric_mismatches.get(name, 0) + 1
                     )
+                    if not report.first_difference:
+                        report.first_difference = _where(report, key, name, str(fa[name]))
                 continue
             if d > fmax.get(name, -1.0):
                 fmax[name] = d
+            if d > tolerance and not report.first_difference:
+                report.first_difference = _where(report, key, name, d)
     report.field_max_abs_diff = dict(sorted(fmax.items()))
     if fmax and max(fmax.values()) > 0.0:
         report.worst_field = max(fmax, key=lambda k: fmax[k])

@@ -11,6 +11,7 @@ from __future__ import annotations
 
 import argparse
 import json
+import os
 import sys
 
 from walk_control.bag.common import BagError
@@ -89,6 +90,9 @@ def run(args: argparse.Namespace) -> int:
     except BagError as exc:
         print(f"nao-walk bag {args.bag_command}: error: {exc}", file=sys.stderr)
         return 1
+    except BrokenPipeError:  # `nao-walk bag info BAG | head`: the reader went away
+        os.dup2(os.open(os.devnull, os.O_WRONLY), sys.stdout.fileno())
+        return 141  # as a shell reports SIGPIPE
 
 
 def _record(args: argparse.Namespace) -> int:
@@ -166,10 +170,7 @@ def _info(args: argparse.Namespace) -> int:
     from walk_control.bag.info import bag_info, format_info
 
     info = bag_info(args.bag)
-    try:
-        print(json.dumps(info, indent=2) if args.json else format_info(info))
-    except BrokenPipeError:  # `nao-walk bag info BAG | head`
-        sys.stderr.close()
+    print(json.dumps(info, indent=2) if args.json else format_info(info))
     return 0
 
 
@@ -187,6 +188,8 @@ def _compare(args: argparse.Namespace) -> int:
             f"max |diff| {report.max_abs_diff:.3g} ({report.worst_field or '-'}), "
             f"tolerance {report.tolerance:g}: {'OK' if report.ok else 'DIFFERENT'}"
         )
+        if report.first_difference:
+            print(f"  first difference: {report.first_difference}")
         for name, d in report.field_max_abs_diff.items():
             if d > report.tolerance:
                 print(f"  {name}: {d:.6g}")
