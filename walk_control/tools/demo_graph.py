@@ -137,11 +137,16 @@ def _make_driver(segments: Sequence[Segment], collector: DemoCollector, context:
 
     def on_feet(msg: PoseArray) -> None:
         if len(msg.poses) >= 2:
-            lf, rf = msg.poses[0].position, msg.poses[1].position
-            c.feet[stamp_to_ns(msg.header.stamp)] = ((lf.x, lf.y, lf.z), (rf.x, rf.y, rf.z))
+            lf, rf = msg.poses[0], msg.poses[1]
+            c.feet[stamp_to_ns(msg.header.stamp)] = (
+                (lf.position.x, lf.position.y, lf.position.z, _yaw_tilt(lf.orientation)[0]),
+                (rf.position.x, rf.position.y, rf.position.z, _yaw_tilt(rf.orientation)[0]),
+            )
 
     def on_steps(msg: PathMsg) -> None:
         for ps in msg.poses:
+            if ps.header.frame_id not in ("l_sole", "r_sole"):
+                continue  # phase marks (stand/start)
             q = ps.pose.orientation
             yaw = math.atan2(2 * (q.w * q.z + q.x * q.y), 1 - 2 * (q.y * q.y + q.z * q.z))
             c.footsteps[(ps.header.frame_id, stamp_to_ns(ps.header.stamp))] = (
