@@ -18,6 +18,7 @@ from rclpy.executors import SingleThreadedExecutor
 from rclpy.node import Node
 from rclpy.parameter import Parameter
 from rosgraph_msgs.msg import Clock
+from sensor_msgs.msg import PointCloud2
 from std_msgs.msg import String
 
 from walk_control.core.foot_timeline import rows_equal
@@ -29,6 +30,7 @@ from walk_control.nodes.conversions import (
     sample_time,
     timeline_from_path,
 )
+from walk_control.nodes.conversions_control import zmp_reference_from_cloud
 from walk_control.nodes.pattern_generator import PatternGeneratorNode
 
 DT = 0.01
@@ -39,7 +41,7 @@ class Driver(Node):
 
     def __init__(self, stamped: bool = False) -> None:
         super().__init__("pg_driver")
-        self.refs: dict[int, Path] = {}
+        self.refs: dict[int, PointCloud2] = {}
         self.steps: dict[int, Path] = {}
         self.phases: list[str] = []
         self.diags: list[DiagnosticArray] = []
@@ -48,12 +50,12 @@ class Driver(Node):
             TwistStamped if stamped else Twist, "/cmd_vel", RELIABLE_QOS
         )
         self.mod = self.create_publisher(Path, "/walk/step_modification", LOCKSTEP_QOS)
-        self.create_subscription(Path, "/walk/zmp_reference", self._ref, LOCKSTEP_QOS)
+        self.create_subscription(PointCloud2, "/walk/zmp_reference", self._ref, LOCKSTEP_QOS)
         self.create_subscription(Path, "/walk/footsteps", self._steps, LOCKSTEP_QOS)
         self.create_subscription(String, "/walk/support_phase", self._phase, RELIABLE_QOS)
         self.create_subscription(DiagnosticArray, "/diagnostics", self.diags.append, RELIABLE_QOS)
 
-    def _ref(self, m: Path) -> None:
+    def _ref(self, m: PointCloud2) -> None:
         self.refs[round((m.header.stamp.sec * 1e9 + m.header.stamp.nanosec) / 1e7)] = m
 
     def _steps(self, m: Path) -> None:
@@ -113,21 +115,23 @@ def settle(executor, n: int = 5) -> None:
 
 
 def test_reference_and_footsteps_for_a_tick(graph) -> None:
-    """One /clock tick: N+1 reference poses stamped t_k..t_{k+N}, footsteps equal to the
-    stage's timeline, support phase 'stand'."""
+    """One /clock tick: a reference cloud of N+1 points (samples k..k+N, stamp t_k, exact
+    float64), footsteps equal to the stage's timeline, support phase 'stand'."""
     executor, make = graph
     pg, drv = make()
     assert tick(executor, drv, 7)
     ref, steps = drv.refs[7], drv.steps[7]
     n = pg.node_params.preview_samples
-    stamps = [round((p.header.stamp.sec * 1e9 + p.header.stamp.nanosec) / 1e7) for p in ref.poses]
-    print(len(ref.poses), stamps[:3], stamps[-1], len(steps.poses), drv.phases)
-    assert len(ref.poses) == n + 1 and stamps == list(range(7, 7 + n + 1))
+    k_ref = round((ref.header.stamp.sec * 1e9 + ref.header.stamp.nanosec) / 1e7)
+    print(ref.width, ref.point_step, k_ref, len(steps.poses), drv.phases)
+    assert ref.height == 1 and ref.width == n + 1 and k_ref == 7 and ref.is_dense
     assert ref.header.frame_id == "odom" and steps.header.frame_id == "odom"
     stage = PatternStage(pg.planner_params)
     want_ref, want_tl = stage.tick(7, (0.0, 0.0, 0.0))
-    got = np.array([(p.pose.position.x, p.pose.position.y) for p in ref.poses])
+    got = zmp_reference_from_cloud(ref, n + 1)
     assert np.array_equal(got, want_ref)
+    z = np.frombuffer(ref.data, dtype="<f8").reshape(n + 1, 3)[:, 2]
+    assert np.all(z == 0.0)
     tl = timeline_from_path(steps, DT)
     assert tl.k_now == 7 and rows_equal(tl.rows(), want_tl.rows(), tol=1e-15)
     spin_until(executor, lambda: drv.phases, 1.0)

@@ -14,13 +14,13 @@ from typing import Any
 import numpy as np
 import pytest
 import rclpy
-from geometry_msgs.msg import PointStamped, PoseArray, PoseStamped
+from geometry_msgs.msg import PointStamped, PoseArray
 from nav_msgs.msg import Path
 from rclpy.executors import SingleThreadedExecutor
 from rclpy.node import Node
 from rclpy.parameter import Parameter
 from rosgraph_msgs.msg import Clock
-from sensor_msgs.msg import Imu, JointState
+from sensor_msgs.msg import Imu, JointState, PointCloud2
 from std_msgs.msg import Header
 
 from walk_control.core.foot_timeline import FootTimeline, Keyframe, Mark
@@ -30,7 +30,7 @@ from walk_control.core.robot_frame import initial_walking_pose
 from walk_control.core.robot_model import FSR_FRAMES
 from walk_control.core.walk_stages import Measurement, ZmpIpStage
 from walk_control.nodes.common import LOCKSTEP_QOS, RELIABLE_QOS, stamp_to_ns
-from walk_control.nodes.conversions import timeline_to_path
+from walk_control.nodes.conversions import timeline_to_path, zmp_reference_to_cloud
 from walk_control.nodes.conversions_control import (
     CONTROLLER_STATE_NAMES,
     controller_state_values,
@@ -90,14 +90,8 @@ def footsteps_path(
     return timeline_to_path(FootTimeline(frames, [(0, mark)]), 0.01, ns_to_time(stamp_ns))
 
 
-def reference_path(ref: np.ndarray, stamp_ns: int) -> Path:
-    path = Path(header=Header(stamp=ns_to_time(stamp_ns), frame_id="odom"))
-    for j, (x, y) in enumerate(ref):
-        ps = PoseStamped(header=Header(stamp=ns_to_time(stamp_ns + j * TICK_NS), frame_id="odom"))
-        ps.pose.position.x, ps.pose.position.y = float(x), float(y)
-        ps.pose.orientation.w = 1.0
-        path.poses.append(ps)
-    return path
+def reference_path(ref: np.ndarray, stamp_ns: int) -> PointCloud2:
+    return zmp_reference_to_cloud(ref, ns_to_time(stamp_ns))
 
 
 def sensor_msgs(stamp_ns: int, q: dict[str, float], quat, acc, fsr) -> tuple[Any, Any, Any]:
@@ -122,7 +116,7 @@ class Driver(Node):
                 ("/joint_states", JointState),
                 ("/imu", Imu),
                 ("/fsr/raw", JointState),
-                ("/walk/zmp_reference", Path),
+                ("/walk/zmp_reference", PointCloud2),
                 ("/walk/footsteps", Path),
             )
         }
@@ -276,6 +270,54 @@ def test_stance_from_footsteps() -> None:
     assert cache.rebuilds == 2
 
 
+def test_reference_cloud_round_trip_and_refusals() -> None:
+    """/walk/zmp_reference as PointCloud2: exact float64 round trip through serialization
+    (odd values: subnormal, -0.0, 1e300), stamp and layout per the contract; bad layouts,
+    sizes and non-finite values are refused with ValueError."""
+    import array
+
+    from rclpy.serialization import deserialize_message, serialize_message
+    from sensor_msgs.msg import PointField
+
+    from walk_control.nodes.conversions_control import zmp_reference_from_cloud
+
+    rng = np.random.default_rng(3)
+    ref = rng.normal(scale=0.1, size=(101, 2))
+    ref[0] = (5e-324, -0.0)
+    ref[1] = (1e300, -1e-300)
+    msg = reference_path(ref, 123 * TICK_NS)
+    back = deserialize_message(serialize_message(msg), PointCloud2)
+    got = zmp_reference_from_cloud(back, 101)
+    print(back.width, back.point_step, back.row_step, [(f.name, f.offset) for f in back.fields])
+    assert got.tobytes() == ref.tobytes()  # bit-exact, including -0.0
+    assert stamp_to_ns(back.header.stamp) == 123 * TICK_NS and back.header.frame_id == "odom"
+    assert back.height == 1 and back.is_dense and not back.is_bigendian
+    got[0, 0] = 7.0  # the returned window is an independent, writable array
+    with pytest.raises(ValueError, match="expected 1x100"):
+        zmp_reference_from_cloud(back, 100)
+    cases = {}
+    m = reference_path(ref, 0)
+    m.fields[1].datatype = PointField.FLOAT32
+    cases["fields"] = m
+    m = reference_path(ref, 0)
+    m.data = array.array("B", bytes(m.data)[:-8])
+    cases["data bytes"] = m
+    m = reference_path(ref, 0)
+    m.is_bigendian = True
+    cases["big-endian"] = m
+    m = reference_path(ref, 0)
+    m.point_step = 32
+    cases["point_step"] = m
+    bad = ref.copy()
+    bad[50, 1] = np.nan
+    cases["non-finite"] = reference_path(bad, 0)
+    for match, m in cases.items():
+        with pytest.raises(ValueError, match=match):
+            zmp_reference_from_cloud(m, 101)
+    with pytest.raises(ValueError, match="shape"):
+        zmp_reference_to_cloud(np.zeros((5, 3)), ns_to_time(0))
+
+
 def test_controller_parameters_refused_with_reason(ros) -> None:
     """Bad feedback values and run-time changes of the design parameters are refused."""
     from walk_control.nodes.zmp_controller import ZmpControllerNode
@@ -314,7 +356,7 @@ class FakePlanner(Node):
         super().__init__("test_fake_planner")
         self.n1, self.cz = n1, com_height
         self.left, self.right = sole(0.0, FOOT_Y), sole(0.0, -FOOT_Y)
-        self.pub_ref = self.create_publisher(Path, "/walk/zmp_reference", LOCKSTEP_QOS)
+        self.pub_ref = self.create_publisher(PointCloud2, "/walk/zmp_reference", LOCKSTEP_QOS)
         self.pub_steps = self.create_publisher(Path, "/walk/footsteps", LOCKSTEP_QOS)
         self.pub_targets = self.create_publisher(PoseArray, "/walk/foot_targets", LOCKSTEP_QOS)
         self.create_subscription(Clock, "/clock", self._on_clock, LOCKSTEP_QOS)

@@ -6,7 +6,9 @@ times ``t = k dt`` in integer nanoseconds, so ``k = round(t / dt)`` is exact.
 - :func:`timeline_to_path` / :func:`timeline_from_path`: ``/walk/footsteps`` ↔
   :class:`~walk_control.core.foot_timeline.FootTimeline` (the other nodes read footsteps with
   :func:`timeline_from_path`),
-- :func:`zmp_reference_to_path`: ``(N+1, 2)`` window → ``/walk/zmp_reference``,
+- :func:`zmp_reference_to_cloud`: ``(N+1, 2)`` window → ``/walk/zmp_reference``
+  (``sensor_msgs/PointCloud2``, float64 x/y/z; read with
+  :func:`walk_control.nodes.conversions_control.zmp_reference_from_cloud`),
 - :func:`modifications_to_path` / :func:`modifications_from_path`: ``/walk/step_modification``,
 - :func:`controller_error_from_msg`: ``/walk/controller_state`` → ``e_k`` (3, 2), CoM of
   ``x̂_{k+1}``,
@@ -19,6 +21,7 @@ Pure functions on message objects; rclpy is not imported (the message packages a
 
 from __future__ import annotations
 
+import array
 import math
 from collections.abc import Iterable, Sequence
 
@@ -26,7 +29,7 @@ import numpy as np
 from builtin_interfaces.msg import Duration, Time
 from geometry_msgs.msg import Point, Pose, PoseArray, PoseStamped, Quaternion
 from nav_msgs.msg import Path
-from sensor_msgs.msg import Imu, JointState
+from sensor_msgs.msg import Imu, JointState, PointCloud2, PointField
 from std_msgs.msg import ColorRGBA, Header
 from visualization_msgs.msg import Marker, MarkerArray
 
@@ -141,13 +144,39 @@ def timeline_from_path(path: Path, dt: float) -> FootTimeline:
 # -- /walk/zmp_reference ---------------------------------------------------------------------
 
 
-def zmp_reference_to_path(ref: np.ndarray, k: int, dt: float, stamp: Time) -> Path:
-    """N+1 poses: ``poses[j].header.stamp`` = t_{k+j}, position = p_ref of sample k+j."""
-    path = Path(header=Header(stamp=stamp, frame_id=ODOM_FRAME))
-    step = dt_ns(dt)
-    rows = np.asarray(ref, dtype=float).tolist()
-    path.poses = [_pose_stamped((k + j) * step, ODOM_FRAME, x, y) for j, (x, y) in enumerate(rows)]
-    return path
+#: ``/walk/zmp_reference`` point layout: x, y, z float64 at offsets 0/8/16, little-endian.
+ZMP_CLOUD_FIELDS = ("x", "y", "z")
+ZMP_CLOUD_POINT_STEP = 24
+
+
+def _zmp_cloud_fields() -> list[PointField]:
+    return [
+        PointField(name=n, offset=8 * i, datatype=PointField.FLOAT64, count=1)
+        for i, n in enumerate(ZMP_CLOUD_FIELDS)
+    ]
+
+
+def zmp_reference_to_cloud(ref: np.ndarray, stamp: Time) -> PointCloud2:
+    """``/walk/zmp_reference``: ``height`` 1, ``width`` N+1, point j = p_ref of sample k+j
+    (z = 0), float64 little-endian, frame ``odom``, ``header.stamp`` = t_k. Exact float64
+    round trip; ~30x cheaper than the former ``nav_msgs/Path`` of N+1 poses."""
+    ref = np.asarray(ref, dtype=float)
+    if ref.ndim != 2 or ref.shape[1] != 2:
+        raise ValueError(f"zmp reference must be (N+1, 2), got shape {ref.shape}")
+    pts = np.zeros((ref.shape[0], 3), dtype="<f8")
+    pts[:, :2] = ref
+    msg = PointCloud2()
+    msg.header.stamp = stamp
+    msg.header.frame_id = ODOM_FRAME
+    msg.height = 1
+    msg.width = ref.shape[0]
+    msg.fields = _zmp_cloud_fields()
+    msg.is_bigendian = False
+    msg.point_step = ZMP_CLOUD_POINT_STEP
+    msg.row_step = ZMP_CLOUD_POINT_STEP * ref.shape[0]
+    msg.data = array.array("B", pts.tobytes())  # an array skips the setter's per-byte check
+    msg.is_dense = True
+    return msg
 
 
 # -- /walk/step_modification -----------------------------------------------------------------

@@ -3,7 +3,7 @@
 - sensors (``/joint_states``, ``/imu``, ``/fsr/raw``) → :class:`Measurement` plus the list of
   inputs that were not finite (the stage then measures nothing from them, see
   :meth:`ZmpIpStage.measure`),
-- ``/walk/zmp_reference`` (Path) → ``(N+1, 2)`` reference window,
+- ``/walk/zmp_reference`` (PointCloud2) → ``(N+1, 2)`` reference window,
 - ``/walk/footsteps`` (Path) → stance side and planned sole poses of one sample (through
   :class:`~walk_control.core.foot_timeline.FootTimeline`),
 - :class:`ControllerOutput` → ``/walk/controller_state`` named vector (contracts.md),
@@ -24,7 +24,7 @@ import numpy as np
 from builtin_interfaces.msg import Time
 from geometry_msgs.msg import Point, PointStamped, Pose, PoseArray, Quaternion
 from nav_msgs.msg import Odometry, Path
-from sensor_msgs.msg import Imu, JointState
+from sensor_msgs.msg import Imu, JointState, PointCloud2, PointField
 from std_msgs.msg import Header
 
 from walk_control.core.foot_timeline import FootTimeline
@@ -111,12 +111,31 @@ def measurement_from_msgs(
     return Measurement(q, orientation, acc, fsr), bad
 
 
-def zmp_reference_from_path(path: Path, expected: int) -> np.ndarray:
-    """``(N+1, 2)`` reference window from ``/walk/zmp_reference``; ``ValueError`` if unusable."""
-    n = len(path.poses)
-    if n != expected:
-        raise ValueError(f"zmp_reference has {n} poses, expected N+1 = {expected}")
-    ref = np.array([(p.pose.position.x, p.pose.position.y) for p in path.poses], dtype=float)
+_ZMP_CLOUD_LAYOUT = (("x", 0), ("y", 8), ("z", 16))
+
+
+def zmp_reference_from_cloud(msg: PointCloud2, expected: int) -> np.ndarray:
+    """``(N+1, 2)`` reference window from ``/walk/zmp_reference`` (PointCloud2, see
+    :func:`walk_control.nodes.conversions.zmp_reference_to_cloud`); ``ValueError`` unless the
+    layout is x/y/z float64 at 0/8/16, little-endian, point_step 24, height 1, width
+    ``expected``, the data size matches and every value is finite."""
+    fields = tuple((f.name, f.offset, f.datatype, f.count) for f in msg.fields)
+    want = tuple((n, o, PointField.FLOAT64, 1) for n, o in _ZMP_CLOUD_LAYOUT)
+    if fields != want:
+        raise ValueError(f"zmp_reference: fields {fields} are not x/y/z float64 at 0/8/16")
+    if msg.is_bigendian:
+        raise ValueError("zmp_reference: big-endian data is not supported")
+    if msg.height != 1 or msg.width != expected:
+        raise ValueError(
+            f"zmp_reference has {msg.height}x{msg.width} points, expected 1x{expected} (N+1)"
+        )
+    if msg.point_step != 24 or msg.row_step != 24 * msg.width:
+        raise ValueError(f"zmp_reference: point_step {msg.point_step} / row_step {msg.row_step}")
+    data = msg.data
+    if len(data) != 24 * expected:
+        raise ValueError(f"zmp_reference: {len(data)} data bytes, expected {24 * expected}")
+    pts = np.frombuffer(data, dtype="<f8").reshape(expected, 3)
+    ref = pts[:, :2].astype(float)  # a writable native copy
     if not np.all(np.isfinite(ref)):
         raise ValueError("zmp_reference contains non-finite values")
     return ref

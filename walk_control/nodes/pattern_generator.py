@@ -5,7 +5,7 @@ Per lockstep tick k (``k = round(t / dt)`` of the ``/clock`` stamp) it calls
 limits ``cmd_limits.*``, NaN/inf rejected, no valid command for ``cmd_limits.timeout`` → zero
 → the walk stops with the feet side by side) and publishes, stamped t_k:
 
-- ``/walk/zmp_reference`` (``nav_msgs/Path``, N+1 poses, samples k..k+N),
+- ``/walk/zmp_reference`` (``sensor_msgs/PointCloud2``, N+1 float64 points, samples k..k+N),
 - ``/walk/footsteps`` (``nav_msgs/Path``, foot keyframes + phase marks, see
   :mod:`walk_control.core.foot_timeline`),
 - ``/walk/support_phase`` (``std_msgs/String``: ``double``/``single_left``/``single_right``/
@@ -44,6 +44,7 @@ from nav_msgs.msg import Path
 from rclpy.clock import Clock, ClockType
 from rclpy.node import Node
 from rosgraph_msgs.msg import Clock as ClockMsg
+from sensor_msgs.msg import PointCloud2
 from std_msgs.msg import String
 from visualization_msgs.msg import MarkerArray
 
@@ -67,7 +68,7 @@ from walk_control.nodes.conversions import (
     sample_of,
     sample_time,
     timeline_to_path,
-    zmp_reference_to_path,
+    zmp_reference_to_cloud,
 )
 from walk_control.nodes.conversions_control import CycleTimer, diagnostics_msg
 
@@ -179,7 +180,7 @@ class PatternGeneratorNode(Node):
         self._t_clock = 0.0
         self._cached: list[tuple[Any, Any]] = []
 
-        self.pub_ref = self.create_publisher(Path, "/walk/zmp_reference", LOCKSTEP_QOS)
+        self.pub_ref = self.create_publisher(PointCloud2, "/walk/zmp_reference", LOCKSTEP_QOS)
         self.pub_steps = self.create_publisher(Path, "/walk/footsteps", LOCKSTEP_QOS)
         self.pub_phase = self.create_publisher(String, "/walk/support_phase", RELIABLE_QOS)
         self.pub_markers = self.create_publisher(MarkerArray, "/walk/markers", RELIABLE_QOS)
@@ -308,7 +309,7 @@ class PatternGeneratorNode(Node):
             return
         stamp = sample_time(k, self.dt)
         msgs: list[tuple[Any, Any]] = [
-            (self.pub_ref, zmp_reference_to_path(ref, k, self.dt, stamp)),
+            (self.pub_ref, zmp_reference_to_cloud(ref, stamp)),
             (self.pub_steps, timeline_to_path(timeline, self.dt, stamp)),
             (self.pub_phase, String(data=self.stage.phase_name(k))),
         ]

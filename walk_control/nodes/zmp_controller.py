@@ -29,7 +29,7 @@ from diagnostic_msgs.msg import DiagnosticArray
 from geometry_msgs.msg import PointStamped, PoseArray
 from nav_msgs.msg import Path
 from rclpy.node import Node
-from sensor_msgs.msg import Imu, JointState
+from sensor_msgs.msg import Imu, JointState, PointCloud2
 
 from walk_control.core.preview_control import ControllerParams
 from walk_control.core.walk_stages import (
@@ -59,7 +59,7 @@ from walk_control.nodes.conversions_control import (
     measurement_from_msgs,
     ns_to_time,
     point_msg,
-    zmp_reference_from_path,
+    zmp_reference_from_cloud,
 )
 
 NODE_NAME = "zmp_controller"
@@ -121,7 +121,7 @@ class ZmpControllerNode(Node):
             ("/joint_states", JointState),
             ("/imu", Imu),
             ("/fsr/raw", JointState),
-            ("/walk/zmp_reference", Path),
+            ("/walk/zmp_reference", PointCloud2),
             ("/walk/footsteps", Path),
         ):
             self.create_subscription(
@@ -185,7 +185,7 @@ class ZmpControllerNode(Node):
         stage = self.stage
         n1 = stage.params.preview_samples + 1
         try:
-            ref = zmp_reference_from_path(msgs["/walk/zmp_reference"], n1)
+            ref = zmp_reference_from_cloud(msgs["/walk/zmp_reference"], n1)
             self._last_ref = ref
         except ValueError as exc:
             self.counters["bad_reference"] += 1
