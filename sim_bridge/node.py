@@ -6,8 +6,14 @@ message stamped t_k arrives — inside the command callback, never a blocking wa
 runs with every node in one SingleThreadedExecutor. A wall-clock watchdog re-publishes tick k
 after ``timeout`` seconds (counted; with ``step_on_timeout`` it steps with the last command
 instead). Real time: a wall timer polling at 4x the tick rate steps once whenever sim time is
-behind wall time (more than ``max_lag`` ticks behind: skip ahead, counted overrun) and applies
-the newest command.
+behind wall time (more than ``max_lag`` ticks behind: skip ahead, counted ``lag_skips``) and
+applies the newest command; ``overruns`` counts missed deadlines: steps from tick k to k+1
+taken before the command stamped t_k had arrived.
+
+Latency (both modes): per tick, the wall time from the first publication of tick k's sensors
+to the arrival of the ``/joint_commands`` stamped t_k (every sample of the run, up to
+:data:`LATENCY_SAMPLES`); median, p99 and n in ``/sim/diagnostics`` (``latency_median_ms``,
+``latency_p99_ms``, ``latency_n``), realtime also the achieved ``rate_hz``.
 
 Before tick 0 the bridge waits (``wait_for_subscribers``) until ``/joint_states`` or
 ``/clock`` has a subscriber or ``/joint_commands`` a publisher; the watchdog's re-publish
@@ -49,6 +55,7 @@ from walk_control.nodes.common import (
 )
 
 MODES = ("lockstep", "realtime")
+LATENCY_SAMPLES = 1_000_000  # kept for the whole-run statistics (8 MB at most)
 
 
 @dataclasses.dataclass(frozen=True)
@@ -60,7 +67,7 @@ class BridgeParams:
     step_on_timeout: bool = False
     wait_for_subscribers: bool = True
     diagnostics_period: float = 1.0  # [s wall]
-    max_lag: int = 50  # realtime: ticks behind wall time before skipping ahead (overrun)
+    max_lag: int = 50  # realtime: ticks behind wall time before skipping ahead (lag_skips)
     record_gif: str = ""
     record_every: int = 5
     record_width: int = 320
@@ -142,6 +149,7 @@ class SimBridgeNode(Node):
             "timeouts": 0,
             "timeout_steps": 0,
             "overruns": 0,
+            "lag_skips": 0,
             "bad_disturbances": 0,
             "pushes": 0,
             "obstacles": 0,
@@ -156,6 +164,8 @@ class SimBridgeNode(Node):
                 self.bridge.record_height,
                 self.sim_params.dt,
             )
+        self._lat = np.empty(4096)  # latency samples [s] of the whole run (across resets)
+        self._lat_n = 0
         self._reset_world(self.sim_params.seed)
         if self.bridge.mode == "lockstep":
             self.create_timer(min(0.02, self.bridge.timeout / 2), self._watchdog)
@@ -182,7 +192,11 @@ class SimBridgeNode(Node):
         self._fall_published = False
         self._published_at = time.monotonic()
         self._rt_start: float | None = None
+        self._rt_t0: float | None = None  # realtime: wall time of tick 0 (for rate_hz)
         self._rt_steps = 0
+        self._sent_ns = -1  # stamp of the tick whose sensors went out last (first publication)
+        self._sent_at = 0.0  # perf_counter of that first publication
+        self._cmd_ns = -1  # newest /joint_commands stamp received (time restarts at a reset)
 
     @property
     def tick_ns(self) -> int:
@@ -272,6 +286,8 @@ class SimBridgeNode(Node):
             self.pub_fall.publish(Header(stamp=_time(fall_ns), frame_id="fallen"))
             self.get_logger().warning(f"robot fell at t = {t.fall_time:.2f} s")
         self._published_at = time.monotonic()
+        if ns != self._sent_ns:
+            self._sent_ns, self._sent_at = ns, time.perf_counter()
         if self.recorder is not None:
             self.recorder.maybe_capture(self.world, obs.tick)
 
@@ -284,6 +300,10 @@ class SimBridgeNode(Node):
         )
         status.values = [KeyValue(key=k, value=str(v)) for k, v in self.counters().items()]
         status.values.append(KeyValue(key="time", value=f"{self.obs.time:.3f}"))
+        for k, v in self.latency_stats().items():
+            status.values.append(
+                KeyValue(key=k, value=f"{v:.4f}" if isinstance(v, float) else str(v))
+            )
         msg = DiagnosticArray(header=Header(stamp=_time(self.tick_ns)), status=[status])
         self.pub_diag.publish(msg)
 
@@ -308,8 +328,40 @@ class SimBridgeNode(Node):
         for key, text in self.world.set_targets(targets):
             self.log.warning(key, text)
 
+    # ------------------------------------------------------------------ latency
+    def _record_latency(self, ns: int) -> None:
+        """First command stamped t_k: wall time since tick k's sensors went out."""
+        if ns <= self._cmd_ns:
+            return
+        self._cmd_ns = ns
+        if ns != self._sent_ns or self._lat_n >= LATENCY_SAMPLES:
+            return
+        if self._lat_n == len(self._lat):
+            self._lat = np.concatenate([self._lat, np.empty(len(self._lat))])
+        self._lat[self._lat_n] = time.perf_counter() - self._sent_at
+        self._lat_n += 1
+
+    def latency_samples(self) -> np.ndarray:
+        """Every latency sample of the run [s] (a copy)."""
+        return self._lat[: self._lat_n].copy()
+
+    def latency_stats(self) -> dict[str, float | int]:
+        """``latency_{median,p99}_ms``, ``latency_n`` over the whole run; realtime:
+        ``rate_hz`` (ticks per wall second since tick 0)."""
+        v = self._lat[: self._lat_n] * 1e3
+        out: dict[str, float | int] = {
+            "latency_median_ms": float(np.median(v)) if len(v) else math.nan,
+            "latency_p99_ms": float(np.percentile(v, 99)) if len(v) else math.nan,
+            "latency_n": len(v),
+        }
+        if self._rt_t0 is not None:
+            span = time.monotonic() - self._rt_t0
+            out["rate_hz"] = self._rt_steps / span if span > 0 else math.nan
+        return out
+
     def _on_command(self, msg: JointState) -> None:
         targets = self._targets(msg)
+        self._record_latency(stamp_to_ns(msg.header.stamp))
         if self.bridge.mode == "realtime":
             if targets:
                 self._apply_targets(targets)
@@ -350,15 +402,17 @@ class SimBridgeNode(Node):
             if not self._ready():
                 return
             self.started = True
-            self._rt_start = now
+            self._rt_start = self._rt_t0 = now
             self._publish_tick()
             return
         due = int((now - self._rt_start) / self.sim_params.dt) - self._rt_steps
         if due > self.bridge.max_lag:
-            self.counts["overruns"] += 1
+            self.counts["lag_skips"] += 1
             self._rt_start += (due - 1) * self.sim_params.dt  # give up the lost time
             due = 1
         if due >= 1:
+            if self._cmd_ns < self.tick_ns:  # tick k's command is not here: deadline missed
+                self.counts["overruns"] += 1
             self._rt_steps += 1
             self._step(None)
 
