@@ -1,0 +1,221 @@
+"""``nao-walk bench graph``: the whole walk graph in lockstep — speed, compute, chain latency.
+
+Starts ``sim_bridge`` and the four walk nodes (:class:`walk_control.bringup.Graph`; separate
+processes by default, ``--composed``: one process, one SingleThreadedExecutor), drives
+``/cmd_vel`` = ``--speed`` forward for ``--seconds`` of simulated time and prints
+
+- the real-time factor (sim time / wall time, measured from the first second of sim time on,
+  so start-up does not count),
+- per node the compute time per cycle (median, p99 over the last ``CycleTimer`` window; the
+  ``compute_*_ms`` keys of ``/diagnostics``),
+- the chain latency: sensors of tick k out → ``/joint_commands`` t_k back at the bridge
+  (``latency_*_ms`` of ``/sim/diagnostics``, over the whole run).
+
+Targets (issue 5, this 2-core machine): RTF >= 1, every node <= 0.5 ms median, chain latency
+<= 2 ms p99. Printed, never asserted. For reference the simulator alone: ``nao-walk bench sim``.
+"""
+
+from __future__ import annotations
+
+import argparse
+import json
+import os
+import sys
+import time
+from pathlib import Path
+from typing import Any
+
+WALK_NODES = ("pattern_generator", "zmp_controller", "swing_leg", "ik")
+
+
+def _parser() -> argparse.ArgumentParser:
+    p = argparse.ArgumentParser(prog="nao-walk bench graph", description=__doc__.split("\n")[0])
+    p.add_argument("--seconds", type=float, default=20.0, help="simulated walking time [s]")
+    p.add_argument("--speed", type=float, default=0.1, help="forward command [m/s]")
+    p.add_argument("--composed", action="store_true", help="all nodes in one process")
+    p.add_argument("--domain-id", type=int, default=None, help="ROS_DOMAIN_ID (default: env)")
+    p.add_argument("--json", type=Path, default=None, help="also write the numbers here")
+    p.add_argument("--stall-timeout", type=float, default=30.0, help="[s wall] give up")
+    return p
+
+
+class _Driver:
+    """``/cmd_vel`` on every new ``/clock``; wall time of each tick; last diagnostics."""
+
+    def __init__(self, context: Any, speed: float) -> None:
+        from diagnostic_msgs.msg import DiagnosticArray
+        from geometry_msgs.msg import Twist
+        from rclpy.node import Node
+        from rosgraph_msgs.msg import Clock
+        from std_msgs.msg import Header
+
+        from walk_control.nodes.common import LATCHED_QOS, LOCKSTEP_QOS, RELIABLE_QOS
+
+        self.node = Node("bench_graph_driver", context=context)
+        self.speed = speed
+        self.pub = self.node.create_publisher(Twist, "/cmd_vel", RELIABLE_QOS)
+        self.last_ns = -1
+        self.ticks: list[tuple[int, float]] = []  # (stamp ns, perf_counter) per new tick
+        self.diag: dict[str, dict[str, str]] = {}
+        self.fell = False
+        self._twist = Twist
+
+        def on_clock(msg: Clock) -> None:
+            ns = msg.clock.sec * 1_000_000_000 + msg.clock.nanosec
+            if ns == self.last_ns:
+                return
+            self.last_ns = ns
+            self.ticks.append((ns, time.perf_counter()))
+            tw = self._twist()
+            tw.linear.x = float(self.speed)
+            self.pub.publish(tw)
+
+        def on_diag(msg: DiagnosticArray) -> None:
+            for st in msg.status:
+                self.diag[st.name] = {kv.key: kv.value for kv in st.values}
+
+        def on_fall(msg: Header) -> None:
+            self.fell = True
+
+        self.node.create_subscription(Clock, "/clock", on_clock, LOCKSTEP_QOS)
+        self.node.create_subscription(DiagnosticArray, "/diagnostics", on_diag, RELIABLE_QOS)
+        self.node.create_subscription(DiagnosticArray, "/sim/diagnostics", on_diag, RELIABLE_QOS)
+        self.node.create_subscription(Header, "/sim/fall", on_fall, LATCHED_QOS)
+
+
+def _rtf(ticks: list[tuple[int, float]], skip_s: float = 1.0) -> tuple[float, float, float]:
+    """(RTF, sim seconds, wall seconds) from the first tick at or after ``skip_s``."""
+    start = next((i for i, (ns, _) in enumerate(ticks) if ns >= skip_s * 1e9), None)
+    if start is None or start >= len(ticks) - 1:
+        return float("nan"), 0.0, 0.0
+    (ns0, w0), (ns1, w1) = ticks[start], ticks[-1]
+    sim, wall = (ns1 - ns0) * 1e-9, w1 - w0
+    return (sim / wall if wall > 0 else float("nan")), sim, wall
+
+
+def _f(kv: dict[str, str], key: str) -> float:
+    try:
+        return float(kv[key])
+    except (KeyError, ValueError):
+        return float("nan")
+
+
+def run(
+    seconds: float,
+    speed: float,
+    composed: bool,
+    domain_id: int | None = None,
+    stall_timeout: float = 30.0,
+) -> dict[str, Any]:
+    """Run the graph once; returns the numbers (also printed by :func:`main`)."""
+    import rclpy
+    from rclpy.executors import SingleThreadedExecutor
+
+    from walk_control.bringup import Graph, default_domain_id
+
+    os.environ["ROS_AUTOMATIC_DISCOVERY_RANGE"] = "LOCALHOST"
+    domain = int(domain_id if domain_id is not None else default_domain_id())
+    mode = "composed" if composed else "processes"
+    t_start = time.perf_counter()
+    graph = Graph(mode=mode, domain_id=domain, spin="manual")
+    own = None
+    executor = None
+    with graph:
+        if composed:
+            drv = _Driver(graph.context, speed)
+            graph.add_node(drv.node)
+
+            def spin() -> None:
+                graph.spin_once(0.01)
+
+        else:
+            own = rclpy.Context()
+            rclpy.init(context=own, domain_id=domain)
+            drv = _Driver(own, speed)
+            executor = SingleThreadedExecutor(context=own)
+            executor.add_node(drv.node)
+
+            def spin() -> None:
+                executor.spin_once(timeout_sec=0.01)
+                graph.check()
+
+        try:
+            end_ns = round(seconds * 1e9)
+            last, since = -1, time.perf_counter()
+            while drv.last_ns < end_ns and not drv.fell:
+                spin()
+                now = time.perf_counter()
+                if drv.last_ns != last:
+                    last, since = drv.last_ns, now
+                elif now - since > stall_timeout:
+                    raise RuntimeError(f"graph stalled at sim time {last * 1e-9:.2f} s")
+            t_end = time.perf_counter() + 1.5  # the last diagnostics
+            while time.perf_counter() < t_end:
+                spin()
+        finally:
+            if executor is not None:
+                executor.shutdown()
+                drv.node.destroy_node()
+                rclpy.try_shutdown(context=own)
+    rtf, sim_s, wall_s = _rtf(drv.ticks)
+    nodes = {}
+    for name in WALK_NODES:
+        kv = next((v for k, v in drv.diag.items() if k.split(":")[0].strip("/ ") == name), {})
+        nodes[name] = {
+            "median_ms": _f(kv, "compute_median_ms"),
+            "p99_ms": _f(kv, "compute_p99_ms"),
+            "n": int(_f(kv, "compute_n")) if "compute_n" in kv else 0,
+        }
+    sim_kv = drv.diag.get("sim_bridge", {})
+    return {
+        "mode": mode,
+        "seconds": seconds,
+        "speed": speed,
+        "fell": drv.fell,
+        "rtf": rtf,
+        "rtf_sim_s": sim_s,
+        "rtf_wall_s": wall_s,
+        "total_wall_s": time.perf_counter() - t_start,
+        "nodes": nodes,
+        "latency_ms": {
+            "median": _f(sim_kv, "latency_median_ms"),
+            "p99": _f(sim_kv, "latency_p99_ms"),
+            "n": int(_f(sim_kv, "latency_n")) if "latency_n" in sim_kv else 0,
+        },
+        "bridge_timeouts": int(_f(sim_kv, "timeouts")) if "timeouts" in sim_kv else -1,
+        "load_avg": os.getloadavg(),
+    }
+
+
+def print_result(r: dict[str, Any]) -> None:
+    print(
+        f"graph ({r['mode']}, lockstep): {r['seconds']:.0f} s at {r['speed']} m/s, "
+        f"fell={r['fell']}, load avg {r['load_avg'][0]:.2f}"
+    )
+    print(
+        f"  real-time factor {r['rtf']:.2f}x ({r['rtf_sim_s']:.2f} s sim in {r['rtf_wall_s']:.2f}"
+        f" s wall, after the first second; total incl. start-up {r['total_wall_s']:.1f} s)"
+        "  target >= 1x"
+    )
+    print("  compute per cycle [ms]   median      p99        n   (target median <= 0.5)")
+    for name, v in r["nodes"].items():
+        print(f"    {name:<20} {v['median_ms']:8.3f} {v['p99_ms']:8.3f} {v['n']:8d}")
+    lat = r["latency_ms"]
+    print(
+        f"  chain latency (sensors k -> command t_k at the bridge): median {lat['median']:.3f} ms,"
+        f" p99 {lat['p99']:.3f} ms, n {lat['n']}  (target p99 <= 2 ms);"
+        f" bridge timeouts {r['bridge_timeouts']}"
+    )
+
+
+def main(argv: list[str] | None = None) -> int:
+    args = _parser().parse_args(argv if argv is not None else sys.argv[1:])
+    r = run(args.seconds, args.speed, args.composed, args.domain_id, args.stall_timeout)
+    print_result(r)
+    if args.json is not None:
+        args.json.write_text(json.dumps(r, indent=2))
+    return 0
+
+
+if __name__ == "__main__":
+    sys.exit(main())
