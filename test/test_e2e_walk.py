@@ -112,3 +112,27 @@ def test_turn_full_circle_in_place(tmp_path: Path) -> None:
     assert drift < 0.10
     w = _segment(run, "turn")["achieved"][2]
     assert w == pytest.approx(omega, rel=0.25)
+
+
+def test_graph_lockstep_repeatable(tmp_path: Path) -> None:
+    """Two lockstep runs of the process graph with the same seed: identical streams."""
+    segs = (Segment("stand", 0.5, (0, 0, 0)), Segment("fwd", 2.5, (0.1, 0, 0)))
+    runs = [
+        run_profile_on_graph(
+            segs, tmp_path / str(i), bag=False, domain_id=_domain(5 + i), progress=False
+        )
+        for i in range(2)
+    ]
+    a, b = (r.collector.ctrl for r in runs)
+    common = sorted(set(a) & set(b))
+    worst = max(
+        abs(a[s][n] - b[s][n])
+        for s in common
+        for n in a[s]
+        if math.isfinite(a[s][n]) or math.isfinite(b[s][n])
+    )
+    ta, tb = runs[0].collector.truth, runs[1].collector.truth
+    truth = max(float(np.max(np.abs(np.subtract(ta[s][0], tb[s][0])))) for s in set(ta) & set(tb))
+    print(f"{len(common)} common ticks; max |controller state diff| {worst}, truth {truth}")
+    assert len(common) >= 290
+    assert worst == 0.0 and truth == 0.0

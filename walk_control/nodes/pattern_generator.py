@@ -33,6 +33,7 @@ command arrives (``test_planner_stages.py``: no in-window reference sample ever 
 
 from __future__ import annotations
 
+import bisect
 import dataclasses
 import time
 from dataclasses import dataclass, field
@@ -42,7 +43,6 @@ from diagnostic_msgs.msg import DiagnosticArray
 from geometry_msgs.msg import Twist, TwistStamped
 from nav_msgs.msg import Path
 from rclpy.clock import Clock, ClockType
-from rclpy.node import Node
 from rosgraph_msgs.msg import Clock as ClockMsg
 from sensor_msgs.msg import PointCloud2
 from std_msgs.msg import String
@@ -71,6 +71,7 @@ from walk_control.nodes.conversions import (
     zmp_reference_to_cloud,
 )
 from walk_control.nodes.conversions_control import CycleTimer, diagnostics_msg
+from walk_control.nodes.lean import LeanNode
 
 NODE_NAME = "pattern_generator"
 DIAGNOSTICS_PERIOD = 100  # ticks (1 s of sim time at dt = 0.01)
@@ -85,7 +86,11 @@ class PatternNodeParams:
     )
     cmd_vel_stamped: bool = field(
         default=False,
-        metadata={"doc": "/cmd_vel is geometry_msgs/TwistStamped", "read_only": True},
+        metadata={
+            "doc": "/cmd_vel is geometry_msgs/TwistStamped; a non-zero stamp is the time the "
+            "command takes effect (deterministic in lockstep)",
+            "read_only": True,
+        },
     )
     wait_for_modification: bool = field(
         default=True, metadata={"doc": "plan t_k only after /walk/step_modification t_(k-1)"}
@@ -108,7 +113,7 @@ class PatternNodeParams:
         require_int_at_least("markers_every", self.markers_every, 0)
 
 
-class PatternGeneratorNode(Node):
+class PatternGeneratorNode(LeanNode):
     """See the module docstring; ``stage`` (:class:`PatternStage`), ``filter`` and
     ``counters`` are public (tests, diagnostics)."""
 
@@ -158,6 +163,8 @@ class PatternGeneratorNode(Node):
                 "republished",
                 "restarts",
                 "cmd_received",
+                "cmd_scheduled",
+                "cmd_late",
                 "modification_timeouts",
                 "modifications_applied",
                 "modifications_refused",
@@ -178,6 +185,7 @@ class PatternGeneratorNode(Node):
         self._mod_k: int | None = None  # last tick whose /walk/step_modification was handled
         self._chain_runs = False
         self._t_clock = 0.0
+        self._t_filter = 0.0  # time of the last scheduled command given to the filter
         self._cached: list[tuple[Any, Any]] = []
 
         self.pub_ref = self.create_publisher(PointCloud2, "/walk/zmp_reference", LOCKSTEP_QOS)
@@ -185,10 +193,11 @@ class PatternGeneratorNode(Node):
         self.pub_phase = self.create_publisher(String, "/walk/support_phase", RELIABLE_QOS)
         self.pub_markers = self.create_publisher(MarkerArray, "/walk/markers", RELIABLE_QOS)
         self.pub_diag = self.create_publisher(DiagnosticArray, "/diagnostics", RELIABLE_QOS)
+        # stamped commands wait here until the tick of their stamp is planned: (ns, seq, twist)
+        self._cmd_queue: list[tuple[int, int, Twist]] = []
+        self._cmd_seq = 0
         if self.node_params.cmd_vel_stamped:
-            self.create_subscription(
-                TwistStamped, "/cmd_vel", lambda m: self._on_cmd(m.twist), RELIABLE_QOS
-            )
+            self.create_subscription(TwistStamped, "/cmd_vel", self._on_cmd_stamped, RELIABLE_QOS)
         else:
             self.create_subscription(Twist, "/cmd_vel", self._on_cmd, RELIABLE_QOS)
         self.create_subscription(ClockMsg, "/clock", self._on_clock, LOCKSTEP_QOS)
@@ -211,6 +220,30 @@ class PatternGeneratorNode(Node):
     def _on_cmd(self, tw: Twist) -> None:
         self.counters["cmd_received"] += 1
         self.filter.update(self._t_clock, tw.linear.x, tw.linear.y, tw.angular.z)
+
+    def _on_cmd_stamped(self, msg: TwistStamped) -> None:
+        """A stamped command takes effect at the first planned tick ≥ its stamp (zero stamp:
+        on arrival). Arrival order across topics then cannot change the walk: lockstep runs
+        and sim-time bag replays are repeatable when commands are sent ahead of their time."""
+        ns = msg.header.stamp.sec * 1_000_000_000 + msg.header.stamp.nanosec
+        if ns == 0:
+            self._on_cmd(msg.twist)
+            return
+        self.counters["cmd_received"] += 1
+        planned_ns = -1 if self._last_k is None else round(self._last_k * self.dt * 1e9)
+        if ns <= planned_ns:
+            self.counters["cmd_late"] += 1  # its tick is already planned: applies next tick
+        self._cmd_seq += 1
+        bisect.insort(self._cmd_queue, (ns, self._cmd_seq, msg.twist), key=lambda e: e[:2])
+
+    def _apply_scheduled_commands(self, k: int) -> None:
+        t_ns = round(k * self.dt * 1e9)
+        while self._cmd_queue and self._cmd_queue[0][0] <= t_ns:
+            ns, _, tw = self._cmd_queue.pop(0)
+            self.counters["cmd_scheduled"] += 1
+            t_cmd = max(ns * 1e-9, self._t_filter)
+            self._t_filter = t_cmd
+            self.filter.update(t_cmd, tw.linear.x, tw.linear.y, tw.angular.z)
 
     def _on_clock(self, msg: ClockMsg) -> None:
         k = sample_of(msg.clock, self.dt)
@@ -236,6 +269,9 @@ class PatternGeneratorNode(Node):
         self._last_k = self._pending_k = self._mod_k = None
         self._waiting_since = None
         self._cached = []
+        self._t_filter = 0.0
+        # commands stamped before the new time are from the old run
+        self._cmd_queue = [e for e in self._cmd_queue if e[0] >= round(k * self.dt * 1e9)]
 
     def _on_modification(self, msg: Path) -> None:
         self._chain_runs = True
@@ -299,6 +335,7 @@ class PatternGeneratorNode(Node):
 
     def _plan(self, k: int) -> None:
         tic = time.perf_counter()
+        self._apply_scheduled_commands(k)
         cmd = self.filter.current(k * self.dt)
         walk = True if self.node_params.step_in_place and not cmd.timed_out else None
         try:

@@ -1,8 +1,9 @@
 """The demo through the node graph: bridge + four walk nodes, driven only via ``/cmd_vel``.
 
 The demo process owns one observer node (``demo_driver``, sim time): it publishes the scripted
-profile on ``/cmd_vel`` (the command for tick k+1 when ``/clock`` reports tick k, so it is
-always there before the pattern generator plans that tick), records every topic into a
+profile on ``/cmd_vel`` as ``TwistStamped`` stamped with the tick it is for, a few ticks ahead
+(the pattern generator runs with ``cmd_vel_stamped`` and applies each command at its stamp,
+so the lockstep run is repeatable whatever the arrival order), records every topic into a
 rosbag2 bag with the project's :class:`~walk_control.bag.recorder_node.BagRecorder`, and
 collects what the report needs from the topics (ground truth, controller state, foot
 targets, footsteps, diagnostics).
@@ -29,6 +30,10 @@ from walk_control.tools.walk_report import (
     write_report,
 )
 
+#: The driver sends each (stamped) command this many ticks before its time, so it has always
+#: arrived when the pattern generator plans that tick (``cmd_vel_stamped``: deterministic).
+CMD_LEAD_TICKS = 5
+
 
 def _yaw_tilt(q: Any) -> tuple[float, float]:
     x, y, z, w = q.x, q.y, q.z, q.w
@@ -52,6 +57,7 @@ class DemoCollector:
         self.fell = False
         self.fall_time = math.nan
         self.last_clock_ns = -1
+        self.cmd_sent_ns = -1
 
     def arrays(self) -> dict[str, np.ndarray]:
         stamps = sorted(set(self.truth) & set(self.ctrl) & set(self.ref) & set(self.feet))
@@ -85,13 +91,13 @@ class DemoCollector:
 
 def _make_driver(segments: Sequence[Segment], collector: DemoCollector, context: Any = None):
     from diagnostic_msgs.msg import DiagnosticArray
-    from geometry_msgs.msg import PointStamped, PoseArray, Twist
+    from geometry_msgs.msg import PointStamped, PoseArray, TwistStamped
     from nav_msgs.msg import Odometry
     from nav_msgs.msg import Path as PathMsg
     from rclpy.node import Node
     from rclpy.parameter import Parameter
     from rosgraph_msgs.msg import Clock
-    from sensor_msgs.msg import JointState
+    from sensor_msgs.msg import JointState, PointCloud2
     from std_msgs.msg import Header
 
     from walk_control.nodes.common import LATCHED_QOS, LOCKSTEP_QOS, RELIABLE_QOS
@@ -104,20 +110,25 @@ def _make_driver(segments: Sequence[Segment], collector: DemoCollector, context:
         parameter_overrides=[Parameter("use_sim_time", value=True)],
         **kwargs,
     )
-    pub = node.create_publisher(Twist, "/cmd_vel", RELIABLE_QOS)
+    pub = node.create_publisher(TwistStamped, "/cmd_vel", RELIABLE_QOS)
     c = collector
+    lead_ticks = CMD_LEAD_TICKS
 
     def on_clock(msg: Clock) -> None:
         ns = msg.clock.sec * 1_000_000_000 + msg.clock.nanosec
         if ns == c.last_clock_ns:
             return  # a re-published tick
         c.last_clock_ns = ns
-        t_next = ns * 1e-9 + 0.01
-        v = profile(t_next)
-        tw = Twist()
-        tw.linear.x, tw.linear.y, tw.angular.z = (float(x) for x in v)
-        pub.publish(tw)
-        c.cmd[round(t_next * 1e9 / 1e7) * 10_000_000] = v
+        if c.cmd_sent_ns < 0:  # first tick: everything up to the lead at once
+            c.cmd_sent_ns = ns - 10_000_000
+        while c.cmd_sent_ns < ns + lead_ticks * 10_000_000:
+            c.cmd_sent_ns += 10_000_000
+            v = profile(c.cmd_sent_ns * 1e-9)
+            tw = TwistStamped()
+            tw.header.stamp.sec, tw.header.stamp.nanosec = divmod(c.cmd_sent_ns, 1_000_000_000)
+            tw.twist.linear.x, tw.twist.linear.y, tw.twist.angular.z = (float(x) for x in v)
+            pub.publish(tw)
+            c.cmd[c.cmd_sent_ns] = v
 
     def on_truth(msg: Odometry) -> None:
         p = msg.pose.pose.position
@@ -130,10 +141,10 @@ def _make_driver(segments: Sequence[Segment], collector: DemoCollector, context:
     def on_ctrl(msg: JointState) -> None:
         c.ctrl[stamp_to_ns(msg.header.stamp)] = dict(zip(msg.name, msg.position, strict=False))
 
-    def on_ref(msg: PathMsg) -> None:
-        if msg.poses:
-            p = msg.poses[0].pose.position
-            c.ref[stamp_to_ns(msg.header.stamp)] = (p.x, p.y)
+    def on_ref(msg: PointCloud2) -> None:
+        if msg.width >= 1 and msg.point_step >= 16 and len(msg.data) >= 16:
+            x, y = np.frombuffer(bytes(msg.data[:16]), dtype="<f8")
+            c.ref[stamp_to_ns(msg.header.stamp)] = (float(x), float(y))
 
     def on_feet(msg: PoseArray) -> None:
         if len(msg.poses) >= 2:
@@ -167,7 +178,7 @@ def _make_driver(segments: Sequence[Segment], collector: DemoCollector, context:
     node.create_subscription(Odometry, "/sim/ground_truth/odom", on_truth, LOCKSTEP_QOS)
     node.create_subscription(PointStamped, "/sim/ground_truth/com", on_com, LOCKSTEP_QOS)
     node.create_subscription(JointState, "/walk/controller_state", on_ctrl, LOCKSTEP_QOS)
-    node.create_subscription(PathMsg, "/walk/zmp_reference", on_ref, LOCKSTEP_QOS)
+    node.create_subscription(PointCloud2, "/walk/zmp_reference", on_ref, LOCKSTEP_QOS)
     node.create_subscription(PoseArray, "/walk/foot_targets", on_feet, LOCKSTEP_QOS)
     node.create_subscription(PathMsg, "/walk/footsteps", on_steps, LOCKSTEP_QOS)
     node.create_subscription(Header, "/sim/fall", on_fall, LATCHED_QOS)
@@ -242,6 +253,7 @@ def run_profile_on_graph(
     gif_path = str((out / "walk.gif").resolve()) if gif else ""
     node_params: dict[str, dict[str, Any]] = {k: dict(v) for k, v in (params or {}).items()}
     node_params.setdefault("sim_bridge", {}).update({"seed": seed, "record_gif": gif_path})
+    node_params.setdefault("pattern_generator", {}).setdefault("cmd_vel_stamped", True)
     collector = DemoCollector()
     t_wall = time.perf_counter()
     if progress:
