@@ -35,7 +35,6 @@ from diagnostic_msgs.msg import DiagnosticArray, DiagnosticStatus, KeyValue
 from geometry_msgs.msg import PointStamped, WrenchStamped
 from nav_msgs.msg import Odometry
 from rcl_interfaces.msg import ParameterDescriptor
-from rclpy.node import Node
 from rosgraph_msgs.msg import Clock
 from sensor_msgs.msg import Imu, JointState
 from std_msgs.msg import Header, String
@@ -53,6 +52,7 @@ from walk_control.nodes.common import (
     run_node,
     stamp_to_ns,
 )
+from walk_control.nodes.lean import LeanNode
 
 MODES = ("lockstep", "realtime")
 LATENCY_SAMPLES = 1_000_000  # kept for the whole-run statistics (8 MB at most)
@@ -101,7 +101,7 @@ def _time(ns: int) -> Time:
     return Time(sec=int(ns // 1_000_000_000), nanosec=int(ns % 1_000_000_000))
 
 
-class SimBridgeNode(Node):
+class SimBridgeNode(LeanNode):
     """Publishes the simulated Nao's sensors, applies ``/joint_commands`` (see module doc)."""
 
     def __init__(
@@ -475,6 +475,9 @@ def _quat_matrix(q: np.ndarray) -> np.ndarray:
     from sim_bridge.sensors import quat_to_matrix
 
     return quat_to_matrix(np.asarray(q))
+
+
+NODE_CLASS = SimBridgeNode
 
 
 def main(args: list[str] | None = None) -> int:

@@ -18,6 +18,11 @@
   (as ``cli_args``) in its own rclpy context, all in one SingleThreadedExecutor, spun in a
   background thread (``spin="thread"``) or by the caller (``spin="manual"``). Lockstep is
   event-driven (DESIGN.md, Time), so this works and is the fast mode for batch runs.
+  Composed nodes start without their parameter services (``parameter_services=None``: on in
+  processes mode, off composed): six services per node cost the one executor a wait-set entry
+  each on every wait (composed walk graph 0.4x → 0.8x real time); in-process
+  ``node.set_parameters`` still works, ``ros2 param`` does not. ``parameter_services=True``
+  brings them back.
 
 The node list is data (:class:`NodeSpec`); :func:`default_nodes` is the walk graph.
 Contract for node modules: ``main(args=None) -> int`` (use
@@ -288,7 +293,9 @@ class Graph:
     """The bridge and the walk nodes as processes or composed; a context manager.
 
     ``params``: per-node parameter overrides ``{node_name: {param: value}}`` (``"/**"`` for
-    all); ``params_files``: extra parameter files for every node (after the spec's).
+    all); ``params_files``: extra parameter files for every node (after the spec's);
+    ``parameter_services``: start the nodes' parameter services (default: processes only,
+    see the module docstring).
     """
 
     def __init__(
@@ -305,6 +312,7 @@ class Graph:
         startup_timeout: float = 20.0,
         stop_timeout: float = 5.0,
         spin: str = "thread",
+        parameter_services: bool | None = None,
     ) -> None:
         if mode not in MODES:
             raise GraphError(f"mode must be one of {MODES}, got {mode!r}")
@@ -329,6 +337,9 @@ class Graph:
         self.startup_timeout = float(startup_timeout)
         self.stop_timeout = float(stop_timeout)
         self.spin_mode = spin
+        self.parameter_services = (
+            mode == "processes" if parameter_services is None else bool(parameter_services)
+        )
         self.logs: dict[str, Path] = {}
         self.exits: dict[str, NodeExit] = {}
         self._procs: dict[str, subprocess.Popen] = {}
@@ -556,7 +567,11 @@ class Graph:
         for spec in self.specs:
             try:
                 cls = resolve_node_class(spec)
-                node = cls(context=self.context, cli_args=self.args_for(spec))
+                node = cls(
+                    context=self.context,
+                    cli_args=self.args_for(spec),
+                    start_parameter_services=self.parameter_services,
+                )
             except Exception as exc:
                 raise NodeStartError(spec.name, f"{type(exc).__name__}: {exc}") from exc
             self.nodes[spec.name] = node

@@ -27,7 +27,6 @@ import numpy as np
 from diagnostic_msgs.msg import DiagnosticArray
 from geometry_msgs.msg import PoseArray
 from nav_msgs.msg import Odometry, Path
-from rclpy.node import Node
 from sensor_msgs.msg import JointState
 
 from walk_control.core.leg_ik import LegIKParams
@@ -57,6 +56,7 @@ from walk_control.nodes.conversions_control import (
     ns_to_time,
     odometry_msg,
 )
+from walk_control.nodes.lean import LeanNode
 
 NODE_NAME = "ik"
 HIP_YAW_MODES = ("stance", "mean", "left", "right")
@@ -99,7 +99,7 @@ def stance_from_targets(left_z: float, right_z: float, previous: str) -> str:
     return previous
 
 
-class IkNode(Node):
+class IkNode(LeanNode):
     """See the module docstring. ``counters`` and ``timer`` are public (tests, diagnostics)."""
 
     def __init__(self, **kwargs: Any) -> None:

@@ -35,7 +35,6 @@ import numpy as np
 from diagnostic_msgs.msg import DiagnosticArray
 from geometry_msgs.msg import PoseArray
 from nav_msgs.msg import Path
-from rclpy.node import Node
 from sensor_msgs.msg import Imu, JointState
 
 from walk_control.core.foot_timeline import FootTimeline
@@ -67,6 +66,7 @@ from walk_control.nodes.conversions import (
     timeline_from_path,
 )
 from walk_control.nodes.conversions_control import CycleTimer, diagnostics_msg
+from walk_control.nodes.lean import LeanNode
 
 NODE_NAME = "swing_leg"
 TOPICS = ("/walk/controller_state", "/walk/footsteps", "/imu")
@@ -93,7 +93,7 @@ class SwingNodeParams:
         require_int_at_least("preview_samples", self.preview_samples, 1)
 
 
-class SwingLegNode(Node):
+class SwingLegNode(LeanNode):
     """See the module docstring; ``stage``, ``counters``, ``last_output`` are public."""
 
     def __init__(self, **kwargs: Any) -> None:

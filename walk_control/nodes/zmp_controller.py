@@ -28,7 +28,6 @@ import numpy as np
 from diagnostic_msgs.msg import DiagnosticArray
 from geometry_msgs.msg import PointStamped, PoseArray
 from nav_msgs.msg import Path
-from rclpy.node import Node
 from sensor_msgs.msg import Imu, JointState, PointCloud2
 
 from walk_control.core.preview_control import ControllerParams
@@ -61,6 +60,7 @@ from walk_control.nodes.conversions_control import (
     point_msg,
     zmp_reference_from_cloud,
 )
+from walk_control.nodes.lean import LeanNode
 
 NODE_NAME = "zmp_controller"
 SENSOR_TOPICS = ("/joint_states", "/imu", "/fsr/raw")
@@ -68,7 +68,7 @@ PLAN_TOPICS = ("/walk/zmp_reference", "/walk/footsteps")
 DIAGNOSTICS_PERIOD_NS = 1_000_000_000  # every second of sim (stamp) time
 
 
-class ZmpControllerNode(Node):
+class ZmpControllerNode(LeanNode):
     """See the module docstring. ``counters`` and ``timer`` are public (tests, diagnostics)."""
 
     def __init__(self, **kwargs: Any) -> None:
