@@ -63,9 +63,8 @@ from walk_control.nodes.conversions import (
     ns_to_time,
     sample_of,
     tilt_from_imu,
-    timeline_from_path,
 )
-from walk_control.nodes.conversions_control import CycleTimer, diagnostics_msg
+from walk_control.nodes.conversions_control import CycleTimer, TimelineCache, diagnostics_msg
 from walk_control.nodes.lean import LeanNode
 
 NODE_NAME = "swing_leg"
@@ -155,6 +154,7 @@ class SwingLegNode(LeanNode):
         }
         self._last_stamp: int | None = None
         self._timeline: FootTimeline | None = None
+        self._timelines = TimelineCache()  # rebuilt only when the keyframes change
         self._com: np.ndarray | None = None
         self._cached: list[tuple[Any, Any]] = []
         self.last_output = None
@@ -200,6 +200,7 @@ class SwingLegNode(LeanNode):
             self.stage = self._new_stage()
             self._last_stamp = None
             self._timeline = None
+            self._timelines = TimelineCache()
             self._com = None
         self.sync.add(ns, topic, msg)
 
@@ -212,7 +213,7 @@ class SwingLegNode(LeanNode):
         tic = time.perf_counter()
         k = sample_of(stamp_ns, self.dt)
         try:
-            self._timeline = timeline_from_path(msgs["/walk/footsteps"], self.dt)
+            self._timeline = self._timelines.get(msgs["/walk/footsteps"], self.dt)
         except ValueError as exc:
             self.counters["bad_footsteps"] += 1
             self.log.warning("footsteps", f"footsteps rejected ({exc}); using the last ones")
