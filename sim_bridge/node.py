@@ -194,8 +194,7 @@ class SimBridgeNode(LeanNode):
         self._rt_start: float | None = None
         self._rt_t0: float | None = None  # realtime: wall time of tick 0 (for rate_hz)
         self._rt_steps = 0
-        self._sent_ns = -1  # stamp of the tick whose sensors went out last (first publication)
-        self._sent_at = 0.0  # perf_counter of that first publication
+        self._sent: dict[int, float] = {}  # stamp -> perf_counter of its first publication
         self._cmd_ns = -1  # newest /joint_commands stamp received (time restarts at a reset)
 
     @property
@@ -286,8 +285,10 @@ class SimBridgeNode(LeanNode):
             self.pub_fall.publish(Header(stamp=_time(fall_ns), frame_id="fallen"))
             self.get_logger().warning(f"robot fell at t = {t.fall_time:.2f} s")
         self._published_at = time.monotonic()
-        if ns != self._sent_ns:
-            self._sent_ns, self._sent_at = ns, time.perf_counter()
+        if ns not in self._sent:
+            self._sent[ns] = time.perf_counter()
+            if len(self._sent) > 200:  # 2 s of ticks: older commands are not measured
+                del self._sent[next(iter(self._sent))]
         if self.recorder is not None:
             self.recorder.maybe_capture(self.world, obs.tick)
 
@@ -334,11 +335,12 @@ class SimBridgeNode(LeanNode):
         if ns <= self._cmd_ns:
             return
         self._cmd_ns = ns
-        if ns != self._sent_ns or self._lat_n >= LATENCY_SAMPLES:
+        sent = self._sent.get(ns)
+        if sent is None or self._lat_n >= LATENCY_SAMPLES:
             return
         if self._lat_n == len(self._lat):
             self._lat = np.concatenate([self._lat, np.empty(len(self._lat))])
-        self._lat[self._lat_n] = time.perf_counter() - self._sent_at
+        self._lat[self._lat_n] = time.perf_counter() - sent
         self._lat_n += 1
 
     def latency_samples(self) -> np.ndarray:

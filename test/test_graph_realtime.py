@@ -1,0 +1,140 @@
+"""The real-time cycle: bridge in ``mode: realtime`` (wall-clock 100 Hz, newest command) and
+the four walk nodes as separate processes, walking 0.1 m/s for 60 s.
+
+Missed deadline (the bridge's ``overruns``): the bridge stepped from tick k to k+1 before the
+``/joint_commands`` computed from tick k's sensors had arrived. Counted from the first second
+of sim time on (start-up: the nodes discover each other while the bridge already runs).
+Printed with the achieved rate and the chain latency. Asserted: no fall, it walked, the rate
+is 100 Hz ± 1 %, and the missed deadlines stay below ``MAX_MISSED_FRACTION`` of the ticks —
+not 0, because this 2-core machine is shared (other engineers' simulations preempt the
+nodes for several ms at times; the printed count is the honest figure).
+
+Opt-in (``GRAPH_REALTIME=1``): whether a wall-clock 100 Hz cycle holds depends on the machine's
+load, not only on this code. On the shared 2-core machine at load 3-5 the bridge alone reached
+only 85-91 Hz and the chain fell behind (see the issue-5 report); a timing test that is red
+for everyone then hides real failures. Set ``GRAPH_REALTIME_SECONDS`` to shorten or lengthen
+the walk (default 60).
+"""
+
+from __future__ import annotations
+
+import math
+import os
+import time
+from pathlib import Path
+
+import pytest
+
+WALK_SECONDS = float(os.environ.get("GRAPH_REALTIME_SECONDS", "60"))
+WARMUP_S = 1.0
+SPEED = 0.1
+#: Documented bound for a shared, loaded 2-core machine (see the module docstring).
+MAX_MISSED_FRACTION = 0.02
+
+
+@pytest.mark.slow
+@pytest.mark.skipif(
+    os.environ.get("GRAPH_REALTIME") != "1",
+    reason="opt-in: GRAPH_REALTIME=1 (needs a machine that is not overloaded, ~75 s)",
+)
+def test_realtime_walk_60s_processes(tmp_path: Path) -> None:
+    import rclpy
+    from diagnostic_msgs.msg import DiagnosticArray
+    from geometry_msgs.msg import Twist
+    from nav_msgs.msg import Odometry
+    from rclpy.executors import SingleThreadedExecutor
+    from rclpy.node import Node
+    from rosgraph_msgs.msg import Clock
+    from std_msgs.msg import Header
+
+    from walk_control.bringup import Graph, default_nodes
+    from walk_control.nodes.common import LATCHED_QOS, LOCKSTEP_QOS, RELIABLE_QOS
+
+    domain = int(os.environ.get("ROS_DOMAIN_ID", "53"))
+    # the bridge last: it starts stepping as soon as someone listens
+    specs = default_nodes()
+    specs = [s for s in specs if s.name != "sim_bridge"] + [
+        s for s in specs if s.name == "sim_bridge"
+    ]
+    state: dict = {"clock": [], "diag": [], "fell": False, "x": [], "last_ns": -1}
+
+    # a parameter file, not ``-p``: rcl lets config/sim.yaml's ``mode`` win over ``-p``
+    rt_yaml = tmp_path / "realtime.yaml"
+    # real time: the pattern generator must not wait for the previous tick's modification
+    # (it applies a late one when it comes, counted) or a late swing leg stalls the chain
+    rt_yaml.write_text(
+        "sim_bridge:\n  ros__parameters:\n    mode: realtime\n"
+        "pattern_generator:\n  ros__parameters:\n    wait_for_modification: false\n"
+    )
+    graph = Graph(specs, mode="processes", domain_id=domain, params_files=[rt_yaml])
+    ctx = rclpy.Context()
+    with graph:
+        rclpy.init(context=ctx, domain_id=domain)
+        node = Node("realtime_driver", context=ctx)
+        pub = node.create_publisher(Twist, "/cmd_vel", RELIABLE_QOS)
+
+        def on_clock(msg: Clock) -> None:
+            ns = msg.clock.sec * 1_000_000_000 + msg.clock.nanosec
+            if ns == state["last_ns"]:
+                return
+            state["last_ns"] = ns
+            state["clock"].append((ns, time.monotonic()))
+            tw = Twist()
+            tw.linear.x = SPEED
+            pub.publish(tw)
+
+        def on_diag(msg: DiagnosticArray) -> None:
+            for st in msg.status:
+                if st.name == "sim_bridge":
+                    kv = {v.key: v.value for v in st.values}
+                    state["diag"].append((float(kv.get("time", "nan")), kv))
+
+        def on_fall(msg: Header) -> None:
+            state["fell"] = True
+
+        def on_truth(msg: Odometry) -> None:
+            state["x"].append(msg.pose.pose.position.x)
+
+        node.create_subscription(Clock, "/clock", on_clock, LOCKSTEP_QOS)
+        node.create_subscription(DiagnosticArray, "/sim/diagnostics", on_diag, RELIABLE_QOS)
+        node.create_subscription(Header, "/sim/fall", on_fall, LATCHED_QOS)
+        node.create_subscription(Odometry, "/sim/ground_truth/odom", on_truth, LOCKSTEP_QOS)
+        ex = SingleThreadedExecutor(context=ctx)
+        ex.add_node(node)
+        try:
+            end_ns = round((WARMUP_S + WALK_SECONDS) * 1e9)
+            deadline = time.monotonic() + WALK_SECONDS + 40.0
+            while state["last_ns"] < end_ns and not state["fell"]:
+                ex.spin_once(timeout_sec=0.05)
+                graph.check()
+                assert time.monotonic() < deadline, "the real-time graph did not advance"
+            t_end = time.monotonic() + 1.5  # the next diagnostics
+            while time.monotonic() < t_end:
+                ex.spin_once(timeout_sec=0.05)
+        finally:
+            ex.shutdown()
+            node.destroy_node()
+            rclpy.try_shutdown(context=ctx)
+
+    diag = state["diag"]
+    assert diag, "no /sim/diagnostics received"
+    base = next((kv for t, kv in diag if t >= WARMUP_S), diag[0][1])
+    last = diag[-1][1]
+    ticks = int(last["ticks"]) - int(base["ticks"])
+    missed = int(last["overruns"]) - int(base["overruns"])
+    clock = [(ns, w) for ns, w in state["clock"] if ns >= WARMUP_S * 1e9]
+    (ns0, w0), (ns1, w1) = clock[0], clock[-1]
+    rate = (ns1 - ns0) / 1e7 / (w1 - w0)  # ticks of sim time per wall second
+    walked = state["x"][-1] - state["x"][0] if state["x"] else math.nan
+    print(
+        f"real time, processes: {(ns1 - ns0) * 1e-9:.1f} s sim in {w1 - w0:.1f} s wall: "
+        f"rate {rate:.2f} Hz (bridge rate_hz {last.get('rate_hz')}); missed deadlines "
+        f"{missed} of {ticks} ticks after {WARMUP_S} s (whole run {last['overruns']}, "
+        f"lag skips {last.get('lag_skips')}); chain latency median {last['latency_median_ms']} ms,"
+        f" p99 {last['latency_p99_ms']} ms, n {last['latency_n']}; walked {walked:.2f} m; "
+        f"fell={state['fell']}; load avg {os.getloadavg()[0]:.2f}"
+    )
+    assert not state["fell"]
+    assert abs(rate - 100.0) <= 1.0
+    assert walked > 0.5 * SPEED * WALK_SECONDS  # it walked (START and stops take time)
+    assert missed <= MAX_MISSED_FRACTION * ticks
