@@ -170,6 +170,10 @@ def test_walks_then_stops_after_cmd_timeout(graph) -> None:
     assert drv.phases[-1] == "stand" and stand_from is not None
     assert left[0] == pytest.approx(right[0], abs=1e-9) and left[0] > 0.1
     assert left[1] - right[1] == pytest.approx(pg.planner_params.pattern.foot_width, abs=1e-9)
+    # the footsteps poses are rebuilt only when the rows change (the checks above read them)
+    rebuilds = pg._steps_cache.rebuilds
+    print(f"footsteps rebuilt {rebuilds} times in {n} ticks")
+    assert 1 < rebuilds < n // 4
 
 
 def test_bad_cmd_vel_rejected_or_clamped_and_counted(graph) -> None:

@@ -103,13 +103,38 @@ def _pose_stamped(ns: int, frame: str, x: float, y: float, yaw: float = 0.0) -> 
 # -- /walk/footsteps -------------------------------------------------------------------------
 
 
-def timeline_to_path(timeline: FootTimeline, dt: float, stamp: Time) -> Path:
+def timeline_to_path(
+    timeline: FootTimeline, dt: float, stamp: Time, cache: FootstepsCache | None = None
+) -> Path:
     """``/walk/footsteps``: one pose per row, sorted by time. Foot keyframes have
-    ``frame_id`` ``l_sole``/``r_sole``; phase marks ``stand``/``start`` (position = 0)."""
+    ``frame_id`` ``l_sole``/``r_sole``; phase marks ``stand``/``start`` (position = 0).
+    With a ``cache`` the poses are rebuilt only when the rows change (most ticks they do not)."""
+    rows = timeline.rows()
+    if cache is not None and cache.rows == rows and cache.poses is not None:
+        path = Path(header=Header(stamp=stamp, frame_id=ODOM_FRAME))
+        path.poses = cache.poses
+        return path
+    path = _rows_to_path(rows, dt, stamp)
+    if cache is not None:
+        cache.rows, cache.poses = rows, path.poses
+        cache.rebuilds += 1
+    return path
+
+
+class FootstepsCache:
+    """The last rows and their ``PoseStamped`` list (shared by the messages that follow)."""
+
+    def __init__(self) -> None:
+        self.rows: list[Row] | None = None
+        self.poses: list[PoseStamped] | None = None
+        self.rebuilds = 0
+
+
+def _rows_to_path(rows: list[Row], dt: float, stamp: Time) -> Path:
     path = Path(header=Header(stamp=stamp, frame_id=ODOM_FRAME))
     step = dt_ns(dt)
     poses = []
-    for side, k, x, y, yaw, mark in timeline.rows():
+    for side, k, x, y, yaw, mark in rows:
         if mark is not None:
             poses.append(_pose_stamped(k * step, mark.value, 0.0, 0.0))
         else:

@@ -63,6 +63,7 @@ from walk_control.nodes.common import (
     run_node,
 )
 from walk_control.nodes.conversions import (
+    FootstepsCache,
     markers_msg,
     modifications_from_path,
     sample_of,
@@ -187,6 +188,7 @@ class PatternGeneratorNode(LeanNode):
         self._t_clock = 0.0
         self._t_filter = 0.0  # time of the last scheduled command given to the filter
         self._cached: list[tuple[Any, Any]] = []
+        self._steps_cache = FootstepsCache()
 
         self.pub_ref = self.create_publisher(PointCloud2, "/walk/zmp_reference", LOCKSTEP_QOS)
         self.pub_steps = self.create_publisher(Path, "/walk/footsteps", LOCKSTEP_QOS)
@@ -347,7 +349,7 @@ class PatternGeneratorNode(LeanNode):
         stamp = sample_time(k, self.dt)
         msgs: list[tuple[Any, Any]] = [
             (self.pub_ref, zmp_reference_to_cloud(ref, stamp)),
-            (self.pub_steps, timeline_to_path(timeline, self.dt, stamp)),
+            (self.pub_steps, timeline_to_path(timeline, self.dt, stamp, self._steps_cache)),
             (self.pub_phase, String(data=self.stage.phase_name(k))),
         ]
         self.timer.add(time.perf_counter() - tic)
