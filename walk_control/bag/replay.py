@@ -95,6 +95,23 @@ def _merge(*layers: Mapping[str, Mapping[str, Any]] | None) -> dict[str, dict[st
     return out
 
 
+def overrides_file(params: Mapping[str, Mapping[str, Any]], directory: Path) -> Path:
+    """The overrides as a ROS parameter file, passed to the graph after the config files.
+
+    ``-p name:=value`` (what ``Graph(params=...)`` passes) loses against a node-specific
+    entry of a parameter file (rcl precedence: node-specific before ``/**`` wildcard), e.g.
+    ``zmp_controller: observer_gain_scale`` of config/controller.yaml; a later file with the
+    node's own section wins.
+    """
+    import yaml
+
+    directory.mkdir(parents=True, exist_ok=True)
+    path = directory / "overrides.yaml"
+    data = {node: {"ros__parameters": dict(values)} for node, values in params.items() if values}
+    path.write_text(yaml.safe_dump(data, sort_keys=True) if data else "{}\n")
+    return path
+
+
 def graph_metadata(bag: str | Path) -> dict[str, Any]:
     """The recording's :data:`GRAPH_KEY` custom_data ({} for bags recorded otherwise)."""
     import yaml
@@ -109,6 +126,39 @@ def graph_metadata(bag: str | Path) -> dict[str, Any]:
         return dict(json.loads(text)) if text else {}
     except (OSError, yaml.YAMLError, ValueError, AttributeError, TypeError) as exc:
         raise BagError(f"{meta}: unreadable {GRAPH_KEY}: {exc}") from exc
+
+
+def recorded_cmd_late(bag: str | Path | LoadedBag) -> int | None:
+    """``cmd_late`` of the recording's last pattern_generator diagnostics (None: unknown).
+
+    A late command was applied after its stamp, where the recording's arrival order decided:
+    such a recording cannot be reproduced exactly by applying the commands at their stamps.
+    """
+    if not isinstance(bag, LoadedBag):
+        available = load_bag(bag, need_rclpy=False, keep_data=False, validate=False).topics
+        if "/diagnostics" not in available:
+            return None
+        bag = load_bag(bag, ["/diagnostics"], need_rclpy=False)
+    if "/diagnostics" not in bag.topics:
+        return None
+    late = None
+    for m in bag.of_topic("/diagnostics"):
+        for status in bag.deserialize(m).status:
+            if "pattern_generator" in status.name:
+                for kv in status.values:
+                    if kv.key == "cmd_late":
+                        late = int(float(kv.value))
+    return late
+
+
+def _late_warning(bag: str | Path | LoadedBag) -> list[str]:
+    late = recorded_cmd_late(bag)
+    if not late:
+        return []
+    return [
+        f"the recording applied {late} /cmd_vel messages late (after their stamp; the driver "
+        "lagged more than the lead behind the graph): it is not exactly reproducible"
+    ]
 
 
 # -- comparison -------------------------------------------------------------------------------
@@ -313,6 +363,7 @@ def _run_gated_walk(
     walk_params = {k: dict(v) for k, v in params.items() if k in WALK_NODES or k == "/**"}
     if "/**" in params:
         bridge_params["/**"] = dict(params["/**"])
+    files = [overrides_file(params, logs)] if any(params.values()) else []
     t_wall = time.perf_counter()
     if progress:
         print(f"[replay] starting the graph ({mode}, ROS_DOMAIN_ID={domain_id}) ...", flush=True)
@@ -324,6 +375,7 @@ def _run_gated_walk(
             domain_id=domain_id,
             out_dir=logs,
             params=walk_params,
+            params_files=files,
             spin="manual",
         )
         sim = Graph(
@@ -331,6 +383,7 @@ def _run_gated_walk(
             mode="composed",
             domain_id=domain_id,
             params=bridge_params,
+            params_files=files,
             spin="manual",
         )
         graphs = [walk, sim]
@@ -339,6 +392,7 @@ def _run_gated_walk(
             mode="composed",
             domain_id=domain_id,
             params=_merge(walk_params, bridge_params),
+            params_files=files,
             spin="manual",
         )
         graphs = [sim]
@@ -503,6 +557,7 @@ class WalkReplay:
     seed: int
     params: dict[str, dict[str, Any]]
     tolerance: float
+    warnings: list[str] = field(default_factory=list)
 
     @property
     def ok(self) -> bool:
@@ -521,6 +576,7 @@ class WalkReplay:
             "wall_time_s": round(self.session.wall_time_s, 3),
             "real_time_factor": round(self.session.real_time_factor, 3),
             "tolerance": self.tolerance,
+            "warnings": self.warnings,
             "ok": self.ok,
             **{k: v.to_json() for k, v in self.diffs.items()},
         }
@@ -587,7 +643,9 @@ def replay_walk(
         progress=progress,
     )
     diffs = compare_walk_bags(bag, session.bag, tolerance)
-    return WalkReplay(bag, session.bag, session, diffs, used_seed, all_params, tolerance)
+    return WalkReplay(
+        bag, session.bag, session, diffs, used_seed, all_params, tolerance, _late_warning(bag)
+    )
 
 
 # -- open-loop controller replay --------------------------------------------------------------
@@ -706,6 +764,7 @@ def replay_controller(
     meta = graph_metadata(bag)
     loaded = load_bag(bag, [*SENSOR_TOPICS, "/cmd_vel", "/joint_commands"])
     ticks, per, warnings = _ticks_from_bag(loaded)
+    warnings += _late_warning(bag)
     if not ticks:
         raise BagError(f"{bag}: no complete tick of {list(SENSOR_TOPICS)} to replay")
     for w in warnings:
@@ -725,12 +784,16 @@ def replay_controller(
             f"parameters for unknown node(s) {sorted(unknown)}; walk nodes: {list(WALK_NODES)}"
         )
     domain = int(default_domain_id() if domain_id is None else domain_id)
+    import tempfile
+
+    tmp = tempfile.TemporaryDirectory(prefix="replay-controller-")
     graph = Graph(
         default_nodes(WALK_NODES),
         mode=mode,
         domain_id=domain,
         out_dir=logs,
         params=all_params,
+        params_files=[overrides_file(all_params, Path(tmp.name))],
         spin="manual",
     )
     lead_ns = lead_ticks * DT_NS
@@ -843,6 +906,7 @@ def replay_controller(
                 node.destroy_node()
             if own_context is not None:
                 rclpy.try_shutdown(context=own_context)
+    tmp.cleanup()
     if error:
         raise BagError(error[0])
     replayed = ticks[: st["k"]]

@@ -5,6 +5,9 @@ nao-walk bag play BAG [--topics T ...] [--rate R | --max-rate] [--loop] [--clock
                       [--start S] [--remap FROM:=TO ...] [--sim-time]
 nao-walk bag info BAG [--json]
 nao-walk bag compare A B --topic T [--topic-b T] [--tolerance 1e-9] [--json]
+nao-walk bag record-walk OUT [--segment NAME SECONDS VX VY WZ ...] [--seed N] [-p NODE:NAME=V]
+nao-walk bag replay-walk BAG --out DIR [--mode processes|composed] [--seed N] [-p ...] [--json]
+nao-walk bag replay-controller BAG [-p NODE:NAME=VALUE ...] [--tolerance 1e-9] [--json]
 """
 
 from __future__ import annotations
@@ -78,6 +81,44 @@ def add_arguments(parser: argparse.ArgumentParser) -> None:
     cmp_.add_argument("--tolerance", type=float, default=1e-9)
     cmp_.add_argument("--json", action="store_true", help="print only the JSON summary")
 
+    modes = ("processes", "composed")
+    rw = sub.add_parser(
+        "record-walk", help="record a profile walk from tick 0 (seed and params in the bag)"
+    )
+    rw.add_argument("out", help="new bag directory")
+    rw.add_argument(
+        "--segment",
+        nargs=5,
+        action="append",
+        metavar=("NAME", "SECONDS", "VX", "VY", "WZ"),
+        help="profile segment (repeat; default: stand 0.5 s, walk 2.5 s at 0.1 m/s)",
+    )
+    rw.add_argument("--mode", choices=modes, default="processes")
+    rw.add_argument("--seed", type=int, default=0)
+    rw.add_argument("-p", "--param", action="append", default=[], metavar="NODE:NAME=VALUE")
+
+    rp = sub.add_parser(
+        "replay-walk", help="drive a fresh lockstep graph with the bag's /cmd_vel and compare"
+    )
+    rp.add_argument("bag")
+    rp.add_argument("--out", required=True, help="directory for the new run's bag and logs")
+    rp.add_argument("--mode", choices=modes, default="processes")
+    rp.add_argument("--seed", type=int, help="simulator seed (default: the recording's, or 0)")
+    rp.add_argument("-p", "--param", action="append", default=[], metavar="NODE:NAME=VALUE")
+    rp.add_argument("--tolerance", type=float, default=0.0)
+    rp.add_argument("--json", action="store_true", help="print the JSON summary indented")
+
+    rc = sub.add_parser(
+        "replay-controller",
+        help="open loop: the bag's sensors into the walk nodes (no simulator), compare commands",
+    )
+    rc.add_argument("bag")
+    rc.add_argument("-p", "--param", action="append", default=[], metavar="NODE:NAME=VALUE")
+    rc.add_argument("--mode", choices=modes, default="composed")
+    rc.add_argument("--tolerance", type=float, default=1e-9)
+    rc.add_argument("--timeout", type=float, default=10.0, help="[s] per tick, then an error")
+    rc.add_argument("--json", action="store_true", help="print only the JSON summary")
+
 
 def run(args: argparse.Namespace) -> int:
     try:
@@ -86,6 +127,9 @@ def run(args: argparse.Namespace) -> int:
             "play": _play,
             "info": _info,
             "compare": _compare,
+            "record-walk": _record_walk,
+            "replay-walk": _replay_walk,
+            "replay-controller": _replay_controller,
         }[args.bag_command](args)
     except BagError as exc:
         print(f"nao-walk bag {args.bag_command}: error: {exc}", file=sys.stderr)
@@ -197,3 +241,73 @@ def _compare(args: argparse.Namespace) -> int:
             print(f"  {name}: differs in {n} messages")
     print(json.dumps(summary, indent=None if not args.json else 2))
     return 0 if report.ok else 1
+
+
+def _record_walk(args: argparse.Namespace) -> int:
+    from walk_control.bag.replay import parse_overrides, record_walk
+    from walk_control.tools.walk_report import Segment
+
+    try:
+        segments = [
+            Segment(n, float(d), (float(x), float(y), float(w)))
+            for n, d, x, y, w in (args.segment or [])
+        ] or [Segment("stand", 0.5, (0.0, 0.0, 0.0)), Segment("walk", 2.5, (0.1, 0.0, 0.0))]
+    except ValueError as exc:
+        raise BagError(f"--segment: {exc}") from exc
+    res = record_walk(
+        segments, args.out, mode=args.mode, seed=args.seed, params=parse_overrides(args.param)
+    )
+    print(
+        f"recorded {res.messages_recorded} messages, {res.ticks} ticks ({res.sim_time_s:.2f} s "
+        f"sim in {res.wall_time_s:.1f} s wall, real-time factor {res.real_time_factor:.2f}) "
+        f"to {res.bag}; recorder {res.recorder_overhead_us:.0f} us/message"
+    )
+    return 0
+
+
+def _replay_walk(args: argparse.Namespace) -> int:
+    from walk_control.bag.replay import parse_overrides, replay_walk
+
+    res = replay_walk(
+        args.bag,
+        args.out,
+        mode=args.mode,
+        seed=args.seed,
+        params=parse_overrides(args.param),
+        tolerance=args.tolerance,
+    )
+    for w in res.warnings:
+        print(f"warning: {w}")
+    for diff in res.diffs.values():
+        print(diff.line())
+    print(
+        f"replay of {args.bag}: {res.session.ticks} ticks in {res.session.wall_time_s:.1f} s "
+        f"(real-time factor {res.session.real_time_factor:.2f}), tolerance {args.tolerance:g}: "
+        f"{'IDENTICAL' if res.ok else 'DIFFERENT'}"
+    )
+    print(json.dumps(res.to_json(), indent=2 if args.json else None))
+    return 0 if res.ok else 1
+
+
+def _replay_controller(args: argparse.Namespace) -> int:
+    from walk_control.bag.replay import parse_overrides, replay_controller
+
+    res = replay_controller(
+        args.bag,
+        params=parse_overrides(args.param),
+        mode=args.mode,
+        tolerance=args.tolerance,
+        timeout=args.timeout,
+        progress=not args.json,
+    )
+    summary = res.to_json()
+    if not args.json:
+        print(res.diff.line())
+        print(
+            f"open-loop replay: {res.ticks_replayed} of {res.ticks_in_bag} ticks in "
+            f"{res.wall_time_s:.1f} s (real-time factor {res.real_time_factor:.2f}), "
+            f"max |diff| {res.diff.max_abs_diff:.3g} rad, tolerance {args.tolerance:g}: "
+            f"{'OK' if res.ok else 'DIFFERENT'}"
+        )
+    print(json.dumps(summary, indent=2 if args.json else None))
+    return 0 if res.ok else 1
