@@ -23,3 +23,8 @@ zmp_controller:
     # acceleration moves the measured ZMP the same way with a gain of ~ c_z/(g dt) |L_21| ~ 1).
     # 0.1 keeps that loop gain near 0.1; walks measured stable for 0.05..0.2.
     observer_gain_scale: 0.1
+    # Dead-time compensation: the sensors of tick k show the model state of tick k - d (the
+    # simulated joints reach a target one tick after it is sent; measured best match lag 1).
+    # d = 0 reads the tracking lag as a disturbance (step modification then walks against the
+    # command: diagonal walking reached 0.013 of 0.035 m/s sideways; with d = 1: 0.042).
+    measurement_delay: 1

@@ -50,6 +50,8 @@ swing_leg:
       min_norm: 0.01           # [m] per-cycle modifications smaller than this are left to the
                                # controller (normal walking: median 0.8 mm, 90 % < 4 mm;
                                # 0.005 let systematic touchdown errors drift the walk sideways)
+      max_t0: 50               # skip candidates whose reference changes > 0.5 s ahead: |G_e,t0|
+                               # grows from 1.1 (t0 = 2) to 19 (50) and 3245 (100)
     orientation:               # 5.5
       lambda1: 0.7             # decay of the stored tilt per control sample (6.5: 0.7)
       lambda2: 0.1             # [m/rad] CoM lowering per tilt (6.5: 0.1)

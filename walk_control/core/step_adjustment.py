@@ -18,7 +18,11 @@ Steps already in swing (decision): the current swing foot's touchdown *is* modif
 the dissertation's "next step" — until ``swing_deadline`` seconds before touchdown; after that
 it is skipped (it could not reach the new point without hitting the ground early) and the next
 footstep is candidate 0. Candidates with ``t0 < 2`` or ``t0 > N + 1`` (outside the table of
-eq. 4.31) are skipped as well.
+eq. 4.31) are skipped as well, and so are those with ``t0 > max_t0``: ``|G_e,t0|`` grows
+exponentially with ``t0`` (the preview gains at the end of the window are tiny), so a step whose
+reference only changes near the end of the window would need an absurd shift (measured with the
+reference design: ×1.1 at t0 = 2, ×19 at 50, ×3245 at 100; a 0.02 mm error then moved the first
+step of a start by 7 cm).
 """
 
 from __future__ import annotations
@@ -66,6 +70,13 @@ class StepAdjustmentParams:
     min_norm: float = field(
         default=0.0, metadata={"doc": "[m] modifications smaller than this are ignored (0: none)"}
     )
+    max_t0: int = field(
+        default=0,
+        metadata={
+            "doc": "candidates whose reference changes later than this many samples are skipped "
+            "(0: up to N + 1); |G_e,t0| grows exponentially with t0 (x3000 at t0 = N)",
+        },
+    )
 
     def __post_init__(self) -> None:
         require_positive("p_max_m", self.p_max_m)
@@ -75,6 +86,8 @@ class StepAdjustmentParams:
         require_positive("max_step_x", self.max_step_x)
         require_positive("max_lateral_distance", self.max_lateral_distance)
         require_nonnegative("min_norm", self.min_norm)
+        if isinstance(self.max_t0, bool) or not isinstance(self.max_t0, int) or self.max_t0 < 0:
+            raise ParameterError(f"max_t0 must be an integer >= 0, got {self.max_t0!r}")
         if not (self.max_lateral_distance > self.min_lateral_distance):
             raise ParameterError("max_lateral_distance must be > min_lateral_distance")
 
@@ -181,6 +194,9 @@ class StepAdjuster:
                 continue
             if not (2 <= c.t0 <= n_rows + 1):
                 self.last_rejections.append(Rejection(c.step, f"t0={c.t0} outside 2..N+1"))
+                continue
+            if p.max_t0 and c.t0 > p.max_t0:
+                self.last_rejections.append(Rejection(c.step, f"t0={c.t0} > max_t0={p.max_t0}"))
                 continue
             m = np.array([gain_row(gain_table, c.t0, a) @ e[:, a] for a in range(2)])
             if not np.all(np.isfinite(m)):

@@ -8,6 +8,7 @@ the batch experiments call the same objects, so what is tuned there is what the 
 from __future__ import annotations
 
 import math
+from collections import deque
 from collections.abc import Mapping
 from dataclasses import dataclass, field
 from pathlib import Path
@@ -61,6 +62,13 @@ class FeedbackParams:
     observer_gain_scale: float = field(
         default=1.0, metadata={"doc": "scales e_k (4.5); 0 = observer off", "range": (0, 10)}
     )
+    measurement_delay: int = field(
+        default=0,
+        metadata={
+            "doc": "[ticks] the sensors of tick k show the model state of tick k - d (servo lag)",
+            "range": (0, 20),
+        },
+    )
 
     def __post_init__(self) -> None:
         if self.zmp_source not in ZMP_SOURCES:
@@ -73,6 +81,14 @@ class FeedbackParams:
             )
         if not (self.min_fsr_force >= 0.0) or not math.isfinite(self.min_fsr_force):
             raise ParameterError(f"min_fsr_force must be finite >= 0, got {self.min_fsr_force}")
+        if (
+            isinstance(self.measurement_delay, bool)
+            or not isinstance(self.measurement_delay, int)
+            or not (0 <= self.measurement_delay <= 20)
+        ):
+            raise ParameterError(
+                f"measurement_delay must be an integer in 0..20, got {self.measurement_delay!r}"
+            )
         if not (0.0 <= self.observer_gain_scale <= 10.0):
             raise ParameterError(
                 f"observer_gain_scale must be in [0, 10], got {self.observer_gain_scale}"
@@ -129,10 +145,12 @@ class ZmpIpStage:
         self.observer = Observer(self.design)
         self.kin = kinematics or NaoKinematics()
         self.k = 0
+        self._history: deque[np.ndarray] = deque()
 
     def reset(self, com_xy: np.ndarray, zmp_xy: np.ndarray | None = None) -> None:
         self.controller.reset(com_xy, zmp_xy)
         self.k = 0
+        self._history.clear()
 
     def measure(
         self,
@@ -189,12 +207,24 @@ class ZmpIpStage:
         left_world: np.ndarray,
         right_world: np.ndarray,
     ) -> ControllerOutput:
-        """One cycle: measure, ``e_k = L(ŷ − C_m x̂_k)`` (4.5), ``x̂_{k+1}`` (3.38/4.6)."""
+        """One cycle: measure, ``e_k = L(ŷ_k − C_m x̂_{k−d})`` (4.5), ``x̂_{k+1}`` (3.38/4.6).
+
+        ``d`` = ``measurement_delay``: the joints reach a target about one tick after it is
+        sent, so the sensors of tick k show the model state of tick k − d; comparing them with
+        ``x̂_k`` would read the tracking lag as a disturbance (with d = 0 the observer keeps
+        "correcting" the lag, and step modification walks against the commanded motion).
+        """
         x = self.controller.state
+        fb = self.feedback
+        # dead-time compensation: compare the measurement with the model state it shows
+        self._history.append(x)
+        d = fb.measurement_delay
+        while len(self._history) > d + 1:
+            self._history.popleft()
+        x_meas = self._history[0]
         nan2 = np.full(2, np.nan)
         com, zmp, com_imu = nan2, nan2, nan2
         error = np.zeros((3, 2))
-        fb = self.feedback
         if measurement is not None:
             com, zmp, com_imu = self.measure(measurement, stance, left_world, right_world)
             if fb.observer_on:
@@ -205,9 +235,9 @@ class ZmpIpStage:
                 else:
                     y_com = nan2
                 # an unavailable measurement gives no correction: use the model's own value
-                y_com = np.where(np.isfinite(y_com), y_com, x[0])
-                y_zmp = np.where(np.isfinite(zmp), zmp, x[2])
-                error = fb.observer_gain_scale * self.observer.error(x, y_com, y_zmp)
+                y_com = np.where(np.isfinite(y_com), y_com, x_meas[0])
+                y_zmp = np.where(np.isfinite(zmp), zmp, x_meas[2])
+                error = fb.observer_gain_scale * self.observer.error(x_meas, y_com, y_zmp)
         state_next = self.controller.step(zmp_ref, error)
         out = ControllerOutput(self.k, state_next, error, com, zmp, com_imu)
         self.k += 1

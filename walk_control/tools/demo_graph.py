@@ -253,13 +253,20 @@ def run_profile_on_graph(
     gif_path = str((out / "walk.gif").resolve()) if gif else ""
     node_params: dict[str, dict[str, Any]] = {k: dict(v) for k, v in (params or {}).items()}
     node_params.setdefault("sim_bridge", {}).update({"seed": seed, "record_gif": gif_path})
+    if gif:
+        node_params["sim_bridge"].setdefault("record_every", 10)  # 10 frames per sim second
     node_params.setdefault("pattern_generator", {}).setdefault("cmd_vel_stamped", True)
     collector = DemoCollector()
     t_wall = time.perf_counter()
     if progress:
         print(f"[walk] starting the graph ({mode}, ROS_DOMAIN_ID={domain}) ...", flush=True)
     graph = Graph(
-        mode=mode, domain_id=domain, out_dir=out / "logs", params=node_params, spin="manual"
+        mode=mode,
+        domain_id=domain,
+        out_dir=out / "logs",
+        params=node_params,
+        spin="manual",
+        stop_timeout=120.0 if gif else 10.0,  # the bridge writes the GIF when it stops
     )
     own_context = None
     executor = None
