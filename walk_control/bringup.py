@@ -558,12 +558,13 @@ class Graph:
     def _start_composed(self) -> None:
         import rclpy
         from rclpy.context import Context
-        from rclpy.executors import SingleThreadedExecutor
+
+        from walk_control.nodes.lean import make_executor
 
         os.environ["ROS_AUTOMATIC_DISCOVERY_RANGE"] = "LOCALHOST"
         self.context = Context()
         rclpy.init(context=self.context, domain_id=self.domain_id)
-        self.executor = SingleThreadedExecutor(context=self.context)
+        self.executor = make_executor(context=self.context)  # $WALK_EXECUTOR, default events
         for spec in self.specs:
             try:
                 cls = resolve_node_class(spec)

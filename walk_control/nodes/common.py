@@ -37,7 +37,7 @@ from rcl_interfaces.msg import (
     SetParametersResult,
 )
 from rclpy.exceptions import InvalidParameterTypeException, InvalidParameterValueException
-from rclpy.executors import ExternalShutdownException, SingleThreadedExecutor
+from rclpy.executors import ExternalShutdownException
 from rclpy.node import Node
 from rclpy.parameter import Parameter
 from rclpy.qos import (
@@ -404,7 +404,9 @@ def run_node(
     use_sim_time: bool | None = True,
     node_kwargs: Mapping[str, Any] | None = None,
 ) -> int:
-    """Body of every node's ``main()``: init, spin one SingleThreadedExecutor, shut down.
+    """Body of every node's ``main()``: init, spin one executor, shut down.
+
+    The executor: :func:`walk_control.nodes.lean.make_executor` (``$WALK_EXECUTOR``).
 
     SIGINT and SIGTERM end the spin (handlers of our own, checked at least every 0.1 s), then
     the node is destroyed while the context is still valid (so a node can log its final
@@ -416,7 +418,9 @@ def run_node(
     rclpy.init(args=argv, signal_handler_options=SignalHandlerOptions.NO)
     previous = {s: signal.signal(s, _raise_interrupt) for s in (signal.SIGINT, signal.SIGTERM)}
     node: Node | None = None
-    executor = SingleThreadedExecutor()
+    from walk_control.nodes.lean import make_executor
+
+    executor = make_executor()  # $WALK_EXECUTOR (default: rclpy's EventsExecutor)
     code = 0
     try:
         node = node_cls(**dict(node_kwargs or {}))

@@ -9,7 +9,11 @@ processes by default, ``--composed``: one process, one SingleThreadedExecutor), 
 - per node the compute time per cycle (median, p99 over the last ``CycleTimer`` window; the
   ``compute_*_ms`` keys of ``/diagnostics``),
 - the chain latency: sensors of tick k out → ``/joint_commands`` t_k back at the bridge
-  (``latency_*_ms`` of ``/sim/diagnostics``, over the whole run).
+  (``latency_*_ms`` of ``/sim/diagnostics``, over the whole run),
+- the CPU time per tick of the whole graph (all node processes, or the one composed process;
+  from the first second on): unlike the wall-clock numbers it hardly depends on how loaded
+  the shared machine is,
+- with ``--sim``: the simulator alone right before (``nao-walk bench sim``), for reference.
 
 Targets (issue 5, this 2-core machine): RTF >= 1, every node <= 0.5 ms median, chain latency
 <= 2 ms p99. Printed, never asserted. For reference the simulator alone: ``nao-walk bench sim``.
@@ -36,6 +40,7 @@ def _parser() -> argparse.ArgumentParser:
     p.add_argument("--domain-id", type=int, default=None, help="ROS_DOMAIN_ID (default: env)")
     p.add_argument("--json", type=Path, default=None, help="also write the numbers here")
     p.add_argument("--stall-timeout", type=float, default=30.0, help="[s wall] give up")
+    p.add_argument("--sim", action="store_true", help="also the simulator alone, before")
     return p
 
 
@@ -93,6 +98,19 @@ def _rtf(ticks: list[tuple[int, float]], skip_s: float = 1.0) -> tuple[float, fl
     return (sim / wall if wall > 0 else float("nan")), sim, wall
 
 
+def _cpu_s(pids: list[int]) -> float:
+    """User + system CPU seconds of processes (Linux ``/proc``); NaN if unreadable."""
+    tck = os.sysconf("SC_CLK_TCK")
+    total = 0.0
+    for pid in pids:
+        try:
+            fields = Path(f"/proc/{pid}/stat").read_text().rsplit(")", 1)[1].split()
+        except OSError:
+            return float("nan")
+        total += (int(fields[11]) + int(fields[12])) / tck  # utime, stime
+    return total
+
+
 def _f(kv: dict[str, str], key: str) -> float:
     try:
         return float(kv[key])
@@ -139,16 +157,21 @@ def run(
                 executor.spin_once(timeout_sec=0.01)
                 graph.check()
 
+        pids = [p.pid for p in graph._procs.values()] if not composed else []
+        cpu0: tuple[int, float] | None = None
         try:
             end_ns = round(seconds * 1e9)
             last, since = -1, time.perf_counter()
             while drv.last_ns < end_ns and not drv.fell:
                 spin()
+                if cpu0 is None and drv.last_ns >= 1e9:
+                    cpu0 = (drv.last_ns, _cpu_s(pids) + time.process_time())
                 now = time.perf_counter()
                 if drv.last_ns != last:
                     last, since = drv.last_ns, now
                 elif now - since > stall_timeout:
                     raise RuntimeError(f"graph stalled at sim time {last * 1e-9:.2f} s")
+            cpu1 = (drv.last_ns, _cpu_s(pids) + time.process_time())
             t_end = time.perf_counter() + 1.5  # the last diagnostics
             while time.perf_counter() < t_end:
                 spin()
@@ -158,6 +181,9 @@ def run(
                 drv.node.destroy_node()
                 rclpy.try_shutdown(context=own)
     rtf, sim_s, wall_s = _rtf(drv.ticks)
+    cpu_ms = float("nan")
+    if cpu0 is not None and cpu1[0] > cpu0[0]:
+        cpu_ms = 1e3 * (cpu1[1] - cpu0[1]) / ((cpu1[0] - cpu0[0]) / 1e7)
     nodes = {}
     for name in WALK_NODES:
         kv = next((v for k, v in drv.diag.items() if k.split(":")[0].strip("/ ") == name), {})
@@ -182,6 +208,7 @@ def run(
             "p99": _f(sim_kv, "latency_p99_ms"),
             "n": int(_f(sim_kv, "latency_n")) if "latency_n" in sim_kv else 0,
         },
+        "cpu_ms_per_tick": cpu_ms,
         "bridge_timeouts": int(_f(sim_kv, "timeouts")) if "timeouts" in sim_kv else -1,
         "load_avg": os.getloadavg(),
     }
@@ -197,6 +224,10 @@ def print_result(r: dict[str, Any]) -> None:
         f" s wall, after the first second; total incl. start-up {r['total_wall_s']:.1f} s)"
         "  target >= 1x"
     )
+    print(
+        f"  CPU per tick (all nodes, bridge and physics, driver): {r['cpu_ms_per_tick']:.2f} ms"
+        " (10 ms = one core at 1x real time)"
+    )
     print("  compute per cycle [ms]   median      p99        n   (target median <= 0.5)")
     for name, v in r["nodes"].items():
         print(f"    {name:<20} {v['median_ms']:8.3f} {v['p99_ms']:8.3f} {v['n']:8d}")
@@ -210,6 +241,14 @@ def print_result(r: dict[str, Any]) -> None:
 
 def main(argv: list[str] | None = None) -> int:
     args = _parser().parse_args(argv if argv is not None else sys.argv[1:])
+    if args.sim:
+        from walk_control.tools.bench_sim import _world_rtf
+
+        w = _world_rtf(5.0)
+        print(
+            f"simulator alone (now): {w['ms_per_tick']:.2f} ms/tick, real-time factor "
+            f"{w['rtf']:.2f}x"
+        )
     r = run(args.seconds, args.speed, args.composed, args.domain_id, args.stall_timeout)
     print_result(r)
     if args.json is not None:
