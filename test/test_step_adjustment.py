@@ -15,12 +15,16 @@ from walk_control.core.step_adjustment import (
     StepAdjustmentParams,
     load_step_adjustment_params,
 )
-from walk_control.core.walk_planner import WalkPlanner
+from walk_control.core.walk_planner import WalkPlanner, WalkPlannerParams
 from walk_control.core.zmp_reference import ZmpReference
 
 N = 100
 # synthetic G_e table (rows t0 = 2..N+1): later t0 → larger gain (smaller preview-gain sum)
 G = np.array([[1.0, 0.1, 0.0]]) * (1.0 + 0.02 * np.arange(2, N + 2))[:, None]
+
+
+#: Fig. 5.5 exactly (no deadband, every t0 of the table): the logic under test here.
+FIG55 = StepAdjustmentParams(min_norm=0.0, max_t0=0)
 
 
 def cand(step, t0, xy=(0.05, 0.05), prev=(0.0, -0.05), side=1, acc=(0.0, 0.0), swing=None):
@@ -45,7 +49,7 @@ def err(cx=0.0, cy=0.0):
 
 def test_gain_and_first_candidate():
     """m_i = G_{e,t0} e per axis for the first acceptable candidate."""
-    adj = StepAdjuster()
+    adj = StepAdjuster(FIG55)
     e = err(0.01, -0.005)
     e[1] = (0.02, 0.0)
     mod = adj.decide(e, G, [cand(0, 20), cand(1, 58)])
@@ -57,7 +61,7 @@ def test_gain_and_first_candidate():
 
 def test_p_max_skip_and_give_up():
     """|s_i + m_i| > p_max_m skips step i; after i_max candidates: None."""
-    p = StepAdjustmentParams(p_max_m=0.05, i_max=2)
+    p = StepAdjustmentParams(p_max_m=0.05, i_max=2, min_norm=0.0, max_t0=0)
     adj = StepAdjuster(p)
     e = err(0.01)
     full = cand(0, 20, acc=(0.045, 0.0))  # 0.045 + m (≈ 0.014) > 0.05
@@ -75,7 +79,7 @@ def test_p_max_skip_and_give_up():
 
 def test_leg_crossing_and_reach_rejected():
     """A left foot pushed across the right one (or out of reach) is not modified."""
-    adj = StepAdjuster()
+    adj = StepAdjuster(FIG55)
     e = err(0.0, -0.04)  # m_y = -0.056 at t0=20: left foot to lateral 0.044 < min 0.07
     mod = adj.decide(e, G, [cand(0, 20), cand(1, 58, side=-1, xy=(0.2, -0.05), prev=(0.1, 0.05))])
     print(f"crossing: {[r.reason for r in adj.last_rejections]}, chose {mod}")
@@ -87,7 +91,7 @@ def test_leg_crossing_and_reach_rejected():
 
 def test_swing_deadline_and_t0_range():
     """The swing foot close to touchdown and t0 outside 2..N+1 are skipped."""
-    adj = StepAdjuster(StepAdjustmentParams(swing_deadline=0.05))
+    adj = StepAdjuster(StepAdjustmentParams(swing_deadline=0.05, min_norm=0.0, max_t0=0))
     mod = adj.decide(err(0.005), G, [cand(0, 4, swing=0.04), cand(1, 42)])
     assert mod.step == 1 and "touchdown" in adj.last_rejections[0].reason
     mod = adj.decide(err(0.005), G, [cand(0, 1), cand(1, N + 2)])
@@ -98,7 +102,7 @@ def test_swing_deadline_and_t0_range():
 
 def test_planner_accumulates_and_shifts_reference():
     """WalkPlanner.modify: s_i accumulates over cycles; the reference shifts from k + t0."""
-    wp = WalkPlanner()
+    wp = WalkPlanner(WalkPlannerParams(adjustment=FIG55))
     zr: ZmpReference = wp.zmp
     e = err(0.002, 0.001)
     total = np.zeros(2)
@@ -131,7 +135,7 @@ def test_matches_control_core_table():
     d = design(ControllerParams())
     e = err(0.003, -0.002)
     e[1] = (0.01, 0.02)
-    mod = StepAdjuster().decide(e, d.G_e, [cand(0, 25)])
+    mod = StepAdjuster(FIG55).decide(e, d.G_e, [cand(0, 25)])
     ref = modification(d, e, 25)
     print(f"m = {mod.offset}, control core {ref}")
     assert np.allclose(mod.offset, ref, rtol=1e-12, atol=0)
@@ -144,4 +148,17 @@ def test_params():
         StepAdjustmentParams(i_max=0)
     assert load_step_adjustment_params() == StepAdjustmentParams()
     with pytest.raises(ValueError, match="shape"):
-        StepAdjuster().decide(np.zeros((3, 2)), np.zeros((N, 4)), [])
+        StepAdjuster(FIG55).decide(np.zeros((3, 2)), np.zeros((N, 4)), [])
+
+
+def test_deadband_and_max_t0():
+    """Shipped filters: |m| <= min_norm is left to the controller; t0 > max_t0 is skipped."""
+    p = StepAdjustmentParams(min_norm=0.01, max_t0=50)
+    adj = StepAdjuster(p)
+    small = adj.decide(err(0.001), G, [cand(0, 20)])
+    print("small error (|m| = 1.4 mm): modification", small)
+    assert small is None
+    big = adj.decide(err(0.01), G, [cand(0, 60), cand(1, 30)])
+    print("t0 = 60 skipped, chose step", big.step if big else None, adj.last_rejections)
+    assert big is not None and big.step == 1
+    assert any("max_t0" in r.reason for r in adj.last_rejections)

@@ -68,10 +68,10 @@ class StepAdjustmentParams:
         default=0.22, metadata={"doc": "[m] lateral distance to the previous foot"}
     )
     min_norm: float = field(
-        default=0.0, metadata={"doc": "[m] modifications smaller than this are ignored (0: none)"}
+        default=0.01, metadata={"doc": "[m] modifications smaller than this are ignored (0: none)"}
     )
     max_t0: int = field(
-        default=0,
+        default=50,
         metadata={
             "doc": "candidates whose reference changes later than this many samples are skipped "
             "(0: up to N + 1); |G_e,t0| grows exponentially with t0 (x3000 at t0 = N)",
