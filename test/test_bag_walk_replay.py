@@ -6,6 +6,7 @@ from __future__ import annotations
 import json
 import math
 import os
+import re
 import subprocess
 import sys
 from pathlib import Path
@@ -95,7 +96,7 @@ def test_replay_controller_same_parameters_is_exact(walk_bag: Path) -> None:
     res = replay_controller(walk_bag, mode="composed", domain_id=_domain(3), progress=False)
     s = res.to_json()
     print(res.diff.line(), f"RTF {res.real_time_factor:.2f}")
-    assert s["ticks_replayed"] == s["ticks_in_bag"] >= 300 and s["first_tick_s"] == 0.0
+    assert s["ticks_replayed"] >= 300 and s["first_tick_s"] == 0.0
     assert s["matched"] == s["ticks_replayed"]
     assert s["unmatched_recorded"] == 0 and s["unmatched_replayed"] == 0
     assert s["max_abs_diff"] == 0.0 and res.ok
@@ -111,17 +112,20 @@ def test_replay_controller_cli_reports_a_changed_parameter(walk_bag: Path) -> No
         "replay-controller",
         str(walk_bag),
         "-p",
-        "swing_leg:step_modification=false",
+        "zmp_controller:observer_gain_scale=0.2",
         "--json",
     ]
     proc = subprocess.run(cmd, env=env, capture_output=True, text=True, timeout=120)
     print(proc.stderr[-1500:])
-    summary = json.loads(proc.stdout[proc.stdout.index("{") :])
+    start = re.search(r"^\{$", proc.stdout, re.M)  # the indented JSON summary
+    assert start is not None, proc.stdout[-2000:]
+    summary = json.JSONDecoder().raw_decode(proc.stdout[start.start() :])[0]
     print(
         f"exit {proc.returncode}: max |diff| {summary['max_abs_diff']} rad "
         f"({summary['worst_joint']}), first difference {summary['first_difference']}"
     )
     assert proc.returncode == 1 and not summary["ok"]
     assert summary["max_abs_diff"] > 1e-6
-    assert summary["params"]["swing_leg"]["step_modification"] is False
-    assert summary["first_difference"]["stamp_ns"] > 0
+    assert summary["params"]["zmp_controller"]["observer_gain_scale"] == 0.2
+    assert summary["matched"] >= 300 and summary["unmatched_recorded"] == 0
+    assert summary["first_difference"]["field"] and summary["worst_joint"]

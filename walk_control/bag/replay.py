@@ -310,6 +310,7 @@ class SessionResult:
     commands_sent: int
     recorder_overhead_us: float
     messages_recorded: int
+    latency: dict[str, float] = field(default_factory=dict)  # the bridge's latency stats
 
     @property
     def real_time_factor(self) -> float:
@@ -341,6 +342,7 @@ def _run_gated_walk(
     lead_ns: int = LEAD_TICKS * DT_NS,
     stall_timeout: float = 60.0,
     progress: bool = True,
+    record: bool = True,
 ) -> SessionResult:
     """Run simulator + walk nodes until sim time ``end_ns``; ``commands`` = (stamp, message or
     serialized bytes) in stamp order, each published once ``/clock`` ≥ stamp − lead."""
@@ -422,21 +424,25 @@ def _run_gated_walk(
                 send_until(ns)
 
         driver.create_subscription(Clock, "/clock", on_clock, LOCKSTEP_QOS)
-        writer = BagWriter(out_bag, custom_data=dict(custom_data or {}))
-        recorder = BagRecorder(driver, writer)
+        if record:
+            writer = BagWriter(out_bag, custom_data=dict(custom_data or {}))
+            recorder = BagRecorder(driver, writer)
         sim.add_node(driver)
         bridge = sim.nodes["sim_bridge"]
 
         def matched() -> list[str]:
-            recorder.discover()
-            subs = recorder._subs  # the recorder's own subscriptions
-            out = [
-                f"recorder: {t}"
-                for t in (*WALK_TOPICS, *SENSOR_TOPICS)
-                if t not in subs or subs[t].get_publisher_count() == 0
-            ]
-            if pub.get_subscription_count() < 2:  # the pattern generator and the recorder
-                out.append(f"/cmd_vel subscribers: {pub.get_subscription_count()} of 2")
+            out = []
+            if recorder is not None:
+                recorder.discover()
+                subs = recorder._subs  # the recorder's own subscriptions
+                out = [
+                    f"recorder: {t}"
+                    for t in (*WALK_TOPICS, *SENSOR_TOPICS)
+                    if t not in subs or subs[t].get_publisher_count() == 0
+                ]
+            n_cmd = 1 + (recorder is not None)  # the pattern generator (and the recorder)
+            if pub.get_subscription_count() < n_cmd:
+                out.append(f"/cmd_vel subscribers: {pub.get_subscription_count()} of {n_cmd}")
             n = bridge.pub_joints.get_subscription_count()
             if n < 3:  # zmp_controller, swing_leg, ik (missing ones get tick 0 re-published)
                 out.append(f"/joint_states subscribers: {n} of 3")
@@ -470,6 +476,7 @@ def _run_gated_walk(
                 )
         t_run = time.perf_counter() - t_wall
         sim_ns = state["clock"]
+        latency = dict(bridge.latency_stats())
         t_end = time.perf_counter() + 0.5  # the last tick's outputs reach the recorder
         while time.perf_counter() < t_end:
             sim.spin_once(0.01)
@@ -488,8 +495,9 @@ def _run_gated_walk(
         wall_time_s=t_run,
         sim_time_s=max(sim_ns, 0) * 1e-9,
         commands_sent=state["sent"],
-        recorder_overhead_us=recorder.overhead_us,
-        messages_recorded=recorder.received,
+        recorder_overhead_us=recorder.overhead_us if recorder is not None else 0.0,
+        messages_recorded=recorder.received if recorder is not None else 0,
+        latency=latency,
     )
 
 
@@ -497,6 +505,24 @@ def _default_params(seed: int, params: Mapping[str, Mapping[str, Any]] | None) -
     out = _merge({"pattern_generator": {"cmd_vel_stamped": True}}, params)
     out.setdefault("sim_bridge", {}).setdefault("seed", int(seed))
     return out
+
+
+def profile_commands(segments: Sequence[Any]) -> list[tuple[int, Any]]:
+    """(stamp, TwistStamped) of every tick of a profile (plus the lead), as the live driver."""
+    from geometry_msgs.msg import TwistStamped
+
+    from walk_control.tools.walk_report import profile_function
+
+    profile = profile_function(segments)
+    duration_ns = round(sum(s.duration for s in segments) * 1e9)
+    commands = []
+    for k in range(duration_ns // DT_NS + LEAD_TICKS + 1):
+        tw = TwistStamped()
+        tw.header.stamp.sec, tw.header.stamp.nanosec = divmod(k * DT_NS, 1_000_000_000)
+        v = profile(k * DT_NS * 1e-9)
+        tw.twist.linear.x, tw.twist.linear.y, tw.twist.angular.z = (float(x) for x in v)
+        commands.append((k * DT_NS, tw))
+    return commands
 
 
 def record_walk(
@@ -510,21 +536,11 @@ def record_walk(
     progress: bool = True,
 ) -> SessionResult:
     """Record a profile walk (``walk_report.Segment`` list) from tick 0 into ``out_bag``."""
-    from geometry_msgs.msg import TwistStamped
-
     from walk_control.bringup import default_domain_id
-    from walk_control.tools.walk_report import profile_function
 
     out_bag = Path(out_bag)
-    profile = profile_function(segments)
     duration_ns = round(sum(s.duration for s in segments) * 1e9)
-    commands = []
-    for k in range(duration_ns // DT_NS + LEAD_TICKS + 1):
-        tw = TwistStamped()
-        tw.header.stamp.sec, tw.header.stamp.nanosec = divmod(k * DT_NS, 1_000_000_000)
-        v = profile(k * DT_NS * 1e-9)
-        tw.twist.linear.x, tw.twist.linear.y, tw.twist.angular.z = (float(x) for x in v)
-        commands.append((k * DT_NS, tw))
+    commands = profile_commands(segments)
     all_params = _default_params(seed, params)
     meta = {
         "seed": int(all_params["sim_bridge"]["seed"]),
@@ -770,6 +786,10 @@ def replay_controller(
     for w in warnings:
         print(f"warning: {w}", flush=True)
     recorded = _joint_positions(_first_per_stamp(loaded, "/joint_commands"))
+    if not recorded:
+        raise BagError(f"{bag}: no /joint_commands recorded to compare with")
+    # the recording stops with the last ticks' commands in flight: replay what has an answer
+    ticks = [t for t in ticks if t <= max(recorded)]
     commands: dict[int, bytes] = {}
     for m in loaded.of_topic("/cmd_vel"):
         s = stamp_ns(loaded.deserialize(m))

@@ -15,6 +15,7 @@ import shutil
 import tempfile
 import time
 from pathlib import Path
+from typing import Any
 
 _SINK = """
 import sys, time, rclpy
@@ -176,6 +177,103 @@ def _bench_writer(root: Path, n: int = 2000) -> dict[str, float]:
     return out
 
 
+def _bench_walk(
+    root: Path, walk_bag: Path | None, walk_seconds: float, overhead_seconds: float
+) -> dict[str, Any]:
+    """Walk-bag figures: a real walk bag (recorded here unless given) replayed at maximum rate,
+    its open-loop controller replay speed, and the recorder's cost on the lockstep cycle."""
+    from walk_control.bag.replay import (
+        _default_params,
+        _run_gated_walk,
+        profile_commands,
+        record_walk,
+        replay_controller,
+    )
+    from walk_control.bringup import default_domain_id
+    from walk_control.tools.walk_report import Segment
+
+    out: dict[str, Any] = {}
+    domain = default_domain_id()
+    segments = [
+        Segment("stand", 1.0, (0.0, 0.0, 0.0)),
+        Segment("walk", walk_seconds - 1.0, (0.1, 0.0, 0.0)),
+    ]
+    if walk_bag is None:
+        walk_bag = root / "walk_recorded"
+        rec = record_walk(segments, walk_bag, domain_id=domain, progress=False)
+        out["record"] = {
+            "sim_s": rec.sim_time_s,
+            "wall_s": rec.wall_time_s,
+            "real_time_factor": rec.real_time_factor,
+            "messages": rec.messages_recorded,
+            "recorder_us_per_message": rec.recorder_overhead_us,
+        }
+    import rclpy
+
+    rclpy.init(args=[])
+    try:
+        out["replay_max_rate"] = _bench_replay(walk_bag, "none")
+    finally:
+        rclpy.try_shutdown()
+    ctrl = replay_controller(walk_bag, mode="composed", domain_id=domain, progress=False)
+    out["controller_replay"] = {
+        "ticks": ctrl.ticks_replayed,
+        "wall_s": ctrl.wall_time_s,
+        "real_time_factor": ctrl.real_time_factor,
+        "max_abs_diff": ctrl.diff.max_abs_diff,
+    }
+    short = [Segment("stand", 1.0, (0.0, 0.0, 0.0))]
+    short.append(Segment("walk", overhead_seconds - 1.0, (0.1, 0.0, 0.0)))
+    for label, record in (("without_recorder", False), ("with_recorder", True)):
+        res = _run_gated_walk(
+            profile_commands(short),
+            root / f"overhead_{label}",
+            end_ns=round(overhead_seconds * 1e9),
+            mode="processes",
+            domain_id=domain,
+            params=_default_params(0, None),
+            logs=root / f"overhead_{label}_logs",
+            progress=False,
+            record=record,
+        )
+        out[label] = {
+            "real_time_factor": res.real_time_factor,
+            "latency_median_ms": res.latency.get("latency_median_ms", float("nan")),
+            "latency_p99_ms": res.latency.get("latency_p99_ms", float("nan")),
+            "messages_per_tick": res.messages_recorded / max(res.ticks, 1),
+            "recorder_us_per_message": res.recorder_overhead_us,
+        }
+    return out
+
+
+def _print_walk(w: dict[str, Any]) -> None:
+    if "record" in w:
+        r = w["record"]
+        print(
+            f"walk bag: recorded {r['sim_s']:.1f} s sim in {r['wall_s']:.1f} s wall (RTF "
+            f"{r['real_time_factor']:.2f}), {r['messages']} messages"
+        )
+    r = w["replay_max_rate"]
+    print(
+        f"walk bag replay at max rate: {r['us_per_message']:.1f} us/message, real-time factor "
+        f"{r['real_time_factor']:.1f}x (load+validate {r['load_s']:.2f} s)"
+    )
+    c = w["controller_replay"]
+    print(
+        f"open-loop controller replay: {c['ticks']} ticks in {c['wall_s']:.1f} s = real-time "
+        f"factor {c['real_time_factor']:.2f}x (max |diff| {c['max_abs_diff']:.3g} rad)"
+    )
+    a, b = w["without_recorder"], w["with_recorder"]
+    print(
+        f"lockstep graph without / with the recorder: RTF {a['real_time_factor']:.2f} / "
+        f"{b['real_time_factor']:.2f}, chain latency median {a['latency_median_ms']:.2f} / "
+        f"{b['latency_median_ms']:.2f} ms (p99 {a['latency_p99_ms']:.2f} / "
+        f"{b['latency_p99_ms']:.2f}); recorder {b['recorder_us_per_message']:.0f} us/message x "
+        f"{b['messages_per_tick']:.1f} messages/tick = "
+        f"{b['recorder_us_per_message'] * b['messages_per_tick'] / 1e3:.2f} ms/tick"
+    )
+
+
 def main(argv: list[str]) -> int:
     parser = argparse.ArgumentParser(
         prog="nao-walk bench bag", description=__doc__.splitlines()[0]
@@ -189,6 +287,19 @@ def main(argv: list[str]) -> int:
         help="bag seconds replayed in real time into the recorder",
     )
     parser.add_argument("--json", action="store_true", help="print one JSON object")
+    parser.add_argument(
+        "--walk",
+        action="store_true",
+        help="also the walk-bag figures (records a --walk-seconds walk unless --walk-bag)",
+    )
+    parser.add_argument("--walk-bag", type=Path, help="a walk bag recorded from tick 0")
+    parser.add_argument("--walk-seconds", type=float, default=60.0)
+    parser.add_argument(
+        "--overhead-seconds",
+        type=float,
+        default=20.0,
+        help="sim seconds of the lockstep graph run with and without the recorder",
+    )
     args = parser.parse_args(argv)
 
     os.environ.setdefault("ROS_AUTOMATIC_DISCOVERY_RANGE", "LOCALHOST")
@@ -210,6 +321,11 @@ def main(argv: list[str]) -> int:
         finally:
             rclpy.try_shutdown()
         writer = _bench_writer(root)
+        walk = (
+            _bench_walk(root, args.walk_bag, args.walk_seconds, args.overhead_seconds)
+            if args.walk or args.walk_bag
+            else None
+        )
     finally:
         shutil.rmtree(root, ignore_errors=True)
     n = sum(counts.values())
@@ -225,6 +341,8 @@ def main(argv: list[str]) -> int:
         "record": record,
         "writer": writer,
     }
+    if walk is not None:
+        result["walk"] = walk
     if args.json:
         print(json.dumps(result, indent=2))
         return 0
@@ -248,4 +366,6 @@ def main(argv: list[str]) -> int:
     )
     modes = ", ".join(f"{k.removeprefix('write_us_')} {v:.1f} us" for k, v in writer.items())
     print(f"BagWriter.write per 26-joint JointState: {modes}")
+    if walk is not None:
+        _print_walk(walk)
     return 0
