@@ -248,6 +248,8 @@ class SimBridgeNode(LeanNode):
         )
         self.pub_imu.publish(imu)
         for k, side in enumerate(("left", "right")):
+            if not self.pub_fsr[k].get_subscription_count():  # monitors only: skip if unread
+                continue
             w = WrenchStamped(header=Header(stamp=stamp, frame_id=SOLE_FRAMES[side]))
             f = float(obs.fsr_total[k])
             w.wrench.force.z = f
@@ -262,6 +264,27 @@ class SimBridgeNode(LeanNode):
             )
         )
         t = obs.truth
+        if self.pub_odom.get_subscription_count():
+            self._publish_truth(stamp, t)
+        if self.pub_com.get_subscription_count():
+            com = PointStamped(header=Header(stamp=stamp, frame_id="world"))
+            com.point.x, com.point.y, com.point.z = (float(v) for v in t.com)
+            self.pub_com.publish(com)
+        if t.fallen and not self._fall_published:
+            self._fall_published = True
+            fall_ns = round(t.fall_time * 1e9)
+            self.pub_fall.publish(Header(stamp=_time(fall_ns), frame_id="fallen"))
+            self.get_logger().warning(f"robot fell at t = {t.fall_time:.2f} s")
+        self._published_at = time.monotonic()
+        if ns not in self._sent:
+            self._sent[ns] = time.perf_counter()
+            if len(self._sent) > 200:  # 2 s of ticks: older commands are not measured
+                del self._sent[next(iter(self._sent))]
+        if self.recorder is not None:
+            self.recorder.maybe_capture(self.world, obs.tick)
+
+    def _publish_truth(self, stamp: Time, t: Any) -> None:
+        """``/sim/ground_truth/odom`` (built only when someone subscribes)."""
         odom = Odometry(header=Header(stamp=stamp, frame_id="world"), child_frame_id=TORSO_FRAME)
         pp = odom.pose.pose
         pp.position.x, pp.position.y, pp.position.z = (float(v) for v in t.torso_position)
@@ -276,21 +299,6 @@ class SimBridgeNode(LeanNode):
         tw.linear.x, tw.linear.y, tw.linear.z = (float(v) for v in v_body)
         tw.angular.x, tw.angular.y, tw.angular.z = (float(v) for v in w_body)
         self.pub_odom.publish(odom)
-        com = PointStamped(header=Header(stamp=stamp, frame_id="world"))
-        com.point.x, com.point.y, com.point.z = (float(v) for v in t.com)
-        self.pub_com.publish(com)
-        if t.fallen and not self._fall_published:
-            self._fall_published = True
-            fall_ns = round(t.fall_time * 1e9)
-            self.pub_fall.publish(Header(stamp=_time(fall_ns), frame_id="fallen"))
-            self.get_logger().warning(f"robot fell at t = {t.fall_time:.2f} s")
-        self._published_at = time.monotonic()
-        if ns not in self._sent:
-            self._sent[ns] = time.perf_counter()
-            if len(self._sent) > 200:  # 2 s of ticks: older commands are not measured
-                del self._sent[next(iter(self._sent))]
-        if self.recorder is not None:
-            self.recorder.maybe_capture(self.world, obs.tick)
 
     def _publish_diagnostics(self) -> None:
         status = DiagnosticStatus(

@@ -286,7 +286,8 @@ class IkNode(LeanNode):
             if self._prev_torso is not None:
                 prev = self._prev_torso[1]
                 dt = (stamp_ns - self._prev_torso[0]) * 1e-9
-            msgs.append((self.pub_odom, odometry_msg(stamp, torso, prev, dt)))
+            if self.pub_odom.get_subscription_count():  # for users only: skip if unread
+                msgs.append((self.pub_odom, odometry_msg(stamp, torso, prev, dt)))
             self._prev_torso = (stamp_ns, torso)
         for pub, msg in msgs:
             pub.publish(msg)

@@ -9,7 +9,8 @@ limits ``cmd_limits.*``, NaN/inf rejected, no valid command for ``cmd_limits.tim
 - ``/walk/footsteps`` (``nav_msgs/Path``, foot keyframes + phase marks, see
   :mod:`walk_control.core.foot_timeline`),
 - ``/walk/support_phase`` (``std_msgs/String``: ``double``/``single_left``/``single_right``/
-  ``stand`` at sample k), ``/walk/markers`` (RViz, every ``markers_every`` ticks),
+  ``stand`` at sample k), ``/walk/markers`` (RViz, every ``markers_every`` ticks) — these
+  two only while they have a subscriber,
 - ``/diagnostics`` (every second of sim time: the counters below).
 
 Lockstep (contracts.md): after publishing tick k−1 it plans tick k only when it has ``/clock``
@@ -350,13 +351,14 @@ class PatternGeneratorNode(LeanNode):
         msgs: list[tuple[Any, Any]] = [
             (self.pub_ref, zmp_reference_to_cloud(ref, stamp)),
             (self.pub_steps, timeline_to_path(timeline, self.dt, stamp, self._steps_cache)),
-            (self.pub_phase, String(data=self.stage.phase_name(k))),
         ]
+        if self.pub_phase.get_subscription_count():  # monitors only: skip if unread
+            msgs.append((self.pub_phase, String(data=self.stage.phase_name(k))))
         self.timer.add(time.perf_counter() - tic)
         for pub, m in msgs:
             pub.publish(m)
         every = self.node_params.markers_every
-        if every and k % every == 0:
+        if every and k % every == 0 and self.pub_markers.get_subscription_count():
             self.pub_markers.publish(markers_msg(timeline, ref, stamp))
         self._cached = msgs
         self._last_k = k

@@ -247,12 +247,13 @@ class ZmpControllerNode(LeanNode):
         stamp = ns_to_time(stamp_ns)
         cz = self.stage.params.com_height
         x = out.state_next
-        msgs: list[tuple[Any, Any]] = [
-            (self.pub_state, controller_state_msg(stamp, out)),
-            (self.pub_com, point_msg(stamp, x[0, 0], x[0, 1], cz)),
-            (self.pub_zmp, point_msg(stamp, x[2, 0], x[2, 1], 0.0)),
-        ]
-        if np.all(np.isfinite(out.measured_zmp)):
+        msgs: list[tuple[Any, Any]] = [(self.pub_state, controller_state_msg(stamp, out))]
+        # plot topics: built only when someone subscribes (each costs a message per tick)
+        if self.pub_com.get_subscription_count():
+            msgs.append((self.pub_com, point_msg(stamp, x[0, 0], x[0, 1], cz)))
+        if self.pub_zmp.get_subscription_count():
+            msgs.append((self.pub_zmp, point_msg(stamp, x[2, 0], x[2, 1], 0.0)))
+        if self.pub_zmp_meas.get_subscription_count() and np.all(np.isfinite(out.measured_zmp)):
             msgs.append((self.pub_zmp_meas, point_msg(stamp, *out.measured_zmp, 0.0)))
         for pub, msg in msgs:
             pub.publish(msg)
