@@ -22,7 +22,7 @@ from typing import NamedTuple
 
 import numpy as np
 from builtin_interfaces.msg import Time
-from geometry_msgs.msg import Point, PointStamped, Pose, PoseArray, Quaternion
+from geometry_msgs.msg import Point, PointStamped, Pose, PoseArray
 from nav_msgs.msg import Odometry, Path
 from sensor_msgs.msg import Imu, JointState, PointCloud2, PointField
 from std_msgs.msg import Header
@@ -160,11 +160,12 @@ def pose_to_matrix(p: Pose) -> np.ndarray:
 
 def matrix_to_pose(T: np.ndarray) -> Pose:
     """4×4 → geometry_msgs/Pose (quaternion from the rotation, w ≥ 0)."""
-    R = np.asarray(T, float)[:3, :3]
-    x, y, z, w = rotation_to_quaternion(R)
-    p = Pose()
-    p.position = Point(x=float(T[0, 3]), y=float(T[1, 3]), z=float(T[2, 3]))
-    p.orientation = Quaternion(x=x, y=y, z=z, w=w)
+    T = np.asarray(T, float)
+    p = Pose()  # filled in place: nested keyword constructors cost ~3x more
+    q = p.orientation
+    q.x, q.y, q.z, q.w = rotation_to_quaternion(T[:3, :3])
+    pos = p.position
+    pos.x, pos.y, pos.z = (float(v) for v in T[:3, 3])
     return p
 
 
