@@ -268,6 +268,22 @@ def test_stance_from_footsteps() -> None:
         feet_of_sample(bad, 0, 0.01, cache)
     print("timeline rebuilds:", cache.rebuilds)
     assert cache.rebuilds == 2
+    # the nodes subscribe raw: RawFootsteps reads the stamp from the CDR bytes and the cache
+    # compares the bytes after it (same answers, one rebuild per keyframe change)
+    from rclpy.serialization import serialize_message
+
+    from walk_control.nodes.conversions_control import RawFootsteps
+
+    raw_cache = TimelineCache()
+    for k in ks:
+        raw = RawFootsteps(serialize_message(footsteps_path(keys, k * TICK_NS)))
+        assert stamp_to_ns(raw.header.stamp) == k * TICK_NS
+        feet = feet_of_sample(raw, k, 0.01, raw_cache)
+        assert feet[0] == got[k][0] and np.array_equal(feet[1], got[k][1])
+    assert raw_cache.rebuilds == 1
+    with pytest.raises(ValueError, match="frame_id"):
+        feet_of_sample(RawFootsteps(serialize_message(bad)), 0, 0.01, raw_cache)
+    assert raw_cache.rebuilds == 1
 
 
 def test_reference_cloud_round_trip_and_refusals() -> None:

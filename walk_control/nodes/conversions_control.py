@@ -16,6 +16,7 @@ Pure functions on message objects; rclpy is not imported (the message packages a
 from __future__ import annotations
 
 import math
+import struct
 from collections.abc import Mapping, Sequence
 from dataclasses import dataclass
 from typing import NamedTuple
@@ -203,6 +204,45 @@ class SampleFeet(NamedTuple):
     swinging: str | None
 
 
+class RawFootsteps:
+    """``/walk/footsteps`` as received with ``raw=True`` (CDR bytes): ``header.stamp`` read from
+    the bytes, the message deserialized only when asked (:meth:`message`).
+
+    The footsteps change only when a step is committed or modified, but a ``Path`` of ~25
+    ``PoseStamped`` costs each subscriber ~2 ms of Python object construction per tick; with
+    the raw bytes the :class:`TimelineCache` compares everything after the stamp instead.
+    """
+
+    __slots__ = ("_msg", "data", "header")
+
+    def __init__(self, data: bytes) -> None:
+        data = bytes(data)
+        if len(data) < 12 or data[1] != 1:  # CDR encapsulation: 0x00 0x01 = little-endian
+            msg = _deserialize_path(data)
+            self.data, self.header, self._msg = data, msg.header, msg
+            return
+        sec, nsec = struct.unpack_from("<iI", data, 4)
+        self.data = data
+        self.header = Header(stamp=Time(sec=sec, nanosec=nsec))
+        self._msg: Path | None = None
+
+    @property
+    def body(self) -> bytes:
+        """Everything after the header stamp (frame id and poses)."""
+        return self.data[12:]
+
+    def message(self) -> Path:
+        if self._msg is None:
+            self._msg = _deserialize_path(self.data)
+        return self._msg
+
+
+def _deserialize_path(data: bytes) -> Path:
+    from rclpy.serialization import deserialize_message
+
+    return deserialize_message(data, Path)
+
+
 class TimelineCache:
     """``/walk/footsteps`` → :class:`FootTimeline`, rebuilt only when the keyframes change.
 
@@ -212,11 +252,18 @@ class TimelineCache:
     """
 
     def __init__(self) -> None:
-        self._key: tuple | None = None
+        self._key: object = None
         self._timeline: FootTimeline | None = None
         self.rebuilds = 0
 
-    def get(self, path: Path, dt: float) -> FootTimeline:
+    def get(self, path: Path | RawFootsteps, dt: float) -> FootTimeline:
+        if isinstance(path, RawFootsteps):
+            key: object = path.body
+            if key != self._key or self._timeline is None:
+                self._timeline = timeline_from_path(path.message(), dt)  # raises first
+                self._key = key
+                self.rebuilds += 1
+            return self._timeline
         key = tuple(
             (
                 ps.header.frame_id,
@@ -239,13 +286,13 @@ class TimelineCache:
 
 
 def feet_of_sample(
-    path: Path, k: int, dt: float, cache: TimelineCache | None = None
+    path: Path | RawFootsteps, k: int, dt: float, cache: TimelineCache | None = None
 ) -> SampleFeet:
     """Stance side (``"left"``/``"right"``) and planned world soles (4×4) of sample ``k``
     from ``/walk/footsteps``: :meth:`FootTimeline.support_side` (in DS the foot of the last
     single support) and :meth:`FootTimeline.ground_pose6` (a swinging foot: its lift-off
     pose). ``ValueError`` (``TimelineError``) if the keyframes do not form a timeline."""
-    tl = timeline_from_path(path, dt) if cache is None else cache.get(path, dt)
+    tl = (cache or TimelineCache()).get(path, dt)
     stance = "left" if tl.support_side(k) is Side.LEFT else "right"
     left = pose6_to_matrix(tl.ground_pose6(Side.LEFT, k))
     right = pose6_to_matrix(tl.ground_pose6(Side.RIGHT, k))

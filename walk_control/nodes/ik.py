@@ -49,6 +49,7 @@ from walk_control.nodes.conversions import sample_of
 from walk_control.nodes.conversions_control import (
     CycleTimer,
     FootTargets,
+    RawFootsteps,
     TimelineCache,
     diagnostics_msg,
     foot_targets_from_msg,
@@ -151,7 +152,11 @@ class IkNode(LeanNode):
             refire=True,
         )
         self.create_subscription(
-            Path, "/walk/footsteps", lambda m: self._on_msg("/walk/footsteps", m), LOCKSTEP_QOS
+            Path,
+            "/walk/footsteps",
+            lambda m: self._on_msg("/walk/footsteps", RawFootsteps(m)),
+            LOCKSTEP_QOS,
+            raw=True,  # parsed only when the keyframes change
         )
         self.create_subscription(
             PoseArray,

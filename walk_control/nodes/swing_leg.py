@@ -64,7 +64,12 @@ from walk_control.nodes.conversions import (
     sample_of,
     tilt_from_imu,
 )
-from walk_control.nodes.conversions_control import CycleTimer, TimelineCache, diagnostics_msg
+from walk_control.nodes.conversions_control import (
+    CycleTimer,
+    RawFootsteps,
+    TimelineCache,
+    diagnostics_msg,
+)
 from walk_control.nodes.lean import LeanNode
 
 NODE_NAME = "swing_leg"
@@ -164,6 +169,15 @@ class SwingLegNode(LeanNode):
         self.pub_diag = self.create_publisher(DiagnosticArray, "/diagnostics", RELIABLE_QOS)
         self.sync = StampSynchronizer(TOPICS, self._on_tick, refire=True)
         for topic, mtype in zip(TOPICS, (JointState, Path, Imu), strict=True):
+            if topic == "/walk/footsteps":  # raw: parsed only when the keyframes change
+                self.create_subscription(
+                    mtype,
+                    topic,
+                    lambda m: self._on_msg("/walk/footsteps", RawFootsteps(m)),
+                    LOCKSTEP_QOS,
+                    raw=True,
+                )
+                continue
             self.create_subscription(
                 mtype, topic, lambda m, t=topic: self._on_msg(t, m), LOCKSTEP_QOS
             )

@@ -50,6 +50,7 @@ from walk_control.nodes.conversions import sample_of
 from walk_control.nodes.conversions_control import (
     CycleTimer,
     FootTargets,
+    RawFootsteps,
     TimelineCache,
     controller_state_msg,
     diagnostics_msg,
@@ -122,11 +123,18 @@ class ZmpControllerNode(LeanNode):
             ("/imu", Imu),
             ("/fsr/raw", JointState),
             ("/walk/zmp_reference", PointCloud2),
-            ("/walk/footsteps", Path),
         ):
             self.create_subscription(
                 mtype, topic, lambda m, t=topic: self._on_msg(t, m), LOCKSTEP_QOS
             )
+        # raw: parsed only when the keyframes change (RawFootsteps, TimelineCache)
+        self.create_subscription(
+            Path,
+            "/walk/footsteps",
+            lambda m: self._on_msg("/walk/footsteps", RawFootsteps(m)),
+            LOCKSTEP_QOS,
+            raw=True,
+        )
 
     # ------------------------------------------------------------------ parameters
     def _on_feedback(self, value: FeedbackParams) -> None:
