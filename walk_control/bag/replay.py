@@ -443,9 +443,10 @@ def _run_gated_walk(
             n_cmd = 1 + (recorder is not None)  # the pattern generator (and the recorder)
             if pub.get_subscription_count() < n_cmd:
                 out.append(f"/cmd_vel subscribers: {pub.get_subscription_count()} of {n_cmd}")
-            n = bridge.pub_joints.get_subscription_count()
-            if n < 3:  # zmp_controller, swing_leg, ik (missing ones get tick 0 re-published)
-                out.append(f"/joint_states subscribers: {n} of 3")
+            # zmp_controller and ik (and the recorder); one missing would get tick 0 re-published
+            n, n_js = bridge.pub_joints.get_subscription_count(), 2 + (recorder is not None)
+            if n < n_js:
+                out.append(f"/joint_states subscribers: {n} of {n_js}")
             return out
 
         _wait(matched, 30.0, "the walk nodes and the recorder to match (DDS discovery)")

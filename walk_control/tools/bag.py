@@ -134,6 +134,11 @@ def run(args: argparse.Namespace) -> int:
     except BagError as exc:
         print(f"nao-walk bag {args.bag_command}: error: {exc}", file=sys.stderr)
         return 1
+    except RuntimeError as exc:  # walk_control.bringup.GraphError: a node failed (replays)
+        if type(exc).__module__ != "walk_control.bringup":
+            raise
+        print(f"nao-walk bag {args.bag_command}: error: {exc}", file=sys.stderr)
+        return 1
     except BrokenPipeError:  # `nao-walk bag info BAG | head`: the reader went away
         os.dup2(os.open(os.devnull, os.O_WRONLY), sys.stdout.fileno())
         return 141  # as a shell reports SIGPIPE
