@@ -42,6 +42,7 @@ __all__ = [
     "graph_metadata",
     "parse_overrides",
     "record_walk",
+    "recorded_order_counters",
     "replay_controller",
     "replay_walk",
 ]
@@ -128,36 +129,50 @@ def graph_metadata(bag: str | Path) -> dict[str, Any]:
         raise BagError(f"{meta}: unreadable {GRAPH_KEY}: {exc}") from exc
 
 
-def recorded_cmd_late(bag: str | Path | LoadedBag) -> int | None:
-    """``cmd_late`` of the recording's last pattern_generator diagnostics (None: unknown).
+#: Counters in the nodes' diagnostics that say an arrival order (not the stamps) decided
+#: something in the recorded run, so that a replay need not reproduce it exactly.
+ORDER_COUNTERS: dict[str, str] = {
+    "cmd_late": "a /cmd_vel arrived after its tick was planned (the driver lagged > the lead)",
+    "modification_timeouts": "a step modification did not arrive in time (wall timeout)",
+    "modifications_late": "a step modification arrived late",
+    "stance_from_targets": "ik answered before /walk/footsteps of its tick had arrived",
+    "sync_dropped_stale": "a synchronizer dropped stale inputs",
+    "sync_dropped_late": "a synchronizer dropped late inputs",
+    "sync_dropped_overflow": "a synchronizer dropped inputs (overflow)",
+}
 
-    A late command was applied after its stamp, where the recording's arrival order decided:
-    such a recording cannot be reproduced exactly by applying the commands at their stamps.
-    """
+
+def recorded_order_counters(bag: str | Path | LoadedBag) -> dict[str, int]:
+    """``{"node.counter": n}`` (n > 0) of :data:`ORDER_COUNTERS` from the recording's last
+    diagnostics of every node ({} without ``/diagnostics``)."""
     if not isinstance(bag, LoadedBag):
         available = load_bag(bag, need_rclpy=False, keep_data=False, validate=False).topics
         if "/diagnostics" not in available:
-            return None
+            return {}
         bag = load_bag(bag, ["/diagnostics"], need_rclpy=False)
     if "/diagnostics" not in bag.topics:
-        return None
-    late = None
+        return {}
+    last: dict[str, dict[str, str]] = {}
     for m in bag.of_topic("/diagnostics"):
         for status in bag.deserialize(m).status:
-            if "pattern_generator" in status.name:
-                for kv in status.values:
-                    if kv.key == "cmd_late":
-                        late = int(float(kv.value))
-    return late
+            last[status.name.split(":")[0].strip()] = {kv.key: kv.value for kv in status.values}
+    out: dict[str, int] = {}
+    for node, values in sorted(last.items()):
+        for key in ORDER_COUNTERS:
+            try:
+                n = int(float(values.get(key, "0")))
+            except ValueError:
+                continue
+            if n > 0:
+                out[f"{node}.{key}"] = n
+    return out
 
 
-def _late_warning(bag: str | Path | LoadedBag) -> list[str]:
-    late = recorded_cmd_late(bag)
-    if not late:
-        return []
+def _order_warnings(bag: str | Path | LoadedBag) -> list[str]:
     return [
-        f"the recording applied {late} /cmd_vel messages late (after their stamp; the driver "
-        "lagged more than the lead behind the graph): it is not exactly reproducible"
+        f"the recording has {key} = {n} ({ORDER_COUNTERS[key.split('.', 1)[1]]}): where that "
+        "happened the recorded run depended on arrival order and a replay may differ"
+        for key, n in recorded_order_counters(bag).items()
     ]
 
 
@@ -661,7 +676,14 @@ def replay_walk(
     )
     diffs = compare_walk_bags(bag, session.bag, tolerance)
     return WalkReplay(
-        bag, session.bag, session, diffs, used_seed, all_params, tolerance, _late_warning(bag)
+        bag,
+        session.bag,
+        session,
+        diffs,
+        used_seed,
+        all_params,
+        tolerance,
+        _order_warnings(bag) + [f"replay: {w}" for w in _order_warnings(session.bag)],
     )
 
 
@@ -781,7 +803,7 @@ def replay_controller(
     meta = graph_metadata(bag)
     loaded = load_bag(bag, [*SENSOR_TOPICS, "/cmd_vel", "/joint_commands"])
     ticks, per, warnings = _ticks_from_bag(loaded)
-    warnings += _late_warning(bag)
+    warnings += _order_warnings(bag)
     if not ticks:
         raise BagError(f"{bag}: no complete tick of {list(SENSOR_TOPICS)} to replay")
     for w in warnings:
