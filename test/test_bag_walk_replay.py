@@ -111,7 +111,7 @@ def test_replay_controller_same_parameters_is_exact(walk_bag: Path) -> None:
     res = replay_controller(walk_bag, mode="composed", domain_id=_domain(3), progress=False)
     s = res.to_json()
     print(res.diff.line(), f"RTF {res.real_time_factor:.2f}")
-    _explained_or_fail(res.diff.max_abs_diff, recorded_order_counters(walk_bag))
+    _explained_or_fail(res.diff.max_abs_diff, res.order_counters)
     assert s["ticks_replayed"] >= 300 and s["first_tick_s"] == 0.0
     assert s["matched"] == s["ticks_replayed"]
     assert s["unmatched_recorded"] == 0 and s["unmatched_replayed"] == 0

@@ -154,8 +154,18 @@ def recorded_order_counters(bag: str | Path | LoadedBag) -> dict[str, int]:
         return {}
     last: dict[str, dict[str, str]] = {}
     for m in bag.of_topic("/diagnostics"):
-        for status in bag.deserialize(m).status:
-            last[status.name.split(":")[0].strip()] = {kv.key: kv.value for kv in status.values}
+        _note_status(last, bag.deserialize(m))
+    return order_counters(last)
+
+
+def _note_status(last: dict[str, dict[str, str]], msg: Any) -> None:
+    """Keep the newest key/values of every node of a DiagnosticArray (rosbags or rclpy)."""
+    for status in msg.status:
+        last[status.name.split(":")[0].strip()] = {kv.key: kv.value for kv in status.values}
+
+
+def order_counters(last: Mapping[str, Mapping[str, str]]) -> dict[str, int]:
+    """The non-zero :data:`ORDER_COUNTERS` of the nodes' newest diagnostics."""
     out: dict[str, int] = {}
     for node, values in sorted(last.items()):
         for key in ORDER_COUNTERS:
@@ -168,11 +178,13 @@ def recorded_order_counters(bag: str | Path | LoadedBag) -> dict[str, int]:
     return out
 
 
-def _order_warnings(bag: str | Path | LoadedBag) -> list[str]:
+def _order_warnings(bag: str | Path | LoadedBag, counters: dict | None = None) -> list[str]:
+    who = "the recording" if counters is None else "the replay"
+    found = recorded_order_counters(bag) if counters is None else counters
     return [
-        f"the recording has {key} = {n} ({ORDER_COUNTERS[key.split('.', 1)[1]]}): where that "
-        "happened the recorded run depended on arrival order and a replay may differ"
-        for key, n in recorded_order_counters(bag).items()
+        f"{who} has {key} = {n} ({ORDER_COUNTERS[key.split('.', 1)[1]]}): where that "
+        "happened the run depended on arrival order, and replays may differ"
+        for key, n in found.items()
     ]
 
 
@@ -683,7 +695,7 @@ def replay_walk(
         used_seed,
         all_params,
         tolerance,
-        _order_warnings(bag) + [f"replay: {w}" for w in _order_warnings(session.bag)],
+        _order_warnings(bag) + _order_warnings(session.bag, recorded_order_counters(session.bag)),
     )
 
 
@@ -703,6 +715,9 @@ class ControllerReplay:
     params: dict[str, dict[str, Any]]
     diff: SeriesDiff
     warnings: list[str] = field(default_factory=list)
+    #: arrival-order counters (:data:`ORDER_COUNTERS`) of the recording and ("replay ...")
+    #: of the replay's walk nodes
+    order_counters: dict[str, int] = field(default_factory=dict)
 
     @property
     def ok(self) -> bool:
@@ -732,6 +747,7 @@ class ControllerReplay:
             "first_difference": d["first_difference"],
             "per_joint_max_abs_diff": d["field_max_abs_diff"],
             "warnings": self.warnings,
+            "order_counters": self.order_counters,
             "ok": self.ok,
         }
 
@@ -789,6 +805,7 @@ def replay_controller(
 ) -> ControllerReplay:
     """Replay the bag's sensors into the four walk nodes (no simulator), compare commands."""
     import rclpy
+    from diagnostic_msgs.msg import DiagnosticArray
     from geometry_msgs.msg import TwistStamped
     from rclpy.clock import Clock as RclClock
     from rclpy.clock import ClockType
@@ -803,7 +820,8 @@ def replay_controller(
     meta = graph_metadata(bag)
     loaded = load_bag(bag, [*SENSOR_TOPICS, "/cmd_vel", "/joint_commands"])
     ticks, per, warnings = _ticks_from_bag(loaded)
-    warnings += _order_warnings(bag)
+    recorded_counters = recorded_order_counters(bag)
+    warnings += _order_warnings(bag, None)
     if not ticks:
         raise BagError(f"{bag}: no complete tick of {list(SENSOR_TOPICS)} to replay")
     for w in warnings:
@@ -842,6 +860,7 @@ def replay_controller(
     lead_ns = lead_ticks * DT_NS
     st = {"k": 0, "sent_cmd": 0, "published_at": 0.0, "tick_at": 0.0, "republished": 0}
     new: dict[int, dict[str, float]] = {}
+    diag: dict[str, dict[str, str]] = {}  # the walk nodes' newest diagnostics in the replay
     error: list[str] = []
     own_context = executor = node = None
     t_wall = 0.0
@@ -900,6 +919,9 @@ def replay_controller(
                     publish_tick(republished=True)
 
             node.create_subscription(JointState, "/joint_commands", on_command, LOCKSTEP_QOS)
+            node.create_subscription(
+                DiagnosticArray, "/diagnostics", lambda m: _note_status(diag, m), RELIABLE_QOS
+            )
             node.create_timer(0.05, watchdog, clock=RclClock(clock_type=ClockType.STEADY_TIME))
             if mode == "composed":
                 graph.add_node(node)
@@ -940,6 +962,9 @@ def replay_controller(
                         flush=True,
                     )
             t_wall = time.perf_counter() - t_wall
+            t_end = time.perf_counter() + 0.3  # in-flight diagnostics
+            while time.perf_counter() < t_end and not error:
+                spin()
         finally:
             if executor is not None:
                 executor.shutdown()
@@ -953,6 +978,9 @@ def replay_controller(
     if error:
         raise BagError(error[0])
     replayed = ticks[: st["k"]]
+    replay_counters = order_counters(diag)  # as of the nodes' last diagnostics (≤ 1 s old)
+    warnings += _order_warnings(bag, replay_counters)
+    counters = {**recorded_counters, **{f"replay {k}": v for k, v in replay_counters.items()}}
     diff = compare_series("joint_commands", recorded, new, tolerance, stamps=replayed)
     return ControllerReplay(
         bag,
@@ -964,4 +992,5 @@ def replay_controller(
         all_params,
         diff,
         warnings,
+        counters,
     )
