@@ -4,6 +4,10 @@ A synthetic walk-like bag (100 Hz /clock, /joint_states (26 joints), /imu, /fsr/
 /fsr/right, 10 Hz /cmd_vel; default 60 s) is replayed at maximum rate: real-time factor =
 bag time / wall time (target >= 20). The record overhead is the recorder's callback time per
 message (receive stamp, CDR validation/trim, storage write) measured on real DDS traffic.
+``--walk`` (or ``--walk-bag BAG``): a real walk bag (``record_walk``, 60 s) replayed at maximum
+rate, its open-loop controller replay speed (``replay_controller``), and the recorder's cost
+on the lockstep cycle (the graph ``--overhead-seconds`` without and with the recorder: RTF,
+the bridge's chain latency, recorder µs/message × messages/tick).
 """
 
 from __future__ import annotations
