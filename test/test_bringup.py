@@ -14,6 +14,7 @@ from collections.abc import Iterator
 from pathlib import Path
 
 import pytest
+import yaml
 
 from walk_control.bringup import (
     READY_MARKER,
@@ -249,10 +250,13 @@ def test_default_nodes_match_setup_py() -> None:
     configs = sorted(p.name for p in (REPO / "config").glob("*.yaml"))
     for spec in default_nodes():
         cmd = g.command_for(spec)
-        files = [Path(cmd[i + 1]).name for i, a in enumerate(cmd) if a == "--params-file"]
-        assert sorted(files) == configs
-        sim_time = "use_sim_time:=false" if spec.name == "sim_bridge" else "use_sim_time:=true"
-        assert sim_time in cmd
+        files = [Path(cmd[i + 1]) for i, a in enumerate(cmd) if a == "--params-file"]
+        # every config file, then the node's own overrides file (last: it wins)
+        assert sorted(f.name for f in files[:-1]) == configs
+        overrides = yaml.safe_load(files[-1].read_text())
+        assert overrides[spec.name]["ros__parameters"]["use_sim_time"] is (
+            spec.name != "sim_bridge"
+        )
         assert cmd[cmd.index("-r") + 1] == f"__node:={spec.name}"
     from walk_control.nodes.common import READY_MARKER as COMMON_MARKER
 

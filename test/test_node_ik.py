@@ -113,7 +113,7 @@ def test_ik_node_equals_stage_stamps_odometry(ros) -> None:
     from walk_control.nodes.ik import IkNode
 
     executor, add = ros
-    node = add(IkNode())
+    node = add(IkNode(parameter_overrides=[Parameter("require_footsteps", value=False)]))
     drv = add(Driver())
     assert spin_until(executor, drv.ready, 10.0)
     stage = IkStage(arms=node.stage.arms, ik_params=node.stage.ik.params)
@@ -184,7 +184,7 @@ def test_ik_node_bad_input_never_nan(ros) -> None:
     from walk_control.nodes.ik import IkNode
 
     executor, add = ros
-    node = add(IkNode())
+    node = add(IkNode(parameter_overrides=[Parameter("require_footsteps", value=False)]))
     drv = add(Driver())
     assert spin_until(executor, drv.ready, 10.0)
     limits = node.stage.kin.joint_limits

@@ -402,7 +402,7 @@ def test_closed_loop_stands_3s_with_sim_bridge(ros) -> None:
 
     executor, add = ros
     ctrl = add(ZmpControllerNode())
-    ik = add(IkNode())
+    ik = add(IkNode(parameter_overrides=[Parameter("require_footsteps", value=False)]))
     planner = add(FakePlanner(ctrl.stage.params.preview_samples + 1, ctrl.stage.params.com_height))
     bridge = add(SimBridgeNode())
     t0 = time.monotonic()

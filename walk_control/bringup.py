@@ -219,9 +219,40 @@ def ros_args(
     params: dict[str, Any] = {"use_sim_time": spec.use_sim_time}
     params.update(spec.parameters)
     params.update(overrides or {})
-    for key, value in params.items():
-        args += ["-p", f"{key}:={_format_value(value)}"]
+    # ``-p`` rules apply to ``/**`` and lose against the node's own section of a config file
+    # (measured: record_gif and observer_gain_scale were silently ignored). The overrides go
+    # into a last parameter file under the node's name instead, which wins over the configs.
+    args += ["--params-file", str(_overrides_file(spec.name, params))]
     return args
+
+
+def _nested(params: Mapping[str, Any]) -> dict[str, Any]:
+    """Dotted parameter names as nested YAML mappings (``a.b: 1`` → ``{a: {b: 1}}``)."""
+    out: dict[str, Any] = {}
+    for key, value in params.items():
+        node = out
+        *parents, leaf = key.split(".")
+        for part in parents:
+            node = node.setdefault(part, {})
+        node[leaf] = list(value) if isinstance(value, tuple) else value
+    return out
+
+
+def _overrides_file(node_name: str, params: Mapping[str, Any]) -> Path:
+    """A parameter file holding ``params`` for ``node_name`` only (content-addressed, reused)."""
+    import hashlib
+
+    import yaml
+
+    text = yaml.safe_dump({node_name: {"ros__parameters": _nested(params)}}, sort_keys=True)
+    digest = hashlib.sha1(text.encode()).hexdigest()[:16]
+    path = Path(tempfile.gettempdir()) / "walk_control_overrides" / f"{node_name}-{digest}.yaml"
+    if not path.is_file():
+        path.parent.mkdir(parents=True, exist_ok=True)
+        tmp = path.with_suffix(f".{os.getpid()}.tmp")
+        tmp.write_text(text)
+        tmp.replace(path)
+    return path
 
 
 def resolve_node_class(spec: NodeSpec) -> type:

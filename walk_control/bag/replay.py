@@ -530,7 +530,9 @@ def _run_gated_walk(
 
 
 def _default_params(seed: int, params: Mapping[str, Mapping[str, Any]] | None) -> dict:
-    out = _merge({"pattern_generator": {"cmd_vel_stamped": True}}, params)
+    out = _merge(
+        {"pattern_generator": {"cmd_vel_stamped": True, "wait_for_commands": True}}, params
+    )
     out.setdefault("sim_bridge", {}).setdefault("seed", int(seed))
     return out
 
@@ -838,7 +840,9 @@ def replay_controller(
             commands[s] = m.data
     cmd_list = sorted(commands.items())
     base = {k: v for k, v in (meta.get("params") or {}).items() if k != "sim_bridge"}
-    all_params = _merge({"pattern_generator": {"cmd_vel_stamped": True}}, base, params)
+    all_params = _merge(
+        {"pattern_generator": {"cmd_vel_stamped": True, "wait_for_commands": True}}, base, params
+    )
     unknown = set(all_params) - set(WALK_NODES) - {"/**"}
     if unknown:
         raise BagError(

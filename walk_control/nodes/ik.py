@@ -8,9 +8,9 @@ bridge) and ``/odom`` (the eq. 5.1 torso pose in ``odom``, child ``torso``, twis
 differences of consecutive ticks).
 
 The shared HipYawPitch takes its yaw from the stance leg (``hip_yaw_from: stance``): the
-stance of sample k+1 from ``/walk/footsteps`` of t_k (optional input, used when it arrived
-before the targets; ``FootTimeline.support_side``), otherwise the lower of the two sole
-targets (by more than 0.1 mm; equal: the previous stance is kept; counted).
+stance of sample k+1 from ``/walk/footsteps`` of t_k (a required input unless
+``require_footsteps`` is false; ``FootTimeline.support_side``); without footsteps the lower of
+the two sole targets (by more than 0.1 mm; equal: the previous stance is kept; counted).
 ``yaw_coupling`` (the swing foot's yaw residual) is counted separately from unreachable
 targets. An unreachable target still gives the nearest solution (finite, within the limits);
 bad input gives the previous command again. Never a NaN joint.
@@ -79,6 +79,14 @@ class IkNodeParams:
     dt: float = field(
         default=0.01, metadata={"doc": "[s] control period (from /**)", "read_only": True}
     )
+    require_footsteps: bool = field(
+        default=True,
+        metadata={
+            "doc": "wait for /walk/footsteps of t_k (stance for the shared hip joint); false: "
+            "optional, fall back to the lower sole (arrival-order dependent)",
+            "read_only": True,
+        },
+    )
 
     def __post_init__(self) -> None:
         if self.hip_yaw_from not in HIP_YAW_MODES:
@@ -145,10 +153,16 @@ class IkNode(LeanNode):
         self.pub_cmd = self.create_publisher(JointState, "/joint_commands", LOCKSTEP_QOS)
         self.pub_odom = self.create_publisher(Odometry, "/odom", RELIABLE_QOS)
         self.pub_diag = self.create_publisher(DiagnosticArray, "/diagnostics", RELIABLE_QOS)
+        # /walk/footsteps is required: with it optional, the stance (and so the shared
+        # HipYawPitch) depended on arrival order (measured: 6-31 fallbacks per run, the
+        # runs then differed); require_footsteps=false for use without a pattern generator
+        required = ("/walk/foot_targets", "/joint_states")
+        if self.node_params.value.require_footsteps:
+            required = (*required, "/walk/footsteps")
         self.sync = StampSynchronizer(
-            ("/walk/foot_targets", "/joint_states"),
+            required,
             self._on_tick,
-            optional=("/walk/footsteps",),
+            optional=() if self.node_params.value.require_footsteps else ("/walk/footsteps",),
             refire=True,
         )
         self.create_subscription(

@@ -94,6 +94,15 @@ class PatternNodeParams:
             "read_only": True,
         },
     )
+    wait_for_commands: bool = field(
+        default=False,
+        metadata={
+            "doc": "lockstep command stream: plan t_k only once a stamped /cmd_vel with stamp "
+            ">= t_k arrived (needs cmd_vel_stamped and a command every tick, as the demo driver "
+            "and bag replay send; makes runs repeatable under any load; wall timeout as for "
+            "the modification)",
+        },
+    )
     wait_for_modification: bool = field(
         default=True, metadata={"doc": "plan t_k only after /walk/step_modification t_(k-1)"}
     )
@@ -167,6 +176,7 @@ class PatternGeneratorNode(LeanNode):
                 "cmd_received",
                 "cmd_scheduled",
                 "cmd_late",
+                "command_timeouts",
                 "modification_timeouts",
                 "modifications_applied",
                 "modifications_refused",
@@ -199,6 +209,7 @@ class PatternGeneratorNode(LeanNode):
         # stamped commands wait here until the tick of their stamp is planned: (ns, seq, twist)
         self._cmd_queue: list[tuple[int, int, Twist]] = []
         self._cmd_seq = 0
+        self._cmd_max_ns = -1  # newest command stamp received (wait_for_commands)
         if self.node_params.cmd_vel_stamped:
             self.create_subscription(TwistStamped, "/cmd_vel", self._on_cmd_stamped, RELIABLE_QOS)
         else:
@@ -238,6 +249,9 @@ class PatternGeneratorNode(LeanNode):
             self.counters["cmd_late"] += 1  # its tick is already planned: applies next tick
         self._cmd_seq += 1
         bisect.insort(self._cmd_queue, (ns, self._cmd_seq, msg.twist), key=lambda e: e[:2])
+        self._cmd_max_ns = max(self._cmd_max_ns, ns)
+        if self.node_params.wait_for_commands:
+            self._try_plan()
 
     def _apply_scheduled_commands(self, k: int) -> None:
         t_ns = round(k * self.dt * 1e9)
@@ -275,6 +289,7 @@ class PatternGeneratorNode(LeanNode):
         self._t_filter = 0.0
         # commands stamped before the new time are from the old run
         self._cmd_queue = [e for e in self._cmd_queue if e[0] >= round(k * self.dt * 1e9)]
+        self._cmd_max_ns = max((e[0] for e in self._cmd_queue), default=-1)
 
     def _on_modification(self, msg: Path) -> None:
         self._chain_runs = True
@@ -321,9 +336,24 @@ class PatternGeneratorNode(LeanNode):
             and self._mod_k != self._last_k
         )
 
+    def _waiting_for_command(self) -> bool:
+        if not (self.node_params.wait_for_commands and self.node_params.cmd_vel_stamped):
+            return False
+        assert self._pending_k is not None
+        return self._cmd_max_ns < round(self._pending_k * self.dt * 1e9)
+
     def _try_plan(self, timed_out: bool = False) -> None:
         if self._pending_k is None:
             return
+        if self._waiting_for_command():
+            if not timed_out:
+                return
+            self.counters["command_timeouts"] += 1
+            self.log.warning(
+                "cmd_wait_timeout",
+                f"no /cmd_vel stamped >= tick {self._pending_k} within "
+                f"{self.node_params.modification_timeout} s: planning with the last command",
+            )
         if self._waiting():
             if not timed_out:
                 return

@@ -255,7 +255,10 @@ def run_profile_on_graph(
     node_params.setdefault("sim_bridge", {}).update({"seed": seed, "record_gif": gif_path})
     if gif:
         node_params["sim_bridge"].setdefault("record_every", 10)  # 10 frames per sim second
-    node_params.setdefault("pattern_generator", {}).setdefault("cmd_vel_stamped", True)
+    # the command stream is part of the lockstep: repeatable under any machine load
+    pg = node_params.setdefault("pattern_generator", {})
+    pg.setdefault("cmd_vel_stamped", True)
+    pg.setdefault("wait_for_commands", True)
     collector = DemoCollector()
     t_wall = time.perf_counter()
     if progress:
