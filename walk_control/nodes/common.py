@@ -389,10 +389,6 @@ class RateLimitedLogger:
 # -- main -----------------------------------------------------------------------------------
 
 
-def _raise_interrupt(signum: int, frame: object) -> None:
-    raise KeyboardInterrupt
-
-
 #: Logged by :func:`run_node` once the node is constructed and spinning (bring-up waits for it).
 READY_MARKER = "node ready"
 
@@ -416,7 +412,13 @@ def run_node(
     """
     argv = list(sys.argv if args is None else args)
     rclpy.init(args=argv, signal_handler_options=SignalHandlerOptions.NO)
-    previous = {s: signal.signal(s, _raise_interrupt) for s in (signal.SIGINT, signal.SIGTERM)}
+    # The handlers only set a flag: raising from a handler can land inside a pybind11 call
+    # (take_message) and come out as a RuntimeError, i.e. exit code 1 on Ctrl-C (seen).
+    stop: list[int] = []
+    previous = {
+        s: signal.signal(s, lambda signum, frame: stop.append(signum))
+        for s in (signal.SIGINT, signal.SIGTERM)
+    }
     node: Node | None = None
     from walk_control.nodes.lean import make_executor
 
@@ -429,7 +431,7 @@ def run_node(
         executor.add_node(node)
         sim = node.get_parameter("use_sim_time").value
         node.get_logger().info(f"{READY_MARKER} (use_sim_time={sim})")
-        while rclpy.ok():
+        while rclpy.ok() and not stop:
             executor.spin_once(timeout_sec=0.1)
     except (KeyboardInterrupt, ExternalShutdownException):
         pass
