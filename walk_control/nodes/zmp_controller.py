@@ -97,6 +97,7 @@ class ZmpControllerNode(LeanNode):
             "skipped": 0,
             "restarts": 0,
             "swing_pose_from_footsteps": 0,
+            "targets_timeouts": 0,
             "bad_foot_targets": 0,
         }
         self._started = False
@@ -107,6 +108,19 @@ class ZmpControllerNode(LeanNode):
         self._timelines = TimelineCache()
         self._targets: dict[int, FootTargets] = {}  # /walk/foot_targets by stamp (last few)
         self._dt_ns = round(self.controller_params.dt * 1e9)
+        # Tick k waits for the targets of tick k-1 once the swing leg runs (they give the swing
+        # sole's planned pose): otherwise the result depended on arrival order (seen: 4
+        # fallbacks in one of two identical runs). Wall timeout as a last resort (counted).
+        self._targets_seen = False
+        self._deferred: tuple[int, dict[str, Any]] | None = None
+        self._deferred_since = 0.0
+        self.targets_timeout = 1.0  # [s wall]
+        from rclpy.clock import Clock as _Clock
+        from rclpy.clock import ClockType as _ClockType
+
+        self.create_timer(
+            0.02, self._check_deferred, clock=_Clock(clock_type=_ClockType.STEADY_TIME)
+        )
         self._cached: list[tuple[Any, Any]] = []
         self._next_diag_ns = 0
         self.last_output: ControllerOutput | None = None
@@ -149,9 +163,25 @@ class ZmpControllerNode(LeanNode):
         except ValueError:
             self.counters["bad_foot_targets"] += 1
             return
-        self._targets[stamp_to_ns(msg.header.stamp)] = ft
+        ns = stamp_to_ns(msg.header.stamp)
+        self._targets[ns] = ft
+        self._targets_seen = True
         while len(self._targets) > 5:
             del self._targets[min(self._targets)]
+        if self._deferred is not None and self._deferred[0] - self._dt_ns == ns:
+            stamp, msgs = self._deferred
+            self._deferred = None
+            self._on_tick(stamp, msgs)
+
+    def _check_deferred(self) -> None:
+        if self._deferred is None:
+            return
+        if time.monotonic() - self._deferred_since > self.targets_timeout:
+            stamp, msgs = self._deferred
+            self._deferred = None
+            self.counters["targets_timeouts"] += 1
+            self.log.warning("targets", f"no /walk/foot_targets of the tick before {stamp} ns")
+            self._on_tick(stamp, msgs, waited=True)
 
     def _on_msg(self, topic: str, msg: Any) -> None:
         ns = stamp_to_ns(msg.header.stamp)
@@ -169,17 +199,29 @@ class ZmpControllerNode(LeanNode):
             self.sync.reset()
             self._started = False
             self._targets.clear()
+            self._targets_seen = False
+            self._deferred = None
             self._last_stamp = None
             for t, m in self._past.pop(ns, {}).items():
                 self.sync.add(ns, t, m)
             self._past.clear()
         self.sync.add(ns, topic, msg)
 
-    def _on_tick(self, stamp_ns: int, msgs: dict[str, Any]) -> None:
+    def _on_tick(self, stamp_ns: int, msgs: dict[str, Any], waited: bool = False) -> None:
         if stamp_ns == self._last_stamp:  # the bridge re-published tick k: same answer again
             self.counters["republished"] += 1
             for pub, msg in self._cached:
                 pub.publish(msg)
+            return
+        if (
+            not waited
+            and self._targets_seen
+            and self._last_stamp is not None
+            and stamp_ns - self._dt_ns not in self._targets
+        ):
+            if self._deferred is None or self._deferred[0] != stamp_ns:
+                self._deferred_since = time.monotonic()
+            self._deferred = (stamp_ns, msgs)
             return
         tic = time.perf_counter()
         out = self._compute(stamp_ns, msgs)
