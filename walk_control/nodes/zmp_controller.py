@@ -98,6 +98,7 @@ class ZmpControllerNode(LeanNode):
             "restarts": 0,
             "swing_pose_from_footsteps": 0,
             "targets_timeouts": 0,
+            "targets_superseded": 0,
             "bad_foot_targets": 0,
         }
         self._started = False
@@ -213,6 +214,13 @@ class ZmpControllerNode(LeanNode):
             for pub, msg in self._cached:
                 pub.publish(msg)
             return
+        if self._deferred is not None and self._deferred[0] < stamp_ns:
+            # a newer tick while one still waits (real-time mode, a skipped swing-leg tick):
+            # the waiting one goes on without the targets rather than stalling the chain
+            old_stamp, old_msgs = self._deferred
+            self._deferred = None
+            self.counters["targets_superseded"] += 1
+            self._on_tick(old_stamp, old_msgs, waited=True)
         if (
             not waited
             and self._targets_seen
