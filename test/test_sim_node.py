@@ -348,14 +348,14 @@ def test_node_records_gif_on_shutdown(ros, tmp_path) -> None:
 def test_realtime_mode_holds_100hz(ros) -> None:
     """Real-time mode: /clock advances at 100 Hz ± 1 % of wall time over 30 s.
 
-    The timing mechanism is tested with the kinematic MockWorld (so that the result does not
-    depend on how loaded this shared machine is); set SIM_REALTIME_PHYSICS=1 to run it with the
-    PyBullet world (99.95 Hz on an idle machine; physics speed: ``nao-walk bench sim``).
+    With the PyBullet world (measured 99.99 Hz over 30 s on an idle machine; physics costs
+    ~2.6 ms of each 10 ms tick, ``nao-walk bench sim``). SIM_REALTIME_PHYSICS=0 uses the
+    kinematic MockWorld instead (timing mechanism only, for a machine loaded by other work).
     """
     import os
 
     executor, add = ros
-    physics = os.environ.get("SIM_REALTIME_PHYSICS") == "1"
+    physics = os.environ.get("SIM_REALTIME_PHYSICS", "1") != "0"
     bridge = add(_bridge({"mode": "realtime"}, NaoWorld if physics else MockWorld))
     listener = add(Listener({"/clock": Clock}))
     _spin_until(executor, lambda: len(listener.msgs["/clock"]) > 0, 10.0)
