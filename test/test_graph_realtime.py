@@ -37,7 +37,12 @@ MAX_MISSED_FRACTION = 0.02
     os.environ.get("GRAPH_REALTIME") != "1",
     reason="opt-in: GRAPH_REALTIME=1 (needs a machine that is not overloaded, ~75 s)",
 )
-def test_realtime_walk_60s_processes(tmp_path: Path) -> None:
+@pytest.mark.parametrize("layout", ["processes", "walk_composed"])
+def test_realtime_walk_60s(tmp_path: Path, layout: str) -> None:
+    """``processes``: five processes. ``walk_composed``: the four walk nodes in one process
+    (one executor, as in a component container), the bridge — the robot — in its own."""
+    import contextlib
+
     import rclpy
     from diagnostic_msgs.msg import DiagnosticArray
     from geometry_msgs.msg import Twist
@@ -66,9 +71,17 @@ def test_realtime_walk_60s_processes(tmp_path: Path) -> None:
         "sim_bridge:\n  ros__parameters:\n    mode: realtime\n"
         "pattern_generator:\n  ros__parameters:\n    wait_for_modification: false\n"
     )
+    walk = [s for s in specs if s.name != "sim_bridge"]
+    bridge_only = [s for s in specs if s.name == "sim_bridge"]
+    stack = contextlib.ExitStack()
+    if layout == "walk_composed":
+        stack.enter_context(
+            Graph(walk, mode="composed", domain_id=domain, params_files=[rt_yaml], spin="thread")
+        )
+        specs = bridge_only
     graph = Graph(specs, mode="processes", domain_id=domain, params_files=[rt_yaml])
     ctx = rclpy.Context()
-    with graph:
+    with stack, graph:
         rclpy.init(context=ctx, domain_id=domain)
         node = Node("realtime_driver", context=ctx)
         pub = node.create_publisher(Twist, "/cmd_vel", RELIABLE_QOS)
@@ -127,7 +140,7 @@ def test_realtime_walk_60s_processes(tmp_path: Path) -> None:
     rate = (ns1 - ns0) / 1e7 / (w1 - w0)  # ticks of sim time per wall second
     walked = state["x"][-1] - state["x"][0] if state["x"] else math.nan
     print(
-        f"real time, processes: {(ns1 - ns0) * 1e-9:.1f} s sim in {w1 - w0:.1f} s wall: "
+        f"real time, {layout}: {(ns1 - ns0) * 1e-9:.1f} s sim in {w1 - w0:.1f} s wall: "
         f"rate {rate:.2f} Hz (bridge rate_hz {last.get('rate_hz')}); missed deadlines "
         f"{missed} of {ticks} ticks after {WARMUP_S} s (whole run {last['overruns']}, "
         f"lag skips {last.get('lag_skips')}); chain latency median {last['latency_median_ms']} ms,"
