@@ -41,6 +41,7 @@ from std_msgs.msg import Header, String
 
 from sim_bridge.params import ObstacleParams, SimParams, sim_params_from_mapping
 from sim_bridge.recorder import GifRecorder
+from sim_bridge.sensors import quat_to_matrix
 from sim_bridge.world import NaoWorld, Observation
 from walk_control.core.params import ParameterError
 from walk_control.core.robot_model import FSR_FRAMES, IMU_FRAME, SOLE_FRAMES, TORSO_FRAME
@@ -292,7 +293,7 @@ class SimBridgeNode(LeanNode):
         pp.orientation.x, pp.orientation.y, pp.orientation.z, pp.orientation.w = (
             float(v) for v in qo
         )
-        R = _quat_matrix(qo)
+        R = quat_to_matrix(np.asarray(qo))
         v_body = R.T @ t.torso_linear_velocity  # nav_msgs: twist in child_frame_id
         w_body = R.T @ t.torso_angular_velocity
         tw = odom.twist.twist
@@ -479,12 +480,6 @@ class SimBridgeNode(LeanNode):
         self.get_logger().info(f"sim_bridge counters: {self.counters()}")
         self.world.close()
         super().destroy_node()
-
-
-def _quat_matrix(q: np.ndarray) -> np.ndarray:
-    from sim_bridge.sensors import quat_to_matrix
-
-    return quat_to_matrix(np.asarray(q))
 
 
 NODE_CLASS = SimBridgeNode

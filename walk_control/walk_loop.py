@@ -14,7 +14,8 @@ from dataclasses import dataclass, field
 
 import numpy as np
 
-from walk_control.core.orientation import pose_to_matrix
+from sim_bridge.sensors import quat_to_matrix, tilt_angle
+from walk_control.core.orientation import pose_to_matrix, quaternion_roll_pitch
 from walk_control.core.pattern_generator import Side
 from walk_control.core.walk_planner import (
     WalkPlanner,
@@ -103,7 +104,12 @@ def run_walk(
             tic = time.perf_counter()
             cmd = profile(t)
             q = dict(zip(obs.joint_names, obs.q.tolist(), strict=True))
-            tilt = _tilt(obs.imu_orientation) if use_imu_tilt else None
+            # as the swing_leg node: an unusable orientation gives no tilt compensation
+            tilt = (
+                (quaternion_roll_pitch(*obs.imu_orientation.tolist()) or (0.0, 0.0))
+                if use_imu_tilt
+                else None
+            )
             out = planner.tick(k, cmd, torso_tilt=tilt)
             if prev is None:
                 lw = pose_to_matrix(out.left_foot_planned)
@@ -135,9 +141,9 @@ def run_walk(
             log.zmp_measured.append(c.measured_zmp)
             log.com_true.append(obs.truth.com.copy())
             log.torso_true.append(obs.truth.torso_position.copy())
-            R = _quat_to_matrix(obs.truth.torso_orientation)
+            R = quat_to_matrix(obs.truth.torso_orientation)
             log.yaw_true.append(math.atan2(R[1, 0], R[0, 0]))
-            log.tilt.append(math.degrees(math.acos(max(-1.0, min(1.0, R[2, 2])))))
+            log.tilt.append(math.degrees(tilt_angle(R)))
             log.left.append(out.left_foot.copy())
             log.right.append(out.right_foot.copy())
             log.left_true.append(obs.truth.sole_positions[0].copy())
@@ -154,24 +160,3 @@ def run_walk(
     finally:
         world.close()
     return log
-
-
-def _tilt(q: np.ndarray) -> tuple[float, float]:
-    """Torso roll and pitch (ZYX Euler of the IMU orientation), as the swing_leg node."""
-    x, y, z, w = (float(v) for v in q)
-    n = math.sqrt(x * x + y * y + z * z + w * w)
-    x, y, z, w = x / n, y / n, z / n, w / n
-    roll = math.atan2(2.0 * (w * x + y * z), 1.0 - 2.0 * (x * x + y * y))
-    pitch = math.asin(max(-1.0, min(1.0, 2.0 * (w * y - z * x))))
-    return roll, pitch
-
-
-def _quat_to_matrix(q: np.ndarray) -> np.ndarray:
-    x, y, z, w = (float(v) for v in q)
-    return np.array(
-        [
-            [1 - 2 * (y * y + z * z), 2 * (x * y - z * w), 2 * (x * z + y * w)],
-            [2 * (x * y + z * w), 1 - 2 * (x * x + z * z), 2 * (y * z - x * w)],
-            [2 * (x * z - y * w), 2 * (y * z + x * w), 1 - 2 * (x * x + y * y)],
-        ]
-    )

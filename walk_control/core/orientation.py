@@ -91,6 +91,21 @@ def rot_z(a: float) -> np.ndarray:
     return np.array([[c, -s, 0], [s, c, 0], [0, 0, 1]])
 
 
+def quaternion_roll_pitch(x: float, y: float, z: float, w: float) -> tuple[float, float] | None:
+    """Roll and pitch (ZYX Euler) of a world orientation quaternion, the tilt of §5.5.
+
+    ``None`` if the quaternion is not finite or not a unit quaternion (within 1 %).
+    """
+    vals = (x, y, z, w)
+    n = math.sqrt(sum(v * v for v in vals))
+    if not all(math.isfinite(v) for v in vals) or not (abs(n - 1.0) < 1e-2):
+        return None
+    x, y, z, w = (v / n for v in vals)
+    roll = math.atan2(2.0 * (w * x + y * z), 1.0 - 2.0 * (x * x + y * y))
+    pitch = math.asin(max(-1.0, min(1.0, 2.0 * (w * y - z * x))))
+    return roll, pitch
+
+
 def pose_to_matrix(pose: np.ndarray) -> np.ndarray:
     """6-D pose ``(x, y, z, roll, pitch, yaw)`` → 4×4 homogeneous transform."""
     pose = np.asarray(pose, dtype=float)

@@ -34,7 +34,7 @@ from std_msgs.msg import ColorRGBA, Header
 from visualization_msgs.msg import Marker, MarkerArray
 
 from walk_control.core.foot_timeline import FootTimeline, Mark, Row, TimelineError
-from walk_control.core.orientation import pose_to_matrix
+from walk_control.core.orientation import pose_to_matrix, quaternion_roll_pitch
 from walk_control.core.pattern_generator import Side
 
 ODOM_FRAME = "odom"
@@ -257,14 +257,7 @@ def tilt_from_imu(msg: Imu) -> tuple[float, float] | None:
     """Torso tilt ``(roll, pitch)`` (ZYX Euler of the world orientation), ``None`` if the
     quaternion is not finite or not a unit quaternion."""
     q = msg.orientation
-    vals = (q.x, q.y, q.z, q.w)
-    n = math.sqrt(sum(v * v for v in vals))
-    if not all(math.isfinite(v) for v in vals) or not (abs(n - 1.0) < 1e-2):
-        return None
-    x, y, z, w = (v / n for v in vals)
-    roll = math.atan2(2.0 * (w * x + y * z), 1.0 - 2.0 * (x * x + y * y))
-    pitch = math.asin(max(-1.0, min(1.0, 2.0 * (w * y - z * x))))
-    return roll, pitch
+    return quaternion_roll_pitch(q.x, q.y, q.z, q.w)
 
 
 # -- /walk/foot_targets ----------------------------------------------------------------------

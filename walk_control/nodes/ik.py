@@ -320,13 +320,12 @@ class IkNode(LeanNode):
 
     def diagnostics(self) -> dict[str, Any]:
         out: dict[str, Any] = dict(self.counters)
-        out.update({f"sync_{k}": v for k, v in vars(self.sync.counters).items()})
+        out.update(self.sync.counters.as_dict())
         out.update(self.timer.stats())
         return out
 
     def publish_diagnostics(self, stamp_ns: int) -> None:
-        counters = dict(self.counters)
-        counters.update({f"sync_{k}": v for k, v in vars(self.sync.counters).items()})
+        counters = {**self.counters, **self.sync.counters.as_dict()}
         self.pub_diag.publish(
             diagnostics_msg(ns_to_time(stamp_ns), NODE_NAME, counters, self.timer)
         )

@@ -278,7 +278,7 @@ class SwingLegNode(LeanNode):
     # ------------------------------------------------------------------ diagnostics
     def diagnostics(self) -> dict[str, int]:
         out = dict(self.counters)
-        out.update({f"sync_{k}": v for k, v in vars(self.sync.counters).items()})
+        out.update(self.sync.counters.as_dict())
         return out
 
     def publish_diagnostics(self, stamp_ns: int) -> None:

@@ -39,6 +39,10 @@ class SyncCounters:
     duplicates: int = 0  # a second message for the same (stamp, topic): the newer one wins
     unknown_topic: int = 0  # add() for a topic that is neither required nor optional
 
+    def as_dict(self, prefix: str = "sync_") -> dict[str, int]:
+        """The counters as ``{prefix + name: value}`` (how the nodes report them)."""
+        return {prefix + k: v for k, v in vars(self).items()}
+
 
 class StampSynchronizer:
     """Collect messages by stamp; call ``callback(stamp, msgs)`` when all required are present.

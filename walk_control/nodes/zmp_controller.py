@@ -28,6 +28,7 @@ import numpy as np
 from diagnostic_msgs.msg import DiagnosticArray
 from geometry_msgs.msg import PointStamped, PoseArray
 from nav_msgs.msg import Path
+from rclpy.clock import Clock, ClockType
 from sensor_msgs.msg import Imu, JointState, PointCloud2
 
 from walk_control.core.preview_control import ControllerParams
@@ -116,11 +117,8 @@ class ZmpControllerNode(LeanNode):
         self._deferred: tuple[int, dict[str, Any]] | None = None
         self._deferred_since = 0.0
         self.targets_timeout = 1.0  # [s wall]
-        from rclpy.clock import Clock as _Clock
-        from rclpy.clock import ClockType as _ClockType
-
         self.create_timer(
-            0.02, self._check_deferred, clock=_Clock(clock_type=_ClockType.STEADY_TIME)
+            0.02, self._check_deferred, clock=Clock(clock_type=ClockType.STEADY_TIME)
         )
         self._cached: list[tuple[Any, Any]] = []
         self._next_diag_ns = 0
@@ -326,13 +324,12 @@ class ZmpControllerNode(LeanNode):
     def diagnostics(self) -> dict[str, Any]:
         """Counters, synchronizer counters and compute-time statistics [ms]."""
         out: dict[str, Any] = dict(self.counters)
-        out.update({f"sync_{k}": v for k, v in vars(self.sync.counters).items()})
+        out.update(self.sync.counters.as_dict())
         out.update(self.timer.stats())
         return out
 
     def publish_diagnostics(self, stamp_ns: int) -> None:
-        counters = dict(self.counters)
-        counters.update({f"sync_{k}": v for k, v in vars(self.sync.counters).items()})
+        counters = {**self.counters, **self.sync.counters.as_dict()}
         self.pub_diag.publish(
             diagnostics_msg(ns_to_time(stamp_ns), NODE_NAME, counters, self.timer)
         )

@@ -14,8 +14,6 @@ import sys
 import time
 from pathlib import Path
 
-import numpy as np
-
 from walk_control.tools.walk_report import (
     Segment,
     build_report,
@@ -62,7 +60,6 @@ def run_loop_backend(args: argparse.Namespace, segments: tuple[Segment, ...]) ->
     out.mkdir(parents=True, exist_ok=True)
     duration = sum(s.duration for s in segments)
     n = round(duration / 0.01)
-    frames: list[np.ndarray] = []
     t0 = time.perf_counter()
 
     def on_tick(k: int, obs: object) -> None:
@@ -85,7 +82,6 @@ def run_loop_backend(args: argparse.Namespace, segments: tuple[Segment, ...]) ->
     )
     write_report(report, out / "report.json")
     plot_walk(data, out)
-    del frames
     _print_summary(report, out)
     return 1 if report["fell"] else 0
 

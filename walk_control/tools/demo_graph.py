@@ -36,10 +36,11 @@ CMD_LEAD_TICKS = 5
 
 
 def _yaw_tilt(q: Any) -> tuple[float, float]:
-    x, y, z, w = q.x, q.y, q.z, q.w
-    yaw = math.atan2(2 * (w * z + x * y), 1 - 2 * (y * y + z * z))
-    r22 = 1 - 2 * (x * x + y * y)
-    return yaw, math.degrees(math.acos(max(-1.0, min(1.0, r22))))
+    """Yaw [rad] and tilt from vertical [deg] of a ``geometry_msgs/Quaternion``."""
+    from walk_control.nodes.conversions import quaternion_yaw
+
+    r22 = 1 - 2 * (q.x * q.x + q.y * q.y)
+    return quaternion_yaw(q), math.degrees(math.acos(max(-1.0, min(1.0, r22))))
 
 
 class DemoCollector:
@@ -101,6 +102,7 @@ def _make_driver(segments: Sequence[Segment], collector: DemoCollector, context:
     from std_msgs.msg import Header
 
     from walk_control.nodes.common import LATCHED_QOS, LOCKSTEP_QOS, RELIABLE_QOS
+    from walk_control.nodes.conversions import quaternion_yaw
     from walk_control.nodes.sync import stamp_to_ns
 
     profile = profile_function(segments)
@@ -158,12 +160,10 @@ def _make_driver(segments: Sequence[Segment], collector: DemoCollector, context:
         for ps in msg.poses:
             if ps.header.frame_id not in ("l_sole", "r_sole"):
                 continue  # phase marks (stand/start)
-            q = ps.pose.orientation
-            yaw = math.atan2(2 * (q.w * q.z + q.x * q.y), 1 - 2 * (q.y * q.y + q.z * q.z))
             c.footsteps[(ps.header.frame_id, stamp_to_ns(ps.header.stamp))] = (
                 ps.pose.position.x,
                 ps.pose.position.y,
-                yaw,
+                quaternion_yaw(ps.pose.orientation),
             )
 
     def on_fall(msg: Header) -> None:

@@ -47,10 +47,6 @@ def profile_function(segments: Sequence[Segment]):
     return f
 
 
-def _unwrap(a: np.ndarray) -> np.ndarray:
-    return np.unwrap(a)
-
-
 def achieved_velocities(
     data: Mapping[str, np.ndarray],
     segments: Sequence[Segment],
@@ -67,7 +63,7 @@ def achieved_velocities(
     """
     t = np.asarray(data["t"])
     pos = np.asarray(data["torso_true"])[:, :2]
-    yaw = _unwrap(np.asarray(data["yaw_true"]))
+    yaw = np.unwrap(np.asarray(data["yaw_true"]))
     out = []
     start = 0.0
     prev = (0.0, 0.0, 0.0)
