@@ -13,6 +13,7 @@ from __future__ import annotations
 
 import argparse
 import math
+import os
 import sys
 import time
 from collections.abc import Sequence
@@ -282,6 +283,7 @@ def run_profile_on_graph(
                 graph.spin_once(0.01)
 
         else:
+            os.environ["ROS_AUTOMATIC_DISCOVERY_RANGE"] = "LOCALHOST"  # this process's DDS too
             own_context = rclpy.Context()
             rclpy.init(context=own_context, domain_id=domain)
             driver = _make_driver(segments, collector, context=own_context)
