@@ -19,7 +19,10 @@ sim_bridge:
       velocity_gain: 1.0      # PyBullet velocityGain
       effort_scale: 1.0       # x URDF effort limits (motor force bound)
       velocity_scale: 1.0     # x URDF velocity limits (target rate limit)
-      delay_cycles: 0         # command delay [cycles]
+      # command delay [cycles]: 1 = the Nao's DCM (dissertation Ch. 1: the angles computed
+      # from cycle k's sensors are the servo targets during cycle k+1); realtime mode
+      # then simulates one period ahead so physics is outside the walk's deadline
+      delay_cycles: 1
       encoder_noise: 0.0      # [rad] std
       backlash: 0.0           # gear play, full width [rad]
     imu:

@@ -10,6 +10,14 @@ behind wall time (more than ``max_lag`` ticks behind: skip ahead, counted ``lag_
 applies the newest command; ``overruns`` counts missed deadlines: steps from tick k to k+1
 taken before the command stamped t_k had arrived.
 
+Actuation delay (``actuator.delay_cycles`` d, the Nao's DCM: the joint angles computed from
+the sensors of cycle k are the servo targets during cycle k+1, dissertation Ch. 1): in
+lockstep the world queues d commands. In real time with d >= 1 the bridge is *pipelined*: at
+wall time t_{k+1} it publishes tick k+1 — simulated during the period before — and then at
+once simulates k+1 -> k+2 with the newest command (the world queues d - 1 more). The plant is
+the lockstep plant with the same d, but physics no longer eats into the walk's 10 ms: the
+deadline for the command stamped t_k is the publication of tick k+1, a full period later.
+
 Latency (both modes): per tick, the wall time from the first publication of tick k's sensors
 to the arrival of the ``/joint_commands`` stamped t_k (every sample of the run, up to
 :data:`LATENCY_SAMPLES`); median, p99 and n in ``/sim/diagnostics`` (``latency_median_ms``,
@@ -122,7 +130,17 @@ class SimBridgeNode(LeanNode):
             **{f.name: values[f.name] for f in dataclasses.fields(BridgeParams)}
         )
         factory = world_factory or NaoWorld
-        self.world = factory(self.sim_params)
+        # realtime with an actuation delay: physics runs one period ahead (see _realtime_tick),
+        # which is itself one cycle of the delay; the world queues the rest
+        delay = self.sim_params.actuator.delay_cycles
+        self.pipelined = self.bridge.mode == "realtime" and delay >= 1
+        world_params = self.sim_params
+        if self.pipelined:
+            world_params = dataclasses.replace(
+                world_params,
+                actuator=dataclasses.replace(world_params.actuator, delay_cycles=delay - 1),
+            )
+        self.world = factory(world_params)
         self.log = RateLimitedLogger(self.get_logger(), period=1.0)
         self.dt_ns = round(self.sim_params.dt * 1e9)
         # publishers (contracts.md: sensor topics RELIABLE depth 10)
@@ -196,6 +214,7 @@ class SimBridgeNode(LeanNode):
         self._rt_t0: float | None = None  # realtime: wall time of tick 0 (for rate_hz)
         self._rt_steps = 0
         self._sent: dict[int, float] = {}  # stamp -> perf_counter of its first publication
+        self._next_obs: Observation | None = None  # pipelined realtime: tick k+1, not yet out
         self._cmd_ns = -1  # newest /joint_commands stamp received (time restarts at a reset)
 
     @property
@@ -415,6 +434,8 @@ class SimBridgeNode(LeanNode):
             self.started = True
             self._rt_start = self._rt_t0 = now
             self._publish_tick()
+            if self.pipelined:
+                self._next_obs = self.world.step(None)
             return
         due = int((now - self._rt_start) / self.sim_params.dt) - self._rt_steps
         if due > self.bridge.max_lag:
@@ -425,7 +446,16 @@ class SimBridgeNode(LeanNode):
             if self._cmd_ns < self.tick_ns:  # tick k's command is not here: deadline missed
                 self.counts["overruns"] += 1
             self._rt_steps += 1
-            self._step(None)
+            if self._next_obs is None:
+                self._step(None)
+                return
+            # pipelined: tick k+1 was simulated during the last period; it goes out now, and
+            # the period k+1 -> k+2 is simulated at once with the newest command (tick k's
+            # if on time), so physics runs while the walk nodes compute, not in their budget
+            self.obs = self._next_obs
+            self.counts["ticks"] += 1
+            self._publish_tick()
+            self._next_obs = self.world.step(None)
 
     # ------------------------------------------------------------------ disturbances
     def _on_push(self, msg: WrenchStamped) -> None:

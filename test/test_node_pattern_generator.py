@@ -295,3 +295,32 @@ def test_step_in_place(graph, in_place: bool) -> None:
     for f in fut:
         lateral = np.array([0.0, 2 * int(f.side) * 0.05, 0.0])
         assert np.allclose(f.pose, f.stance + lateral, atol=1e-12)
+
+
+@pytest.mark.parametrize("plan_ahead", [True, False])
+def test_plan_ahead_publishes_tick_k_before_its_clock(graph, plan_ahead: bool) -> None:
+    """plan_ahead: /walk/step_modification t_(k-1) alone plans tick k (before /clock t_k); the
+    clock t_k then re-sends nothing, a re-published one (bridge watchdog) re-sends tick k.
+    Without it tick k waits for its clock."""
+    executor, make = graph
+    pg, drv = make(plan_ahead=plan_ahead, modification_timeout=5.0)
+    drv.cmd.publish(twist(0.1))
+    settle(executor)
+    assert tick(executor, drv, 0)
+    for k in range(1, 40):
+        drv.mod.publish(modifications_to_path([], DT, sample_time(k - 1, DT)))
+        early = spin_until(executor, lambda k=k: k in drv.refs and k in drv.steps, 0.3)
+        assert early == plan_ahead, f"tick {k} planned before its clock: {early}"
+        assert tick(executor, drv, k)
+        drv.cmd.publish(twist(0.1))
+    sent = len(drv.refs)
+    settle(executor, 20)
+    assert len(drv.refs) == sent == 40  # one reference per tick, none twice
+    print(pg.counters)
+    assert pg.counters["planned_ahead"] == (39 if plan_ahead else 0)
+    assert pg.counters["ticks"] == 40 and pg.counters["republished"] == 0
+    del drv.refs[39]
+    assert tick(executor, drv, 39)  # the watchdog's re-publish of the same tick
+    assert pg.counters["republished"] == 1
+    ref = zmp_reference_from_cloud(drv.refs[39], pg.planner_params.preview_samples + 1)
+    assert np.all(np.isfinite(ref))

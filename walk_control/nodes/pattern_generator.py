@@ -17,10 +17,15 @@ Lockstep (contracts.md): after publishing tick k−1 it plans tick k only when i
 t_k **and** ``/walk/step_modification`` t_{k−1} (applied first: the footstep and all later
 ones move, 4.8–4.10), or after ``modification_timeout`` wall seconds (counted, logged). It
 waits only once the chain runs (a ``/walk/step_modification`` has been received), so the node
-also runs alone. A re-published ``/clock`` t_k (bridge watchdog) re-publishes tick k's
-messages; a clock going backwards restarts the plan (simulation reset).
+also runs alone. With ``plan_ahead`` (default) the modification t_{k−1} alone is enough:
+tick k is planned before ``/clock`` t_k comes (which then only counts ``planned_ahead``), so
+the reference and footsteps of t_k wait at the controller when the sensors of t_k arrive and
+the pattern generator is off the sensor-to-command path. Tick 0 and the first ticks after a
+restart wait for their clock. A re-published ``/clock`` t_k (bridge watchdog) re-publishes
+tick k's messages; a clock going backwards restarts the plan (simulation reset).
 
-Counters (``node.counters``, also on ``/diagnostics``): ``ticks``, ``republished``,
+Counters (``node.counters``, also on ``/diagnostics``): ``ticks``, ``planned_ahead``,
+``republished``,
 ``restarts``, ``cmd_received``, ``cmd_rejected`` (NaN/inf), ``cmd_clamped`` (beyond the
 limits), ``cmd_timeouts``, ``modification_timeouts``, ``modifications_applied``,
 ``modifications_refused``, ``modifications_late``, ``modifications_duplicate``,
@@ -106,6 +111,14 @@ class PatternNodeParams:
     wait_for_modification: bool = field(
         default=True, metadata={"doc": "plan t_k only after /walk/step_modification t_(k-1)"}
     )
+    plan_ahead: bool = field(
+        default=True,
+        metadata={
+            "doc": "plan t_k as soon as /walk/step_modification t_(k-1) is in, before /clock "
+            "t_k: the reference is then waiting at the controller when the sensors come (the "
+            "pattern generator leaves the sensor-to-command chain)",
+        },
+    )
     modification_timeout: float = field(
         default=1.0,
         metadata={"range": (0.0, 3600.0), "doc": "[s wall] give up waiting for the modification"},
@@ -171,6 +184,7 @@ class PatternGeneratorNode(LeanNode):
             k: 0
             for k in (
                 "ticks",
+                "planned_ahead",
                 "republished",
                 "restarts",
                 "cmd_received",
@@ -192,6 +206,7 @@ class PatternGeneratorNode(LeanNode):
                 "command can change the reference inside the preview window"
             )
         self._last_k: int | None = None  # last planned (published) tick
+        self._clock_k: int | None = None  # newest /clock tick received
         self._pending_k: int | None = None  # /clock tick waiting to be planned
         self._waiting_since: float | None = None
         self._mod_k: int | None = None  # last tick whose /walk/step_modification was handled
@@ -264,14 +279,21 @@ class PatternGeneratorNode(LeanNode):
 
     def _on_clock(self, msg: ClockMsg) -> None:
         k = sample_of(msg.clock, self.dt)
-        if self._last_k is not None and k == self._last_k:
-            self.counters["republished"] += 1
-            for pub, m in self._cached:
-                pub.publish(m)
-            return
-        if self._last_k is not None and k < self._last_k:
+        first = self._clock_k is None or k > self._clock_k
+        if self._clock_k is not None and k < self._clock_k:
             self._restart(k)
+            first = True
+        self._clock_k = k
         self._t_clock = k * self.dt
+        if self._last_k is not None and k <= self._last_k:
+            if first:  # planned ahead (plan_ahead): already out
+                self.counters["planned_ahead"] += 1
+                return
+            if k == self._last_k:  # the bridge re-published tick k (watchdog): same answer
+                self.counters["republished"] += 1
+                for pub, m in self._cached:
+                    pub.publish(m)
+            return
         if self._pending_k is None or k > self._pending_k:
             self._pending_k = k
         if self._waiting_since is None:
@@ -283,7 +305,7 @@ class PatternGeneratorNode(LeanNode):
         self.get_logger().warning(f"clock went back to sample {k} (< {self._last_k}): restart")
         self.stage = PatternStage(self.planner_params)
         self.filter.reset()
-        self._last_k = self._pending_k = self._mod_k = None
+        self._last_k = self._pending_k = self._mod_k = self._clock_k = None
         self._waiting_since = None
         self._cached = []
         self._t_filter = 0.0
@@ -318,6 +340,13 @@ class PatternGeneratorNode(LeanNode):
                 self.counters["modifications_refused"] += 1
                 self.log.warning("refused_mod", f"step modification refused: {exc}")
         self._mod_k = k_m
+        if (
+            self.node_params.plan_ahead
+            and k_m == self._last_k
+            and (self._pending_k is None or self._pending_k <= k_m)
+        ):
+            self._pending_k = k_m + 1  # the next tick: its clock has not come yet
+            self._waiting_since = time.monotonic()
         self._try_plan()
 
     def _poll(self) -> None:
