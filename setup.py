@@ -32,6 +32,10 @@ setup(
         ("share/ament_index/resource_index/packages", [f"resource/{PACKAGE}"]),
         (f"share/{PACKAGE}", ["package.xml"]),
         (f"share/{PACKAGE}/config", [str(p) for p in sorted(Path("config").glob("*.yaml"))]),
+        (
+            f"share/{PACKAGE}/config/overlays",
+            [str(p) for p in sorted(Path("config/overlays").glob("*.yaml"))],
+        ),
         (f"share/{PACKAGE}/launch", [str(p) for p in sorted(Path("launch").glob("*.py"))]),
     ],
     install_requires=_requirements(),

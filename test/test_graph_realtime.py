@@ -52,7 +52,7 @@ def test_realtime_walk_60s(tmp_path: Path, layout: str) -> None:
     from rosgraph_msgs.msg import Clock
     from std_msgs.msg import Header
 
-    from walk_control.bringup import Graph, default_nodes
+    from walk_control.bringup import REALTIME_PARAMS, Graph, default_nodes
     from walk_control.nodes.common import LATCHED_QOS, LOCKSTEP_QOS, RELIABLE_QOS
 
     domain = int(os.environ.get("ROS_DOMAIN_ID", "53"))
@@ -63,14 +63,9 @@ def test_realtime_walk_60s(tmp_path: Path, layout: str) -> None:
     ]
     state: dict = {"clock": [], "diag": [], "fell": False, "x": [], "last_ns": -1}
 
-    # a parameter file, not ``-p``: rcl lets config/sim.yaml's ``mode`` win over ``-p``
-    rt_yaml = tmp_path / "realtime.yaml"
-    # real time: the pattern generator must not wait for the previous tick's modification
-    # (it applies a late one when it comes, counted) or a late swing leg stalls the chain
-    rt_yaml.write_text(
-        "sim_bridge:\n  ros__parameters:\n    mode: realtime\n"
-        "pattern_generator:\n  ros__parameters:\n    wait_for_modification: false\n"
-    )
+    # the shipped overlay (``nao-walk up --realtime``): the bridge on the wall clock, the
+    # pattern generator not waiting for a late modification, SCHED_FIFO ranks (processes only)
+    rt_yaml = REALTIME_PARAMS
     walk = [s for s in specs if s.name != "sim_bridge"]
     bridge_only = [s for s in specs if s.name == "sim_bridge"]
     stack = contextlib.ExitStack()
@@ -79,7 +74,9 @@ def test_realtime_walk_60s(tmp_path: Path, layout: str) -> None:
             Graph(walk, mode="composed", domain_id=domain, params_files=[rt_yaml], spin="thread")
         )
         specs = bridge_only
-    graph = Graph(specs, mode="processes", domain_id=domain, params_files=[rt_yaml])
+    graph = Graph(
+        specs, mode="processes", domain_id=domain, params_files=[rt_yaml], out_dir=tmp_path
+    )
     ctx = rclpy.Context()
     with stack, graph:
         rclpy.init(context=ctx, domain_id=domain)

@@ -130,7 +130,8 @@ def test_stand_10s(world: NaoWorld, pose: dict[str, float]) -> None:
 
 
 def test_joint_tracking_lag(world: NaoWorld, pose: dict[str, float]) -> None:
-    """A 1 Hz knee/hip/ankle squat streamed at 100 Hz is tracked within about one period."""
+    """A 1 Hz knee/hip/ankle squat streamed at 100 Hz is tracked within about one period after
+    the configured command delay (``actuator.delay_cycles``, 1 = the Nao's DCM)."""
     world.reset()
     amp = 0.1
     ref, meas = [], []
@@ -152,8 +153,10 @@ def test_joint_tracking_lag(world: NaoWorld, pose: dict[str, float]) -> None:
         f"knee tracking: max error {errs[0]:.4f} rad at lag 0; best lag {best} ticks "
         f"({errs[best]:.4f} rad)"
     )
-    assert errs[0] < 0.02  # amplitude 0.1 rad, 1 Hz
-    assert best <= 1
+    d = world.params.actuator.delay_cycles
+    print(f"delay_cycles {d}: error at that lag {errs[d]:.4f} rad")
+    assert errs[d] < 0.02  # amplitude 0.1 rad, 1 Hz
+    assert d <= best <= d + 1
     assert not world.get_observation().truth.fallen
 
 

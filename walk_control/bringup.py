@@ -51,6 +51,8 @@ from walk_control.core.params import CONFIG_DIR, ParameterError, load_file
 
 READY_MARKER = "node ready"  # == walk_control.nodes.common.READY_MARKER (no rclpy import here)
 MODES = ("processes", "composed")
+#: The real-time overlay (not loaded by default): bridge on the wall clock, SCHED_FIFO ranks.
+REALTIME_PARAMS = Path(CONFIG_DIR) / "overlays" / "realtime.yaml"
 
 
 # -- errors ---------------------------------------------------------------------------------

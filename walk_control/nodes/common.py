@@ -19,6 +19,7 @@ from __future__ import annotations
 
 import array
 import dataclasses
+import gc
 import math
 import signal
 import sys
@@ -50,6 +51,8 @@ from rclpy.qos import (
 from rclpy.signals import SignalHandlerOptions
 
 from walk_control.core.params import ParameterError, config_path, from_mapping, load_section
+from walk_control.nodes.sched import PARAMETER as SCHED_PARAMETER
+from walk_control.nodes.sched import apply_priority
 from walk_control.nodes.sync import StampSynchronizer, stamp_to_ns
 
 __all__ = [
@@ -393,6 +396,23 @@ class RateLimitedLogger:
 READY_MARKER = "node ready"
 
 
+def _sched_priority(node: Node) -> int:
+    """Declare and apply ``sched_priority`` (:mod:`walk_control.nodes.sched`); returns it."""
+    if not node.has_parameter(SCHED_PARAMETER):
+        desc = ParameterDescriptor(
+            description="0: normal scheduling; 1..99: SCHED_FIFO priority of every thread of "
+            "this process (real-time mode, walk_control.nodes.sched)",
+            read_only=True,
+            integer_range=[IntegerRange(from_value=0, to_value=99, step=1)],
+        )
+        node.declare_parameter(SCHED_PARAMETER, 0, desc)
+    priority = int(node.get_parameter(SCHED_PARAMETER).value)
+    if priority:
+        ok, text = apply_priority(priority)
+        (node.get_logger().info if ok else node.get_logger().warning)(text)
+    return priority
+
+
 def run_node(
     node_cls: Callable[..., Node],
     args: Sequence[str] | None = None,
@@ -429,10 +449,19 @@ def run_node(
         if use_sim_time is not None:
             default_use_sim_time(node, use_sim_time)
         executor.add_node(node)
+        priority = _sched_priority(node)
+        # start-up objects (models, modules, messages' classes) out of the collector's sight:
+        # a full collection then scans only what the loop allocates (no multi-ms pauses)
+        gc.collect()
+        gc.freeze()
         sim = node.get_parameter("use_sim_time").value
         node.get_logger().info(f"{READY_MARKER} (use_sim_time={sim})")
+        reapply_at = time.monotonic() + 2.0 if priority else math.inf
         while rclpy.ok() and not stop:
             executor.spin_once(timeout_sec=0.1)
+            if time.monotonic() > reapply_at:  # threads the middleware started since
+                reapply_at = math.inf
+                apply_priority(priority)
     except (KeyboardInterrupt, ExternalShutdownException):
         pass
     except ParameterError as exc:

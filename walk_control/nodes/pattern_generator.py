@@ -213,7 +213,9 @@ class PatternGeneratorNode(LeanNode):
         self._chain_runs = False
         self._t_clock = 0.0
         self._t_filter = 0.0  # time of the last scheduled command given to the filter
-        self._cached: list[tuple[Any, Any]] = []
+        # the messages of the last few planned ticks (a re-published clock t_k re-sends tick
+        # k's, also when tick k+1 was already planned ahead)
+        self._cached: dict[int, list[tuple[Any, Any]]] = {}
         self._steps_cache = FootstepsCache()
 
         self.pub_ref = self.create_publisher(PointCloud2, "/walk/zmp_reference", LOCKSTEP_QOS)
@@ -289,9 +291,9 @@ class PatternGeneratorNode(LeanNode):
             if first:  # planned ahead (plan_ahead): already out
                 self.counters["planned_ahead"] += 1
                 return
-            if k == self._last_k:  # the bridge re-published tick k (watchdog): same answer
+            if k in self._cached:  # the bridge re-published tick k (watchdog): same answer
                 self.counters["republished"] += 1
-                for pub, m in self._cached:
+                for pub, m in self._cached[k]:
                     pub.publish(m)
             return
         if self._pending_k is None or k > self._pending_k:
@@ -307,7 +309,7 @@ class PatternGeneratorNode(LeanNode):
         self.filter.reset()
         self._last_k = self._pending_k = self._mod_k = self._clock_k = None
         self._waiting_since = None
-        self._cached = []
+        self._cached = {}
         self._t_filter = 0.0
         # commands stamped before the new time are from the old run
         self._cmd_queue = [e for e in self._cmd_queue if e[0] >= round(k * self.dt * 1e9)]
@@ -419,7 +421,9 @@ class PatternGeneratorNode(LeanNode):
         every = self.node_params.markers_every
         if every and k % every == 0 and self.pub_markers.get_subscription_count():
             self.pub_markers.publish(markers_msg(timeline, ref, stamp))
-        self._cached = msgs
+        self._cached[k] = msgs
+        for old in [j for j in self._cached if j < k - 2]:
+            del self._cached[old]
         self._last_k = k
         self.counters["ticks"] += 1
         if self.counters["ticks"] % DIAGNOSTICS_PERIOD == 1:

@@ -260,9 +260,11 @@ class SwingLegNode(LeanNode):
         stamp = ns_to_time(stamp_ns)
         mods = [] if out.modification is None else [out.modification.target]
         com = (float(self._com[0]), float(self._com[1]), out.com_height)
+        # the targets first: ik is on the sensor-to-command path, the pattern generator (which
+        # plans tick k+1 on the modification) is not — in one executor events run in order
         self._cached = [
-            (self.pub_mod, modifications_to_path(mods, self.dt, stamp)),
             (self.pub_targets, foot_targets_to_msg(stamp, out.left, out.right, com)),
+            (self.pub_mod, modifications_to_path(mods, self.dt, stamp)),
         ]
         self.timer.add(time.perf_counter() - tic)
         for pub, m in self._cached:

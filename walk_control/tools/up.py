@@ -37,6 +37,11 @@ def add_arguments(parser: argparse.ArgumentParser) -> None:
         "--params-file", action="append", default=[], help="extra ROS parameter file"
     )
     parser.add_argument(
+        "--realtime",
+        action="store_true",
+        help="wall-clock 100 Hz with SCHED_FIFO ranks (config/overlays/realtime.yaml)",
+    )
+    parser.add_argument(
         "-p",
         "--param",
         action="append",
@@ -60,7 +65,7 @@ def parse_param(text: str) -> tuple[str, str, Any]:
 
 
 def run(args: argparse.Namespace) -> int:
-    from walk_control.bringup import Graph, GraphError, default_nodes, toy_nodes
+    from walk_control.bringup import REALTIME_PARAMS, Graph, GraphError, default_nodes, toy_nodes
 
     try:
         if args.toy:
@@ -77,7 +82,7 @@ def run(args: argparse.Namespace) -> int:
             domain_id=args.domain_id,
             out_dir=args.out,
             params=params,
-            params_files=args.params_file,
+            params_files=([REALTIME_PARAMS] if args.realtime else []) + args.params_file,
             launcher="script" if args.script else "module",
             startup_timeout=args.startup_timeout,
         )
