@@ -1,19 +1,22 @@
-"""The real-time cycle: bridge in ``mode: realtime`` (wall-clock 100 Hz, newest command) and
-the four walk nodes as separate processes, walking 0.1 m/s for 60 s.
+"""The real-time cycle: ``config/overlays/realtime.yaml`` (``nao-walk up --realtime``: bridge on
+the wall clock at 100 Hz, pipelined behind the one-cycle DCM delay; ``SCHED_FIFO`` ranks per
+process) with the four walk nodes as separate processes — or composed in one process, without
+priorities — walking 0.1 m/s for 60 s.
 
-Missed deadline (the bridge's ``overruns``): the bridge stepped from tick k to k+1 before the
-``/joint_commands`` computed from tick k's sensors had arrived. Counted from the first second
-of sim time on (start-up: the nodes discover each other while the bridge already runs).
-Printed with the achieved rate and the chain latency. Asserted: no fall, it walked, the rate
-is 100 Hz ± 1 %, and the missed deadlines stay below ``MAX_MISSED_FRACTION`` of the ticks —
-not 0, because this 2-core machine is shared (other engineers' simulations preempt the
-nodes for several ms at times; the printed count is the honest figure).
+Missed deadline (the bridge's ``overruns``): the bridge sent tick k+1 and applied its newest
+command before the ``/joint_commands`` computed from tick k's sensors had arrived. Counted over
+``GRAPH_REALTIME_SECONDS`` from one second after the first command reached the bridge (before
+that the nodes are still discovering each other while the bridge already runs: every tick
+counts as missed). Printed with the rate (the bridge's own wall clock) and the chain latency.
+Asserted: no fall, it walked, the rate is 100 Hz ± 1 %, and the missed deadlines stay below
+``MAX_MISSED_FRACTION`` of the ticks — not 0: this 2-core machine is shared, and other
+engineers' jobs can take both cores for several ms at a time; the printed count is the honest
+figure.
 
 Opt-in (``GRAPH_REALTIME=1``): whether a wall-clock 100 Hz cycle holds depends on the machine's
-load, not only on this code. On the shared 2-core machine at load 3-5 the bridge alone reached
-only 85-91 Hz and the chain fell behind (see the issue-5 report); a timing test that is red
-for everyone then hides real failures. Set ``GRAPH_REALTIME_SECONDS`` to shorten or lengthen
-the walk (default 60).
+load, not only on this code; a timing test that is red for everyone whenever the machine is
+busy hides real failures. Set ``GRAPH_REALTIME_SECONDS`` to shorten or lengthen the walk
+(default 60).
 """
 
 from __future__ import annotations
@@ -61,7 +64,7 @@ def test_realtime_walk_60s(tmp_path: Path, layout: str) -> None:
     specs = [s for s in specs if s.name != "sim_bridge"] + [
         s for s in specs if s.name == "sim_bridge"
     ]
-    state: dict = {"clock": [], "diag": [], "fell": False, "x": [], "last_ns": -1}
+    state: dict = {"clock": [], "diag": [], "fell": False, "x": [], "last_ns": -1, "on": None}
 
     # the shipped overlay (``nao-walk up --realtime``): the bridge on the wall clock, the
     # pattern generator not waiting for a late modification, SCHED_FIFO ranks (processes only)
@@ -97,7 +100,10 @@ def test_realtime_walk_60s(tmp_path: Path, layout: str) -> None:
             for st in msg.status:
                 if st.name == "sim_bridge":
                     kv = {v.key: v.value for v in st.values}
-                    state["diag"].append((float(kv.get("time", "nan")), kv))
+                    t = float(kv.get("time", "nan"))
+                    state["diag"].append((t, kv))
+                    if state["on"] is None and int(kv.get("latency_n", 0)) > 0:
+                        state["on"] = t  # commands arrive: the chain is up (within 1 s)
 
         def on_fall(msg: Header) -> None:
             state["fell"] = True
@@ -112,9 +118,11 @@ def test_realtime_walk_60s(tmp_path: Path, layout: str) -> None:
         ex = SingleThreadedExecutor(context=ctx)
         ex.add_node(node)
         try:
-            end_ns = round((WARMUP_S + WALK_SECONDS) * 1e9)
             deadline = time.monotonic() + WALK_SECONDS + 40.0
-            while state["last_ns"] < end_ns and not state["fell"]:
+            while not state["fell"] and (
+                state["on"] is None
+                or state["last_ns"] < round((state["on"] + WARMUP_S + WALK_SECONDS) * 1e9)
+            ):
                 ex.spin_once(timeout_sec=0.05)
                 graph.check()
                 assert time.monotonic() < deadline, "the real-time graph did not advance"
@@ -128,18 +136,23 @@ def test_realtime_walk_60s(tmp_path: Path, layout: str) -> None:
 
     diag = state["diag"]
     assert diag, "no /sim/diagnostics received"
-    base = next((kv for t, kv in diag if t >= WARMUP_S), diag[0][1])
-    last = diag[-1][1]
+    assert state["on"] is not None, "no /joint_commands reached the bridge"
+    t_base, base = next((t, kv) for t, kv in diag if t >= state["on"] + WARMUP_S)
+    t_last, last = diag[-1]
     ticks = int(last["ticks"]) - int(base["ticks"])
     missed = int(last["overruns"]) - int(base["overruns"])
-    clock = [(ns, w) for ns, w in state["clock"] if ns >= WARMUP_S * 1e9]
-    (ns0, w0), (ns1, w1) = clock[0], clock[-1]
-    rate = (ns1 - ns0) / 1e7 / (w1 - w0)  # ticks of sim time per wall second
+
+    # the bridge's own wall clock: rate_hz = ticks / wall seconds since tick 0
+    def since_tick0(kv: dict) -> float:
+        return int(kv["ticks"]) / float(kv["rate_hz"])
+
+    wall = since_tick0(last) - since_tick0(base)
+    rate = ticks / wall
     walked = state["x"][-1] - state["x"][0] if state["x"] else math.nan
     print(
-        f"real time, {layout}: {(ns1 - ns0) * 1e-9:.1f} s sim in {w1 - w0:.1f} s wall: "
-        f"rate {rate:.2f} Hz (bridge rate_hz {last.get('rate_hz')}); missed deadlines "
-        f"{missed} of {ticks} ticks after {WARMUP_S} s (whole run {last['overruns']}, "
+        f"real time, {layout}: commands from {state['on']:.1f} s on; measured from "
+        f"{t_base:.1f} to {t_last:.1f} s sim in {wall:.1f} s wall: rate {rate:.2f} Hz; missed "
+        f"deadlines {missed} of {ticks} ticks (whole run {last['overruns']}, "
         f"lag skips {last.get('lag_skips')}); chain latency median {last['latency_median_ms']} ms,"
         f" p99 {last['latency_p99_ms']} ms, n {last['latency_n']}; walked {walked:.2f} m; "
         f"fell={state['fell']}; load avg {os.getloadavg()[0]:.2f}"
