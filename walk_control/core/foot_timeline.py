@@ -157,6 +157,10 @@ class FootTimeline:
                     raise TimelineError(f"non-finite pose in keyframe {kf}")
             self._feet[side] = tuple(typed)
         self._k_of = {s: [kf.k for kf in keys] for s, keys in self._feet.items()}
+        self._pair_list = {
+            s: tuple((keys[i], keys[i + 1]) for i in range(1, len(keys) - 1, 2))
+            for s, keys in self._feet.items()
+        }
         self._marks = tuple(sorted(marks, key=lambda m: m[0]))
         self._mark_k = [m[0] for m in self._marks]
         # swings of both feet must not overlap (no flight phase)
@@ -244,9 +248,9 @@ class FootTimeline:
                 return OPEN_END
         return max([keys[-1].k for keys in self._feet.values()] + self._mark_k)
 
-    def _pairs(self, side: Side) -> list[tuple[Keyframe, Keyframe]]:
-        keys = self._feet[side]
-        return [(keys[i], keys[i + 1]) for i in range(1, len(keys) - 1, 2)]
+    def _pairs(self, side: Side) -> tuple[tuple[Keyframe, Keyframe], ...]:
+        """(lift-off, touchdown) keyframe pairs of the foot, in time order."""
+        return self._pair_list[side]
 
     def _last_at(self, side: Side, kk: int) -> int:
         """Index of the foot's last keyframe with ``k <= kk`` (0 if none)."""

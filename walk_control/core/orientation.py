@@ -106,41 +106,60 @@ def quaternion_roll_pitch(x: float, y: float, z: float, w: float) -> tuple[float
     return roll, pitch
 
 
+def euler_to_rotation(roll: float, pitch: float, yaw: float) -> list[list[float]]:
+    """``R = Rz(yaw) Ry(pitch) Rx(roll)`` written out (rows as lists of floats): the product
+    of :func:`rot_z`, :func:`rot_y`, :func:`rot_x` without building and multiplying three
+    3×3 arrays."""
+    cr, sr = math.cos(roll), math.sin(roll)
+    cp, sp = math.cos(pitch), math.sin(pitch)
+    cy, sy = math.cos(yaw), math.sin(yaw)
+    cysp, sysp = cy * sp, sy * sp
+    return [
+        [cy * cp, cysp * sr - sy * cr, cysp * cr + sy * sr],
+        [sy * cp, sysp * sr + cy * cr, sysp * cr - cy * sr],
+        [-sp, cp * sr, cp * cr],
+    ]
+
+
 def pose_to_matrix(pose: np.ndarray) -> np.ndarray:
     """6-D pose ``(x, y, z, roll, pitch, yaw)`` → 4×4 homogeneous transform."""
-    pose = np.asarray(pose, dtype=float)
-    T = np.eye(4)
-    T[:3, :3] = rot_z(pose[5]) @ rot_y(pose[4]) @ rot_x(pose[3])
-    T[:3, 3] = pose[:3]
-    return T
+    x, y, z, roll, pitch, yaw = (float(v) for v in pose)
+    r0, r1, r2 = euler_to_rotation(roll, pitch, yaw)
+    return np.array([[*r0, x], [*r1, y], [*r2, z], [0.0, 0.0, 0.0, 1.0]])
+
+
+def _pose_of(R: np.ndarray, p: np.ndarray) -> np.ndarray:
+    """Rotation ``R`` (3×3) and position ``p`` (3,) → ``(x, y, z, roll, pitch, yaw)`` (ZYX)."""
+    (r00, _, _), (r10, _, _), (r20, r21, r22) = R.tolist()
+    pitch = math.asin(max(-1.0, min(1.0, -r20)))
+    roll = math.atan2(r21, r22)
+    yaw = math.atan2(r10, r00)
+    x, y, z = p.tolist()
+    return np.array([x, y, z, roll, pitch, yaw])
 
 
 def matrix_to_pose(T: np.ndarray) -> np.ndarray:
     """4×4 → ``(x, y, z, roll, pitch, yaw)`` (ZYX Euler angles)."""
-    R = T[:3, :3]
-    pitch = math.asin(max(-1.0, min(1.0, -R[2, 0])))
-    roll = math.atan2(R[2, 1], R[2, 2])
-    yaw = math.atan2(R[1, 0], R[0, 0])
-    return np.array([T[0, 3], T[1, 3], T[2, 3], roll, pitch, yaw])
+    T = np.asarray(T, dtype=float)
+    return _pose_of(T[:3, :3], T[:3, 3])
 
 
 def tilt_matrix(roll: float, pitch: float) -> np.ndarray:
     """``R_φ = Ry(φ_y) Rx(φ_x)``: the torso tilt (no yaw)."""
-    return rot_y(pitch) @ rot_x(roll)
+    return np.array(euler_to_rotation(roll, pitch, 0.0))
 
 
 def compensate(pose: np.ndarray, pivot: np.ndarray, roll: float, pitch: float) -> np.ndarray:
     """Rotate ``pose`` about the point ``pivot`` (3,) by ``R_φ^T`` (Fig. 5.6).
 
-    A robot tilted by ``R_φ`` about ``pivot`` then puts the foot at the planned ``pose``.
+    A robot tilted by ``R_φ`` about ``pivot`` then puts the foot at the planned ``pose``:
+    ``R' = R_φ^T R``, ``p' = o + R_φ^T (p − o)``.
     """
+    x, y, z, r, p, w = (float(v) for v in pose)
     Rt = tilt_matrix(roll, pitch).T
-    T = pose_to_matrix(pose)
     pv = np.asarray(pivot, dtype=float)
-    out = np.eye(4)
-    out[:3, :3] = Rt @ T[:3, :3]
-    out[:3, 3] = pv + Rt @ (T[:3, 3] - pv)
-    return matrix_to_pose(out)
+    R = Rt @ np.array(euler_to_rotation(r, p, w))
+    return _pose_of(R, pv + Rt @ (np.array([x, y, z]) - pv))
 
 
 @dataclass(frozen=True)
@@ -210,9 +229,8 @@ class OrientationController:
         (``w = 1``: in the air, phase 1; ``w = 0``: on the ground, phase 2)."""
         pivot = np.asarray(stance_pose, dtype=float)[:3]
         st = compensate(stance_pose, pivot, *out.ground_tilt)
-        g, m = np.asarray(out.ground_tilt), np.asarray(out.swing_tilt)
-        tilt = g + float(swing_weight) * (m - g)
-        ot = compensate(other_pose, pivot, float(tilt[0]), float(tilt[1]))
+        (g0, g1), (m0, m1), w = out.ground_tilt, out.swing_tilt, float(swing_weight)
+        ot = compensate(other_pose, pivot, g0 + w * (m0 - g0), g1 + w * (m1 - g1))
         return st, ot
 
 

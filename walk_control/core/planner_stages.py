@@ -41,6 +41,8 @@ from walk_control.core.zmp_reference import ZmpReference
 
 _LOG = logging.getLogger(__name__)
 
+_NO_OFFSET = (0.0, 0.0)  # s_i of a footstep not modified yet
+
 #: ``/walk/support_phase`` values.
 PHASE_NAMES = ("double", "single_left", "single_right", "stand")
 
@@ -197,7 +199,10 @@ class SwingLegStage:
         if key not in self._swings:
             self._swings[key] = (SwingTrajectory(sw.liftoff.pose, target, self.shape), sw.s)
         traj, s_last = self._swings[key]
-        if np.any(np.abs(traj.target - target) > 1e-12):
+        if (
+            max(abs(a - b) for a, b in zip(traj.target.tolist(), target.tolist(), strict=True))
+            > 1e-12
+        ):
             traj.retarget(min(s_last, sw.s), target)
         self._swings[key] = (traj, sw.s)
         return traj.pose(sw.s)
@@ -208,7 +213,7 @@ class SwingLegStage:
         out: list[Candidate] = []
         for f in timeline.future_steps(k):
             in_swing = (f.k_touchdown - k) * self.dt if f.k_liftoff <= k < f.k_touchdown else None
-            s_i = self._accumulated.get((f.side, f.k_touchdown), np.zeros(2))
+            s_i = self._accumulated.get((f.side, f.k_touchdown), _NO_OFFSET)
             out.append(
                 Candidate(
                     step=len(out),

@@ -88,6 +88,10 @@ class SwingParams:
         require_int_at_least("samples_for_peak", self.samples_for_peak, 11)
 
 
+#: Phases memoised per :class:`SwingShape` (a few steps' worth of distinct ``s``).
+_MEMO_SIZE = 4096
+
+
 def _clamped(ctrl: tuple[float, ...], degree: int) -> BSpline:
     n = len(ctrl)
     inner = np.linspace(0.0, 1.0, n - degree + 1)[1:-1]
@@ -108,6 +112,17 @@ class SwingShape:
         i = int(np.argmax(self._h(grid)))
         fine = np.linspace(grid[max(i - 1, 0)], grid[min(i + 1, len(grid) - 1)], 201)
         self._h_max = max(self._h_max, float(np.max(self._h(fine))))
+        self._memo: dict[float, tuple[float, float]] = {}
+
+    def at(self, s: float) -> tuple[float, float]:
+        """``(u(s), h(s))`` of one phase as floats. Memoised: a swing samples the phases
+        ``s = i / n_ss``, the same for every step, and a B-spline evaluation costs ~20 µs."""
+        hit = self._memo.get(s)
+        if hit is None:
+            hit = (float(self.u(s)), float(self.h(s)))
+            if len(self._memo) < _MEMO_SIZE:
+                self._memo[s] = hit
+        return hit
 
     def u(self, s: np.ndarray | float) -> np.ndarray:
         s = np.clip(np.asarray(s, dtype=float), 0.0, 1.0)
@@ -151,7 +166,7 @@ class SwingTrajectory:
 
     def pose(self, s: float) -> np.ndarray:
         s = float(min(max(s, 0.0), 1.0))
-        u = float(self.shape.u(s))
+        u, h = self.shape.at(s)
         xyz = self.start + u * self._delta(self.start, self._nominal_target)
         for s_c, u_c, d in self._blends:
             if s <= s_c:
@@ -162,8 +177,8 @@ class SwingTrajectory:
                 r = (s - s_c) / (1.0 - s_c) if s_c < 1.0 else 1.0
                 w = r * r * (3 - 2 * r)
             xyz = xyz + min(max(w, 0.0), 1.0) * d
-        z = self.step_height * float(self.shape.h(s))
-        return np.array([xyz[0], xyz[1], z, 0.0, 0.0, _wrap(float(xyz[2]))])
+        x, y, yaw = xyz.tolist()
+        return np.array([x, y, self.step_height * h, 0.0, 0.0, _wrap(yaw)])
 
     def retarget(self, s_now: float, new_target: np.ndarray) -> None:
         """Move the touchdown footprint at phase ``s_now`` keeping the pose continuous."""

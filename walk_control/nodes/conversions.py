@@ -34,7 +34,7 @@ from std_msgs.msg import ColorRGBA, Header
 from visualization_msgs.msg import Marker, MarkerArray
 
 from walk_control.core.foot_timeline import FootTimeline, Mark, Row, TimelineError
-from walk_control.core.orientation import pose_to_matrix, quaternion_roll_pitch
+from walk_control.core.orientation import euler_to_rotation, quaternion_roll_pitch
 from walk_control.core.pattern_generator import Side
 
 ODOM_FRAME = "odom"
@@ -263,10 +263,50 @@ def tilt_from_imu(msg: Imu) -> tuple[float, float] | None:
 # -- /walk/foot_targets ----------------------------------------------------------------------
 
 
-def _pose6_msg(pose6: np.ndarray) -> Pose:
-    from walk_control.nodes.conversions_control import matrix_to_pose
+def rotation_to_quaternion(
+    R: np.ndarray | Sequence[Sequence[float]],
+) -> tuple[float, float, float, float]:
+    """3×3 rotation → (x, y, z, w), Shepperd's method (w ≥ 0)."""
+    (m00, m01, m02), (m10, m11, m12), (m20, m21, m22) = (
+        R.tolist() if isinstance(R, np.ndarray) else R
+    )
+    tr = m00 + m11 + m22
+    if tr > 0:
+        s = 2.0 * math.sqrt(tr + 1.0)
+        w, x = 0.25 * s, (m21 - m12) / s
+        y, z = (m02 - m20) / s, (m10 - m01) / s
+    elif m00 > m11 and m00 > m22:
+        s = 2.0 * math.sqrt(1.0 + m00 - m11 - m22)
+        w, x = (m21 - m12) / s, 0.25 * s
+        y, z = (m01 + m10) / s, (m02 + m20) / s
+    elif m11 > m22:
+        s = 2.0 * math.sqrt(1.0 + m11 - m00 - m22)
+        w, x = (m02 - m20) / s, (m01 + m10) / s
+        y, z = 0.25 * s, (m12 + m21) / s
+    else:
+        s = 2.0 * math.sqrt(1.0 + m22 - m00 - m11)
+        w, x = (m10 - m01) / s, (m02 + m20) / s
+        y, z = (m12 + m21) / s, 0.25 * s
+    if w < 0:
+        x, y, z, w = -x, -y, -z, -w
+    return float(x), float(y), float(z), float(w)
 
-    return matrix_to_pose(pose_to_matrix(pose6))
+
+def pose_msg(R: np.ndarray | Sequence[Sequence[float]], x: float, y: float, z: float) -> Pose:
+    """Rotation (3×3) and position → geometry_msgs/Pose, filled in place (nested keyword
+    constructors cost ~3x more)."""
+    p = Pose()
+    q = p.orientation
+    q.x, q.y, q.z, q.w = rotation_to_quaternion(R)
+    pos = p.position
+    pos.x, pos.y, pos.z = float(x), float(y), float(z)
+    return p
+
+
+def _pose6_msg(pose6: np.ndarray) -> Pose:
+    """6-D pose → Pose, the quaternion from ``R = Rz Ry Rx`` (no 4×4 in between)."""
+    x, y, z, roll, pitch, yaw = (float(v) for v in pose6)
+    return pose_msg(euler_to_rotation(roll, pitch, yaw), x, y, z)
 
 
 def foot_targets_to_msg(
@@ -277,12 +317,14 @@ def foot_targets_to_msg(
     yl, yr = float(left[5]), float(right[5])
     yaw = math.atan2(math.sin(yl) + math.sin(yr), math.cos(yl) + math.cos(yr))
     c = Pose()
-    c.position = Point(x=float(com[0]), y=float(com[1]), z=float(com[2]))
-    c.orientation = yaw_quaternion(yaw)
-    return PoseArray(
-        header=Header(stamp=stamp, frame_id=ODOM_FRAME),
-        poses=[_pose6_msg(left), _pose6_msg(right), c],
-    )
+    pos, q = c.position, c.orientation
+    pos.x, pos.y, pos.z = float(com[0]), float(com[1]), float(com[2])
+    q.z, q.w = math.sin(yaw / 2.0), math.cos(yaw / 2.0)  # yaw_quaternion, filled in place
+    msg = PoseArray()
+    msg.header.stamp = stamp
+    msg.header.frame_id = ODOM_FRAME
+    msg.poses = [_pose6_msg(left), _pose6_msg(right), c]
+    return msg
 
 
 # -- RViz ------------------------------------------------------------------------------------

@@ -33,7 +33,10 @@ from walk_control.core.orientation import pose_to_matrix as pose6_to_matrix
 from walk_control.core.pattern_generator import Side
 from walk_control.core.robot_model import BODY_JOINTS, FSR_FRAMES
 from walk_control.core.walk_stages import ControllerOutput, Measurement
-from walk_control.nodes.conversions import timeline_from_path
+from walk_control.nodes.conversions import (
+    pose_msg,
+    timeline_from_path,
+)
 
 ODOM_FRAME = "odom"
 TORSO_FRAME = "torso"
@@ -147,52 +150,23 @@ def zmp_reference_from_cloud(msg: PointCloud2, expected: int) -> np.ndarray:
 
 def pose_to_matrix(p: Pose) -> np.ndarray:
     """geometry_msgs/Pose → 4×4."""
-    q = p.orientation
+    q, t = p.orientation, p.position
     x, y, z, w = q.x, q.y, q.z, q.w
-    T = np.eye(4)
-    T[:3, :3] = [
-        [1 - 2 * (y * y + z * z), 2 * (x * y - z * w), 2 * (x * z + y * w)],
-        [2 * (x * y + z * w), 1 - 2 * (x * x + z * z), 2 * (y * z - x * w)],
-        [2 * (x * z - y * w), 2 * (y * z + x * w), 1 - 2 * (x * x + y * y)],
-    ]
-    T[:3, 3] = (p.position.x, p.position.y, p.position.z)
-    return T
+    return np.array(
+        [
+            [1 - 2 * (y * y + z * z), 2 * (x * y - z * w), 2 * (x * z + y * w), t.x],
+            [2 * (x * y + z * w), 1 - 2 * (x * x + z * z), 2 * (y * z - x * w), t.y],
+            [2 * (x * z - y * w), 2 * (y * z + x * w), 1 - 2 * (x * x + y * y), t.z],
+            [0.0, 0.0, 0.0, 1.0],
+        ]
+    )
 
 
 def matrix_to_pose(T: np.ndarray) -> Pose:
     """4×4 → geometry_msgs/Pose (quaternion from the rotation, w ≥ 0)."""
     T = np.asarray(T, float)
-    p = Pose()  # filled in place: nested keyword constructors cost ~3x more
-    q = p.orientation
-    q.x, q.y, q.z, q.w = rotation_to_quaternion(T[:3, :3])
-    pos = p.position
-    pos.x, pos.y, pos.z = (float(v) for v in T[:3, 3])
-    return p
-
-
-def rotation_to_quaternion(R: np.ndarray) -> tuple[float, float, float, float]:
-    """3×3 rotation → (x, y, z, w), Shepperd's method."""
-    m = np.asarray(R, float)
-    tr = m[0, 0] + m[1, 1] + m[2, 2]
-    if tr > 0:
-        s = 2.0 * math.sqrt(tr + 1.0)
-        w, x = 0.25 * s, (m[2, 1] - m[1, 2]) / s
-        y, z = (m[0, 2] - m[2, 0]) / s, (m[1, 0] - m[0, 1]) / s
-    elif m[0, 0] > m[1, 1] and m[0, 0] > m[2, 2]:
-        s = 2.0 * math.sqrt(1.0 + m[0, 0] - m[1, 1] - m[2, 2])
-        w, x = (m[2, 1] - m[1, 2]) / s, 0.25 * s
-        y, z = (m[0, 1] + m[1, 0]) / s, (m[0, 2] + m[2, 0]) / s
-    elif m[1, 1] > m[2, 2]:
-        s = 2.0 * math.sqrt(1.0 + m[1, 1] - m[0, 0] - m[2, 2])
-        w, x = (m[0, 2] - m[2, 0]) / s, (m[0, 1] + m[1, 0]) / s
-        y, z = 0.25 * s, (m[1, 2] + m[2, 1]) / s
-    else:
-        s = 2.0 * math.sqrt(1.0 + m[2, 2] - m[0, 0] - m[1, 1])
-        w, x = (m[1, 0] - m[0, 1]) / s, (m[0, 2] + m[2, 0]) / s
-        y, z = (m[1, 2] + m[2, 1]) / s, 0.25 * s
-    if w < 0:
-        x, y, z, w = -x, -y, -z, -w
-    return float(x), float(y), float(z), float(w)
+    x, y, z = T[:3, 3].tolist()
+    return pose_msg(T[:3, :3], x, y, z)
 
 
 class SampleFeet(NamedTuple):
@@ -357,7 +331,7 @@ def foot_targets_from_msg(msg: PoseArray) -> FootTargets:
             raise ValueError(f"foot_targets pose {i}: quaternion norm {n} is not 1")
     TL, TR, TC = (pose_to_matrix(p) for p in msg.poses)
     for name, T in (("left", TL), ("right", TR), ("com", TC)):
-        if not np.all(np.isfinite(T)):
+        if not np.isfinite(T).all():
             raise ValueError(f"foot_targets: {name} pose is not finite")
     return FootTargets(TL, TR, TC[:3, 3].copy(), TC[:3, :3].copy())
 
