@@ -379,6 +379,7 @@ class Graph:
         self._files: dict[str, Any] = {}
         self.nodes: dict[str, Any] = {}  # composed: name -> node instance
         self.context: Any = None
+        self._sched_applied = False  # composed: this process runs SCHED_FIFO (until stop)
         self.executor: Any = None
         self._thread: threading.Thread | None = None
         self._stop = threading.Event()
@@ -610,9 +611,22 @@ class Graph:
                 raise NodeStartError(spec.name, f"{type(exc).__name__}: {exc}") from exc
             self.nodes[spec.name] = node
             self.executor.add_node(node)
+        self._apply_sched_priority()
         if self.spin_mode == "thread":
             self._thread = threading.Thread(target=self._spin, name="walk-graph", daemon=True)
             self._thread.start()
+
+    def _apply_sched_priority(self) -> None:
+        """Composed: one process, so the highest ``sched_priority`` of its nodes (0: none) for
+        every thread of it — this one included — until :meth:`stop`."""
+        from walk_control.nodes.common import declare_sched_priority
+        from walk_control.nodes.sched import apply_priority
+
+        priority = max((declare_sched_priority(n) for n in self.nodes.values()), default=0)
+        if priority:
+            ok, text = apply_priority(priority)
+            print(f"composed graph: {text}", flush=True)
+            self._sched_applied = ok
 
     def _spin(self) -> None:
         while not self._stop.is_set() and self.context.ok():
@@ -652,3 +666,8 @@ class Graph:
                 self.exits[name] = NodeExit(name, 0, "composed", None)
         if self.context is not None:
             rclpy.try_shutdown(context=self.context)
+        if self._sched_applied:
+            from walk_control.nodes.sched import apply_priority
+
+            apply_priority(0)  # back to normal scheduling for the rest of this process
+            self._sched_applied = False

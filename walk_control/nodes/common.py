@@ -396,8 +396,8 @@ class RateLimitedLogger:
 READY_MARKER = "node ready"
 
 
-def _sched_priority(node: Node) -> int:
-    """Declare and apply ``sched_priority`` (:mod:`walk_control.nodes.sched`); returns it."""
+def declare_sched_priority(node: Node) -> int:
+    """Declare ``sched_priority`` (:mod:`walk_control.nodes.sched`) if needed; its value."""
     if not node.has_parameter(SCHED_PARAMETER):
         desc = ParameterDescriptor(
             description="0: normal scheduling; 1..99: SCHED_FIFO priority of every thread of "
@@ -406,7 +406,12 @@ def _sched_priority(node: Node) -> int:
             integer_range=[IntegerRange(from_value=0, to_value=99, step=1)],
         )
         node.declare_parameter(SCHED_PARAMETER, 0, desc)
-    priority = int(node.get_parameter(SCHED_PARAMETER).value)
+    return int(node.get_parameter(SCHED_PARAMETER).value)
+
+
+def _sched_priority(node: Node) -> int:
+    """Declare and apply ``sched_priority`` for this process; returns it."""
+    priority = declare_sched_priority(node)
     if priority:
         ok, text = apply_priority(priority)
         (node.get_logger().info if ok else node.get_logger().warning)(text)
