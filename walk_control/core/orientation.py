@@ -123,9 +123,17 @@ def euler_to_rotation(roll: float, pitch: float, yaw: float) -> list[list[float]
 
 def pose_to_matrix(pose: np.ndarray) -> np.ndarray:
     """6-D pose ``(x, y, z, roll, pitch, yaw)`` → 4×4 homogeneous transform."""
-    x, y, z, roll, pitch, yaw = (float(v) for v in pose)
+    x, y, z, roll, pitch, yaw = _floats6(pose)
     r0, r1, r2 = euler_to_rotation(roll, pitch, yaw)
-    return np.array([[*r0, x], [*r1, y], [*r2, z], [0.0, 0.0, 0.0, 1.0]])
+    return np.array([*r0, x, *r1, y, *r2, z, 0.0, 0.0, 0.0, 1.0]).reshape(4, 4)
+
+
+def _floats6(pose: np.ndarray) -> list[float]:
+    """A 6-D pose as Python floats (scalar math on floats is ~10x cheaper than on numpy)."""
+    values = np.asarray(pose, dtype=float).tolist()
+    if len(values) != 6:
+        raise ValueError(f"pose must be 6-D (x, y, z, roll, pitch, yaw), got {values}")
+    return values
 
 
 def _pose_of(R: np.ndarray, p: np.ndarray) -> np.ndarray:
@@ -155,7 +163,7 @@ def compensate(pose: np.ndarray, pivot: np.ndarray, roll: float, pitch: float) -
     A robot tilted by ``R_φ`` about ``pivot`` then puts the foot at the planned ``pose``:
     ``R' = R_φ^T R``, ``p' = o + R_φ^T (p − o)``.
     """
-    x, y, z, r, p, w = (float(v) for v in pose)
+    x, y, z, r, p, w = _floats6(pose)
     Rt = tilt_matrix(roll, pitch).T
     pv = np.asarray(pivot, dtype=float)
     R = Rt @ np.array(euler_to_rotation(r, p, w))

@@ -33,6 +33,8 @@ from walk_control.core.params import (
 )
 
 FEET_CHOICES: tuple[str, ...] = ("both", "left", "right")
+_EYE3 = np.eye(3)
+_EYE3.setflags(write=False)
 
 
 @dataclass(frozen=True)
@@ -61,17 +63,17 @@ def orientation_matrix(orientation: np.ndarray) -> np.ndarray:
         return o
     if o.shape != (4,):
         raise ValueError(f"orientation must be 3x3 or a quaternion (x, y, z, w), got {o.shape}")
-    n = float(np.linalg.norm(o))
+    n = math.sqrt(float(o.dot(o)))  # = np.linalg.norm(o), without its dispatch
     if not (n > 1e-9) or not math.isfinite(n):
         raise ValueError(f"quaternion {o} has no valid norm")
-    x, y, z, w = o / n
-    return np.array(
+    x, y, z, w = (o / n).tolist()
+    return np.array(  # row-major, flat: one array build
         [
-            [1 - 2 * (y * y + z * z), 2 * (x * y - z * w), 2 * (x * z + y * w)],
-            [2 * (x * y + z * w), 1 - 2 * (x * x + z * z), 2 * (y * z - x * w)],
-            [2 * (x * z - y * w), 2 * (y * z + x * w), 1 - 2 * (x * x + y * y)],
+            *(1 - 2 * (y * y + z * z), 2 * (x * y - z * w), 2 * (x * z + y * w)),
+            *(2 * (x * y + z * w), 1 - 2 * (x * x + z * z), 2 * (y * z - x * w)),
+            *(2 * (x * z - y * w), 2 * (y * z + x * w), 1 - 2 * (x * x + y * y)),
         ]
-    )
+    ).reshape(3, 3)
 
 
 @functools.lru_cache(maxsize=1)
@@ -109,7 +111,7 @@ def zmp_from_fsr(
     r = _default_fsr_positions() if fsr_positions is None else np.asarray(fsr_positions, float)
     if r.shape != (8, 3):
         raise ValueError(f"fsr_positions must have shape (8, 3), got {r.shape}")
-    if not (np.all(np.isfinite(f)) and np.all(np.isfinite(TL)) and np.all(np.isfinite(TR))):
+    if not (np.isfinite(f).all() and np.isfinite(TL).all() and np.isfinite(TR).all()):
         return None
     f = np.maximum(f, 0.0)
     if feet == "left":
@@ -119,8 +121,8 @@ def zmp_from_fsr(
     total = float(f.sum())
     if not (total >= min_total_force) or not (total > 0.0):
         return None
-    world = np.vstack(
-        [r[:4] @ TL[:3, :3].T + TL[:3, 3], r[4:] @ TR[:3, :3].T + TR[:3, 3]]
+    world = np.concatenate(
+        (r[:4] @ TL[:3, :3].T + TL[:3, 3], r[4:] @ TR[:3, :3].T + TR[:3, 3])
     )  # (8, 3) sensor positions in the world
     return (f @ world[:, :2]) / total
 
@@ -169,13 +171,13 @@ def tilt_rotation(predicted: np.ndarray, measured: np.ndarray) -> np.ndarray:
     ``measured = Rz(ψ) W0 R_pred`` with ``W0`` about a horizontal axis, ``W = W0`` exactly.
     """
     v = predicted @ measured[2, :]
-    v = v / np.linalg.norm(v)
-    k = np.array([v[1], -v[0], 0.0])  # v × e_z
-    c = float(v[2])
+    v = v / math.sqrt(float(v.dot(v)))  # = v / np.linalg.norm(v)
+    vx, vy, c = v.tolist()
     if 1.0 + c < 1e-12:  # upside down: half turn about the x axis
         return np.diag([1.0, -1.0, -1.0])
-    K = np.array([[0.0, -k[2], k[1]], [k[2], 0.0, -k[0]], [-k[1], k[0], 0.0]])
-    return np.eye(3) + K + K @ K / (1.0 + c)
+    # K = [k]x of k = v × e_z = (v_y, -v_x, 0): W = I + K + K² / (1 + c) (Rodrigues)
+    K = np.array([0.0, 0.0, -vx, 0.0, 0.0, -vy, vx, vy, 0.0]).reshape(3, 3)
+    return _EYE3 + K + K @ K / (1.0 + c)
 
 
 def com_from_imu(
@@ -209,9 +211,9 @@ def com_from_imu(
         R_meas = orientation_matrix(torso_orientation_world)
     except ValueError:
         return None
-    if not (np.all(np.isfinite(c_s)) and np.all(np.isfinite(S)) and np.all(np.isfinite(P))):
+    if not (np.isfinite(c_s).all() and np.isfinite(S).all() and np.isfinite(P).all()):
         return None
-    if not np.all(np.isfinite(R_meas)):
+    if not np.isfinite(R_meas).all():
         return None
     R_pred = P[:3, :3] @ S[:3, :3].T
     R_tilt = tilt_rotation(R_pred, R_meas)

@@ -305,7 +305,7 @@ def pose_msg(R: np.ndarray | Sequence[Sequence[float]], x: float, y: float, z: f
 
 def _pose6_msg(pose6: np.ndarray) -> Pose:
     """6-D pose → Pose, the quaternion from ``R = Rz Ry Rx`` (no 4×4 in between)."""
-    x, y, z, roll, pitch, yaw = (float(v) for v in pose6)
+    x, y, z, roll, pitch, yaw = np.asarray(pose6, dtype=float).tolist()
     return pose_msg(euler_to_rotation(roll, pitch, yaw), x, y, z)
 
 

@@ -152,14 +152,14 @@ def pose_to_matrix(p: Pose) -> np.ndarray:
     """geometry_msgs/Pose → 4×4."""
     q, t = p.orientation, p.position
     x, y, z, w = q.x, q.y, q.z, q.w
-    return np.array(
+    return np.array(  # row-major, flat: one array build
         [
-            [1 - 2 * (y * y + z * z), 2 * (x * y - z * w), 2 * (x * z + y * w), t.x],
-            [2 * (x * y + z * w), 1 - 2 * (x * x + z * z), 2 * (y * z - x * w), t.y],
-            [2 * (x * z - y * w), 2 * (y * z + x * w), 1 - 2 * (x * x + y * y), t.z],
-            [0.0, 0.0, 0.0, 1.0],
+            *(1 - 2 * (y * y + z * z), 2 * (x * y - z * w), 2 * (x * z + y * w), t.x),
+            *(2 * (x * y + z * w), 1 - 2 * (x * x + z * z), 2 * (y * z - x * w), t.y),
+            *(2 * (x * z - y * w), 2 * (y * z + x * w), 1 - 2 * (x * x + y * y), t.z),
+            *(0.0, 0.0, 0.0, 1.0),
         ]
-    )
+    ).reshape(4, 4)
 
 
 def matrix_to_pose(T: np.ndarray) -> Pose:
