@@ -17,7 +17,7 @@ from pathlib import Path
 
 import numpy as np
 
-from walk_control.core.kinematics import NaoKinematics, check_pose, pose_inverse
+from walk_control.core.kinematics import NaoKinematics, check_pose
 from walk_control.core.params import (
     ParameterError,
     config_path,
@@ -75,14 +75,14 @@ def feet_in_robot_frame(
         yaw = mean_yaw(yaw_of(TL), yaw_of(TR)) if torso_yaw is None else float(torso_yaw)
         R_t = rot_z(yaw)
     for name, v in (("com_target_world", c), ("com_in_robot_measured", c_b), ("left", TL)):
-        if not np.all(np.isfinite(v)):
+        if not np.isfinite(v).all():
             raise ValueError(f"{name} is not finite: {v}")
-    if not (np.all(np.isfinite(TR)) and np.all(np.isfinite(R_t))):
+    if not (np.isfinite(TR).all() and np.isfinite(R_t).all()):
         raise ValueError("right_world / torso rotation not finite")
-    torso = np.eye(4)
-    torso[:3, :3] = R_t
-    torso[:3, 3] = c - R_t @ c_b
-    inv = pose_inverse(torso)
+    # torso pose (R_t, c − R_t c_b) in the world, inverted directly: (R_tᵀ, −R_tᵀ t)
+    inv = np.eye(4)
+    inv[:3, :3] = R_t.T
+    inv[:3, 3] = -R_t.T @ (c - R_t @ c_b)
     return inv @ TL, inv @ TR
 
 
