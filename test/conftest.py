@@ -5,8 +5,34 @@ from __future__ import annotations
 import os
 import sys
 
+import pytest
+
 # Must be set before any rclpy.init(); harmless if the Makefile already set them.
 os.environ["ROS_AUTOMATIC_DISCOVERY_RANGE"] = "LOCALHOST"
 os.environ.setdefault("ROS_DOMAIN_ID", str(os.getpid() % 100 + 101))
 os.environ.setdefault("AMENT_PREFIX_PATH", sys.prefix)
 os.environ.setdefault("MPLBACKEND", "Agg")
+
+
+@pytest.fixture
+def ros():
+    """rclpy in the default context with one SingleThreadedExecutor: yields ``(executor, add)``;
+    ``add(node)`` puts a node on the executor; everything is destroyed afterwards."""
+    import rclpy
+    from rclpy.executors import SingleThreadedExecutor
+
+    rclpy.init(args=[])
+    executor = SingleThreadedExecutor()
+    nodes: list = []
+
+    def add(node):
+        nodes.append(node)
+        executor.add_node(node)
+        return node
+
+    yield executor, add
+    for n in nodes:
+        executor.remove_node(n)
+        n.destroy_node()
+    executor.shutdown(timeout_sec=1.0)
+    rclpy.try_shutdown()

@@ -3,18 +3,15 @@
 from __future__ import annotations
 
 import math
-import time
-from collections.abc import Callable
 
 import numpy as np
 import pytest
-import rclpy
 from diagnostic_msgs.msg import DiagnosticArray, DiagnosticStatus
 from geometry_msgs.msg import PoseArray
 from nav_msgs.msg import Odometry, Path
-from rclpy.executors import SingleThreadedExecutor
 from rclpy.node import Node
 from rclpy.parameter import Parameter
+from ros_helpers import spin_until
 from sensor_msgs.msg import JointState
 from std_msgs.msg import Header
 
@@ -32,32 +29,6 @@ from walk_control.nodes.conversions_control import pose_to_matrix as msg_pose_to
 
 TICK_NS = 10_000_000
 POSE = initial_walking_pose(0.26)
-
-
-@pytest.fixture
-def ros():
-    rclpy.init(args=[])
-    executor = SingleThreadedExecutor()
-    nodes: list[Node] = []
-
-    def add(node: Node) -> Node:
-        nodes.append(node)
-        executor.add_node(node)
-        return node
-
-    yield executor, add
-    for n in nodes:
-        executor.remove_node(n)
-        n.destroy_node()
-    executor.shutdown(timeout_sec=1.0)
-    rclpy.try_shutdown()
-
-
-def spin_until(executor: SingleThreadedExecutor, cond: Callable[[], bool], wall: float) -> bool:
-    t0 = time.monotonic()
-    while not cond() and time.monotonic() - t0 < wall:
-        executor.spin_once(timeout_sec=0.02)
-    return cond()
 
 
 class Driver(Node):

@@ -6,7 +6,6 @@ from __future__ import annotations
 
 import math
 import time
-from collections.abc import Callable
 
 import numpy as np
 import pytest
@@ -17,6 +16,7 @@ from nav_msgs.msg import Path
 from rclpy.executors import SingleThreadedExecutor
 from rclpy.node import Node
 from rclpy.parameter import Parameter
+from ros_helpers import spin_until
 from rosgraph_msgs.msg import Clock
 from sensor_msgs.msg import PointCloud2
 from std_msgs.msg import String
@@ -89,13 +89,6 @@ def graph():
         n.destroy_node()
     executor.shutdown(timeout_sec=1.0)
     rclpy.try_shutdown()
-
-
-def spin_until(executor, cond: Callable[[], bool], wall: float) -> bool:
-    t0 = time.monotonic()
-    while not cond() and time.monotonic() - t0 < wall:
-        executor.spin_once(timeout_sec=0.01)
-    return cond()
 
 
 def tick(executor, drv: Driver, k: int, wall: float = 2.0) -> bool:

@@ -4,9 +4,6 @@ bad inputs."""
 
 from __future__ import annotations
 
-import time
-from collections.abc import Callable
-
 import numpy as np
 import pytest
 import rclpy
@@ -15,6 +12,7 @@ from nav_msgs.msg import Path
 from rclpy.executors import SingleThreadedExecutor
 from rclpy.node import Node
 from rclpy.parameter import Parameter
+from ros_helpers import spin_until
 from sensor_msgs.msg import Imu, JointState
 from std_msgs.msg import Header
 
@@ -81,13 +79,6 @@ def graph():
         n.destroy_node()
     executor.shutdown(timeout_sec=1.0)
     rclpy.try_shutdown()
-
-
-def spin_until(executor, cond: Callable[[], bool], wall: float) -> bool:
-    t0 = time.monotonic()
-    while not cond() and time.monotonic() - t0 < wall:
-        executor.spin_once(timeout_sec=0.01)
-    return cond()
 
 
 def state_msg(k: int, x_next: np.ndarray, error: np.ndarray) -> JointState:

@@ -8,17 +8,15 @@ from __future__ import annotations
 
 import math
 import time
-from collections.abc import Callable
 from typing import Any
 
 import numpy as np
 import pytest
-import rclpy
 from geometry_msgs.msg import PointStamped, PoseArray
 from nav_msgs.msg import Path
-from rclpy.executors import SingleThreadedExecutor
 from rclpy.node import Node
 from rclpy.parameter import Parameter
+from ros_helpers import spin_until
 from rosgraph_msgs.msg import Clock
 from sensor_msgs.msg import Imu, JointState, PointCloud2
 from std_msgs.msg import Header
@@ -42,32 +40,6 @@ from walk_control.nodes.conversions_control import (
 TICK_NS = 10_000_000
 FOOT_Y = 0.05
 POSE = initial_walking_pose(0.26)
-
-
-@pytest.fixture
-def ros():
-    rclpy.init(args=[])
-    executor = SingleThreadedExecutor()
-    nodes: list[Node] = []
-
-    def add(node: Node) -> Node:
-        nodes.append(node)
-        executor.add_node(node)
-        return node
-
-    yield executor, add
-    for n in nodes:
-        executor.remove_node(n)
-        n.destroy_node()
-    executor.shutdown(timeout_sec=1.0)
-    rclpy.try_shutdown()
-
-
-def spin_until(executor: SingleThreadedExecutor, cond: Callable[[], bool], wall: float) -> bool:
-    t0 = time.monotonic()
-    while not cond() and time.monotonic() - t0 < wall:
-        executor.spin_once(timeout_sec=0.02)
-    return cond()
 
 
 # -- message builders ------------------------------------------------------------------------

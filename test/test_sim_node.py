@@ -32,25 +32,6 @@ G = 9.81
 POSE = dict(initial_walking_pose(0.26))
 
 
-@pytest.fixture
-def ros():
-    rclpy.init(args=[])
-    executor = SingleThreadedExecutor()
-    nodes: list[Node] = []
-
-    def add(node: Node) -> Node:
-        nodes.append(node)
-        executor.add_node(node)
-        return node
-
-    yield executor, add
-    for n in nodes:
-        executor.remove_node(n)
-        n.destroy_node()
-    executor.shutdown(timeout_sec=1.0)
-    rclpy.try_shutdown()
-
-
 class RecordingWorld(NaoWorld):
     """NaoWorld that keeps every observation (to compare messages with the truth)."""
 
