@@ -15,6 +15,7 @@ Pure functions on message objects; rclpy is not imported (the message packages a
 
 from __future__ import annotations
 
+import functools
 import math
 import struct
 from collections.abc import Mapping, Sequence
@@ -86,36 +87,46 @@ def measurement_from_msgs(
     measures nothing from it (no correction); joints of other names are ignored.
     """
     bad: list[str] = []
-    known = set(known_joints)
-    names, pos = list(joints.name), list(joints.position)
+    names, pos = joints.name, joints.position
     if len(names) != len(pos):
         bad.append("joint_states")
         q = {n: math.nan for n in known_joints}
     else:
+        known = _name_set(tuple(known_joints))
         q = {n: float(v) for n, v in zip(names, pos, strict=True) if n in known}
         if not all(map(math.isfinite, q.values())) or not q:
             bad.append("joint_states")
     o, a = imu.orientation, imu.linear_acceleration
-    orientation = np.array([o.x, o.y, o.z, o.w], dtype=float)
-    acc = np.array([a.x, a.y, a.z], dtype=float)
-    norm = float(np.linalg.norm(orientation))
-    if not (np.all(np.isfinite(orientation)) and np.all(np.isfinite(acc)) and norm > 0.5):
+    quat, lin = (o.x, o.y, o.z, o.w), (a.x, a.y, a.z)
+    if all(map(math.isfinite, quat + lin)) and math.sqrt(sum(v * v for v in quat)) > 0.5:
+        orientation = np.array(quat, dtype=float)
+        acc = np.array(lin, dtype=float)
+    else:
         bad.append("imu")
         orientation = np.full(4, np.nan)
         acc = np.full(3, np.nan)
     fsr = np.full(len(FSR_FRAMES), np.nan)
-    fnames, forces = list(fsr_raw.name), list(fsr_raw.effort)
+    fnames, forces = fsr_raw.name, fsr_raw.effort
     if len(fnames) == len(forces):
-        by_name = dict(zip(fnames, forces, strict=True))
-        if all(n in by_name for n in FSR_FRAMES):
-            fsr = np.array([by_name[n] for n in FSR_FRAMES], dtype=float)
-    if not np.all(np.isfinite(fsr)):
+        if tuple(fnames) == FSR_FRAMES:  # the bridge's order: no lookup by name
+            fsr = np.array(forces, dtype=float)
+        else:
+            by_name = dict(zip(fnames, forces, strict=True))
+            if all(n in by_name for n in FSR_FRAMES):
+                fsr = np.array([by_name[n] for n in FSR_FRAMES], dtype=float)
+    if not np.isfinite(fsr).all():
         bad.append("fsr")
         fsr = np.full(len(FSR_FRAMES), np.nan)
     return Measurement(q, orientation, acc, fsr), bad
 
 
 _ZMP_CLOUD_LAYOUT = (("x", 0), ("y", 8), ("z", 16))
+_ZMP_CLOUD_FIELDS = tuple((n, o, PointField.FLOAT64, 1) for n, o in _ZMP_CLOUD_LAYOUT)
+
+
+@functools.lru_cache(maxsize=8)
+def _name_set(names: tuple[str, ...]) -> frozenset[str]:
+    return frozenset(names)
 
 
 def zmp_reference_from_cloud(msg: PointCloud2, expected: int) -> np.ndarray:
@@ -124,8 +135,7 @@ def zmp_reference_from_cloud(msg: PointCloud2, expected: int) -> np.ndarray:
     layout is x/y/z float64 at 0/8/16, little-endian, point_step 24, height 1, width
     ``expected``, the data size matches and every value is finite."""
     fields = tuple((f.name, f.offset, f.datatype, f.count) for f in msg.fields)
-    want = tuple((n, o, PointField.FLOAT64, 1) for n, o in _ZMP_CLOUD_LAYOUT)
-    if fields != want:
+    if fields != _ZMP_CLOUD_FIELDS:
         raise ValueError(f"zmp_reference: fields {fields} are not x/y/z float64 at 0/8/16")
     if msg.is_bigendian:
         raise ValueError("zmp_reference: big-endian data is not supported")
@@ -140,7 +150,7 @@ def zmp_reference_from_cloud(msg: PointCloud2, expected: int) -> np.ndarray:
         raise ValueError(f"zmp_reference: {len(data)} data bytes, expected {24 * expected}")
     pts = np.frombuffer(data, dtype="<f8").reshape(expected, 3)
     ref = pts[:, :2].astype(float)  # a writable native copy
-    if not np.all(np.isfinite(ref)):
+    if not np.isfinite(ref).all():
         raise ValueError("zmp_reference contains non-finite values")
     return ref
 
