@@ -357,17 +357,15 @@ class FootTimeline:
         sw = self.swing(Side.LEFT, kk) or self.swing(Side.RIGHT, kk)
         return self.ground_pose6(Side.LEFT, kk), self.ground_pose6(Side.RIGHT, kk), sw
 
-    def future_steps(self, k: int) -> list[FutureStep]:
-        """Footsteps with touchdown after ``k``, in order of touchdown (step 0 first)."""
-        out: list[FutureStep] = []
-        for side in Side:
-            for lo, td in self._pairs(side):
-                if td.k <= k:
-                    continue
-                stance = self.ground_pose(side.other, lo.k)
-                out.append(FutureStep(side, lo.k, td.k, td.pose, stance))
-        out.sort(key=lambda f: f.k_touchdown)
-        return out
+    def future_steps(self, k: int, limit: int | None = None) -> list[FutureStep]:
+        """Footsteps with touchdown after ``k``, in order of touchdown (step 0 first); only
+        the first ``limit`` if given (Fig. 5.5 tries ``i_max`` of them)."""
+        pending = [(td.k, lo, td) for side in Side for lo, td in self._pairs(side) if td.k > k]
+        pending.sort(key=lambda p: p[0])  # stable: as sorting the FutureSteps by touchdown
+        return [
+            FutureStep(td.side, lo.k, td.k, td.pose, self.ground_pose(td.side.other, lo.k))
+            for _, lo, td in pending[:limit]
+        ]
 
     def __repr__(self) -> str:
         n = sum(len(v) for v in self._feet.values())

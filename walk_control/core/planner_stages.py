@@ -207,21 +207,26 @@ class SwingLegStage:
         self._swings[key] = (traj, sw.s)
         return traj.pose(sw.s)
 
-    def candidates(self, k: int, timeline: FootTimeline) -> list[Candidate]:
+    def candidates(
+        self, k: int, timeline: FootTimeline, limit: int | None = None
+    ) -> list[Candidate]:
         """Fig. 5.5 candidates at ``k``: footsteps not landed, step 0 first (as
-        ``WalkPlanner.candidates``). ``footstep_index`` is the touchdown sample."""
+        ``WalkPlanner.candidates``), the first ``limit`` if given. ``footstep_index`` is the
+        touchdown sample."""
         out: list[Candidate] = []
-        for f in timeline.future_steps(k):
+        for f in timeline.future_steps(k, limit):
             in_swing = (f.k_touchdown - k) * self.dt if f.k_liftoff <= k < f.k_touchdown else None
             s_i = self._accumulated.get((f.side, f.k_touchdown), _NO_OFFSET)
+            x, y, _ = f.pose.tolist()
+            px, py, pyaw = f.stance.tolist()
             out.append(
                 Candidate(
                     step=len(out),
                     footstep_index=f.k_touchdown,
                     side=int(f.side),
-                    xy=(float(f.pose[0]), float(f.pose[1])),
-                    previous_xy=(float(f.stance[0]), float(f.stance[1])),
-                    previous_yaw=float(f.stance[2]),
+                    xy=(x, y),
+                    previous_xy=(px, py),
+                    previous_yaw=pyaw,
                     t0=f.k_touchdown - k,
                     accumulated=(float(s_i[0]), float(s_i[1])),
                     in_swing_remaining=in_swing,
@@ -275,7 +280,7 @@ class SwingLegStage:
     ) -> FootstepModification | None:
         """Fig. 5.5 via :class:`StepAdjuster`; records ``s_i`` of the chosen footstep."""
         assert self.gain_table is not None
-        cands = self.candidates(k, timeline)
+        cands = self.candidates(k, timeline, limit=self.adjuster.params.i_max)  # all it tries
         m: Modification | None = self.adjuster.decide(error, self.gain_table, cands)
         if m is None:
             return None

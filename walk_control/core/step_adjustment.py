@@ -185,7 +185,7 @@ class StepAdjuster:
         if e.shape != (3, 2):
             raise ValueError(f"error must have shape (3, 2), got {e.shape}")
         n_rows = _table_rows(gain_table)
-        if not (np.all(np.isfinite(e)) and np.all(np.isfinite(gain_table))):
+        if not (np.isfinite(e).all() and np.isfinite(gain_table).all()):
             self.last_rejections.append(Rejection(-1, "non-finite error or gain table"))
             return None
         for c in candidates[: p.i_max]:
@@ -199,7 +199,7 @@ class StepAdjuster:
                 self.last_rejections.append(Rejection(c.step, f"t0={c.t0} > max_t0={p.max_t0}"))
                 continue
             m = np.array([gain_row(gain_table, c.t0, a) @ e[:, a] for a in range(2)])
-            if not np.all(np.isfinite(m)):
+            if not np.isfinite(m).all():
                 self.last_rejections.append(Rejection(c.step, "non-finite modification"))
                 continue
             if float(np.linalg.norm(m)) <= p.min_norm:

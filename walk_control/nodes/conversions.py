@@ -49,6 +49,8 @@ ERROR_NAMES = (
     ("err_zmp_x", "err_zmp_y"),
 )
 STATE_NAMES = (("com_x", "com_y"), ("com_vx", "com_vy"), ("zmp_x", "zmp_y"))
+_ERROR_FLAT = tuple(n for row in ERROR_NAMES for n in row)  # row-major (3, 2)
+_STATE_FLAT = tuple(n for row in STATE_NAMES for n in row)
 
 
 # -- time ------------------------------------------------------------------------------------
@@ -242,14 +244,14 @@ def controller_error_from_msg(msg: JointState) -> tuple[np.ndarray, np.ndarray]:
         raise ValueError("controller_state: names and positions differ in length")
     d = dict(zip(msg.name, msg.position, strict=True))
     out = []
-    for names in (ERROR_NAMES, STATE_NAMES):
+    for names, flat in ((ERROR_NAMES, _ERROR_FLAT), (STATE_NAMES, _STATE_FLAT)):
         try:
-            a = np.array([[d[n] for n in row] for row in names], dtype=float)
+            vals = [float(d[n]) for n in flat]
         except KeyError as exc:
             raise ValueError(f"controller_state: missing {exc.args[0]!r}") from None
-        if not np.all(np.isfinite(a)):
+        if not all(map(math.isfinite, vals)):
             raise ValueError(f"controller_state: non-finite values in {names}")
-        out.append(a)
+        out.append(np.array(vals).reshape(3, 2))
     return out[0], out[1]
 
 
