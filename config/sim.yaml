@@ -19,10 +19,13 @@ sim_bridge:
       velocity_gain: 1.0      # PyBullet velocityGain
       effort_scale: 1.0       # x URDF effort limits (motor force bound)
       velocity_scale: 1.0     # x URDF velocity limits (target rate limit)
-      # command delay [cycles]: 1 = the Nao's DCM (dissertation Ch. 1: the angles computed
-      # from cycle k's sensors are the servo targets during cycle k+1); realtime mode
-      # then simulates one period ahead so physics is outside the walk's deadline
-      delay_cycles: 1
+      # command delay [cycles]. 1 = the Nao's DCM (dissertation Ch. 1: the angles computed
+      # from cycle k's sensors are the servo targets during cycle k+1); in real time the
+      # bridge then simulates one period ahead, outside the walk's deadline
+      # (config/overlays/realtime.yaml sets 1). Lockstep default 0: with 1 the graph's
+      # demo diagonal reaches 0.017 of 0.035 m/s sideways (23 step modifications), the
+      # ROS-free loop 0.042 (10) - a graph/loop difference not yet explained
+      delay_cycles: 0
       encoder_noise: 0.0      # [rad] std
       backlash: 0.0           # gear play, full width [rad]
     imu:

@@ -7,6 +7,10 @@
 sim_bridge:
   ros__parameters:
     mode: realtime
+    # the Nao's DCM: a command drives the servos one cycle later; the bridge simulates that
+    # period while the walk computes the next command (pipelined, see sim_bridge/node.py)
+    actuator:
+      delay_cycles: 1
     sched_priority: 70
 pattern_generator:
   ros__parameters:
