@@ -153,7 +153,7 @@ class FootTimeline:
                         f"{side.name.lower()} foot: keyframe times must increase ({a.k}, {b.k})"
                     )
             for kf in typed:
-                if not all(math.isfinite(v) for v in (kf.x, kf.y, kf.yaw)):
+                if not (math.isfinite(kf.x) and math.isfinite(kf.y) and math.isfinite(kf.yaw)):
                     raise TimelineError(f"non-finite pose in keyframe {kf}")
             self._feet[side] = tuple(typed)
         self._k_of = {s: [kf.k for kf in keys] for s, keys in self._feet.items()}

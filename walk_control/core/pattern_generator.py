@@ -328,7 +328,7 @@ class PatternGenerator:
 
     # -- command handling ------------------------------------------------------------------
     def _is_stop(self, cmd: np.ndarray) -> bool:
-        return bool(np.all(np.abs(cmd) < self.params.stop_threshold))
+        return bool((np.abs(cmd) < self.params.stop_threshold).all())
 
     def _clamp(self, cmd: np.ndarray) -> np.ndarray:
         vx_f, vx_b, vy, w = self.params.max_velocity
@@ -464,7 +464,7 @@ class PatternGenerator:
         """
         k = self._to_sample(k)
         cmd = np.asarray(command, dtype=float).reshape(3)
-        if not np.all(np.isfinite(cmd)):
+        if not np.isfinite(cmd).all():
             raise ValueError(f"command must be finite, got {cmd}")
         if self._k_last is not None and k < self._k_last:
             raise ValueError(f"time went backwards: sample {k} < {self._k_last}")

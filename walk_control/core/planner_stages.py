@@ -113,7 +113,7 @@ class PatternStage:
         A non-finite command is rejected (counted, previous one used), as in ``WalkPlanner``.
         """
         cmd = np.asarray(command, dtype=float).reshape(3)
-        if not np.all(np.isfinite(cmd)):
+        if not np.isfinite(cmd).all():
             self.rejected_commands += 1
             _LOG.warning("non-finite command %s rejected, keeping %s", cmd, self._last_command)
             cmd = self._last_command

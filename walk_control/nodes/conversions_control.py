@@ -105,7 +105,7 @@ def measurement_from_msgs(
         bad.append("imu")
         orientation = np.full(4, np.nan)
         acc = np.full(3, np.nan)
-    fsr = np.full(len(FSR_FRAMES), np.nan)
+    fsr = None
     fnames, forces = fsr_raw.name, fsr_raw.effort
     if len(fnames) == len(forces):
         if tuple(fnames) == FSR_FRAMES:  # the bridge's order: no lookup by name
@@ -114,7 +114,7 @@ def measurement_from_msgs(
             by_name = dict(zip(fnames, forces, strict=True))
             if all(n in by_name for n in FSR_FRAMES):
                 fsr = np.array([by_name[n] for n in FSR_FRAMES], dtype=float)
-    if not np.isfinite(fsr).all():
+    if fsr is None or not np.isfinite(fsr).all():
         bad.append("fsr")
         fsr = np.full(len(FSR_FRAMES), np.nan)
     return Measurement(q, orientation, acc, fsr), bad
