@@ -357,14 +357,25 @@ class FootTimeline:
         sw = self.swing(Side.LEFT, kk) or self.swing(Side.RIGHT, kk)
         return self.ground_pose6(Side.LEFT, kk), self.ground_pose6(Side.RIGHT, kk), sw
 
+    def future_keyframes(
+        self, k: int, limit: int | None = None
+    ) -> list[tuple[Keyframe, Keyframe, Keyframe]]:
+        """``(lift-off, touchdown, stance)`` keyframes of :meth:`future_steps` (the stance
+        foot's keyframe at lift-off), without building arrays."""
+        pending = [(td.k, lo, td) for side in Side for lo, td in self._pairs(side) if td.k > k]
+        pending.sort(key=lambda p: p[0])  # stable: left before right at equal touchdowns
+        out = []
+        for _, lo, td in pending[:limit]:
+            other = td.side.other
+            out.append((lo, td, self._feet[other][self._last_at(other, lo.k)]))
+        return out
+
     def future_steps(self, k: int, limit: int | None = None) -> list[FutureStep]:
         """Footsteps with touchdown after ``k``, in order of touchdown (step 0 first); only
         the first ``limit`` if given (Fig. 5.5 tries ``i_max`` of them)."""
-        pending = [(td.k, lo, td) for side in Side for lo, td in self._pairs(side) if td.k > k]
-        pending.sort(key=lambda p: p[0])  # stable: as sorting the FutureSteps by touchdown
         return [
-            FutureStep(td.side, lo.k, td.k, td.pose, self.ground_pose(td.side.other, lo.k))
-            for _, lo, td in pending[:limit]
+            FutureStep(td.side, lo.k, td.k, td.pose, stance.pose)
+            for lo, td, stance in self.future_keyframes(k, limit)
         ]
 
     def __repr__(self) -> str:

@@ -214,20 +214,18 @@ class SwingLegStage:
         ``WalkPlanner.candidates``), the first ``limit`` if given. ``footstep_index`` is the
         touchdown sample."""
         out: list[Candidate] = []
-        for f in timeline.future_steps(k, limit):
-            in_swing = (f.k_touchdown - k) * self.dt if f.k_liftoff <= k < f.k_touchdown else None
-            s_i = self._accumulated.get((f.side, f.k_touchdown), _NO_OFFSET)
-            x, y, _ = f.pose.tolist()
-            px, py, pyaw = f.stance.tolist()
+        for lo, td, stance in timeline.future_keyframes(k, limit):
+            in_swing = (td.k - k) * self.dt if lo.k <= k < td.k else None
+            s_i = self._accumulated.get((td.side, td.k), _NO_OFFSET)
             out.append(
                 Candidate(
                     step=len(out),
-                    footstep_index=f.k_touchdown,
-                    side=int(f.side),
-                    xy=(x, y),
-                    previous_xy=(px, py),
-                    previous_yaw=pyaw,
-                    t0=f.k_touchdown - k,
+                    footstep_index=td.k,
+                    side=int(td.side),
+                    xy=(float(td.x), float(td.y)),
+                    previous_xy=(float(stance.x), float(stance.y)),
+                    previous_yaw=float(stance.yaw),
+                    t0=td.k - k,
                     accumulated=(float(s_i[0]), float(s_i[1])),
                     in_swing_remaining=in_swing,
                 )
