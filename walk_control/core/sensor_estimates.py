@@ -33,8 +33,6 @@ from walk_control.core.params import (
 )
 
 FEET_CHOICES: tuple[str, ...] = ("both", "left", "right")
-_EYE3 = np.eye(3)
-_EYE3.setflags(write=False)
 
 
 @dataclass(frozen=True)
@@ -113,18 +111,25 @@ def zmp_from_fsr(
         raise ValueError(f"fsr_positions must have shape (8, 3), got {r.shape}")
     if not (np.isfinite(f).all() and np.isfinite(TL).all() and np.isfinite(TR).all()):
         return None
-    f = np.maximum(f, 0.0)
+    w = [max(v, 0.0) for v in f.tolist()]
     if feet == "left":
-        f[4:] = 0.0
+        w[4:] = [0.0] * 4
     elif feet == "right":
-        f[:4] = 0.0
-    total = float(f.sum())
+        w[:4] = [0.0] * 4
+    total = sum(w)
     if not (total >= min_total_force) or not (total > 0.0):
         return None
-    world = np.concatenate(
-        (r[:4] @ TL[:3, :3].T + TL[:3, 3], r[4:] @ TR[:3, :3].T + TR[:3, 3])
-    )  # (8, 3) sensor positions in the world
-    return (f @ world[:, :2]) / total
+    # Σ f_i r_i^w with r_i^w = R r_i + t of its foot's planned pose (floats: 8 small sums
+    # cost less than a dozen numpy calls on (4, 3) arrays)
+    x = y = 0.0
+    rows = r.tolist()
+    for i, (T, sensors) in enumerate(((TL, rows[:4]), (TR, rows[4:]))):
+        (a, b, c, tx), (d, e, g, ty) = T[:2].tolist()
+        for j, (rx, ry, rz) in enumerate(sensors):
+            fi = w[4 * i + j]
+            x += fi * (a * rx + b * ry + c * rz + tx)
+            y += fi * (d * rx + e * ry + g * rz + ty)
+    return np.array([x / total, y / total])
 
 
 def zmp_from_accelerometer(
@@ -170,14 +175,29 @@ def tilt_rotation(predicted: np.ndarray, measured: np.ndarray) -> np.ndarray:
     roll/pitch) and any world-yaw error of the IMU leaves it unchanged. For
     ``measured = Rz(ψ) W0 R_pred`` with ``W0`` about a horizontal axis, ``W = W0`` exactly.
     """
-    v = predicted @ measured[2, :]
-    v = v / math.sqrt(float(v.dot(v)))  # = v / np.linalg.norm(v)
-    vx, vy, c = v.tolist()
+    g = np.asarray(measured, dtype=float)[2, :].tolist()
+    return np.array(_tilt_rows(np.asarray(predicted, dtype=float).tolist(), g))
+
+
+def _mat_vec(A: list[list[float]], v: list[float]) -> list[float]:
+    """``A v`` for 3×3 rows ``A`` (floats: cheaper than numpy at this size)."""
+    return [r[0] * v[0] + r[1] * v[1] + r[2] * v[2] for r in A]
+
+
+def _tilt_rows(predicted: list[list[float]], g: list[float]) -> list[list[float]]:
+    """:func:`tilt_rotation` on rows: ``v = R_pred g`` normalised, then Rodrigues
+    ``W = I + K + K² / (1 + c)`` with ``K = [v × e_z]×``, ``c = v_z``, written out."""
+    vx, vy, vz = _mat_vec(predicted, g)
+    n = math.sqrt(vx * vx + vy * vy + vz * vz)
+    vx, vy, c = vx / n, vy / n, vz / n
     if 1.0 + c < 1e-12:  # upside down: half turn about the x axis
-        return np.diag([1.0, -1.0, -1.0])
-    # K = [k]x of k = v × e_z = (v_y, -v_x, 0): W = I + K + K² / (1 + c) (Rodrigues)
-    K = np.array([0.0, 0.0, -vx, 0.0, 0.0, -vy, vx, vy, 0.0]).reshape(3, 3)
-    return _EYE3 + K + K @ K / (1.0 + c)
+        return [[1.0, 0.0, 0.0], [0.0, -1.0, 0.0], [0.0, 0.0, -1.0]]
+    h = 1.0 / (1.0 + c)
+    return [
+        [1.0 - vx * vx * h, -vx * vy * h, -vx],
+        [-vx * vy * h, 1.0 - vy * vy * h, -vy],
+        [vx, vy, 1.0 - (vx * vx + vy * vy) * h],
+    ]
 
 
 def com_from_imu(
@@ -215,10 +235,10 @@ def com_from_imu(
         return None
     if not np.isfinite(R_meas).all():
         return None
-    R_pred = P[:3, :3] @ S[:3, :3].T
-    R_tilt = tilt_rotation(R_pred, R_meas)
-    o = P[:3, 3]
-    c_kin = P[:3, :3] @ c_s + o
-    out = o + R_tilt @ (c_kin - o)
-    out[2] = o[2] + com_height
-    return out
+    # on floats: a dozen 3×3 numpy calls cost more than the arithmetic
+    R_plan, R_sole = P[:3, :3].tolist(), S[:3, :3].tolist()
+    R_pred = [_mat_vec(R_sole, r) for r in R_plan]  # rows of R_plan R_soleᵀ
+    W = _tilt_rows(R_pred, R_meas[2, :].tolist())
+    ox, oy, oz = P[:3, 3].tolist()
+    dx, dy, _ = _mat_vec(W, _mat_vec(R_plan, c_s.tolist()))  # R_tilt (c_kin − o)
+    return np.array([ox + dx, oy + dy, oz + com_height])
