@@ -23,9 +23,9 @@ sim_bridge:
       # from cycle k's sensors are the servo targets during cycle k+1); in real time the
       # bridge then simulates one period ahead, outside the walk's deadline
       # (config/overlays/realtime.yaml sets 1). Lockstep default 0: with 1 the graph's
-      # demo diagonal reaches 0.017 of 0.035 m/s sideways (23 step modifications; 0.041
-      # with modification off), the ROS-free loop 0.042 (10): the graph's step modification
-      # fires more often with the delay - not yet explained
+      # demo diagonal reaches 0.017 of 0.035 m/s sideways: the step modification locks into
+      # one modification per step (ZMP error ~ -8 mm y at the same phase); 0.041 with it off.
+      # Graph and ROS-free loop agree to 1e-8 mm until the turn; then the decisions differ
       delay_cycles: 0
       encoder_noise: 0.0      # [rad] std
       backlash: 0.0           # gear play, full width [rad]
