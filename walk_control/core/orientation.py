@@ -136,20 +136,15 @@ def _floats6(pose: np.ndarray) -> list[float]:
     return values
 
 
-def _pose_of(R: np.ndarray, p: np.ndarray) -> np.ndarray:
-    """Rotation ``R`` (3×3) and position ``p`` (3,) → ``(x, y, z, roll, pitch, yaw)`` (ZYX)."""
-    (r00, _, _), (r10, _, _), (r20, r21, r22) = R.tolist()
-    pitch = math.asin(max(-1.0, min(1.0, -r20)))
-    roll = math.atan2(r21, r22)
-    yaw = math.atan2(r10, r00)
-    x, y, z = p.tolist()
-    return np.array([x, y, z, roll, pitch, yaw])
+def _euler_of(r00: float, r10: float, r20: float, r21: float, r22: float) -> list[float]:
+    """``(roll, pitch, yaw)`` (ZYX) from the entries of ``R`` that determine them."""
+    return [math.atan2(r21, r22), math.asin(max(-1.0, min(1.0, -r20))), math.atan2(r10, r00)]
 
 
 def matrix_to_pose(T: np.ndarray) -> np.ndarray:
     """4×4 → ``(x, y, z, roll, pitch, yaw)`` (ZYX Euler angles)."""
-    T = np.asarray(T, dtype=float)
-    return _pose_of(T[:3, :3], T[:3, 3])
+    (r00, _, _, x), (r10, _, _, y), (r20, r21, r22, z) = np.asarray(T, dtype=float)[:3].tolist()
+    return np.array([x, y, z, *_euler_of(r00, r10, r20, r21, r22)])
 
 
 def tilt_matrix(roll: float, pitch: float) -> np.ndarray:
@@ -161,13 +156,29 @@ def compensate(pose: np.ndarray, pivot: np.ndarray, roll: float, pitch: float) -
     """Rotate ``pose`` about the point ``pivot`` (3,) by ``R_φ^T`` (Fig. 5.6).
 
     A robot tilted by ``R_φ`` about ``pivot`` then puts the foot at the planned ``pose``:
-    ``R' = R_φ^T R``, ``p' = o + R_φ^T (p − o)``.
+    ``R' = R_φ^T R``, ``p' = o + R_φ^T (p − o)``. On floats (3×3 numpy calls cost more than
+    the arithmetic); of ``R'`` only the entries the Euler angles need are formed.
     """
     x, y, z, r, p, w = _floats6(pose)
-    Rt = tilt_matrix(roll, pitch).T
-    pv = np.asarray(pivot, dtype=float)
-    R = Rt @ np.array(euler_to_rotation(r, p, w))
-    return _pose_of(R, pv + Rt @ (np.array([x, y, z]) - pv))
+    ox, oy, oz = np.asarray(pivot, dtype=float).tolist()
+    a, b, c = euler_to_rotation(roll, pitch, 0.0)  # rows of R_φ = columns of R_φ^T
+    (r00, r01, r02), (r10, r11, r12), (r20, r21, r22) = euler_to_rotation(r, p, w)
+    dx, dy, dz = x - ox, y - oy, z - oz
+    # (R_φ^T M)_ij = a_i M_0j + b_i M_1j + c_i M_2j
+    return np.array(
+        [
+            ox + a[0] * dx + b[0] * dy + c[0] * dz,
+            oy + a[1] * dx + b[1] * dy + c[1] * dz,
+            oz + a[2] * dx + b[2] * dy + c[2] * dz,
+            *_euler_of(
+                a[0] * r00 + b[0] * r10 + c[0] * r20,
+                a[1] * r00 + b[1] * r10 + c[1] * r20,
+                a[2] * r00 + b[2] * r10 + c[2] * r20,
+                a[2] * r01 + b[2] * r11 + c[2] * r21,
+                a[2] * r02 + b[2] * r12 + c[2] * r22,
+            ),
+        ]
+    )
 
 
 @dataclass(frozen=True)
