@@ -13,7 +13,10 @@ processes by default, ``--composed``: one process, one SingleThreadedExecutor), 
 - the CPU time per tick of the whole graph (all node processes, or the one composed process;
   from the first second on): unlike the wall-clock numbers it hardly depends on how loaded
   the shared machine is,
-- with ``--sim``: the simulator alone right before (``nao-walk bench sim``), for reference.
+- with ``--sim``: the simulator alone right before (``nao-walk bench sim``), for reference,
+- with ``--realtime`` (``config/overlays/realtime.yaml``: wall-clock 100 Hz, SCHED_FIFO ranks):
+  the missed deadlines and the bridge's rate over ``--seconds`` from one second after the
+  first command (``test/test_graph_realtime.py`` asserts on the same numbers).
 
 Targets (issue 5, this 2-core machine): RTF >= 1, every node <= 0.5 ms median, chain latency
 <= 2 ms p99. Printed, never asserted. For reference the simulator alone: ``nao-walk bench sim``.
@@ -41,6 +44,11 @@ def _parser() -> argparse.ArgumentParser:
     p.add_argument("--json", type=Path, default=None, help="also write the numbers here")
     p.add_argument("--stall-timeout", type=float, default=30.0, help="[s wall] give up")
     p.add_argument("--sim", action="store_true", help="also the simulator alone, before")
+    p.add_argument(
+        "--realtime",
+        action="store_true",
+        help="wall-clock 100 Hz (config/overlays/realtime.yaml): missed deadlines, rate",
+    )
     return p
 
 
@@ -75,9 +83,18 @@ class _Driver:
             tw.linear.x = float(self.speed)
             self.pub.publish(tw)
 
+        self.sim_diags: list[tuple[float, dict[str, str]]] = []  # (sim time, values)
+        self.on: float | None = None  # sim time of the first diagnostics with a command
+
         def on_diag(msg: DiagnosticArray) -> None:
             for st in msg.status:
-                self.diag[st.name] = {kv.key: kv.value for kv in st.values}
+                kv = {kv.key: kv.value for kv in st.values}
+                self.diag[st.name] = kv
+                if st.name == "sim_bridge":
+                    t = _f(kv, "time")
+                    self.sim_diags.append((t, kv))
+                    if self.on is None and _f(kv, "latency_n") > 0:
+                        self.on = t
 
         def on_fall(msg: Header) -> None:
             self.fell = True
@@ -124,18 +141,24 @@ def run(
     composed: bool,
     domain_id: int | None = None,
     stall_timeout: float = 30.0,
+    realtime: bool = False,
 ) -> dict[str, Any]:
-    """Run the graph once; returns the numbers (also printed by :func:`main`)."""
+    """Run the graph once; returns the numbers (also printed by :func:`main`).
+
+    ``realtime``: the shipped real-time overlay; ``seconds`` are counted from one second after
+    the first command reached the bridge (start-up: every tick before counts as missed), and
+    the result has ``realtime`` = missed deadlines, ticks, the bridge's rate."""
     import rclpy
     from rclpy.executors import SingleThreadedExecutor
 
-    from walk_control.bringup import Graph, default_domain_id
+    from walk_control.bringup import REALTIME_PARAMS, Graph, default_domain_id
 
     os.environ["ROS_AUTOMATIC_DISCOVERY_RANGE"] = "LOCALHOST"
     domain = int(domain_id if domain_id is not None else default_domain_id())
     mode = "composed" if composed else "processes"
     t_start = time.perf_counter()
-    graph = Graph(mode=mode, domain_id=domain, spin="manual")
+    files = [REALTIME_PARAMS] if realtime else []
+    graph = Graph(mode=mode, domain_id=domain, spin="manual", params_files=files)
     own = None
     executor = None
     with graph:
@@ -162,7 +185,12 @@ def run(
         try:
             end_ns = round(seconds * 1e9)
             last, since = -1, time.perf_counter()
-            while drv.last_ns < end_ns and not drv.fell:
+            while not drv.fell:
+                if realtime:
+                    if drv.on is not None and drv.last_ns >= (drv.on + 1.0 + seconds) * 1e9:
+                        break
+                elif drv.last_ns >= end_ns:
+                    break
                 spin()
                 if cpu0 is None and drv.last_ns >= 1e9:
                     cpu0 = (drv.last_ns, _cpu_s(pids) + time.process_time())
@@ -211,12 +239,40 @@ def run(
         "cpu_ms_per_tick": cpu_ms,
         "bridge_timeouts": int(_f(sim_kv, "timeouts")) if "timeouts" in sim_kv else -1,
         "load_avg": os.getloadavg(),
+        "realtime": _realtime_numbers(drv) if realtime else None,
+    }
+
+
+def _realtime_numbers(drv: _Driver) -> dict[str, Any]:
+    """Missed deadlines and the bridge's own rate from 1 s after the first command on."""
+    if drv.on is None:
+        return {"error": "no command reached the bridge"}
+    base = next(((t, kv) for t, kv in drv.sim_diags if t >= drv.on + 1.0), None)
+    if base is None:
+        return {"error": "no diagnostics after the start-up"}
+    (t0, b), (t1, last) = base, drv.sim_diags[-1]
+
+    def since_tick0(kv: dict[str, str]) -> float:
+        return _f(kv, "ticks") / _f(kv, "rate_hz")
+
+    ticks = int(_f(last, "ticks") - _f(b, "ticks"))
+    wall = since_tick0(last) - since_tick0(b)
+    return {
+        "from_s": t0,
+        "to_s": t1,
+        "ticks": ticks,
+        "missed": int(_f(last, "overruns") - _f(b, "overruns")),
+        "missed_whole_run": int(_f(last, "overruns")),
+        "rate_hz": ticks / wall if wall > 0 else float("nan"),
+        "lag_skips": int(_f(last, "lag_skips")),
     }
 
 
 def print_result(r: dict[str, Any]) -> None:
+    rt = r.get("realtime")
     print(
-        f"graph ({r['mode']}, lockstep): {r['seconds']:.0f} s at {r['speed']} m/s, "
+        f"graph ({r['mode']}, {'real time' if rt else 'lockstep'}): {r['seconds']:.0f} s at "
+        f"{r['speed']} m/s, "
         f"fell={r['fell']}, load avg {r['load_avg'][0]:.2f}"
     )
     print(
@@ -237,6 +293,17 @@ def print_result(r: dict[str, Any]) -> None:
         f" p99 {lat['p99']:.3f} ms, n {lat['n']}  (target p99 <= 2 ms);"
         f" bridge timeouts {r['bridge_timeouts']}"
     )
+    if rt:
+        if "error" in rt:
+            print(f"  real time: {rt['error']}")
+            return
+        pct = 100 * rt["missed"] / max(rt["ticks"], 1)
+        print(
+            f"  real time, {rt['from_s']:.1f}-{rt['to_s']:.1f} s sim: missed deadlines "
+            f"{rt['missed']} of {rt['ticks']} ticks ({pct:.2f} %, target 0; whole run incl. "
+            f"start-up {rt['missed_whole_run']}), rate "
+            f"{rt['rate_hz']:.2f} Hz, lag skips {rt['lag_skips']}"
+        )
 
 
 def main(argv: list[str] | None = None) -> int:
@@ -249,7 +316,14 @@ def main(argv: list[str] | None = None) -> int:
             f"simulator alone (now): {w['ms_per_tick']:.2f} ms/tick, real-time factor "
             f"{w['rtf']:.2f}x"
         )
-    r = run(args.seconds, args.speed, args.composed, args.domain_id, args.stall_timeout)
+    r = run(
+        args.seconds,
+        args.speed,
+        args.composed,
+        args.domain_id,
+        args.stall_timeout,
+        realtime=args.realtime,
+    )
     print_result(r)
     if args.json is not None:
         args.json.write_text(json.dumps(r, indent=2))
