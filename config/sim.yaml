@@ -64,6 +64,7 @@ sim_bridge:
     wait_for_subscribers: true  # start publishing tick 0 only once /joint_states has a subscriber
     diagnostics_period: 1.0   # /sim/diagnostics period [s wall]
     max_lag: 50               # realtime: ticks behind wall time before skipping ahead (overrun)
+    latency_skip: 1.0         # [s wall] latency sampled from 1 s after the first command on
     record_gif: ""            # path of a GIF to write at shutdown ("" = off)
     record_every: 5           # GIF: one frame every n ticks
     record_width: 320

@@ -19,8 +19,10 @@ the lockstep plant with the same d, but physics no longer eats into the walk's 1
 deadline for the command stamped t_k is the publication of tick k+1, a full period later.
 
 Latency (both modes): per tick, the wall time from the first publication of tick k's sensors
-to the arrival of the ``/joint_commands`` stamped t_k (every sample of the run, up to
-:data:`LATENCY_SAMPLES`); median, p99 and n in ``/sim/diagnostics`` (``latency_median_ms``,
+to the arrival of the ``/joint_commands`` stamped t_k (every sample of the run from
+``latency_skip`` wall seconds after the first command on — before, the nodes are still
+matching their endpoints —, up to :data:`LATENCY_SAMPLES`); median, p99 and n in
+``/sim/diagnostics`` (``latency_median_ms``,
 ``latency_p99_ms``, ``latency_n``), realtime also the achieved ``rate_hz``.
 
 Before tick 0 the bridge waits (``wait_for_subscribers``) until ``/joint_states`` or
@@ -77,6 +79,7 @@ class BridgeParams:
     wait_for_subscribers: bool = True
     diagnostics_period: float = 1.0  # [s wall]
     max_lag: int = 50  # realtime: ticks behind wall time before skipping ahead (lag_skips)
+    latency_skip: float = 1.0  # [s wall] latency not sampled this long after the first command
     record_gif: str = ""
     record_every: int = 5
     record_width: int = 320
@@ -89,6 +92,8 @@ class BridgeParams:
             raise ParameterError(f"timeout must be a finite number > 0, got {self.timeout!r}")
         if not (self.diagnostics_period > 0):
             raise ParameterError("diagnostics_period must be > 0")
+        if not (0.0 <= self.latency_skip < 3600.0):
+            raise ParameterError(f"latency_skip must be in [0, 3600) s, got {self.latency_skip!r}")
         if self.max_lag < 1 or self.record_every < 1:
             raise ParameterError("max_lag and record_every must be >= 1")
 
@@ -216,6 +221,7 @@ class SimBridgeNode(LeanNode):
         self._sent: dict[int, float] = {}  # stamp -> perf_counter of its first publication
         self._next_obs: Observation | None = None  # pipelined realtime: tick k+1, not yet out
         self._cmd_ns = -1  # newest /joint_commands stamp received (time restarts at a reset)
+        self._first_cmd: float | None = None  # wall time of the first command since the reset
 
     @property
     def tick_ns(self) -> int:
@@ -363,12 +369,17 @@ class SimBridgeNode(LeanNode):
         if ns <= self._cmd_ns:
             return
         self._cmd_ns = ns
+        now = time.perf_counter()
+        if self._first_cmd is None:
+            self._first_cmd = now
         sent = self._sent.get(ns)
         if sent is None or self._lat_n >= LATENCY_SAMPLES:
             return
+        if now - self._first_cmd < self.bridge.latency_skip:  # start-up: nodes still matching
+            return
         if self._lat_n == len(self._lat):
             self._lat = np.concatenate([self._lat, np.empty(len(self._lat))])
-        self._lat[self._lat_n] = time.perf_counter() - sent
+        self._lat[self._lat_n] = now - sent
         self._lat_n += 1
 
     def latency_samples(self) -> np.ndarray:

@@ -102,7 +102,7 @@ def test_realtime_walk_60s(tmp_path: Path, layout: str) -> None:
                     kv = {v.key: v.value for v in st.values}
                     t = float(kv.get("time", "nan"))
                     state["diag"].append((t, kv))
-                    if state["on"] is None and int(kv.get("latency_n", 0)) > 0:
+                    if state["on"] is None and int(kv.get("cmd_messages", 0)) > 0:
                         state["on"] = t  # commands arrive: the chain is up (within 1 s)
 
         def on_fall(msg: Header) -> None:

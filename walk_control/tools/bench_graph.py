@@ -93,7 +93,7 @@ class _Driver:
                 if st.name == "sim_bridge":
                     t = _f(kv, "time")
                     self.sim_diags.append((t, kv))
-                    if self.on is None and _f(kv, "latency_n") > 0:
+                    if self.on is None and _f(kv, "cmd_messages") > 0:
                         self.on = t
 
         def on_fall(msg: Header) -> None:
