@@ -220,3 +220,19 @@ def test_message_conversions_fast_paths() -> None:
     print(f"FSR by order {a.fsr} / by name {b.fsr}, rejected {bad_a} {bad_b}")
     assert bad_a == bad_b == []
     assert np.array_equal(a.fsr, forces) and np.array_equal(b.fsr, forces)
+
+
+def test_pattern_stage_reuses_the_timeline_only_for_the_same_segments() -> None:
+    stage = PatternStage(load_walk_planner_params())
+    reused = 0
+    for k in range(300):
+        cmd = (0.1, 0.0, 0.0) if k < 150 else (0.05, 0.03, 0.3)
+        previous = stage.timeline
+        _, tl = stage.tick(k, cmd)
+        fresh = FootTimeline.from_plan(stage.plan)
+        assert tl.k_now == fresh.k_now == k
+        assert tl.rows() == fresh.rows()
+        assert tl.support_side(k + 1) is fresh.support_side(k + 1)
+        reused += previous is not None and tl._feet is previous._feet
+    print(f"timeline reused on {reused} of 300 ticks")
+    assert 0 < reused < 300

@@ -34,6 +34,7 @@ Time is integer samples ``k`` (``t = k dt``), as in the pattern generator.
 from __future__ import annotations
 
 import bisect
+import copy
 import enum
 import itertools
 import math
@@ -171,6 +172,14 @@ class FootTimeline:
             if b0 < a1:
                 raise TimelineError(f"both feet in the air at sample {b0} ({sa.name}, {sb.name})")
         self.k_now = k_now if k_now is not None else min(keys[0].k for keys in self._feet.values())
+        self._rows: list[Row] | None = None
+
+    def at(self, k_now: int) -> FootTimeline:
+        """The same keyframes with ``k_now`` moved (a shallow copy: the timeline is immutable,
+        so the copy shares its validated keyframes and rows)."""
+        out = copy.copy(self)
+        out.k_now = int(k_now)
+        return out
 
     # -- construction -----------------------------------------------------------------------
     @classmethod
@@ -221,6 +230,11 @@ class FootTimeline:
 
     def rows(self) -> list[Row]:
         """Rows sorted by time (foot keyframes and marks), for the message."""
+        if self._rows is None:
+            self._rows = self._sorted_rows()
+        return list(self._rows)
+
+    def _sorted_rows(self) -> list[Row]:
         out: list[tuple[int, int, Row]] = []
         for side in Side:
             for kf in self._feet[side]:

@@ -96,6 +96,7 @@ class PatternStage:
         self.modifications_refused = 0
         self.phases: np.ndarray | None = None  # SupportPhase per sample of the last window
         self.timeline: FootTimeline | None = None
+        self._timeline_segments: tuple = ()  # the plan segments self.timeline was built from
         self._last_command = np.zeros(3)
 
     @property
@@ -120,7 +121,12 @@ class PatternStage:
         self._last_command = cmd.copy()
         plan = self.pattern.update(int(k), cmd, walk)
         ref, self.phases = self.zmp.window(plan, plan.k_now, self.params.preview_samples)
-        self.timeline = FootTimeline.from_plan(plan)
+        if self.timeline is not None and plan.segments == self._timeline_segments:
+            # most ticks the segments (committed and forecast) are the same: same keyframes
+            self.timeline = self.timeline.at(plan.k_now)
+        else:
+            self.timeline = FootTimeline.from_plan(plan)
+            self._timeline_segments = plan.segments
         return ref, self.timeline
 
     def apply_modification(
