@@ -339,10 +339,11 @@ def foot_targets_from_msg(msg: PoseArray) -> FootTargets:
         n = math.sqrt(q.x * q.x + q.y * q.y + q.z * q.z + q.w * q.w)
         if not (abs(n - 1.0) < 1e-3):  # NaN fails too
             raise ValueError(f"foot_targets pose {i}: quaternion norm {n} is not 1")
-    TL, TR, TC = (pose_to_matrix(p) for p in msg.poses)
-    for name, T in (("left", TL), ("right", TR), ("com", TC)):
-        if not np.isfinite(T).all():
+    for name, p in zip(("left", "right", "com"), msg.poses, strict=True):
+        t = p.position  # the unit quaternions are finite, so only the positions can be not
+        if not (math.isfinite(t.x) and math.isfinite(t.y) and math.isfinite(t.z)):
             raise ValueError(f"foot_targets: {name} pose is not finite")
+    TL, TR, TC = (pose_to_matrix(p) for p in msg.poses)
     return FootTargets(TL, TR, TC[:3, 3].copy(), TC[:3, :3].copy())
 
 
