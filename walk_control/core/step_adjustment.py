@@ -188,6 +188,7 @@ class StepAdjuster:
         if not (np.isfinite(e).all() and np.isfinite(gain_table).all()):
             self.last_rejections.append(Rejection(-1, "non-finite error or gain table"))
             return None
+        columns = e.T.tolist()  # e_T per axis: (c, ċ, p) of x, then of y
         for c in candidates[: p.i_max]:
             if c.in_swing_remaining is not None and c.in_swing_remaining < p.swing_deadline:
                 self.last_rejections.append(Rejection(c.step, "swing foot too close to touchdown"))
@@ -198,26 +199,32 @@ class StepAdjuster:
             if p.max_t0 and c.t0 > p.max_t0:
                 self.last_rejections.append(Rejection(c.step, f"t0={c.t0} > max_t0={p.max_t0}"))
                 continue
-            m = np.array([gain_row(gain_table, c.t0, a) @ e[:, a] for a in range(2)])
-            if not np.isfinite(m).all():
+            # m_i = G_{e,t0} e_T per axis (eq. 4.30), on floats
+            mx, my = (
+                sum(
+                    g * v for g, v in zip(gain_row(gain_table, c.t0, a).tolist(), col, strict=True)
+                )
+                for a, col in enumerate(columns)
+            )
+            if not (math.isfinite(mx) and math.isfinite(my)):
                 self.last_rejections.append(Rejection(c.step, "non-finite modification"))
                 continue
-            if float(np.linalg.norm(m)) <= p.min_norm:
+            if math.hypot(mx, my) <= p.min_norm:
                 return None
-            s_new = np.asarray(c.accumulated) + m
-            if float(np.linalg.norm(s_new)) > p.p_max_m:
+            s_new = (c.accumulated[0] + mx, c.accumulated[1] + my)
+            if math.hypot(*s_new) > p.p_max_m:
                 self.last_rejections.append(
-                    Rejection(c.step, f"|s_i + m_i| = {np.linalg.norm(s_new):.3f} > p_max_m")
+                    Rejection(c.step, f"|s_i + m_i| = {math.hypot(*s_new):.3f} > p_max_m")
                 )
                 continue
-            why = self.feasible(c, np.asarray(c.xy) + m)
+            why = self.feasible(c, np.array([c.xy[0] + mx, c.xy[1] + my]))
             if why is not None:
                 self.last_rejections.append(Rejection(c.step, why))
                 continue
             return Modification(
                 step=c.step,
                 footstep_index=c.footstep_index,
-                offset=(float(m[0]), float(m[1])),
+                offset=(float(mx), float(my)),
                 accumulated=(float(s_new[0]), float(s_new[1])),
                 t0=c.t0,
             )
