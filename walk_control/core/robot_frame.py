@@ -17,7 +17,7 @@ from pathlib import Path
 
 import numpy as np
 
-from walk_control.core.kinematics import NaoKinematics, check_pose
+from walk_control.core.kinematics import NaoKinematics, check_pose, pose_inverse
 from walk_control.core.params import (
     ParameterError,
     config_path,
@@ -52,7 +52,28 @@ def feet_in_robot_frame(
     torso_yaw: float | None = None,
     torso_rotation_world: np.ndarray | None = None,
 ) -> tuple[np.ndarray, np.ndarray]:
-    """Foot poses in robot coordinates, eq. 5.1: ``RF = c_b − c + WF`` (4×4 each).
+    """Foot poses in robot coordinates, eq. 5.1 (see :func:`robot_frame`)."""
+    _, left, right = robot_frame(
+        com_target_world,
+        left_world,
+        right_world,
+        com_in_robot_measured,
+        torso_yaw=torso_yaw,
+        torso_rotation_world=torso_rotation_world,
+    )
+    return left, right
+
+
+def robot_frame(
+    com_target_world: np.ndarray,
+    left_world: np.ndarray,
+    right_world: np.ndarray,
+    com_in_robot_measured: np.ndarray,
+    torso_yaw: float | None = None,
+    torso_rotation_world: np.ndarray | None = None,
+) -> tuple[np.ndarray, np.ndarray, np.ndarray]:
+    """Torso pose in the world and foot poses in robot coordinates, eq. 5.1:
+    ``RF = c_b − c + WF`` (4×4 each): ``(torso, left, right)``.
 
     ``com_target_world`` (3,): the controller's CoM (x, y and height above the world
     origin's ground); ``left_world`` / ``right_world``: planned sole poses (4×4);
@@ -74,16 +95,18 @@ def feet_in_robot_frame(
     else:
         yaw = mean_yaw(yaw_of(TL), yaw_of(TR)) if torso_yaw is None else float(torso_yaw)
         R_t = rot_z(yaw)
-    for name, v in (("com_target_world", c), ("com_in_robot_measured", c_b), ("left", TL)):
-        if not np.isfinite(v).all():
-            raise ValueError(f"{name} is not finite: {v}")
-    if not (np.isfinite(TR).all() and np.isfinite(R_t).all()):
-        raise ValueError("right_world / torso rotation not finite")
-    # torso pose (R_t, c − R_t c_b) in the world, inverted directly: (R_tᵀ, −R_tᵀ t)
-    inv = np.eye(4)
-    inv[:3, :3] = R_t.T
-    inv[:3, 3] = -R_t.T @ (c - R_t @ c_b)
-    return inv @ TL, inv @ TR
+    if not math.isfinite(float(c.sum() + c_b.sum() + TL.sum() + TR.sum() + R_t.sum())):
+        # one NaN/inf makes the sum non-finite (a finite overflow only gets here to pass)
+        for name, v in (("com_target_world", c), ("com_in_robot_measured", c_b), ("left", TL)):
+            if not np.isfinite(v).all():
+                raise ValueError(f"{name} is not finite: {v}")
+        if not (np.isfinite(TR).all() and np.isfinite(R_t).all()):
+            raise ValueError("right_world / torso rotation not finite")
+    torso = np.eye(4)
+    torso[:3, :3] = R_t
+    torso[:3, 3] = c - R_t @ c_b
+    inv = pose_inverse(torso)
+    return torso, inv @ TL, inv @ TR
 
 
 @dataclass(frozen=True)

@@ -15,7 +15,7 @@ from pathlib import Path
 
 import numpy as np
 
-from walk_control.core.kinematics import NaoKinematics, pose_inverse
+from walk_control.core.kinematics import NaoKinematics
 from walk_control.core.leg_ik import LegIK, LegIKParams
 from walk_control.core.observer import Observer
 from walk_control.core.orientation import pose_to_matrix
@@ -27,7 +27,7 @@ from walk_control.core.preview_control import (
     design,
     load_controller_params,
 )
-from walk_control.core.robot_frame import ArmSwingParams, arm_swing, feet_in_robot_frame
+from walk_control.core.robot_frame import ArmSwingParams, arm_swing, robot_frame
 from walk_control.core.robot_model import BODY_JOINTS, HEAD_JOINTS
 from walk_control.core.sensor_estimates import (
     com_from_imu,
@@ -295,7 +295,7 @@ class IkStage:
             TR = _as_matrix(right_world)
             c = np.asarray(com_target_world, float)
             c_b = self.kin.com_in_torso(measured_q)  # eq. 5.1: previous cycle's measured q
-            left_r, right_r = feet_in_robot_frame(
+            torso, left_r, right_r = robot_frame(
                 c, TL, TR, c_b, torso_rotation_world=torso_rotation_world
             )
         except ValueError as exc:
@@ -310,8 +310,6 @@ class IkStage:
         angles.update(res.angles)
         self._last = angles
         hard = tuple(r for r in res.reasons if r != "yaw_coupling")
-        # torso pose of eq. 5.1: TL = torso @ left_r  →  torso = TL @ left_r⁻¹
-        torso = TL @ pose_inverse(left_r)
         return IkOutput(
             angles,
             not hard,
