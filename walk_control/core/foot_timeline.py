@@ -281,12 +281,16 @@ class FootTimeline:
         s = (kk - kf.k) / max(td.k - kf.k, 1)
         return Swing(side, kf, td, s)
 
+    def ground_keyframe(self, side: Side, kk: int) -> Keyframe:
+        """The foot's keyframe in effect at ``kk`` (its ground pose; in the air the lift-off)."""
+        return self._feet[side][self._last_at(side, kk)]
+
     def ground_pose(self, side: Side, kk: int) -> np.ndarray:
         """Planned ground pose ``(x, y, yaw)`` at ``kk``; in the air the pose it left."""
-        return self._feet[side][self._last_at(side, kk)].pose
+        return self.ground_keyframe(side, kk).pose
 
     def ground_pose6(self, side: Side, kk: int) -> np.ndarray:
-        return self._feet[side][self._last_at(side, kk)].pose6
+        return self.ground_keyframe(side, kk).pose6
 
     def phase(self, kk: int) -> SupportPhase:
         """DS, or SS on the foot that is not in the air (5.1)."""

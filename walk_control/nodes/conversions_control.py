@@ -278,14 +278,16 @@ def feet_of_sample(
     pose). ``ValueError`` (``TimelineError``) if the keyframes do not form a timeline."""
     tl = (cache or TimelineCache()).get(path, dt)
     stance = "left" if tl.support_side(k) is Side.LEFT else "right"
-    left = pose6_to_matrix(tl.ground_pose6(Side.LEFT, k))
-    right = pose6_to_matrix(tl.ground_pose6(Side.RIGHT, k))
+    soles = []
+    for side in (Side.LEFT, Side.RIGHT):
+        kf = tl.ground_keyframe(side, k)
+        soles.append(pose6_to_matrix((kf.x, kf.y, 0.0, 0.0, 0.0, kf.yaw)))  # on the ground
     swinging = None
     if tl.swing(Side.LEFT, k) is not None:
         swinging = "left"
     elif tl.swing(Side.RIGHT, k) is not None:
         swinging = "right"
-    return SampleFeet(stance, left, right, swinging)
+    return SampleFeet(stance, soles[0], soles[1], swinging)
 
 
 # -- controller output ----------------------------------------------------------------------
