@@ -222,10 +222,10 @@ class ZmpIpStage:
         while len(self._history) > d + 1:
             self._history.popleft()
         x_meas = self._history[0]
-        nan2 = np.full(2, np.nan)
-        com, zmp, com_imu = nan2, nan2, nan2
-        error = np.zeros((3, 2))
-        if measurement is not None:
+        error = None
+        if measurement is None:
+            com = zmp = com_imu = np.full(2, np.nan)
+        else:
             com, zmp, com_imu = self.measure(measurement, stance, left_world, right_world)
             if fb.observer_on:
                 if fb.com_source == "imu":
@@ -233,11 +233,15 @@ class ZmpIpStage:
                 elif fb.com_source == "joints":
                     y_com = com
                 else:
-                    y_com = nan2
+                    y_com = np.full(2, np.nan)
                 # an unavailable measurement gives no correction: use the model's own value
                 y_com = np.where(np.isfinite(y_com), y_com, x_meas[0])
                 y_zmp = np.where(np.isfinite(zmp), zmp, x_meas[2])
-                error = fb.observer_gain_scale * self.observer.error(x_meas, y_com, y_zmp)
+                error = self.observer.error(x_meas, y_com, y_zmp)
+                if fb.observer_gain_scale != 1.0:
+                    error = fb.observer_gain_scale * error
+        if error is None:  # observer off or nothing measured: e_k = 0
+            error = np.zeros((3, 2))
         state_next = self.controller.step(zmp_ref, error)
         out = ControllerOutput(self.k, state_next, error, com, zmp, com_imu)
         self.k += 1
