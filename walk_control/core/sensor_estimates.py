@@ -59,12 +59,7 @@ def orientation_matrix(orientation: np.ndarray) -> np.ndarray:
     o = np.asarray(orientation, dtype=float)
     if o.shape == (3, 3):
         return o
-    if o.shape != (4,):
-        raise ValueError(f"orientation must be 3x3 or a quaternion (x, y, z, w), got {o.shape}")
-    n = math.sqrt(float(o.dot(o)))  # = np.linalg.norm(o), without its dispatch
-    if not (n > 1e-9) or not math.isfinite(n):
-        raise ValueError(f"quaternion {o} has no valid norm")
-    x, y, z, w = (o / n).tolist()
+    x, y, z, w = _unit_quaternion(o)
     return np.array(  # row-major, flat: one array build
         [
             *(1 - 2 * (y * y + z * z), 2 * (x * y - z * w), 2 * (x * z + y * w)),
@@ -72,6 +67,26 @@ def orientation_matrix(orientation: np.ndarray) -> np.ndarray:
             *(2 * (x * z - y * w), 2 * (y * z + x * w), 1 - 2 * (x * x + y * y)),
         ]
     ).reshape(3, 3)
+
+
+def _unit_quaternion(o: np.ndarray) -> list[float]:
+    """``(x, y, z, w)`` normalised; ``ValueError`` for another shape or no valid norm."""
+    if o.shape != (4,):
+        raise ValueError(f"orientation must be 3x3 or a quaternion (x, y, z, w), got {o.shape}")
+    n = math.sqrt(float(o.dot(o)))  # = np.linalg.norm(o), without its dispatch
+    if not (n > 1e-9) or not math.isfinite(n):
+        raise ValueError(f"quaternion {o} has no valid norm")
+    return (o / n).tolist()
+
+
+def _world_up_in_torso(orientation: np.ndarray) -> list[float] | None:
+    """Last row of :func:`orientation_matrix` (the world's z axis in torso coordinates, what
+    the IMU's gravity direction shows), ``None`` if the orientation is not finite."""
+    o = np.asarray(orientation, dtype=float)
+    if o.shape == (3, 3):
+        return o[2].tolist() if np.isfinite(o).all() else None
+    x, y, z, w = _unit_quaternion(o)  # finite once its norm is
+    return [2 * (x * z - y * w), 2 * (y * z + x * w), 1 - 2 * (x * x + y * y)]
 
 
 @functools.lru_cache(maxsize=1)
@@ -228,17 +243,17 @@ def com_from_imu(
     if c_s.shape != (3,):
         raise ValueError(f"com_in_sole must have shape (3,), got {c_s.shape}")
     try:
-        R_meas = orientation_matrix(torso_orientation_world)
+        g_meas = _world_up_in_torso(torso_orientation_world)  # all tilt_rotation needs
     except ValueError:
         return None
     if not (np.isfinite(c_s).all() and np.isfinite(S).all() and np.isfinite(P).all()):
         return None
-    if not np.isfinite(R_meas).all():
+    if g_meas is None:
         return None
     # on floats: a dozen 3×3 numpy calls cost more than the arithmetic
     R_plan, R_sole = P[:3, :3].tolist(), S[:3, :3].tolist()
     R_pred = [_mat_vec(R_sole, r) for r in R_plan]  # rows of R_plan R_soleᵀ
-    W = _tilt_rows(R_pred, R_meas[2, :].tolist())
+    W = _tilt_rows(R_pred, g_meas)
     ox, oy, oz = P[:3, 3].tolist()
     dx, dy, _ = _mat_vec(W, _mat_vec(R_plan, c_s.tolist()))  # R_tilt (c_kin − o)
     return np.array([ox + dx, oy + dy, oz + com_height])
