@@ -265,6 +265,12 @@ def _leg_fixed_yaw(xp: Any, g: _LegGeometry, T: tuple, q0: Any) -> tuple:
     return clipped, raw, c3_raw > c3_max, c3_raw < c3_min, yaw_res
 
 
+def _flat_pose(T: np.ndarray) -> tuple[float, ...]:
+    """(r00, r01, r02, r10, ..., r22, px, py, pz) of one 4×4 as floats (one ``tolist``)."""
+    (a, b, c, x), (d, e, f, y), (g, h, i, z) = T[:3].tolist()
+    return (a, b, c, d, e, f, g, h, i, x, y, z)
+
+
 def _components(T: np.ndarray) -> tuple:
     """(r00, r01, r02, r10, ..., r22, px, py, pz) of a 4×4 (or of a stack (..., 4, 4))."""
     R, p = T[..., :3, :3], T[..., :3, 3]
@@ -330,8 +336,7 @@ class LegIK:
         """
         TL = check_pose("left_sole_in_torso", left_sole_in_torso)
         TR = check_pose("right_sole_in_torso", right_sole_in_torso)
-        L = tuple(TL[:3, :3].ravel().tolist() + TL[:3, 3].tolist())
-        R = tuple(TR[:3, :3].ravel().tolist() + TR[:3, 3].tolist())
+        L, R = _flat_pose(TL), _flat_pose(TR)
         w = _yaw_weight(hip_yaw_from)
         if not all(map(math.isfinite, L + R)):
             return IKResult(dict(self._fallback), False, ("non_finite_input",))
