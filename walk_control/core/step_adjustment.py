@@ -139,6 +139,10 @@ def gain_row(gain_table: np.ndarray, t0: int, axis: int) -> np.ndarray:
     return g[axis, t0 - 2]
 
 
+def _dot3(a: list[float], b: list[float]) -> float:
+    return a[0] * b[0] + a[1] * b[1] + a[2] * b[2]
+
+
 def _table_rows(gain_table: np.ndarray) -> int:
     g = np.asarray(gain_table)
     if g.ndim == 2 and g.shape[1] == 3:
@@ -200,12 +204,7 @@ class StepAdjuster:
                 self.last_rejections.append(Rejection(c.step, f"t0={c.t0} > max_t0={p.max_t0}"))
                 continue
             # m_i = G_{e,t0} e_T per axis (eq. 4.30), on floats
-            mx, my = (
-                sum(
-                    g * v for g, v in zip(gain_row(gain_table, c.t0, a).tolist(), col, strict=True)
-                )
-                for a, col in enumerate(columns)
-            )
+            mx, my = (_dot3(gain_row(gain_table, c.t0, a).tolist(), columns[a]) for a in (0, 1))
             if not (math.isfinite(mx) and math.isfinite(my)):
                 self.last_rejections.append(Rejection(c.step, "non-finite modification"))
                 continue
