@@ -29,11 +29,13 @@ NODE_KEYS = (
     "wait_for_subscribers",
     "diagnostics_period",
     "max_lag",
+    "latency_skip",
     "record_gif",
     "record_every",
     "record_width",
     "record_height",
     "use_sim_time",
+    "sched_priority",  # every node process (walk_control.nodes.sched)
 )
 
 

@@ -57,7 +57,8 @@ def test_config_typo_is_named(tmp_path) -> None:
     bad.write_text("sim_bridge:\n  ros__parameters:\n    actuator:\n      positon_gain: 0.3\n")
     with pytest.raises(ParameterError, match=r"actuator\.positon_gain"):
         load_sim_params(bad)
-    assert {f.name for f in dc.fields(BridgeParams)} == set(NODE_KEYS) - {"use_sim_time"}
+    process_keys = {"use_sim_time", "sched_priority"}  # declared for every node process
+    assert {f.name for f in dc.fields(BridgeParams)} == set(NODE_KEYS) - process_keys
 
 
 def test_model_mass_inertia_and_sole_geometry(world: NaoWorld, pose: dict[str, float]) -> None:
