@@ -38,7 +38,7 @@ MAX_MISSED_FRACTION = 0.02
 @pytest.mark.slow
 @pytest.mark.skipif(
     os.environ.get("GRAPH_REALTIME") != "1",
-    reason="opt-in: GRAPH_REALTIME=1 (needs a machine that is not overloaded, ~75 s)",
+    reason="opt-in: GRAPH_REALTIME=1 (needs a machine that is not overloaded, ~2.5 min)",
 )
 @pytest.mark.parametrize("layout", ["processes", "walk_composed"])
 def test_realtime_walk_60s(tmp_path: Path, layout: str) -> None:
