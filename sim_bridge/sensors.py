@@ -16,6 +16,8 @@ from __future__ import annotations
 
 import numpy as np
 
+from walk_control.core.orientation import quaternion_rotation
+
 # FSR order inside one foot: FL, FR, RL, RR (as robot_model.LEFT_FSR_FRAMES).
 
 
@@ -77,13 +79,7 @@ def contact_cop(forces: np.ndarray, points: np.ndarray) -> tuple[float, np.ndarr
 def quat_to_matrix(q: np.ndarray) -> np.ndarray:
     """Rotation matrix of the quaternion (x, y, z, w)."""
     x, y, z, w = q
-    return np.array(
-        [
-            [1 - 2 * (y * y + z * z), 2 * (x * y - z * w), 2 * (x * z + y * w)],
-            [2 * (x * y + z * w), 1 - 2 * (x * x + z * z), 2 * (y * z - x * w)],
-            [2 * (x * z - y * w), 2 * (y * z + x * w), 1 - 2 * (x * x + y * y)],
-        ]
-    )
+    return np.array(quaternion_rotation(x, y, z, w)).reshape(3, 3)
 
 
 def tilt_angle(R: np.ndarray) -> float:

@@ -106,6 +106,24 @@ def quaternion_roll_pitch(x: float, y: float, z: float, w: float) -> tuple[float
     return roll, pitch
 
 
+def quaternion_rotation(x: float, y: float, z: float, w: float) -> tuple[float, ...]:
+    """The 9 entries (row-major) of the rotation of the unit quaternion ``(x, y, z, w)``.
+
+    The one formula behind every quaternion → matrix conversion of the stack (messages, the
+    IMU's orientation, the simulator's ground truth); callers normalise first if needed."""
+    return (
+        1 - 2 * (y * y + z * z),
+        2 * (x * y - z * w),
+        2 * (x * z + y * w),
+        2 * (x * y + z * w),
+        1 - 2 * (x * x + z * z),
+        2 * (y * z - x * w),
+        2 * (x * z - y * w),
+        2 * (y * z + x * w),
+        1 - 2 * (x * x + y * y),
+    )
+
+
 def euler_to_rotation(roll: float, pitch: float, yaw: float) -> list[list[float]]:
     """``R = Rz(yaw) Ry(pitch) Rx(roll)`` written out (rows as lists of floats): the product
     of :func:`rot_z`, :func:`rot_y`, :func:`rot_x` without building and multiplying three

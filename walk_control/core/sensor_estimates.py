@@ -24,6 +24,7 @@ from pathlib import Path
 import numpy as np
 
 from walk_control.core.kinematics import check_pose
+from walk_control.core.orientation import quaternion_rotation
 from walk_control.core.params import (
     config_path,
     from_mapping,
@@ -59,14 +60,7 @@ def orientation_matrix(orientation: np.ndarray) -> np.ndarray:
     o = np.asarray(orientation, dtype=float)
     if o.shape == (3, 3):
         return o
-    x, y, z, w = _unit_quaternion(o)
-    return np.array(  # row-major, flat: one array build
-        [
-            *(1 - 2 * (y * y + z * z), 2 * (x * y - z * w), 2 * (x * z + y * w)),
-            *(2 * (x * y + z * w), 1 - 2 * (x * x + z * z), 2 * (y * z - x * w)),
-            *(2 * (x * z - y * w), 2 * (y * z + x * w), 1 - 2 * (x * x + y * y)),
-        ]
-    ).reshape(3, 3)
+    return np.array(quaternion_rotation(*_unit_quaternion(o))).reshape(3, 3)
 
 
 def _unit_quaternion(o: np.ndarray) -> list[float]:

@@ -31,6 +31,7 @@ from std_msgs.msg import Header
 
 from walk_control.core.foot_timeline import FootTimeline
 from walk_control.core.orientation import pose_to_matrix as pose6_to_matrix
+from walk_control.core.orientation import quaternion_rotation
 from walk_control.core.pattern_generator import Side
 from walk_control.core.robot_model import BODY_JOINTS, FSR_FRAMES
 from walk_control.core.walk_stages import ControllerOutput, Measurement
@@ -161,14 +162,9 @@ def zmp_reference_from_cloud(msg: PointCloud2, expected: int) -> np.ndarray:
 def pose_to_matrix(p: Pose) -> np.ndarray:
     """geometry_msgs/Pose → 4×4."""
     q, t = p.orientation, p.position
-    x, y, z, w = q.x, q.y, q.z, q.w
+    r = quaternion_rotation(q.x, q.y, q.z, q.w)
     return np.array(  # row-major, flat: one array build
-        [
-            *(1 - 2 * (y * y + z * z), 2 * (x * y - z * w), 2 * (x * z + y * w), t.x),
-            *(2 * (x * y + z * w), 1 - 2 * (x * x + z * z), 2 * (y * z - x * w), t.y),
-            *(2 * (x * z - y * w), 2 * (y * z + x * w), 1 - 2 * (x * x + y * y), t.z),
-            *(0.0, 0.0, 0.0, 1.0),
-        ]
+        [*r[0:3], t.x, *r[3:6], t.y, *r[6:9], t.z, 0.0, 0.0, 0.0, 1.0]
     ).reshape(4, 4)
 
 
