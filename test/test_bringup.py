@@ -347,3 +347,20 @@ def test_nao_walk_up_sigint(tmp_path: Path) -> None:
     assert proc.returncode == 0 and "interrupted" in text
     assert re.search(r"ticker\s+exit 0 \(sigint\)", text)
     assert re.search(r"joiner\s+exit 0 \(sigint\)", text)
+
+
+def test_composed_callback_failure_names_its_node() -> None:
+    """Composed: a callback that raises names its own node, also when other nodes share its
+    module (the failing frame's ``self``, not the module, decides)."""
+    late = NodeSpec(
+        "late_crasher",
+        f"{TESTING}:late_crasher_main",
+        use_sim_time=False,
+        node_class=f"{TESTING}:LateCrasherNode",
+    )
+    specs = [late, *toy_nodes("chatter")]  # talker and listener live in the same module
+    with Graph(specs, mode="composed", domain_id=DOMAIN) as g:
+        with pytest.raises(NodeDiedError) as err:
+            g.wait_until(lambda: False, timeout=15)
+    print(err.value)
+    assert err.value.name == "late_crasher" and "simulated failure" in str(err.value)

@@ -637,16 +637,23 @@ class Graph:
                 return
 
     def _guess_node(self, exc: BaseException) -> str:
-        """Name of the node whose module appears deepest in the traceback."""
+        """Name of the node the failing callback belongs to: the deepest frame whose ``self``
+        is one of the graph's nodes (also for methods inherited from shared base classes),
+        else the deepest frame in a node class's module."""
         tb = exc.__traceback__
-        name = "unknown node"
+        by_self = by_module = None
+        ids = {id(n): k for k, n in self.nodes.items()}
         mods = {type(n).__module__: k for k, n in self.nodes.items()}
         while tb is not None:
-            mod = tb.tb_frame.f_globals.get("__name__")
+            frame = tb.tb_frame
+            owner = frame.f_locals.get("self")
+            if owner is not None and id(owner) in ids:
+                by_self = ids[id(owner)]
+            mod = frame.f_globals.get("__name__")
             if mod in mods:
-                name = mods[mod]
+                by_module = mods[mod]
             tb = tb.tb_next
-        return name
+        return by_self or by_module or "unknown node"
 
     def _stop_composed(self) -> None:
         import rclpy
