@@ -47,3 +47,22 @@ def test_fifo_on_every_thread_then_back() -> None:
         assert second.startswith("True") and second.endswith(f"[{os.SCHED_OTHER}]")
     else:  # no CAP_SYS_NICE / rtprio limit: refused, nothing left half-applied
         assert "refused" in first and f"[{os.SCHED_OTHER}] [0]" in first
+
+
+NODE_CMD = (sys.executable, "-m", "walk_control.nodes._exec", "walk_control.nodes.ik:main")
+
+
+def test_bad_sched_priority_parameter_is_a_start_up_error() -> None:
+    """``-p sched_priority:=150`` (range 0..99) or a string: one error line, exit code 1."""
+    for value in ("150", "abc"):
+        out = subprocess.run(
+            [*NODE_CMD, "--ros-args", "-p", f"sched_priority:={value}"],
+            capture_output=True,
+            text=True,
+            timeout=60,
+            env=os.environ,
+        )
+        text = out.stdout + out.stderr
+        print(value, out.returncode, [ln for ln in text.splitlines() if "error" in ln])
+        assert out.returncode == 1 and "parameter error: sched_priority" in text
+        assert "Traceback" not in text

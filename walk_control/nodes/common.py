@@ -405,7 +405,10 @@ def declare_sched_priority(node: Node) -> int:
             read_only=True,
             integer_range=[IntegerRange(from_value=0, to_value=99, step=1)],
         )
-        node.declare_parameter(SCHED_PARAMETER, 0, desc)
+        try:
+            node.declare_parameter(SCHED_PARAMETER, 0, desc)
+        except (InvalidParameterValueException, InvalidParameterTypeException) as exc:
+            raise ParameterError(f"{SCHED_PARAMETER}: {exc}") from exc
     return int(node.get_parameter(SCHED_PARAMETER).value)
 
 
