@@ -23,6 +23,7 @@ from __future__ import annotations
 
 import array
 import math
+import struct
 from collections.abc import Iterable, Sequence
 
 import numpy as np
@@ -151,21 +152,93 @@ def timeline_from_path(path: Path, dt: float) -> FootTimeline:
     Raises :class:`~walk_control.core.foot_timeline.TimelineError` (a ``ValueError``) for
     unknown frame ids, non-finite values or keyframes that do not form a timeline.
     """
+    keys = (
+        (
+            ps.header.frame_id,
+            time_to_ns(ps.header.stamp),
+            ps.pose.position.x,
+            ps.pose.position.y,
+            ps.pose.orientation.x,
+            ps.pose.orientation.y,
+            ps.pose.orientation.z,
+            ps.pose.orientation.w,
+        )
+        for ps in path.poses
+    )
+    return _timeline_from_keys(keys, time_to_ns(path.header.stamp), dt)
+
+
+#: One keyframe as read from ``/walk/footsteps``: frame id, stamp [ns], x, y, qx, qy, qz, qw.
+Key = tuple[str, int, float, float, float, float, float, float]
+
+
+def _timeline_from_keys(keys: Iterable[Key], stamp_ns: int, dt: float) -> FootTimeline:
+    """The rows of :func:`timeline_from_path` (shared with :func:`timeline_from_cdr`)."""
+    step = dt_ns(dt)
     rows: list[Row] = []
-    for ps in path.poses:
-        fid = ps.header.frame_id
-        k = sample_of(ps.header.stamp, dt)
+    for fid, ns, x, y, qx, qy, qz, qw in keys:
+        k = round(ns / step)
         if fid in SIDE_OF_FRAME:
-            p, q = ps.pose.position, ps.pose.orientation
-            vals = (p.x, p.y, q.x, q.y, q.z, q.w)
-            if not all(math.isfinite(v) for v in vals):
+            if not all(math.isfinite(v) for v in (x, y, qx, qy, qz, qw)):
                 raise TimelineError(f"footsteps: non-finite pose of {fid} at sample {k}")
-            rows.append((SIDE_OF_FRAME[fid], k, p.x, p.y, quaternion_yaw(q), None))
+            yaw = math.atan2(2.0 * (qw * qz + qx * qy), 1.0 - 2.0 * (qy * qy + qz * qz))
+            rows.append((SIDE_OF_FRAME[fid], k, x, y, yaw, None))
         elif fid in MARK_OF_FRAME:
             rows.append((None, k, 0.0, 0.0, 0.0, MARK_OF_FRAME[fid]))
         else:
             raise TimelineError(f"footsteps: unknown frame_id {fid!r} at sample {k}")
-    return FootTimeline.from_rows(rows, k_now=sample_of(path.header.stamp, dt))
+    return FootTimeline.from_rows(rows, k_now=round(stamp_ns / step))
+
+
+_CDR_STAMP = struct.Struct("<iI")
+_CDR_U32 = struct.Struct("<I")
+_CDR_POSE = struct.Struct("<7d")  # position x, y, z; orientation x, y, z, w
+
+
+def timeline_from_cdr(data: bytes, dt: float) -> FootTimeline:
+    """:func:`timeline_from_path` straight from the serialized ``nav_msgs/Path`` (little-endian
+    CDR as DDS delivers it to a ``raw=True`` subscription), without building the ~150 Python
+    message objects of a deserialized Path (~10x cheaper; identical rows,
+    ``test_conversions_cdr.py``). Raises :class:`TimelineError` for a malformed or truncated
+    buffer as for bad content; a big-endian buffer is deserialized the ordinary way."""
+    if len(data) < 4 or data[1] != 1:  # encapsulation 0x00 0x01 = CDR little-endian
+        from rclpy.serialization import deserialize_message
+
+        try:
+            return timeline_from_path(deserialize_message(data, Path), dt)
+        except TimelineError:
+            raise
+        except Exception as exc:
+            raise TimelineError(f"footsteps: not a nav_msgs/Path ({exc})") from exc
+    view = memoryview(data)[4:]  # CDR alignment counts from here
+
+    def string(pos: int) -> tuple[str, int]:
+        pos = (pos + 3) & ~3
+        (n,) = _CDR_U32.unpack_from(view, pos)
+        if n == 0 or pos + 4 + n > len(view):
+            raise TimelineError(f"footsteps: bad string at byte {pos}")
+        return bytes(view[pos + 4 : pos + 3 + n]).decode(), pos + 4 + n
+
+    try:
+        sec, nsec = _CDR_STAMP.unpack_from(view, 0)
+        _, pos = string(8)  # header.frame_id
+        pos = (pos + 3) & ~3
+        (count,) = _CDR_U32.unpack_from(view, pos)
+        pos += 4
+        if count > len(view) // 64:  # a PoseStamped takes at least 72 bytes
+            raise TimelineError(f"footsteps: {count} poses cannot fit in {len(view)} bytes")
+        keys: list[Key] = []
+        for _ in range(count):
+            pos = (pos + 3) & ~3
+            s_sec, s_nsec = _CDR_STAMP.unpack_from(view, pos)
+            fid, pos = string(pos + 8)
+            pos = (pos + 7) & ~7
+            x, y, _z, qx, qy, qz, qw = _CDR_POSE.unpack_from(view, pos)
+            pos += 56
+            keys.append((fid, s_sec * 1_000_000_000 + s_nsec, x, y, qx, qy, qz, qw))
+    except (struct.error, UnicodeDecodeError) as exc:
+        raise TimelineError(f"footsteps: malformed CDR ({exc})") from exc
+    return _timeline_from_keys(keys, sec * 1_000_000_000 + nsec, dt)
 
 
 # -- /walk/zmp_reference ---------------------------------------------------------------------

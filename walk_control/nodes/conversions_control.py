@@ -37,6 +37,7 @@ from walk_control.core.robot_model import BODY_JOINTS, FSR_FRAMES
 from walk_control.core.walk_stages import ControllerOutput, Measurement
 from walk_control.nodes.conversions import (
     pose_msg,
+    timeline_from_cdr,
     timeline_from_path,
 )
 
@@ -240,7 +241,7 @@ class TimelineCache:
         if isinstance(path, RawFootsteps):
             key: object = path.body
             if key != self._key or self._timeline is None:
-                self._timeline = timeline_from_path(path.message(), dt)  # raises first
+                self._timeline = timeline_from_cdr(path.data, dt)  # raises first
                 self._key = key
                 self.rebuilds += 1
             return self._timeline
