@@ -354,3 +354,31 @@ def test_realtime_mode_holds_100hz(ros) -> None:
     )
     assert abs(rate - 100.0) <= 1.0
     assert span > 29.0
+
+
+def test_realtime_pipelined_applies_command_k_during_k1_to_k2(ros) -> None:
+    """Real time with ``actuator.delay_cycles: 1`` (the DCM, pipelined bridge): the command
+    stamped t_k drives the period k+1 -> k+2, so tick k+2's joints show it (kinematic mock
+    world: joints = targets); a command answered at once never misses its deadline."""
+    executor, add = ros
+    bridge = add(_bridge({"mode": "realtime", "actuator.delay_cycles": 1}, MockWorld))
+    assert bridge.pipelined and bridge.world.params.actuator.delay_cycles == 0
+    yaw = {}
+
+    def command(k: int) -> tuple[list[str], list[float]]:
+        yaw[k] = 0.001 * (k + 1)
+        return ["HeadYaw"], [yaw[k]]
+
+    commander = add(Commander(command))
+    _spin_until(executor, lambda: len(commander.states) >= 120, 10.0)
+    idx = commander.states[0].name.index("HeadYaw")
+    seen = {round(stamp_to_ns(m.header.stamp) / 1e7): m.position[idx] for m in commander.states}
+    ticks = sorted(k for k in seen if k >= 2 and k - 2 in yaw)
+    match = [k for k in ticks if seen[k] == pytest.approx(yaw[k - 2], abs=1e-12)]
+    print(
+        f"{len(ticks)} ticks: joints of tick k = command of tick k-2 at {len(match)}; "
+        f"overruns {bridge.counts['overruns']}, ticks {bridge.counts['ticks']}"
+    )
+    assert len(ticks) >= 100 and len(match) == len(ticks)
+    assert seen[1] == pytest.approx(seen[0])  # tick 1 was simulated before any command
+    assert bridge.counts["overruns"] <= 1  # at most tick 0, before the commander matched
