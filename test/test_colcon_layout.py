@@ -103,10 +103,11 @@ def test_executables_in_lib(install: Path) -> None:
 
 
 def test_share_has_config_launch_and_manifest(install: Path) -> None:
-    """share/walk_control holds package.xml, every config/*.yaml and every launch file."""
+    """share/walk_control holds package.xml, every config/*.yaml (and the overlays) and every
+    launch file."""
     share = install / "share" / PKG
     assert (share / "package.xml").is_file()
-    for sub, pattern in (("config", "*.yaml"), ("launch", "*.py")):
+    for sub, pattern in (("config", "*.yaml"), ("config/overlays", "*.yaml"), ("launch", "*.py")):
         want = sorted(p.name for p in (REPO / sub).glob(pattern))
         got = sorted(p.name for p in (share / sub).glob(pattern))
         print(sub, got)
