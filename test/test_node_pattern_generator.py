@@ -302,7 +302,8 @@ def test_plan_ahead_publishes_tick_k_before_its_clock(graph, plan_ahead: bool) -
     assert tick(executor, drv, 0)
     for k in range(1, 40):
         drv.mod.publish(modifications_to_path([], DT, sample_time(k - 1, DT)))
-        early = spin_until(executor, lambda k=k: k in drv.refs and k in drv.steps, 0.3)
+        # with plan_ahead it comes within ms; without, 0.1 s of waiting shows it does not
+        early = spin_until(executor, lambda k=k: k in drv.refs and k in drv.steps, 0.1)
         assert early == plan_ahead, f"tick {k} planned before its clock: {early}"
         assert tick(executor, drv, k)
         drv.cmd.publish(twist(0.1))
