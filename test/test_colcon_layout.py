@@ -119,8 +119,9 @@ def test_installed_package_finds_its_config(install: Path, tmp_path: Path) -> No
     """The installed Python package imports from the install space and reads share/config."""
     site = next((install / "lib").glob("python3*/site-packages"))
     code = (
-        "import walk_control.core.params as p\n"
-        "print(p.__file__); print(p.config_path('controller.yaml'))"
+        "import walk_control.core.params as p, walk_control.bringup as b\n"
+        "print(p.__file__); print(p.config_path('controller.yaml')); print(p.CONFIG_DIR)\n"
+        "print(b.REALTIME_PARAMS); print(len(b.config_params_files()))"
     )
     env = {**os.environ, "AMENT_PREFIX_PATH": str(install), "PYTHONPATH": str(site)}
     out = subprocess.run(
@@ -128,9 +129,14 @@ def test_installed_package_finds_its_config(install: Path, tmp_path: Path) -> No
     )
     print(out.stdout, out.stderr[-800:])
     assert out.returncode == 0
-    module, cfg = out.stdout.split()
+    module, cfg, cfg_dir, overlay, n_files = out.stdout.split()
+    share_cfg = install / "share" / PKG / "config"
     assert Path(module).is_relative_to(site)
-    assert Path(cfg) == install / "share" / PKG / "config" / "controller.yaml"
+    assert Path(cfg) == share_cfg / "controller.yaml"
+    # what the bring-up loads (every node's files, the real-time overlay) comes from share/ too
+    assert Path(cfg_dir) == share_cfg
+    assert Path(overlay) == share_cfg / "overlays" / "realtime.yaml" and Path(overlay).is_file()
+    assert int(n_files) == len(list((REPO / "config").glob("*.yaml")))
 
 
 def test_launch_file_compiles_and_lists_executables(tmp_path: Path) -> None:

@@ -18,6 +18,7 @@ from __future__ import annotations
 
 import dataclasses
 import math
+import sys
 import types
 import typing
 from collections.abc import Mapping
@@ -28,7 +29,33 @@ import yaml
 
 T = TypeVar("T")
 
-CONFIG_DIR = Path(__file__).resolve().parents[2] / "config"
+SOURCE_CONFIG_DIR = Path(__file__).resolve().parents[2] / "config"
+
+
+def _installed_config_dirs() -> list[Path]:
+    """``share/walk_control/config`` of this interpreter's prefix (pip) and the ament index."""
+    dirs = [Path(sys.prefix) / "share" / "walk_control" / "config"]
+    try:  # installed with colcon / ament
+        from ament_index_python.packages import get_package_share_directory
+
+        dirs.append(Path(get_package_share_directory("walk_control")) / "config")
+    except Exception:  # ament index absent or package not installed
+        pass
+    return dirs
+
+
+def find_config_dir() -> Path:
+    """The shipped ``config/``: the source tree's, else an installed ``share/walk_control``."""
+    if SOURCE_CONFIG_DIR.is_dir():
+        return SOURCE_CONFIG_DIR
+    for path in _installed_config_dirs():
+        if path.is_dir():
+            return path
+    return SOURCE_CONFIG_DIR  # absent: loaders name this path in their error
+
+
+#: ``config/`` of a source checkout or of an installed package (``pip``, ``colcon``).
+CONFIG_DIR = find_config_dir()
 
 
 class ParameterError(ValueError):
@@ -40,13 +67,7 @@ def config_path(name: str) -> Path:
 
     Looks in the source tree first, then in an installed ``share/walk_control/config``.
     """
-    candidates = [CONFIG_DIR / name]
-    try:  # installed with colcon / ament: share/walk_control/config
-        from ament_index_python.packages import get_package_share_directory
-
-        candidates.append(Path(get_package_share_directory("walk_control")) / "config" / name)
-    except Exception:  # ament index absent or package not installed
-        pass
+    candidates = [SOURCE_CONFIG_DIR / name, *(d / name for d in _installed_config_dirs())]
     for path in candidates:
         if path.is_file():
             return path
