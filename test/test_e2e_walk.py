@@ -1,7 +1,8 @@
 """End-to-end: the simulated Nao walks through the node graph, commanded only via /cmd_vel.
 
-Lockstep; every node its own process (as ``ros2 run`` starts them), except one run composed
-in one process. Numbers are printed; the runs take most of this file's time (~2 min sim).
+Lockstep; every node its own process (as ``ros2 run`` starts them); the repeatability test also
+runs the graph composed in one process and requires the same streams. Numbers are printed; the
+runs take most of this file's time (~2 min sim).
 """
 
 from __future__ import annotations
@@ -66,14 +67,14 @@ def test_walk_20s_fast(tmp_path: Path) -> None:
 
 
 def test_start_stop_restart(tmp_path: Path) -> None:
-    """Walk, stop with the feet side by side, walk again; composed in one process."""
+    """Walk, stop with the feet side by side, walk again."""
     segs = (
         Segment("stand", 1.0, (0, 0, 0)),
         Segment("walk1", 6.0, (0.1, 0, 0)),
         Segment("stop", 6.0, (0, 0, 0)),
         Segment("walk2", 6.0, (0.1, 0, 0)),
     )
-    run = _run(tmp_path, segs, mode="composed", offset=3)
+    run = _run(tmp_path, segs, offset=3)
     assert not run.report["fell"]
     d = run.data
     # at the end of the stop segment (its effect lags by the commit horizon) the feet are
@@ -115,24 +116,33 @@ def test_turn_full_circle_in_place(tmp_path: Path) -> None:
 
 
 def test_graph_lockstep_repeatable(tmp_path: Path) -> None:
-    """Two lockstep runs of the process graph with the same seed: identical streams."""
+    """Lockstep runs with the same seed give identical streams: the process graph twice, and
+    composed in one process (one executor, other arrival order) against it."""
     segs = (Segment("stand", 0.5, (0, 0, 0)), Segment("fwd", 2.5, (0.1, 0, 0)))
+    modes = ("processes", "processes", "composed")
     runs = [
         run_profile_on_graph(
-            segs, tmp_path / str(i), bag=False, domain_id=_domain(5 + i), progress=False
+            segs, tmp_path / str(i), mode=m, bag=False, domain_id=_domain(5 + i), progress=False
         )
-        for i in range(2)
+        for i, m in enumerate(modes)
     ]
-    a, b = (r.collector.ctrl for r in runs)
-    common = sorted(set(a) & set(b))
-    worst = max(
-        abs(a[s][n] - b[s][n])
-        for s in common
-        for n in a[s]
-        if math.isfinite(a[s][n]) or math.isfinite(b[s][n])
-    )
-    ta, tb = runs[0].collector.truth, runs[1].collector.truth
-    truth = max(float(np.max(np.abs(np.subtract(ta[s][0], tb[s][0])))) for s in set(ta) & set(tb))
-    print(f"{len(common)} common ticks; max |controller state diff| {worst}, truth {truth}")
-    assert len(common) >= 290
-    assert worst == 0.0 and truth == 0.0
+    ref = runs[0]
+    for mode, run in zip(modes[1:], runs[1:], strict=True):
+        a, b = ref.collector.ctrl, run.collector.ctrl
+        common = sorted(set(a) & set(b))
+        worst = max(
+            abs(a[s][n] - b[s][n])
+            for s in common
+            for n in a[s]
+            if math.isfinite(a[s][n]) or math.isfinite(b[s][n])
+        )
+        ta, tb = ref.collector.truth, run.collector.truth
+        truth = max(
+            float(np.max(np.abs(np.subtract(ta[s][0], tb[s][0])))) for s in set(ta) & set(tb)
+        )
+        print(
+            f"processes vs {mode}: {len(common)} common ticks; max |controller state diff| "
+            f"{worst}, truth {truth}"
+        )
+        assert len(common) >= 290
+        assert worst == 0.0 and truth == 0.0
