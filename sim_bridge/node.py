@@ -53,6 +53,7 @@ from sim_bridge.params import ObstacleParams, SimParams, sim_params_from_mapping
 from sim_bridge.recorder import GifRecorder
 from sim_bridge.sensors import quat_to_matrix
 from sim_bridge.world import NaoWorld, Observation
+from walk_control import trace
 from walk_control.core.params import ParameterError
 from walk_control.core.robot_model import FSR_FRAMES, IMU_FRAME, SOLE_FRAMES, TORSO_FRAME
 from walk_control.nodes.common import (
@@ -248,6 +249,7 @@ class SimBridgeNode(LeanNode):
     def _publish_tick(self) -> None:
         obs = self.obs
         ns = self.tick_ns
+        trace.mark("sim_bridge.publish", ns)
         stamp = _time(ns)
         self.pub_clock.publish(Clock(clock=stamp))
         names = list(obs.joint_names)
@@ -304,6 +306,7 @@ class SimBridgeNode(LeanNode):
         self._published_at = time.monotonic()
         if ns not in self._sent:
             self._sent[ns] = time.perf_counter()
+            trace.mark("sim_bridge.sent", ns)
             if len(self._sent) > 200:  # 2 s of ticks: older commands are not measured
                 del self._sent[next(iter(self._sent))]
         if self.recorder is not None:
@@ -401,6 +404,7 @@ class SimBridgeNode(LeanNode):
         return out
 
     def _on_command(self, msg: JointState) -> None:
+        trace.mark("sim_bridge.cmd", stamp_to_ns(msg.header.stamp))
         targets = self._targets(msg)
         self._record_latency(stamp_to_ns(msg.header.stamp))
         if self.bridge.mode == "realtime":

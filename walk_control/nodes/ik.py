@@ -29,6 +29,7 @@ from geometry_msgs.msg import PoseArray
 from nav_msgs.msg import Odometry, Path
 from sensor_msgs.msg import JointState
 
+from walk_control import trace
 from walk_control.core.leg_ik import LegIKParams
 from walk_control.core.params import ParameterError
 from walk_control.core.pattern_generator import Side
@@ -195,6 +196,7 @@ class IkNode(LeanNode):
     # ------------------------------------------------------------------ input
     def _on_msg(self, topic: str, msg: Any) -> None:
         ns = stamp_to_ns(msg.header.stamp)
+        trace.mark("ik.in" + topic, ns)
         last = self.sync.last_fired
         if last is not None and ns < last and topic != "/joint_states":
             # older than the last tick: late, or the first message after a simulation reset
@@ -242,6 +244,7 @@ class IkNode(LeanNode):
             for pub, msg in self._cached:
                 pub.publish(msg)
             return
+        trace.mark("ik.fire", stamp_ns)
         tic = time.perf_counter()
         angles, torso = self._compute(stamp_ns, msgs)
         self.timer.add(time.perf_counter() - tic)
@@ -310,6 +313,7 @@ class IkNode(LeanNode):
             self._prev_torso = (stamp_ns, torso)
         for pub, msg in msgs:
             pub.publish(msg)
+        trace.mark("ik.out", stamp_ns)
         self._last_angles = dict(angles)
         self._cached = msgs
         self._last_stamp = stamp_ns

@@ -54,6 +54,7 @@ from sensor_msgs.msg import PointCloud2
 from std_msgs.msg import String
 from visualization_msgs.msg import MarkerArray
 
+from walk_control import trace
 from walk_control.core.params import require_int_at_least, require_nonnegative
 from walk_control.core.pattern_generator import PatternParams
 from walk_control.core.planner_stages import ModificationRefusedError, PatternStage
@@ -70,6 +71,7 @@ from walk_control.nodes.common import (
 )
 from walk_control.nodes.conversions import (
     FootstepsCache,
+    dt_ns,
     markers_msg,
     modifications_from_path,
     sample_of,
@@ -271,7 +273,7 @@ class PatternGeneratorNode(LeanNode):
             self._try_plan()
 
     def _apply_scheduled_commands(self, k: int) -> None:
-        t_ns = round(k * self.dt * 1e9)
+        t_ns = k * dt_ns(self.dt)
         while self._cmd_queue and self._cmd_queue[0][0] <= t_ns:
             ns, _, tw = self._cmd_queue.pop(0)
             self.counters["cmd_scheduled"] += 1
@@ -312,7 +314,7 @@ class PatternGeneratorNode(LeanNode):
         self._cached = {}
         self._t_filter = 0.0
         # commands stamped before the new time are from the old run
-        self._cmd_queue = [e for e in self._cmd_queue if e[0] >= round(k * self.dt * 1e9)]
+        self._cmd_queue = [e for e in self._cmd_queue if e[0] >= k * dt_ns(self.dt)]
         self._cmd_max_ns = max((e[0] for e in self._cmd_queue), default=-1)
 
     def _on_modification(self, msg: Path) -> None:
@@ -398,6 +400,7 @@ class PatternGeneratorNode(LeanNode):
         self._plan(k)
 
     def _plan(self, k: int) -> None:
+        trace.mark("pattern_generator.fire", k * dt_ns(self.dt))
         tic = time.perf_counter()
         self._apply_scheduled_commands(k)
         cmd = self.filter.current(k * self.dt)
@@ -418,6 +421,7 @@ class PatternGeneratorNode(LeanNode):
         self.timer.add(time.perf_counter() - tic)
         for pub, m in msgs:
             pub.publish(m)
+        trace.mark("pattern_generator.out", k * dt_ns(self.dt))
         every = self.node_params.markers_every
         if every and k % every == 0 and self.pub_markers.get_subscription_count():
             self.pub_markers.publish(markers_msg(timeline, ref, stamp))

@@ -37,6 +37,7 @@ from geometry_msgs.msg import PoseArray
 from nav_msgs.msg import Path
 from sensor_msgs.msg import Imu, JointState
 
+from walk_control import trace
 from walk_control.core.foot_timeline import FootTimeline
 from walk_control.core.orientation import OrientationParams
 from walk_control.core.params import require_int_at_least, require_positive
@@ -206,6 +207,7 @@ class SwingLegNode(LeanNode):
     # ------------------------------------------------------------------ input
     def _on_msg(self, topic: str, msg: Any) -> None:
         ns = stamp_to_ns(msg.header.stamp)
+        trace.mark("swing_leg.in" + topic, ns)
         last = self.sync.last_fired
         if topic == "/walk/footsteps" and last is not None and ns < last:
             self.counters["restarts"] += 1
@@ -224,6 +226,7 @@ class SwingLegNode(LeanNode):
             for pub, m in self._cached:
                 pub.publish(m)
             return
+        trace.mark("swing_leg.fire", stamp_ns)
         tic = time.perf_counter()
         k = sample_of(stamp_ns, self.dt)
         try:
@@ -269,6 +272,7 @@ class SwingLegNode(LeanNode):
         self.timer.add(time.perf_counter() - tic)
         for pub, m in self._cached:
             pub.publish(m)
+        trace.mark("swing_leg.out", stamp_ns)
         if out.modification is not None:
             self.counters["modifications"] += 1
         self._last_stamp = stamp_ns

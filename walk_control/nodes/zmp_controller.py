@@ -31,6 +31,7 @@ from nav_msgs.msg import Path
 from rclpy.clock import Clock, ClockType
 from sensor_msgs.msg import Imu, JointState, PointCloud2
 
+from walk_control import trace
 from walk_control.core.preview_control import ControllerParams
 from walk_control.core.walk_stages import (
     ControllerOutput,
@@ -184,6 +185,7 @@ class ZmpControllerNode(LeanNode):
 
     def _on_msg(self, topic: str, msg: Any) -> None:
         ns = stamp_to_ns(msg.header.stamp)
+        trace.mark("zmp_controller.in" + topic, ns)
         last = self.sync.last_fired
         if last is not None and ns < last and topic != "/joint_states":
             # older than the last tick: late, or the first message after a simulation reset
@@ -229,6 +231,7 @@ class ZmpControllerNode(LeanNode):
                 self._deferred_since = time.monotonic()
             self._deferred = (stamp_ns, msgs)
             return
+        trace.mark("zmp_controller.fire", stamp_ns)
         tic = time.perf_counter()
         out = self._compute(stamp_ns, msgs)
         self.timer.add(time.perf_counter() - tic)
@@ -313,6 +316,7 @@ class ZmpControllerNode(LeanNode):
             msgs.append((self.pub_zmp_meas, point_msg(stamp, *out.measured_zmp, 0.0)))
         for pub, msg in msgs:
             pub.publish(msg)
+        trace.mark("zmp_controller.out", stamp_ns)
         self._cached = msgs
         self._last_stamp = stamp_ns
         self.last_output = out

@@ -1,0 +1,180 @@
+"""CDR bytes of the chain's messages, written directly (``Publisher.publish(bytes)``).
+
+rclpy's ``publish(msg)`` converts the Python message to C and serializes it: ~0.2 ms for a
+``JointState`` of 26 joints on the project's machine, against ~0.03 ms for publishing bytes.
+The sensor-to-command chain publishes a handful of such messages per tick, so the hot ones
+are written here with ``struct``: XCDR1 little endian, the layout rmw_fastrtps produces,
+byte for byte (``test/test_cdr_writer.py`` compares with ``rclpy.serialization``). ROS-free.
+"""
+
+from __future__ import annotations
+
+import struct
+from collections.abc import Iterable, Sequence
+from typing import Any
+
+_ENCAPSULATION = b"\x00\x01\x00\x00"  # CDR_LE, options 0
+_I32 = struct.Struct("<iI")
+_U32 = struct.Struct("<I")
+_POSE = struct.Struct("<7d")
+
+Pose7 = tuple[float, float, float, float, float, float, float]  # x y z qx qy qz qw
+
+
+class _Buffer:
+    """Payload under construction; alignment is relative to the payload's start."""
+
+    __slots__ = ("n", "parts")
+
+    def __init__(self) -> None:
+        self.parts: list[bytes] = [_ENCAPSULATION]
+        self.n = 0
+
+    def align(self, k: int) -> None:
+        pad = -self.n % k
+        if pad:
+            self.parts.append(b"\x00" * pad)
+            self.n += pad
+
+    def raw(self, b: bytes) -> None:
+        self.parts.append(b)
+        self.n += len(b)
+
+    def header(self, stamp_ns: int, frame: bytes) -> None:
+        self.align(4)
+        sec, nsec = divmod(int(stamp_ns), 1_000_000_000)
+        self.raw(_I32.pack(sec, nsec))
+        self.raw(frame)
+
+    def doubles(self, values: Sequence[float]) -> None:
+        self.align(4)
+        self.raw(_U32.pack(len(values)))
+        if values:
+            self.align(8)
+            self.raw(struct.pack(f"<{len(values)}d", *values))
+
+    def bytes(self) -> bytes:
+        return b"".join(self.parts)
+
+
+def cdr_string(text: str) -> bytes:
+    """A CDR string (length with the NUL, bytes, NUL) — 4-aligned by the caller."""
+    b = text.encode()
+    return _U32.pack(len(b) + 1) + b + b"\x00"
+
+
+def _string_block(strings: Iterable[str]) -> tuple[bytes, int]:
+    """``sequence<string>`` from a 4-aligned offset: its bytes and their length mod 4."""
+    out = bytearray()
+    items = list(strings)
+    out += _U32.pack(len(items))
+    for s in items:
+        out += b"\x00" * (-len(out) % 4)
+        out += cdr_string(s)
+    return bytes(out), len(out) % 4
+
+
+class JointStateWriter:
+    """``sensor_msgs/JointState`` with fixed ``frame_id`` and ``name`` (the layout up to the
+    arrays is computed once)."""
+
+    def __init__(self, frame_id: str, names: Sequence[str]) -> None:
+        self.frame = cdr_string(frame_id)
+        self.names = tuple(names)
+        self._names_block, _ = _string_block(self.names)
+
+    def __call__(
+        self,
+        stamp_ns: int,
+        position: Sequence[float] = (),
+        velocity: Sequence[float] = (),
+        effort: Sequence[float] = (),
+    ) -> bytes:
+        buf = _Buffer()
+        buf.header(stamp_ns, self.frame)
+        buf.align(4)
+        buf.raw(self._names_block)
+        buf.doubles(position)
+        buf.doubles(velocity)
+        buf.doubles(effort)
+        return buf.bytes()
+
+
+def pose_array_cdr(stamp_ns: int, frame_id: str, poses: Sequence[Pose7]) -> bytes:
+    """``geometry_msgs/PoseArray``."""
+    buf = _Buffer()
+    buf.header(stamp_ns, cdr_string(frame_id))
+    buf.align(4)
+    buf.raw(_U32.pack(len(poses)))
+    for p in poses:
+        buf.align(8)
+        buf.raw(_POSE.pack(*p))
+    return buf.bytes()
+
+
+def path_cdr(stamp_ns: int, frame_id: str, poses: Sequence[tuple[int, str, Pose7]] = ()) -> bytes:
+    """``nav_msgs/Path``; each pose ``(stamp_ns, frame_id, pose)`` is a ``PoseStamped``."""
+    buf = _Buffer()
+    buf.header(stamp_ns, cdr_string(frame_id))
+    buf.align(4)
+    buf.raw(_U32.pack(len(poses)))
+    for ns, frame, p in poses:
+        buf.header(ns, cdr_string(frame))
+        buf.align(8)
+        buf.raw(_POSE.pack(*p))
+    return buf.bytes()
+
+
+def clock_cdr(stamp_ns: int) -> bytes:
+    """``rosgraph_msgs/Clock``."""
+    sec, nsec = divmod(int(stamp_ns), 1_000_000_000)
+    return _ENCAPSULATION + _I32.pack(sec, nsec)
+
+
+_ZERO9 = (0.0,) * 9
+
+
+def imu_cdr(
+    stamp_ns: int,
+    frame_id: str,
+    orientation: Sequence[float],
+    angular_velocity: Sequence[float],
+    linear_acceleration: Sequence[float],
+) -> bytes:
+    """``sensor_msgs/Imu`` (x y z w orientation; covariances 0 = unknown, as the message's
+    defaults)."""
+    buf = _Buffer()
+    buf.header(stamp_ns, cdr_string(frame_id))
+    buf.align(8)
+    values = (
+        *orientation,
+        *_ZERO9,
+        *angular_velocity,
+        *_ZERO9,
+        *linear_acceleration,
+        *_ZERO9,
+    )
+    buf.raw(struct.pack("<37d", *values))
+    return buf.bytes()
+
+
+def _pose7_of(p: Any) -> Pose7:
+    o, q = p.position, p.orientation
+    return (o.x, o.y, o.z, q.x, q.y, q.z, q.w)
+
+
+def _ns_of(stamp: Any) -> int:
+    return stamp.sec * 1_000_000_000 + stamp.nanosec
+
+
+def pose_array_msg_cdr(msg: Any) -> bytes:
+    """The bytes of a ``geometry_msgs/PoseArray`` message object (duck-typed: no rclpy)."""
+    h = msg.header
+    return pose_array_cdr(_ns_of(h.stamp), h.frame_id, [_pose7_of(p) for p in msg.poses])
+
+
+def path_msg_cdr(msg: Any) -> bytes:
+    """The bytes of a ``nav_msgs/Path`` message object (duck-typed: no rclpy)."""
+    h = msg.header
+    poses = [(_ns_of(p.header.stamp), p.header.frame_id, _pose7_of(p.pose)) for p in msg.poses]
+    return path_cdr(_ns_of(h.stamp), h.frame_id, poses)
