@@ -56,6 +56,7 @@ from sim_bridge.world import NaoWorld, Observation
 from walk_control import trace
 from walk_control.core.params import ParameterError
 from walk_control.core.robot_model import FSR_FRAMES, IMU_FRAME, SOLE_FRAMES, TORSO_FRAME
+from walk_control.nodes.cdr import JointStateWriter, clock_cdr, imu_cdr
 from walk_control.nodes.common import (
     LATCHED_QOS,
     LOCKSTEP_QOS,
@@ -67,6 +68,7 @@ from walk_control.nodes.common import (
 from walk_control.nodes.lean import LeanNode
 
 MODES = ("lockstep", "realtime")
+_FSR_RAW_CDR = JointStateWriter("sole", FSR_FRAMES)
 LATENCY_SAMPLES = 1_000_000  # kept for the whole-run statistics (8 MB at most)
 
 
@@ -220,6 +222,7 @@ class SimBridgeNode(LeanNode):
         self._rt_t0: float | None = None  # realtime: wall time of tick 0 (for rate_hz)
         self._rt_steps = 0
         self._sent: dict[int, float] = {}  # stamp -> perf_counter of its first publication
+        self._joints_cdr: JointStateWriter | None = None
         self._next_obs: Observation | None = None  # pipelined realtime: tick k+1, not yet out
         self._cmd_ns = -1  # newest /joint_commands stamp received (time restarts at a reset)
         self._first_cmd: float | None = None  # wall time of the first command since the reset
@@ -251,30 +254,23 @@ class SimBridgeNode(LeanNode):
         ns = self.tick_ns
         trace.mark("sim_bridge.publish", ns)
         stamp = _time(ns)
-        self.pub_clock.publish(Clock(clock=stamp))
-        names = list(obs.joint_names)
+        # CDR bytes written directly: rclpy's message conversion cost ~0.2 ms per message
+        self.pub_clock.publish(clock_cdr(ns))
+        names = tuple(obs.joint_names)
+        if self._joints_cdr is None or self._joints_cdr.names != names:
+            self._joints_cdr = JointStateWriter(TORSO_FRAME, names)
         self.pub_joints.publish(
-            JointState(
-                header=Header(stamp=stamp, frame_id=TORSO_FRAME),
-                name=names,
-                position=obs.q.tolist(),
-                velocity=obs.dq.tolist(),
-                effort=obs.tau.tolist(),
+            self._joints_cdr(ns, obs.q.tolist(), obs.dq.tolist(), obs.tau.tolist())
+        )
+        self.pub_imu.publish(
+            imu_cdr(
+                ns,
+                IMU_FRAME,
+                obs.imu_orientation.tolist(),
+                obs.gyro.tolist(),
+                obs.acc.tolist(),
             )
         )
-        imu = Imu(header=Header(stamp=stamp, frame_id=IMU_FRAME))
-        q = obs.imu_orientation
-        imu.orientation.x, imu.orientation.y, imu.orientation.z, imu.orientation.w = (
-            float(v) for v in q
-        )
-        g, a = obs.gyro, obs.acc
-        imu.angular_velocity.x, imu.angular_velocity.y, imu.angular_velocity.z = (
-            float(v) for v in g
-        )
-        imu.linear_acceleration.x, imu.linear_acceleration.y, imu.linear_acceleration.z = (
-            float(v) for v in a
-        )
-        self.pub_imu.publish(imu)
         for k, side in enumerate(("left", "right")):
             if not self.pub_fsr[k].get_subscription_count():  # monitors only: skip if unread
                 continue
@@ -284,13 +280,7 @@ class SimBridgeNode(LeanNode):
             w.wrench.torque.x = f * float(obs.fsr_cop[k, 1])  # CoP = (−τy/Fz, τx/Fz)
             w.wrench.torque.y = -f * float(obs.fsr_cop[k, 0])
             self.pub_fsr[k].publish(w)
-        self.pub_fsr_raw.publish(
-            JointState(
-                header=Header(stamp=stamp, frame_id="sole"),
-                name=list(FSR_FRAMES),
-                effort=obs.fsr.tolist(),
-            )
-        )
+        self.pub_fsr_raw.publish(_FSR_RAW_CDR(ns, effort=obs.fsr.tolist()))
         t = obs.truth
         if self.pub_odom.get_subscription_count():
             self._publish_truth(stamp, t)

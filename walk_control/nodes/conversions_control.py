@@ -35,6 +35,7 @@ from walk_control.core.orientation import quaternion_rotation
 from walk_control.core.pattern_generator import Side
 from walk_control.core.robot_model import BODY_JOINTS, FSR_FRAMES
 from walk_control.core.walk_stages import ControllerOutput, Measurement
+from walk_control.nodes.cdr import JointStateWriter
 from walk_control.nodes.conversions import (
     pose_msg,
     timeline_from_cdr,
@@ -65,6 +66,8 @@ CONTROLLER_STATE_NAMES: tuple[str, ...] = (
     "imu_com_x",
     "imu_com_y",
 )
+_STATE_CDR = JointStateWriter(ODOM_FRAME, CONTROLLER_STATE_NAMES)
+_COMMAND_CDR = JointStateWriter(TORSO_FRAME, BODY_JOINTS)
 
 
 def ns_to_time(ns: int) -> Time:
@@ -298,6 +301,11 @@ def controller_state_values(out: ControllerOutput) -> list[float]:
     return [float(v) for v in vals]
 
 
+def controller_state_cdr(stamp_ns: int, out: ControllerOutput) -> bytes:
+    """:func:`controller_state_msg` as CDR bytes (``publish(bytes)``: ~10x cheaper)."""
+    return _STATE_CDR(stamp_ns, controller_state_values(out))
+
+
 def controller_state_msg(stamp: Time, out: ControllerOutput) -> JointState:
     return JointState(
         header=Header(stamp=stamp, frame_id=ODOM_FRAME),
@@ -362,6 +370,11 @@ def foot_targets_msg(
         header=Header(stamp=stamp, frame_id=ODOM_FRAME),
         poses=[matrix_to_pose(left), matrix_to_pose(right), matrix_to_pose(TC)],
     )
+
+
+def joint_command_cdr(stamp_ns: int, angles: Mapping[str, float]) -> bytes:
+    """:func:`joint_command_msg` as CDR bytes (``publish(bytes)``: ~10x cheaper)."""
+    return _COMMAND_CDR(stamp_ns, [float(angles[n]) for n in BODY_JOINTS])
 
 
 def joint_command_msg(stamp: Time, angles: Mapping[str, float]) -> JointState:

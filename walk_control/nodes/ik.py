@@ -54,7 +54,7 @@ from walk_control.nodes.conversions_control import (
     TimelineCache,
     diagnostics_msg,
     foot_targets_from_msg,
-    joint_command_msg,
+    joint_command_cdr,
     ns_to_time,
     odometry_msg,
 )
@@ -302,7 +302,7 @@ class IkNode(LeanNode):
     # ------------------------------------------------------------------ output
     def _publish(self, stamp_ns: int, angles: dict[str, float], torso: np.ndarray | None) -> None:
         stamp = ns_to_time(stamp_ns)
-        msgs: list[tuple[Any, Any]] = [(self.pub_cmd, joint_command_msg(stamp, angles))]
+        msgs: list[tuple[Any, Any]] = [(self.pub_cmd, joint_command_cdr(stamp_ns, angles))]
         if torso is not None:
             prev, dt = None, 0.0
             if self._prev_torso is not None:

@@ -47,6 +47,7 @@ from walk_control.core.preview_control import design, load_controller_params
 from walk_control.core.step_adjustment import StepAdjustmentParams
 from walk_control.core.swing_leg import SwingParams, SwingShape
 from walk_control.core.walk_planner import WalkPlannerParams
+from walk_control.nodes.cdr import path_msg_cdr, pose_array_msg_cdr
 from walk_control.nodes.common import (
     LOCKSTEP_QOS,
     RELIABLE_QOS,
@@ -263,11 +264,12 @@ class SwingLegNode(LeanNode):
         stamp = ns_to_time(stamp_ns)
         mods = [] if out.modification is None else [out.modification.target]
         com = (float(self._com[0]), float(self._com[1]), out.com_height)
+        targets = (out.left, out.right, com)
         # the targets first: ik is on the sensor-to-command path, the pattern generator (which
         # plans tick k+1 on the modification) is not — in one executor events run in order
         self._cached = [
-            (self.pub_targets, foot_targets_to_msg(stamp, out.left, out.right, com)),
-            (self.pub_mod, modifications_to_path(mods, self.dt, stamp)),
+            (self.pub_targets, pose_array_msg_cdr(foot_targets_to_msg(stamp, *targets))),
+            (self.pub_mod, path_msg_cdr(modifications_to_path(mods, self.dt, stamp))),
         ]
         self.timer.add(time.perf_counter() - tic)
         for pub, m in self._cached:

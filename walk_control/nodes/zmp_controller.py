@@ -54,7 +54,7 @@ from walk_control.nodes.conversions_control import (
     FootTargets,
     RawFootsteps,
     TimelineCache,
-    controller_state_msg,
+    controller_state_cdr,
     diagnostics_msg,
     feet_of_sample,
     foot_targets_from_msg,
@@ -306,7 +306,7 @@ class ZmpControllerNode(LeanNode):
         stamp = ns_to_time(stamp_ns)
         cz = self.stage.params.com_height
         x = out.state_next
-        msgs: list[tuple[Any, Any]] = [(self.pub_state, controller_state_msg(stamp, out))]
+        msgs: list[tuple[Any, Any]] = [(self.pub_state, controller_state_cdr(stamp_ns, out))]
         # plot topics: built only when someone subscribes (each costs a message per tick)
         if self.pub_com.get_subscription_count():
             msgs.append((self.pub_com, point_msg(stamp, x[0, 0], x[0, 1], cz)))
