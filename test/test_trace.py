@@ -29,7 +29,8 @@ def _tick(stamp: int, t0: int, gaps_ms: list[float]) -> list[tuple[str, int, int
 
 def test_breakdown_of_synthetic_ticks() -> None:
     """Segments telescope to the total; the last input is named; start-up ticks left out."""
-    gaps = [0.1, 0.0, 0.5, 0.2, 0.0, 0.4, 0.2, 0.0, 0.3, 0.3]
+    gaps = [0.1, 0.0, 0.4, 0.1, 0.2, 0.0, 0.3, 0.1, 0.2, 0.0, 0.2, 0.1, 0.3]
+    assert len(gaps) == len(CHAIN)
     events = []
     for k in range(300):
         g = list(gaps)
@@ -41,7 +42,9 @@ def test_breakdown_of_synthetic_ticks() -> None:
     assert rep["ticks"] == 200  # ticks from 1 s of sim time after the first one on
     seg = rep["segments_ms"]
     assert seg[CHAIN[0][0]]["median"] == pytest.approx(0.1)
-    assert seg[CHAIN[2][0]]["median"] == pytest.approx(0.5 + 0.001 * 199.5, abs=1e-3)
+    assert CHAIN[2][0] == "zmp_controller compute"
+    assert seg[CHAIN[2][0]]["median"] == pytest.approx(0.4 + 0.001 * 199.5, abs=1e-3)
+    assert seg["zmp_controller publish"]["median"] == pytest.approx(0.1)
     assert rep["latency_ms"]["median"] == pytest.approx(sum(gaps) + 0.001 * 199.5, abs=1e-3)
     assert rep["bridge_publish_ms"]["median"] == pytest.approx(1.0)
     assert rep["last_input"]["zmp_controller"] == {"/fsr/raw": 200}

@@ -248,6 +248,7 @@ class IkNode(LeanNode):
         tic = time.perf_counter()
         angles, torso = self._compute(stamp_ns, msgs)
         self.timer.add(time.perf_counter() - tic)
+        trace.mark("ik.computed", stamp_ns)
         self._publish(stamp_ns, angles, torso)
 
     def _compute(

@@ -272,6 +272,7 @@ class SwingLegNode(LeanNode):
             (self.pub_mod, path_msg_cdr(modifications_to_path(mods, self.dt, stamp))),
         ]
         self.timer.add(time.perf_counter() - tic)
+        trace.mark("swing_leg.computed", stamp_ns)
         for pub, m in self._cached:
             pub.publish(m)
         trace.mark("swing_leg.out", stamp_ns)

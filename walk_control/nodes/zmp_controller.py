@@ -235,6 +235,7 @@ class ZmpControllerNode(LeanNode):
         tic = time.perf_counter()
         out = self._compute(stamp_ns, msgs)
         self.timer.add(time.perf_counter() - tic)
+        trace.mark("zmp_controller.computed", stamp_ns)
         if out is None:
             self.counters["skipped"] += 1
             return

@@ -23,17 +23,20 @@ SENSORS = ("/joint_states", "/imu", "/fsr/raw")
 CHAIN: tuple[tuple[str, str, str], ...] = (
     ("bridge -> zmp_controller (sensors, transport)", "sim_bridge.sent", "zmp_controller.in*"),
     ("zmp_controller waits for other inputs", "zmp_controller.in*", "zmp_controller.fire"),
-    ("zmp_controller compute + publish", "zmp_controller.fire", "zmp_controller.out"),
+    ("zmp_controller compute", "zmp_controller.fire", "zmp_controller.computed"),
+    ("zmp_controller publish", "zmp_controller.computed", "zmp_controller.out"),
     (
         "zmp_controller -> swing_leg (transport)",
         "zmp_controller.out",
         "swing_leg.in/walk/controller_state",
     ),
     ("swing_leg waits for other inputs", "swing_leg.in/walk/controller_state", "swing_leg.fire"),
-    ("swing_leg compute + publish", "swing_leg.fire", "swing_leg.out"),
+    ("swing_leg compute", "swing_leg.fire", "swing_leg.computed"),
+    ("swing_leg publish", "swing_leg.computed", "swing_leg.out"),
     ("swing_leg -> ik (transport)", "swing_leg.out", "ik.in/walk/foot_targets"),
     ("ik waits for other inputs", "ik.in/walk/foot_targets", "ik.fire"),
-    ("ik compute + publish", "ik.fire", "ik.out"),
+    ("ik compute", "ik.fire", "ik.computed"),
+    ("ik publish", "ik.computed", "ik.out"),
     ("ik -> bridge (transport + bridge busy)", "ik.out", "sim_bridge.cmd"),
 )
 
