@@ -41,6 +41,7 @@ from walk_control.nodes.common import (
     RELIABLE_QOS,
     RateLimitedLogger,
     StampSynchronizer,
+    TickOutputs,
     config_defaults,
     declare_dataclass_parameters,
     run_node,
@@ -63,7 +64,6 @@ from walk_control.nodes.lean import LeanNode
 NODE_NAME = "ik"
 HIP_YAW_MODES = ("stance", "mean", "left", "right")
 STANCE_Z_MARGIN = 1e-4  # [m] the stance sole is lower than the swing sole by more than this
-DIAGNOSTICS_PERIOD_NS = 1_000_000_000
 
 
 @dataclass(frozen=True)
@@ -142,13 +142,11 @@ class IkNode(LeanNode):
             "stance_from_targets": 0,
         }
         self._stance = "left"
-        self._last_stamp: int | None = None
+        self.outputs = TickOutputs(self.counters)
         self._past: dict[int, dict[str, Any]] = {}
         self._timelines = TimelineCache()
         self._prev_torso: tuple[int, np.ndarray] | None = None
         self._last_angles: dict[str, float] | None = None
-        self._cached: list[tuple[Any, Any]] = []
-        self._next_diag_ns = 0
         self.last_output: IkOutput | None = None
 
         self.pub_cmd = self.create_publisher(JointState, "/joint_commands", LOCKSTEP_QOS)
@@ -208,7 +206,7 @@ class IkNode(LeanNode):
             self.counters["restarts"] += 1
             self.get_logger().warning(f"stamp {ns} ns before the last tick {last} ns: restart")
             self.sync.reset()
-            self._last_stamp = None
+            self.outputs.reset()
             self._prev_torso = None
             self._stance = "left"
             for t, m in self._past.pop(ns, {}).items():
@@ -239,10 +237,7 @@ class IkNode(LeanNode):
         return self._stance
 
     def _on_tick(self, stamp_ns: int, msgs: dict[str, Any]) -> None:
-        if stamp_ns == self._last_stamp:  # re-published tick: the same command again
-            self.counters["republished"] += 1
-            for pub, msg in self._cached:
-                pub.publish(msg)
+        if self.outputs.resend(stamp_ns):  # re-published tick: the same command again
             return
         trace.mark("ik.fire", stamp_ns)
         tic = time.perf_counter()
@@ -312,15 +307,10 @@ class IkNode(LeanNode):
             if self.pub_odom.get_subscription_count():  # for users only: skip if unread
                 msgs.append((self.pub_odom, odometry_msg(stamp, torso, prev, dt)))
             self._prev_torso = (stamp_ns, torso)
-        for pub, msg in msgs:
-            pub.publish(msg)
+        self.outputs.send(stamp_ns, msgs)
         trace.mark("ik.out", stamp_ns)
         self._last_angles = dict(angles)
-        self._cached = msgs
-        self._last_stamp = stamp_ns
-        self.counters["ticks"] += 1
-        if stamp_ns >= self._next_diag_ns:
-            self._next_diag_ns = stamp_ns + DIAGNOSTICS_PERIOD_NS
+        if self.outputs.diagnostics_due(stamp_ns):
             self.publish_diagnostics(stamp_ns)
 
     def diagnostics(self) -> dict[str, Any]:

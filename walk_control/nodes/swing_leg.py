@@ -53,6 +53,7 @@ from walk_control.nodes.common import (
     RELIABLE_QOS,
     RateLimitedLogger,
     StampSynchronizer,
+    TickOutputs,
     config_defaults,
     declare_dataclass_parameters,
     run_node,
@@ -76,7 +77,6 @@ from walk_control.nodes.lean import LeanNode
 
 NODE_NAME = "swing_leg"
 TOPICS = ("/walk/controller_state", "/walk/footsteps", "/imu")
-DIAGNOSTICS_PERIOD = 100  # ticks
 
 
 @dataclass(frozen=True)
@@ -159,11 +159,10 @@ class SwingLegNode(LeanNode):
                 "skipped",
             )
         }
-        self._last_stamp: int | None = None
+        self.outputs = TickOutputs(self.counters)
         self._timeline: FootTimeline | None = None
         self._timelines = TimelineCache()  # rebuilt only when the keyframes change
         self._com: np.ndarray | None = None
-        self._cached: list[tuple[Any, Any]] = []
         self.last_output = None
 
         self.pub_mod = self.create_publisher(Path, "/walk/step_modification", LOCKSTEP_QOS)
@@ -215,17 +214,14 @@ class SwingLegNode(LeanNode):
             self.get_logger().warning(f"stamp {ns} ns before the last tick {last} ns: restart")
             self.sync.reset()
             self.stage = self._new_stage()
-            self._last_stamp = None
+            self.outputs.reset()
             self._timeline = None
             self._timelines = TimelineCache()
             self._com = None
         self.sync.add(ns, topic, msg)
 
     def _on_tick(self, stamp_ns: int, msgs: dict[str, Any]) -> None:
-        if stamp_ns == self._last_stamp:
-            self.counters["republished"] += 1
-            for pub, m in self._cached:
-                pub.publish(m)
+        if self.outputs.resend(stamp_ns):  # re-published tick: the same answer again
             return
         trace.mark("swing_leg.fire", stamp_ns)
         tic = time.perf_counter()
@@ -267,21 +263,18 @@ class SwingLegNode(LeanNode):
         targets = (out.left, out.right, com)
         # the targets first: ik is on the sensor-to-command path, the pattern generator (which
         # plans tick k+1 on the modification) is not — in one executor events run in order
-        self._cached = [
+        msgs = [
             (self.pub_targets, pose_array_msg_cdr(foot_targets_to_msg(stamp, *targets))),
             (self.pub_mod, path_msg_cdr(modifications_to_path(mods, self.dt, stamp))),
         ]
         self.timer.add(time.perf_counter() - tic)
         trace.mark("swing_leg.computed", stamp_ns)
-        for pub, m in self._cached:
-            pub.publish(m)
+        self.outputs.send(stamp_ns, msgs)
         trace.mark("swing_leg.out", stamp_ns)
         if out.modification is not None:
             self.counters["modifications"] += 1
-        self._last_stamp = stamp_ns
         self.last_output = out
-        self.counters["ticks"] += 1
-        if self.counters["ticks"] % DIAGNOSTICS_PERIOD == 1:
+        if self.outputs.diagnostics_due(stamp_ns):
             self.publish_diagnostics(stamp_ns)
 
     # ------------------------------------------------------------------ diagnostics

@@ -43,6 +43,7 @@ from walk_control.nodes.common import (
     RELIABLE_QOS,
     RateLimitedLogger,
     StampSynchronizer,
+    TickOutputs,
     config_defaults,
     declare_dataclass_parameters,
     run_node,
@@ -68,7 +69,6 @@ from walk_control.nodes.lean import LeanNode
 NODE_NAME = "zmp_controller"
 SENSOR_TOPICS = ("/joint_states", "/imu", "/fsr/raw")
 PLAN_TOPICS = ("/walk/zmp_reference", "/walk/footsteps")
-DIAGNOSTICS_PERIOD_NS = 1_000_000_000  # every second of sim (stamp) time
 
 
 class ZmpControllerNode(LeanNode):
@@ -104,7 +104,7 @@ class ZmpControllerNode(LeanNode):
             "bad_foot_targets": 0,
         }
         self._started = False
-        self._last_stamp: int | None = None
+        self.outputs = TickOutputs(self.counters)
         self._past: dict[int, dict[str, Any]] = {}
         self._last_ref: np.ndarray | None = None
         self._last_feet: tuple[str, np.ndarray, np.ndarray] | None = None
@@ -121,8 +121,6 @@ class ZmpControllerNode(LeanNode):
         self.create_timer(
             0.02, self._check_deferred, clock=Clock(clock_type=ClockType.STEADY_TIME)
         )
-        self._cached: list[tuple[Any, Any]] = []
-        self._next_diag_ns = 0
         self.last_output: ControllerOutput | None = None
 
         self.pub_state = self.create_publisher(JointState, "/walk/controller_state", LOCKSTEP_QOS)
@@ -202,17 +200,14 @@ class ZmpControllerNode(LeanNode):
             self._targets.clear()
             self._targets_seen = False
             self._deferred = None
-            self._last_stamp = None
+            self.outputs.reset()
             for t, m in self._past.pop(ns, {}).items():
                 self.sync.add(ns, t, m)
             self._past.clear()
         self.sync.add(ns, topic, msg)
 
     def _on_tick(self, stamp_ns: int, msgs: dict[str, Any], waited: bool = False) -> None:
-        if stamp_ns == self._last_stamp:  # the bridge re-published tick k: same answer again
-            self.counters["republished"] += 1
-            for pub, msg in self._cached:
-                pub.publish(msg)
+        if self.outputs.resend(stamp_ns):  # the bridge re-published tick k: same answer again
             return
         if self._deferred is not None and self._deferred[0] < stamp_ns:
             # a newer tick while one still waits (real-time mode, a skipped swing-leg tick):
@@ -224,7 +219,7 @@ class ZmpControllerNode(LeanNode):
         if (
             not waited
             and self._targets_seen
-            and self._last_stamp is not None
+            and self.outputs.stamp is not None
             and stamp_ns - self._dt_ns not in self._targets
         ):
             if self._deferred is None or self._deferred[0] != stamp_ns:
@@ -315,15 +310,10 @@ class ZmpControllerNode(LeanNode):
             msgs.append((self.pub_zmp, point_msg(stamp, x[2, 0], x[2, 1], 0.0)))
         if self.pub_zmp_meas.get_subscription_count() and np.all(np.isfinite(out.measured_zmp)):
             msgs.append((self.pub_zmp_meas, point_msg(stamp, *out.measured_zmp, 0.0)))
-        for pub, msg in msgs:
-            pub.publish(msg)
+        self.outputs.send(stamp_ns, msgs)
         trace.mark("zmp_controller.out", stamp_ns)
-        self._cached = msgs
-        self._last_stamp = stamp_ns
         self.last_output = out
-        self.counters["ticks"] += 1
-        if stamp_ns >= self._next_diag_ns:
-            self._next_diag_ns = stamp_ns + DIAGNOSTICS_PERIOD_NS
+        if self.outputs.diagnostics_due(stamp_ns):
             self.publish_diagnostics(stamp_ns)
 
     def diagnostics(self) -> dict[str, Any]:
