@@ -26,5 +26,6 @@ zmp_controller:
     # Dead-time compensation: the sensors of tick k show the model state of tick k - d (the
     # simulated joints reach a target one tick after it is sent; measured best match lag 1).
     # d = 0 reads the tracking lag as a disturbance (step modification then walks against the
-    # command: diagonal walking reached 0.013 of 0.035 m/s sideways; with d = 1: 0.042).
+    # command: diagonal walking reached 0.013 of 0.035 m/s sideways; with d = 1: 0.042, endpoint
+    # estimates; by the report's least-squares slope, d = 1 gives 0.034).
     measurement_delay: 1

@@ -23,8 +23,9 @@ sim_bridge:
       # from cycle k's sensors are the servo targets during cycle k+1); in real time the
       # bridge then simulates one period ahead, outside the walk's deadline
       # (config/overlays/realtime.yaml sets 1). Lockstep default 0: with 1 the graph's
-      # demo diagonal reaches 0.017 of 0.035 m/s sideways: the step modification locks into
-      # one modification per step (ZMP error ~ -8 mm y at the same phase); 0.041 with it off.
+      # demo diagonal reaches 0.008 of 0.035 m/s sideways (0.017 by endpoints): the step
+      # modification locks into one modification per step (ZMP error ~ -8 mm y at the same
+      # phase); 0.041 (endpoints) with it off.
       # Graph and ROS-free loop agree to 1e-8 mm until the turn; then the decisions differ
       delay_cycles: 0
       encoder_noise: 0.0      # [rad] std

@@ -57,3 +57,20 @@ def test_achieved_velocity_in_robot_frame() -> None:
     seg = achieved_velocities(data, [Segment("fwd", 10.0, (0.1, 0.0, 0.0))], 1.0, (1, 1, 1))
     print(seg)
     assert seg[0]["achieved"] == pytest.approx([0.1, 0.0, 0.0], abs=1e-9)
+
+
+def test_achieved_velocity_robust_to_the_sway_phase() -> None:
+    """Sideways 0.05 m/s with a 2 cm sway every 3 s (the lateral gait's period): whatever the
+    phase of the window, the reported velocity stays within 3 % of 0.05, while the endpoint
+    difference over the same windows is off by up to 10 %."""
+    t = np.arange(0, 12, 0.01)
+    slopes, ends = [], []
+    for phase in np.linspace(0, 2 * math.pi, 7)[:-1]:
+        y = 0.05 * t + 0.02 * np.sin(2 * math.pi * t / 3.0 + phase)
+        data = {"t": t, "torso_true": np.column_stack([0 * t, y, 0 * t]), "yaw_true": 0 * t}
+        seg = achieved_velocities(data, [Segment("side", 7.3, (0.0, 0.05, 0.0))], 1.0, (1, 1, 1))
+        slopes.append(seg[0]["achieved"][1])
+        ends.append(seg[0]["achieved_endpoints"][1])
+    print("slopes", np.round(slopes, 4), "endpoints", np.round(ends, 4))
+    assert np.max(np.abs(np.subtract(slopes, 0.05))) < 0.03 * 0.05
+    assert np.max(np.abs(np.subtract(ends, 0.05))) > 0.08 * 0.05  # what the slope is for

@@ -60,6 +60,13 @@ def achieved_velocities(
     The window starts ``lag`` (+ ``start_lag`` when the robot was standing) + the ramp time of
     the acceleration limit + one ``step_time`` (the limit acts per step) after the segment
     start, and ends ``lag`` after the segment end.
+
+    ``achieved`` is the least-squares slope of the robot-frame path (the per-tick world
+    displacements rotated by the heading, summed) and of the heading over the window: the
+    torso sways with every step, and a window that is not a whole number of gait cycles
+    biases the endpoint difference (sideways at 0.05 m/s, the gait repeats every ~3 s:
+    0.038–0.061 m/s for windows shifted by ±0.6 s, the slope 0.0495–0.0506, the feet's
+    midpoint 0.050). ``achieved_endpoints`` is that endpoint difference, for comparison.
     """
     t = np.asarray(data["t"])
     pos = np.asarray(data["torso_true"])[:, :2]
@@ -88,11 +95,17 @@ def achieved_velocities(
             yy = yaw[i0:i1]
             vx = np.cos(yy) * dp[:, 0] + np.sin(yy) * dp[:, 1]
             vy = -np.sin(yy) * dp[:, 0] + np.cos(yy) * dp[:, 1]
-            ach = [
+            entry["achieved_endpoints"] = [
                 float(vx.sum() / dt_w),
                 float(vy.sum() / dt_w),
                 float((yaw[i1] - yaw[i0]) / dt_w),
             ]
+            tw = t[i0 : i1 + 1]
+            path = np.zeros((len(tw), 3))
+            path[1:, 0], path[1:, 1] = np.cumsum(vx), np.cumsum(vy)
+            path[:, 2] = yaw[i0 : i1 + 1]
+            slope = np.polyfit(tw - tw[0], path, 1)[0]
+            ach = [float(v) for v in slope]
             entry["achieved"] = ach
             entry["ratio"] = [
                 (a / cv if abs(cv) > 1e-9 else None) for a, cv in zip(ach, c, strict=True)
