@@ -196,6 +196,24 @@ def test_process_dying_later_is_reported(tmp_path: Path) -> None:
     assert g.exits["talker"].clean and g.exits["listener"].clean
 
 
+def test_hanging_clean_up_is_bounded_and_leaves_its_stack(tmp_path: Path) -> None:
+    """A node whose clean-up hangs after SIGINT exits 1 after SHUTDOWN_TIMEOUT_S (inside the
+    bring-up's SIGINT grace), with the hanging frame in its log — not a SIGTERM/SIGKILL."""
+    from walk_control.nodes.common import SHUTDOWN_TIMEOUT_S
+
+    spec = NodeSpec("hanging_stop", f"{TESTING}:hanging_stop_main", use_sim_time=False)
+    g = Graph([spec], domain_id=DOMAIN, out_dir=tmp_path).start()
+    t0 = time.monotonic()
+    exits = g.stop()
+    dt = time.monotonic() - t0
+    ex = exits["hanging_stop"]
+    log = ex.log.read_text()
+    print(f"stopped in {dt:.2f} s: {ex}\n{log[-600:]}")
+    assert ex.stopped_by == "sigint" and ex.returncode == 1
+    assert SHUTDOWN_TIMEOUT_S - 0.5 < dt < g.stop_timeout
+    assert "Timeout" in log and "in destroy_node" in log
+
+
 def test_composed_dying_at_start_is_reported() -> None:
     """Composed: a failing constructor raises NodeStartError naming the node."""
     specs = [*toy_nodes("chatter"), NodeSpec("crasher", f"{TESTING}:crasher_main")]

@@ -15,6 +15,7 @@ Run one with ``python -m walk_control.nodes._testing NAME [--ros-args ...]``.
 from __future__ import annotations
 
 import sys
+import time
 from dataclasses import dataclass, field
 from typing import Any
 
@@ -167,6 +168,18 @@ class LateCrasherNode(Node):
         raise RuntimeError("late_crasher: simulated failure while running")
 
 
+class HangingStopNode(Node):
+    """Runs fine; its clean-up (``destroy_node``) hangs, as a middleware teardown can."""
+
+    def __init__(self, **kwargs: Any) -> None:
+        super().__init__("hanging_stop", **kwargs)
+
+    def destroy_node(self) -> None:
+        print("hanging_stop: clean-up hangs", flush=True)
+        time.sleep(30.0)
+        super().destroy_node()
+
+
 NODES: dict[str, type[Node]] = {
     "talker": TalkerNode,
     "listener": ListenerNode,
@@ -174,6 +187,7 @@ NODES: dict[str, type[Node]] = {
     "joiner": JoinerNode,
     "crasher": CrasherNode,
     "late_crasher": LateCrasherNode,
+    "hanging_stop": HangingStopNode,
 }
 
 
@@ -199,6 +213,10 @@ def crasher_main(args: list[str] | None = None) -> int:
 
 def late_crasher_main(args: list[str] | None = None) -> int:
     return run_node(LateCrasherNode, args, use_sim_time=False)
+
+
+def hanging_stop_main(args: list[str] | None = None) -> int:
+    return run_node(HangingStopNode, args, use_sim_time=False)
 
 
 def main(argv: list[str] | None = None) -> int:

@@ -19,6 +19,7 @@ from __future__ import annotations
 
 import array
 import dataclasses
+import faulthandler
 import gc
 import math
 import signal
@@ -466,6 +467,11 @@ def _sched_priority(node: Node) -> int:
     return priority
 
 
+#: [s] a node's clean-up after the spin (executor, node, context) longer than this: the
+#: stacks of all threads go to stderr and the process exits 1 (faulthandler).
+SHUTDOWN_TIMEOUT_S = 3.0
+
+
 def run_node(
     node_cls: Callable[..., Node],
     args: Sequence[str] | None = None,
@@ -479,7 +485,9 @@ def run_node(
 
     SIGINT and SIGTERM end the spin (handlers of our own, checked at least every 0.1 s), then
     the node is destroyed while the context is still valid (so a node can log its final
-    counters in ``destroy_node``), and the process exits 0 without a traceback. A start-up
+    counters in ``destroy_node``), and the process exits 0 without a traceback — or, if that
+    clean-up hangs longer than :data:`SHUTDOWN_TIMEOUT_S`, exits 1 with every thread's stack
+    on stderr (the node's log in the bring-up). A start-up
     failure (bad parameters) is reported as one error line and exit code 1. ``use_sim_time``
     is the default applied when the command line does not set it (None: ROS's default).
     """
@@ -523,6 +531,9 @@ def run_node(
     finally:
         for s, handler in previous.items():  # a second signal now kills as usual
             signal.signal(s, handler)
+        # Clean-up once hung past the bring-up's 5 s SIGINT grace (seen once in ~30 suite
+        # runs, not reproduced): bound it, and leave every thread's stack in the log (exit 1)
+        faulthandler.dump_traceback_later(SHUTDOWN_TIMEOUT_S, exit=True)
         executor.shutdown(timeout_sec=1.0)
         if node is not None:
             try:
@@ -530,4 +541,5 @@ def run_node(
             except Exception as exc:  # never let clean-up hide the exit code
                 print(f"[{getattr(node_cls, '__name__', node_cls)}] destroy_node: {exc}")
         rclpy.try_shutdown()
+        faulthandler.cancel_dump_traceback_later()
     return code
