@@ -394,16 +394,16 @@ class SimBridgeNode(LeanNode):
         return out
 
     def _on_command(self, msg: JointState) -> None:
-        trace.mark("sim_bridge.cmd", stamp_to_ns(msg.header.stamp))
+        ns = stamp_to_ns(msg.header.stamp)
+        trace.mark("sim_bridge.cmd", ns)
         targets = self._targets(msg)
-        self._record_latency(stamp_to_ns(msg.header.stamp))
+        self._record_latency(ns)
         if self.bridge.mode == "realtime":
             if targets:
                 self._apply_targets(targets)
             return
         if not self.started:
             return
-        ns = stamp_to_ns(msg.header.stamp)
         if ns < self.tick_ns:
             self.counts["stale_commands"] += 1
             return

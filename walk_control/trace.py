@@ -21,10 +21,11 @@ _events: list[tuple[str, int, int]] = []
 _MAX_EVENTS = 2_000_000  # ~50 events per tick: > 6 h of 100 Hz ticks
 
 
-def mark(event: str, stamp_ns: int) -> None:
-    """Record ``event`` for the tick stamped ``stamp_ns`` now (no-op unless enabled)."""
+def mark(event: str, stamp_ns: int, topic: str = "") -> None:
+    """Record ``event`` (+ ``topic``: ``"ik.in" + "/imu"``) for the tick stamped ``stamp_ns``
+    now; a no-op unless enabled (the name is joined only then)."""
     if ENABLED and len(_events) < _MAX_EVENTS:
-        _events.append((event, stamp_ns, time.monotonic_ns()))
+        _events.append((event + topic, stamp_ns, time.monotonic_ns()))
 
 
 def _dump() -> None:

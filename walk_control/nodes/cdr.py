@@ -13,6 +13,8 @@ import struct
 from collections.abc import Iterable, Sequence
 from typing import Any
 
+from walk_control.nodes.sync import stamp_to_ns
+
 _ENCAPSULATION = b"\x00\x01\x00\x00"  # CDR_LE, options 0
 _I32 = struct.Struct("<iI")
 _U32 = struct.Struct("<I")
@@ -63,15 +65,15 @@ def cdr_string(text: str) -> bytes:
     return _U32.pack(len(b) + 1) + b + b"\x00"
 
 
-def _string_block(strings: Iterable[str]) -> tuple[bytes, int]:
-    """``sequence<string>`` from a 4-aligned offset: its bytes and their length mod 4."""
+def _string_block(strings: Iterable[str]) -> bytes:
+    """``sequence<string>`` from a 4-aligned offset."""
     out = bytearray()
     items = list(strings)
     out += _U32.pack(len(items))
     for s in items:
         out += b"\x00" * (-len(out) % 4)
         out += cdr_string(s)
-    return bytes(out), len(out) % 4
+    return bytes(out)
 
 
 class JointStateWriter:
@@ -81,7 +83,7 @@ class JointStateWriter:
     def __init__(self, frame_id: str, names: Sequence[str]) -> None:
         self.frame = cdr_string(frame_id)
         self.names = tuple(names)
-        self._names_block, _ = _string_block(self.names)
+        self._names_block = _string_block(self.names)
 
     def __call__(
         self,
@@ -163,18 +165,16 @@ def _pose7_of(p: Any) -> Pose7:
     return (o.x, o.y, o.z, q.x, q.y, q.z, q.w)
 
 
-def _ns_of(stamp: Any) -> int:
-    return stamp.sec * 1_000_000_000 + stamp.nanosec
-
-
 def pose_array_msg_cdr(msg: Any) -> bytes:
     """The bytes of a ``geometry_msgs/PoseArray`` message object (duck-typed: no rclpy)."""
     h = msg.header
-    return pose_array_cdr(_ns_of(h.stamp), h.frame_id, [_pose7_of(p) for p in msg.poses])
+    return pose_array_cdr(stamp_to_ns(h.stamp), h.frame_id, [_pose7_of(p) for p in msg.poses])
 
 
 def path_msg_cdr(msg: Any) -> bytes:
     """The bytes of a ``nav_msgs/Path`` message object (duck-typed: no rclpy)."""
     h = msg.header
-    poses = [(_ns_of(p.header.stamp), p.header.frame_id, _pose7_of(p.pose)) for p in msg.poses]
-    return path_cdr(_ns_of(h.stamp), h.frame_id, poses)
+    poses = [
+        (stamp_to_ns(p.header.stamp), p.header.frame_id, _pose7_of(p.pose)) for p in msg.poses
+    ]
+    return path_cdr(stamp_to_ns(h.stamp), h.frame_id, poses)

@@ -207,7 +207,7 @@ class SwingLegNode(LeanNode):
     # ------------------------------------------------------------------ input
     def _on_msg(self, topic: str, msg: Any) -> None:
         ns = stamp_to_ns(msg.header.stamp)
-        trace.mark("swing_leg.in" + topic, ns)
+        trace.mark("swing_leg.in", ns, topic)
         last = self.sync.last_fired
         if topic == "/walk/footsteps" and last is not None and ns < last:
             self.counters["restarts"] += 1

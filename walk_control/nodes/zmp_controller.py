@@ -183,7 +183,7 @@ class ZmpControllerNode(LeanNode):
 
     def _on_msg(self, topic: str, msg: Any) -> None:
         ns = stamp_to_ns(msg.header.stamp)
-        trace.mark("zmp_controller.in" + topic, ns)
+        trace.mark("zmp_controller.in", ns, topic)
         last = self.sync.last_fired
         if last is not None and ns < last and topic != "/joint_states":
             # older than the last tick: late, or the first message after a simulation reset

@@ -18,7 +18,6 @@ from typing import Any
 
 import numpy as np
 
-SENSORS = ("/joint_states", "/imu", "/fsr/raw")
 #: (label, start event, end event); "X.in*" = the last of X's inputs of that tick to arrive
 CHAIN: tuple[tuple[str, str, str], ...] = (
     ("bridge -> zmp_controller (sensors, transport)", "sim_bridge.sent", "zmp_controller.in*"),
