@@ -3,8 +3,10 @@
 rclpy's ``publish(msg)`` converts the Python message to C and serializes it: ~0.2 ms for a
 ``JointState`` of 26 joints on the project's machine, against ~0.03 ms for publishing bytes.
 The sensor-to-command chain publishes a handful of such messages per tick, so the hot ones
-are written here with ``struct``: XCDR1 little endian, the layout rmw_fastrtps produces,
-byte for byte (``test/test_cdr_writer.py`` compares with ``rclpy.serialization``). ROS-free.
+are written here with ``struct``: XCDR1 little endian, the layout rmw_fastrtps produces
+(``test/test_cdr_writer.py``: the same bytes as ``rclpy.serialization`` except alignment
+padding, which rmw_fastrtps leaves uninitialised and we zero; decoded, the same message).
+ROS-free.
 """
 
 from __future__ import annotations
