@@ -6,8 +6,8 @@ from collections.abc import Sequence
 
 import numpy as np
 
-from sim_bridge.sensors import quat_to_matrix, roll_pitch, tilt_angle
 from sim_bridge.world import Observation
+from walk_control.core.rotations import quaternion_matrix, roll_pitch, tilt_angle
 
 
 def standing_metrics(obs: Sequence[Observation], mass: float, gravity: float) -> dict[str, float]:
@@ -29,7 +29,7 @@ def standing_metrics(obs: Sequence[Observation], mass: float, gravity: float) ->
         if o.truth.contact_force[k] > 1.0
     ]
     acc = np.array([o.acc for o in obs]) - np.array([0.0, 0.0, gravity])
-    tilt = [tilt_angle(quat_to_matrix(o.imu_orientation)) for o in obs]
+    tilt = [tilt_angle(quaternion_matrix(o.imu_orientation)) for o in obs]
     return {
         "force_err": float(np.max(np.abs(force - weight)) / weight),
         "cop_err": float(max(cop) if cop else np.inf),
@@ -41,4 +41,4 @@ def standing_metrics(obs: Sequence[Observation], mass: float, gravity: float) ->
 
 def torso_roll_pitch(o: Observation) -> tuple[float, float]:
     """True torso roll and pitch [rad] (ground truth)."""
-    return roll_pitch(quat_to_matrix(o.truth.torso_orientation))
+    return roll_pitch(quaternion_matrix(o.truth.torso_orientation))

@@ -28,6 +28,7 @@ from pathlib import Path
 import numpy as np
 
 from walk_control.core.robot_model import BODY_JOINTS, nao_urdf_path
+from walk_control.core.rotations import rot_x, rot_y, rot_z
 
 # Nao sole outline around the sole frame (left foot; the right one is mirrored in y) [m].
 # The FSR frames lie at x in [-0.0303, 0.0703], y in [-0.0231, 0.0299] (left foot).
@@ -265,12 +266,9 @@ def primitive_urdf_path(left_sole_extra: float = 0.0, right_sole_extra: float = 
 
 
 def _rpy_matrix(rpy: tuple[float, float, float]) -> np.ndarray:
+    """URDF ``rpy``: ``Rz(y) Ry(p) Rx(r)`` as the product of the elementary rotations."""
     r, p, y = rpy
-    cr, sr, cp, sp, cy, sy = np.cos(r), np.sin(r), np.cos(p), np.sin(p), np.cos(y), np.sin(y)
-    rx = np.array([[1, 0, 0], [0, cr, -sr], [0, sr, cr]])
-    ry = np.array([[cp, 0, sp], [0, 1, 0], [-sp, 0, cp]])
-    rz = np.array([[cy, -sy, 0], [sy, cy, 0], [0, 0, 1]])
-    return rz @ ry @ rx
+    return rot_z(y) @ rot_y(p) @ rot_x(r)
 
 
 def fixed_frame_offsets(frames: tuple[str, ...]) -> dict[str, tuple[str, np.ndarray]]:

@@ -51,11 +51,11 @@ from std_msgs.msg import Header, String
 
 from sim_bridge.params import ObstacleParams, SimParams, sim_params_from_mapping
 from sim_bridge.recorder import GifRecorder
-from sim_bridge.sensors import quat_to_matrix
 from sim_bridge.world import NaoWorld, Observation
 from walk_control import trace
 from walk_control.core.params import ParameterError
 from walk_control.core.robot_model import FSR_FRAMES, IMU_FRAME, SOLE_FRAMES, TORSO_FRAME
+from walk_control.core.rotations import quaternion_matrix
 from walk_control.nodes.cdr import JointStateWriter, clock_cdr, imu_cdr
 from walk_control.nodes.common import (
     LATCHED_QOS,
@@ -311,7 +311,7 @@ class SimBridgeNode(LeanNode):
         pp.orientation.x, pp.orientation.y, pp.orientation.z, pp.orientation.w = (
             float(v) for v in qo
         )
-        R = quat_to_matrix(np.asarray(qo))
+        R = quaternion_matrix(np.asarray(qo))
         v_body = R.T @ t.torso_linear_velocity  # nav_msgs: twist in child_frame_id
         w_body = R.T @ t.torso_angular_velocity
         tw = odom.twist.twist

@@ -16,8 +16,6 @@ from __future__ import annotations
 
 import numpy as np
 
-from walk_control.core.orientation import quaternion_rotation
-
 # FSR order inside one foot: FL, FR, RL, RR (as robot_model.LEFT_FSR_FRAMES).
 
 
@@ -74,24 +72,6 @@ def contact_cop(forces: np.ndarray, points: np.ndarray) -> tuple[float, np.ndarr
     if len(forces) == 0:
         return 0.0, np.zeros(2)
     return cop_from_fsrs(np.asarray(forces), np.asarray(points).reshape(-1, 2))
-
-
-def quat_to_matrix(q: np.ndarray) -> np.ndarray:
-    """Rotation matrix of the quaternion (x, y, z, w)."""
-    x, y, z, w = q
-    return np.array(quaternion_rotation(x, y, z, w)).reshape(3, 3)
-
-
-def tilt_angle(R: np.ndarray) -> float:
-    """Angle between the frame's z axis and the world's z axis [rad]."""
-    return float(np.arccos(np.clip(R[2, 2], -1.0, 1.0)))
-
-
-def roll_pitch(R: np.ndarray) -> tuple[float, float]:
-    """Roll and pitch (ZYX Euler) of rotation ``R`` [rad]."""
-    pitch = float(np.arcsin(np.clip(-R[2, 0], -1.0, 1.0)))
-    roll = float(np.arctan2(R[2, 1], R[2, 2]))
-    return roll, pitch
 
 
 def specific_force(R: np.ndarray, acc_world: np.ndarray, gravity: float) -> np.ndarray:

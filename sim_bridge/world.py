@@ -32,6 +32,12 @@ from walk_control.core.robot_model import (
     RIGHT_FSR_FRAMES,
     SOLE_FRAMES,
 )
+from walk_control.core.rotations import (
+    cross3,
+    quaternion_matrix,
+    rotation_to_quaternion,
+    tilt_angle,
+)
 
 SIDES = ("left", "right")
 
@@ -172,9 +178,9 @@ def _link_frame_pose(
         pos, orn = p.getBasePositionAndOrientation(robot, physicsClientId=client)
         inv_pos, inv_orn = p.invertTransform(kin.base_inertial_pos, kin.base_inertial_orn)
         pos, orn = p.multiplyTransforms(pos, orn, inv_pos, inv_orn)
-        return np.array(pos), sensors.quat_to_matrix(np.array(orn))
+        return np.array(pos), quaternion_matrix(np.array(orn))
     st = p.getLinkState(robot, link, computeForwardKinematics=1, physicsClientId=client)
-    return np.array(st[4]), sensors.quat_to_matrix(np.array(st[5]))
+    return np.array(st[4]), quaternion_matrix(np.array(st[5]))
 
 
 def _frame_pose(robot: int, frame: str, client: int, kin: _Kin) -> tuple[np.ndarray, np.ndarray]:
@@ -357,7 +363,7 @@ class NaoWorld:
         if prm.init_offset_yaw > 0:
             yaw = float(self.rng.uniform(-prm.init_offset_yaw, prm.init_offset_yaw))
         rel = torso_pos - mid
-        rz = sensors.quat_to_matrix(np.array(p.getQuaternionFromEuler([0, 0, yaw])))
+        rz = quaternion_matrix(np.array(p.getQuaternionFromEuler([0, 0, yaw])))
         torso_world = rz @ rel + offset + np.array([0.0, 0.0, lift + 1e-4])
         _place_torso(self.robot, c, kin, torso_world, p.getQuaternionFromEuler([0, 0, yaw]))
         # sensors
@@ -521,7 +527,7 @@ class NaoWorld:
         v_com, w = p.getBaseVelocity(self.robot, physicsClientId=c)
         inv_pos, inv_orn = self._base_inv
         torso_pos, torso_orn = p.multiplyTransforms(com_base, orn_com, inv_pos, inv_orn)
-        R_torso = sensors.quat_to_matrix(np.array(torso_orn))
+        R_torso = quaternion_matrix(np.array(torso_orn))
         torso_pos_a = np.array(torso_pos)
         com_base_a = np.array(com_base)
         w_a = np.array(w)
@@ -535,7 +541,7 @@ class NaoWorld:
             "torso_pos": torso_pos_a,
             "R_torso": R_torso,
             "R_imu": R_torso @ imu_T[:3, :3],
-            "imu_vel": v_com_a + _cross(w_a, imu_pos - com_base_a),
+            "imu_vel": v_com_a + cross3(w_a, imu_pos - com_base_a),
         }
 
     def _imu_velocity(self) -> np.ndarray:
@@ -579,7 +585,7 @@ class NaoWorld:
         sole_pose = []
         for k in range(2):
             ls = states[self._foot_links[k]]
-            R = sensors.quat_to_matrix(np.array(ls[5]))
+            R = quaternion_matrix(np.array(ls[5]))
             T = self._sole_T[k]
             sole_pose.append((np.array(ls[4]) + R @ T[:3, 3], R @ T[:3, :3]))
         # contacts → FSRs
@@ -618,9 +624,9 @@ class NaoWorld:
         vels = np.vstack([st["v_com"], np.array([s[6] for s in states])])
         com = kin.masses @ pts / kin.total_mass
         com_vel = kin.masses @ vels / kin.total_mass
-        v_torso = st["v_com"] + _cross(w, torso_pos - st["com_base"])
+        v_torso = st["v_com"] + cross3(w, torso_pos - st["com_base"])
         if not self.fallen and (
-            sensors.tilt_angle(R_torso) > prm.fall_tilt or torso_pos[2] < prm.fall_height
+            tilt_angle(R_torso) > prm.fall_tilt or torso_pos[2] < prm.fall_height
         ):
             self.fallen = True
             self.fall_time = self.time
@@ -697,36 +703,7 @@ class NaoWorld:
         return rgba[:, :, :3].copy()
 
 
-def _cross(a: np.ndarray, b: np.ndarray) -> np.ndarray:
-    """3-vector cross product (np.cross is ~20x slower for one pair)."""
-    return np.array(
-        [a[1] * b[2] - a[2] * b[1], a[2] * b[0] - a[0] * b[2], a[0] * b[1] - a[1] * b[0]]
-    )
-
-
 def _matrix_to_quat(R: np.ndarray) -> np.ndarray:
-    """Quaternion (x, y, z, w) of rotation matrix ``R`` (w ≥ 0)."""
-    tr = R[0, 0] + R[1, 1] + R[2, 2]
-    if tr > 0:
-        s = math.sqrt(tr + 1.0) * 2
-        q = np.array(
-            [(R[2, 1] - R[1, 2]) / s, (R[0, 2] - R[2, 0]) / s, (R[1, 0] - R[0, 1]) / s, 0.25 * s]
-        )
-    elif R[0, 0] > R[1, 1] and R[0, 0] > R[2, 2]:
-        s = math.sqrt(1.0 + R[0, 0] - R[1, 1] - R[2, 2]) * 2
-        q = np.array(
-            [0.25 * s, (R[0, 1] + R[1, 0]) / s, (R[0, 2] + R[2, 0]) / s, (R[2, 1] - R[1, 2]) / s]
-        )
-    elif R[1, 1] > R[2, 2]:
-        s = math.sqrt(1.0 + R[1, 1] - R[0, 0] - R[2, 2]) * 2
-        q = np.array(
-            [(R[0, 1] + R[1, 0]) / s, 0.25 * s, (R[1, 2] + R[2, 1]) / s, (R[0, 2] - R[2, 0]) / s]
-        )
-    else:
-        s = math.sqrt(1.0 + R[2, 2] - R[0, 0] - R[1, 1]) * 2
-        q = np.array(
-            [(R[0, 2] + R[2, 0]) / s, (R[1, 2] + R[2, 1]) / s, 0.25 * s, (R[1, 0] - R[0, 1]) / s]
-        )
-    if q[3] < 0:
-        q = -q
+    """Unit quaternion (x, y, z, w) of rotation matrix ``R`` (w ≥ 0)."""
+    q = np.array(rotation_to_quaternion(R))
     return q / np.linalg.norm(q)

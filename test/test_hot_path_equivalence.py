@@ -13,8 +13,10 @@ import numpy as np
 import pytest
 
 from walk_control.core.foot_timeline import FootTimeline
-from walk_control.core.orientation import (
-    compensate,
+from walk_control.core.orientation import compensate
+from walk_control.core.planner_stages import PatternStage, SwingLegStage
+from walk_control.core.preview_control import design, load_controller_params
+from walk_control.core.rotations import (
     euler_to_rotation,
     matrix_to_pose,
     pose_to_matrix,
@@ -22,8 +24,6 @@ from walk_control.core.orientation import (
     rot_y,
     rot_z,
 )
-from walk_control.core.planner_stages import PatternStage, SwingLegStage
-from walk_control.core.preview_control import design, load_controller_params
 from walk_control.core.sensor_estimates import (
     _default_fsr_positions,
     com_from_imu,
@@ -177,7 +177,8 @@ def test_message_conversions_fast_paths() -> None:
     from sensor_msgs.msg import Imu, JointState
 
     from walk_control.core.robot_model import BODY_JOINTS, FSR_FRAMES
-    from walk_control.nodes.conversions import foot_targets_to_msg, rotation_to_quaternion
+    from walk_control.core.rotations import rotation_to_quaternion
+    from walk_control.nodes.conversions import foot_targets_to_msg
     from walk_control.nodes.conversions_control import (
         foot_targets_from_msg,
         measurement_from_msgs,

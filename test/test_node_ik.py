@@ -15,9 +15,9 @@ from ros_helpers import spin_until
 from sensor_msgs.msg import JointState
 from std_msgs.msg import Header
 
-from walk_control.core.orientation import pose_to_matrix, rot_z
 from walk_control.core.robot_frame import initial_walking_pose
 from walk_control.core.robot_model import BODY_JOINTS
+from walk_control.core.rotations import pose_to_matrix, rot_z
 from walk_control.core.walk_stages import IkStage
 from walk_control.nodes.common import LOCKSTEP_QOS, RELIABLE_QOS, stamp_to_ns
 from walk_control.nodes.conversions_control import (

@@ -16,8 +16,8 @@ from ros_helpers import spin_until
 from sensor_msgs.msg import Imu, JointState
 from std_msgs.msg import Header
 
-from walk_control.core.orientation import matrix_to_pose
 from walk_control.core.planner_stages import PatternStage, SwingLegStage
+from walk_control.core.rotations import matrix_to_pose
 from walk_control.nodes.common import LOCKSTEP_QOS, sim_time_parameter
 from walk_control.nodes.conversions import (
     modifications_from_path,

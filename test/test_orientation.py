@@ -12,11 +12,9 @@ from walk_control.core.orientation import (
     OrientationParams,
     compensate,
     load_orientation_params,
-    matrix_to_pose,
-    pose_to_matrix,
-    tilt_matrix,
 )
 from walk_control.core.params import ParameterError
+from walk_control.core.rotations import matrix_to_pose, pose_to_matrix, tilt_matrix
 from walk_control.core.walk_planner import WalkPlanner, WalkPlannerParams
 
 

@@ -24,8 +24,8 @@ from sim_bridge.metrics import torso_roll_pitch
 from sim_bridge.mock_world import MockWorld
 from sim_bridge.node import SimBridgeNode
 from sim_bridge.params import SimParams
-from sim_bridge.sensors import quat_to_matrix, tilt_angle
 from sim_bridge.world import NaoWorld, initial_walking_pose
+from walk_control.core.rotations import quaternion_matrix, tilt_angle
 from walk_control.nodes.common import LATCHED_QOS, LOCKSTEP_QOS, RELIABLE_QOS, stamp_to_ns
 
 G = 9.81
@@ -149,7 +149,7 @@ def test_node_stands_10s_in_lockstep(ros) -> None:
         a = m.linear_acceleration
         acc_err = max(acc_err, float(np.linalg.norm([a.x, a.y, a.z - G])))
         o = m.orientation
-        tilt = max(tilt, tilt_angle(quat_to_matrix(np.array([o.x, o.y, o.z, o.w]))))
+        tilt = max(tilt, tilt_angle(quaternion_matrix(np.array([o.x, o.y, o.z, o.w]))))
     print(
         f"through ROS: force err {100 * f_err:.4f} %, CoP err {1000 * cop_err:.4f} mm, "
         f"acc err {acc_err:.4f} m/s², tilt {math.degrees(tilt):.3f} deg"

@@ -19,6 +19,7 @@ from walk_control.core.robot_model import (
     RIGHT_FSR_FRAMES,
     nao_urdf_path,
 )
+from walk_control.core.rotations import quaternion_matrix
 
 G = 9.81
 
@@ -75,7 +76,7 @@ def test_model_mass_inertia_and_sole_geometry(world: NaoWorld, pose: dict[str, f
     for j, v in pose.items():
         q[model.joints[model.getJointId(j)].idx_q] = v
     com_pin = pin.centerOfMass(model, data, q)
-    R = sensors.quat_to_matrix(o.truth.torso_orientation)
+    R = quaternion_matrix(o.truth.torso_orientation)
     com_sim = R.T @ (o.truth.com - o.truth.torso_position)
     print(f"total mass {mass:.4f} kg (pinocchio {pin.computeTotalMass(model):.4f})")
     print(f"CoM in torso frame: sim {com_sim}, pinocchio {com_pin}")

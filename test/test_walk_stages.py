@@ -6,9 +6,9 @@ import numpy as np
 import pytest
 
 from walk_control.core.kinematics import NaoKinematics
-from walk_control.core.orientation import pose_to_matrix
 from walk_control.core.preview_control import ZmpIpController
 from walk_control.core.robot_frame import initial_walking_pose
+from walk_control.core.rotations import pose_to_matrix
 from walk_control.core.walk_stages import (
     FeedbackParams,
     IkStage,

@@ -14,9 +14,14 @@ from dataclasses import dataclass, field
 
 import numpy as np
 
-from sim_bridge.sensors import quat_to_matrix, tilt_angle
-from walk_control.core.orientation import pose_to_matrix, quaternion_roll_pitch
 from walk_control.core.pattern_generator import Side
+from walk_control.core.rotations import (
+    pose_to_matrix,
+    quaternion_matrix,
+    quaternion_roll_pitch,
+    tilt_angle,
+    yaw_of,
+)
 from walk_control.core.walk_planner import (
     WalkPlanner,
     WalkPlannerParams,
@@ -141,8 +146,8 @@ def run_walk(
             log.zmp_measured.append(c.measured_zmp)
             log.com_true.append(obs.truth.com.copy())
             log.torso_true.append(obs.truth.torso_position.copy())
-            R = quat_to_matrix(obs.truth.torso_orientation)
-            log.yaw_true.append(math.atan2(R[1, 0], R[0, 0]))
+            R = quaternion_matrix(obs.truth.torso_orientation)
+            log.yaw_true.append(yaw_of(R))
             log.tilt.append(math.degrees(tilt_angle(R)))
             log.left.append(out.left_foot.copy())
             log.right.append(out.right_foot.copy())

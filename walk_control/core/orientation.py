@@ -37,6 +37,7 @@ from walk_control.core.params import (
     require_positive,
 )
 from walk_control.core.pattern_generator import _merged
+from walk_control.core.rotations import euler_to_rotation, floats6, rotation_to_euler
 
 SECTION = "swing_leg"
 PREFIX = "orientation."
@@ -76,100 +77,6 @@ class OrientationParams:
                 raise ParameterError(f"{name} must be a bool, got {getattr(self, name)!r}")
 
 
-def rot_x(a: float) -> np.ndarray:
-    c, s = math.cos(a), math.sin(a)
-    return np.array([[1, 0, 0], [0, c, -s], [0, s, c]])
-
-
-def rot_y(a: float) -> np.ndarray:
-    c, s = math.cos(a), math.sin(a)
-    return np.array([[c, 0, s], [0, 1, 0], [-s, 0, c]])
-
-
-def rot_z(a: float) -> np.ndarray:
-    c, s = math.cos(a), math.sin(a)
-    return np.array([[c, -s, 0], [s, c, 0], [0, 0, 1]])
-
-
-def quaternion_roll_pitch(x: float, y: float, z: float, w: float) -> tuple[float, float] | None:
-    """Roll and pitch (ZYX Euler) of a world orientation quaternion, the tilt of §5.5.
-
-    ``None`` if the quaternion is not finite or not a unit quaternion (within 1 %).
-    """
-    vals = (x, y, z, w)
-    n = math.sqrt(sum(v * v for v in vals))
-    if not all(math.isfinite(v) for v in vals) or not (abs(n - 1.0) < 1e-2):
-        return None
-    x, y, z, w = (v / n for v in vals)
-    roll = math.atan2(2.0 * (w * x + y * z), 1.0 - 2.0 * (x * x + y * y))
-    pitch = math.asin(max(-1.0, min(1.0, 2.0 * (w * y - z * x))))
-    return roll, pitch
-
-
-def quaternion_rotation(x: float, y: float, z: float, w: float) -> tuple[float, ...]:
-    """The 9 entries (row-major) of the rotation of the unit quaternion ``(x, y, z, w)``.
-
-    The one formula behind every quaternion → matrix conversion of the stack (messages, the
-    IMU's orientation, the simulator's ground truth); callers normalise first if needed."""
-    return (
-        1 - 2 * (y * y + z * z),
-        2 * (x * y - z * w),
-        2 * (x * z + y * w),
-        2 * (x * y + z * w),
-        1 - 2 * (x * x + z * z),
-        2 * (y * z - x * w),
-        2 * (x * z - y * w),
-        2 * (y * z + x * w),
-        1 - 2 * (x * x + y * y),
-    )
-
-
-def euler_to_rotation(roll: float, pitch: float, yaw: float) -> list[list[float]]:
-    """``R = Rz(yaw) Ry(pitch) Rx(roll)`` written out (rows as lists of floats): the product
-    of :func:`rot_z`, :func:`rot_y`, :func:`rot_x` without building and multiplying three
-    3×3 arrays."""
-    cr, sr = math.cos(roll), math.sin(roll)
-    cp, sp = math.cos(pitch), math.sin(pitch)
-    cy, sy = math.cos(yaw), math.sin(yaw)
-    cysp, sysp = cy * sp, sy * sp
-    return [
-        [cy * cp, cysp * sr - sy * cr, cysp * cr + sy * sr],
-        [sy * cp, sysp * sr + cy * cr, sysp * cr - cy * sr],
-        [-sp, cp * sr, cp * cr],
-    ]
-
-
-def pose_to_matrix(pose: np.ndarray) -> np.ndarray:
-    """6-D pose ``(x, y, z, roll, pitch, yaw)`` → 4×4 homogeneous transform."""
-    x, y, z, roll, pitch, yaw = _floats6(pose)
-    r0, r1, r2 = euler_to_rotation(roll, pitch, yaw)
-    return np.array([*r0, x, *r1, y, *r2, z, 0.0, 0.0, 0.0, 1.0]).reshape(4, 4)
-
-
-def _floats6(pose: np.ndarray) -> list[float]:
-    """A 6-D pose as Python floats (scalar math on floats is ~10x cheaper than on numpy)."""
-    values = np.asarray(pose, dtype=float).tolist()
-    if len(values) != 6:
-        raise ValueError(f"pose must be 6-D (x, y, z, roll, pitch, yaw), got {values}")
-    return values
-
-
-def _euler_of(r00: float, r10: float, r20: float, r21: float, r22: float) -> list[float]:
-    """``(roll, pitch, yaw)`` (ZYX) from the entries of ``R`` that determine them."""
-    return [math.atan2(r21, r22), math.asin(max(-1.0, min(1.0, -r20))), math.atan2(r10, r00)]
-
-
-def matrix_to_pose(T: np.ndarray) -> np.ndarray:
-    """4×4 → ``(x, y, z, roll, pitch, yaw)`` (ZYX Euler angles)."""
-    (r00, _, _, x), (r10, _, _, y), (r20, r21, r22, z) = np.asarray(T, dtype=float)[:3].tolist()
-    return np.array([x, y, z, *_euler_of(r00, r10, r20, r21, r22)])
-
-
-def tilt_matrix(roll: float, pitch: float) -> np.ndarray:
-    """``R_φ = Ry(φ_y) Rx(φ_x)``: the torso tilt (no yaw)."""
-    return np.array(euler_to_rotation(roll, pitch, 0.0))
-
-
 def compensate(pose: np.ndarray, pivot: np.ndarray, roll: float, pitch: float) -> np.ndarray:
     """Rotate ``pose`` about the point ``pivot`` (3,) by ``R_φ^T`` (Fig. 5.6).
 
@@ -177,7 +84,7 @@ def compensate(pose: np.ndarray, pivot: np.ndarray, roll: float, pitch: float) -
     ``R' = R_φ^T R``, ``p' = o + R_φ^T (p − o)``. On floats (3×3 numpy calls cost more than
     the arithmetic); of ``R'`` only the entries the Euler angles need are formed.
     """
-    x, y, z, r, p, w = _floats6(pose)
+    x, y, z, r, p, w = floats6(pose)
     ox, oy, oz = np.asarray(pivot, dtype=float).tolist()
     a, b, c = euler_to_rotation(roll, pitch, 0.0)  # rows of R_φ = columns of R_φ^T
     (r00, r01, r02), (r10, r11, r12), (r20, r21, r22) = euler_to_rotation(r, p, w)
@@ -188,7 +95,7 @@ def compensate(pose: np.ndarray, pivot: np.ndarray, roll: float, pitch: float) -
             ox + a[0] * dx + b[0] * dy + c[0] * dz,
             oy + a[1] * dx + b[1] * dy + c[1] * dz,
             oz + a[2] * dx + b[2] * dy + c[2] * dz,
-            *_euler_of(
+            *rotation_to_euler(
                 a[0] * r00 + b[0] * r10 + c[0] * r20,
                 a[1] * r00 + b[1] * r10 + c[1] * r20,
                 a[2] * r00 + b[2] * r10 + c[2] * r20,

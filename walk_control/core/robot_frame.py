@@ -27,21 +27,7 @@ from walk_control.core.params import (
     require_positive,
 )
 from walk_control.core.robot_model import BODY_JOINTS, HEAD_JOINTS
-
-
-def yaw_of(T: np.ndarray) -> float:
-    """Yaw (rotation about world z) of a pose's x-axis."""
-    return math.atan2(float(T[1, 0]), float(T[0, 0]))
-
-
-def rot_z(yaw: float) -> np.ndarray:
-    c, s = math.cos(yaw), math.sin(yaw)
-    return np.array([[c, -s, 0.0], [s, c, 0.0], [0.0, 0.0, 1.0]])
-
-
-def mean_yaw(a: float, b: float) -> float:
-    """Circular mean of two angles (robust across ±π)."""
-    return math.atan2(math.sin(a) + math.sin(b), math.cos(a) + math.cos(b))
+from walk_control.core.rotations import mean_yaw, rot_z, yaw_of
 
 
 def feet_in_robot_frame(

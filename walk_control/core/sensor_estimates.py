@@ -24,7 +24,6 @@ from pathlib import Path
 import numpy as np
 
 from walk_control.core.kinematics import check_pose
-from walk_control.core.orientation import quaternion_rotation
 from walk_control.core.params import (
     config_path,
     from_mapping,
@@ -32,6 +31,7 @@ from walk_control.core.params import (
     require_nonnegative,
     require_positive,
 )
+from walk_control.core.rotations import quaternion_rotation, unit_quaternion
 
 FEET_CHOICES: tuple[str, ...] = ("both", "left", "right")
 
@@ -60,17 +60,7 @@ def orientation_matrix(orientation: np.ndarray) -> np.ndarray:
     o = np.asarray(orientation, dtype=float)
     if o.shape == (3, 3):
         return o
-    return np.array(quaternion_rotation(*_unit_quaternion(o))).reshape(3, 3)
-
-
-def _unit_quaternion(o: np.ndarray) -> list[float]:
-    """``(x, y, z, w)`` normalised; ``ValueError`` for another shape or no valid norm."""
-    if o.shape != (4,):
-        raise ValueError(f"orientation must be 3x3 or a quaternion (x, y, z, w), got {o.shape}")
-    n = math.sqrt(float(o.dot(o)))  # = np.linalg.norm(o), without its dispatch
-    if not (n > 1e-9) or not math.isfinite(n):
-        raise ValueError(f"quaternion {o} has no valid norm")
-    return (o / n).tolist()
+    return np.array(quaternion_rotation(*unit_quaternion(o))).reshape(3, 3)
 
 
 def _world_up_in_torso(orientation: np.ndarray) -> list[float] | None:
@@ -79,7 +69,7 @@ def _world_up_in_torso(orientation: np.ndarray) -> list[float] | None:
     o = np.asarray(orientation, dtype=float)
     if o.shape == (3, 3):
         return o[2].tolist() if np.isfinite(o).all() else None
-    x, y, z, w = _unit_quaternion(o)  # finite once its norm is
+    x, y, z, w = unit_quaternion(o)  # finite once its norm is
     return [2 * (x * z - y * w), 2 * (y * z + x * w), 1 - 2 * (x * x + y * y)]
 
 

@@ -18,7 +18,6 @@ import numpy as np
 from walk_control.core.kinematics import NaoKinematics
 from walk_control.core.leg_ik import LegIK, LegIKParams
 from walk_control.core.observer import Observer
-from walk_control.core.orientation import pose_to_matrix
 from walk_control.core.params import ParameterError, config_path, from_mapping, load_section
 from walk_control.core.preview_control import (
     ControllerParams,
@@ -29,6 +28,7 @@ from walk_control.core.preview_control import (
 )
 from walk_control.core.robot_frame import ArmSwingParams, arm_swing, robot_frame
 from walk_control.core.robot_model import BODY_JOINTS, HEAD_JOINTS
+from walk_control.core.rotations import pose_to_matrix
 from walk_control.core.sensor_estimates import (
     com_from_imu,
     zmp_from_accelerometer,

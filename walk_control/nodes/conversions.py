@@ -35,8 +35,15 @@ from std_msgs.msg import ColorRGBA, Header
 from visualization_msgs.msg import Marker, MarkerArray
 
 from walk_control.core.foot_timeline import FootTimeline, Mark, Row, TimelineError
-from walk_control.core.orientation import euler_to_rotation, quaternion_roll_pitch
 from walk_control.core.pattern_generator import Side
+from walk_control.core.rotations import (
+    euler_to_rotation,
+    mean_yaw,
+    quaternion_roll_pitch,
+    quaternion_yaw,
+    rotation_to_quaternion,
+    yaw_quaternion,
+)
 
 ODOM_FRAME = "odom"
 FRAME_OF_SIDE = {Side.LEFT: "l_sole", Side.RIGHT: "r_sole"}
@@ -80,13 +87,14 @@ def sample_time(k: int, dt: float) -> Time:
     return ns_to_time(int(k) * dt_ns(dt))
 
 
-def yaw_quaternion(yaw: float) -> Quaternion:
-    return Quaternion(x=0.0, y=0.0, z=math.sin(yaw / 2.0), w=math.cos(yaw / 2.0))
+def yaw_quaternion_msg(yaw: float) -> Quaternion:
+    x, y, z, w = yaw_quaternion(yaw)
+    return Quaternion(x=x, y=y, z=z, w=w)
 
 
-def quaternion_yaw(q: Quaternion) -> float:
-    """Yaw of a quaternion (ZYX Euler)."""
-    return math.atan2(2.0 * (q.w * q.z + q.x * q.y), 1.0 - 2.0 * (q.y * q.y + q.z * q.z))
+def quaternion_msg_yaw(q: Quaternion) -> float:
+    """Yaw of a quaternion message (ZYX Euler)."""
+    return quaternion_yaw(q.x, q.y, q.z, q.w)
 
 
 def _pose_stamped(ns: int, frame: str, x: float, y: float, yaw: float = 0.0) -> PoseStamped:
@@ -99,7 +107,7 @@ def _pose_stamped(ns: int, frame: str, x: float, y: float, yaw: float = 0.0) -> 
     p.x, p.y = float(x), float(y)
     if yaw:
         q = ps.pose.orientation
-        q.z, q.w = math.sin(yaw / 2.0), math.cos(yaw / 2.0)
+        _, _, q.z, q.w = yaw_quaternion(yaw)
     return ps
 
 
@@ -181,7 +189,7 @@ def _timeline_from_keys(keys: Iterable[Key], stamp_ns: int, dt: float) -> FootTi
         if fid in SIDE_OF_FRAME:
             if not all(math.isfinite(v) for v in (x, y, qx, qy, qz, qw)):
                 raise TimelineError(f"footsteps: non-finite pose of {fid} at sample {k}")
-            yaw = math.atan2(2.0 * (qw * qz + qx * qy), 1.0 - 2.0 * (qy * qy + qz * qz))
+            yaw = quaternion_yaw(qx, qy, qz, qw)
             rows.append((SIDE_OF_FRAME[fid], k, x, y, yaw, None))
         elif fid in MARK_OF_FRAME:
             rows.append((None, k, 0.0, 0.0, 0.0, MARK_OF_FRAME[fid]))
@@ -338,35 +346,6 @@ def tilt_from_imu(msg: Imu) -> tuple[float, float] | None:
 # -- /walk/foot_targets ----------------------------------------------------------------------
 
 
-def rotation_to_quaternion(
-    R: np.ndarray | Sequence[Sequence[float]],
-) -> tuple[float, float, float, float]:
-    """3×3 rotation → (x, y, z, w), Shepperd's method (w ≥ 0)."""
-    (m00, m01, m02), (m10, m11, m12), (m20, m21, m22) = (
-        R.tolist() if isinstance(R, np.ndarray) else R
-    )
-    tr = m00 + m11 + m22
-    if tr > 0:
-        s = 2.0 * math.sqrt(tr + 1.0)
-        w, x = 0.25 * s, (m21 - m12) / s
-        y, z = (m02 - m20) / s, (m10 - m01) / s
-    elif m00 > m11 and m00 > m22:
-        s = 2.0 * math.sqrt(1.0 + m00 - m11 - m22)
-        w, x = (m21 - m12) / s, 0.25 * s
-        y, z = (m01 + m10) / s, (m02 + m20) / s
-    elif m11 > m22:
-        s = 2.0 * math.sqrt(1.0 + m11 - m00 - m22)
-        w, x = (m02 - m20) / s, (m01 + m10) / s
-        y, z = 0.25 * s, (m12 + m21) / s
-    else:
-        s = 2.0 * math.sqrt(1.0 + m22 - m00 - m11)
-        w, x = (m10 - m01) / s, (m02 + m20) / s
-        y, z = (m12 + m21) / s, 0.25 * s
-    if w < 0:
-        x, y, z, w = -x, -y, -z, -w
-    return float(x), float(y), float(z), float(w)
-
-
 def pose_msg(R: np.ndarray | Sequence[Sequence[float]], x: float, y: float, z: float) -> Pose:
     """Rotation (3×3) and position → geometry_msgs/Pose, filled in place (nested keyword
     constructors cost ~3x more)."""
@@ -390,11 +369,11 @@ def foot_targets_to_msg(
     """``poses[0]`` left sole, ``poses[1]`` right sole (6-D world → Pose), ``poses[2]`` CoM
     target with the torso orientation target (upright, yaw = mean of the feet's yaw)."""
     yl, yr = float(left[5]), float(right[5])
-    yaw = math.atan2(math.sin(yl) + math.sin(yr), math.cos(yl) + math.cos(yr))
+    yaw = mean_yaw(yl, yr)
     c = Pose()
     pos, q = c.position, c.orientation
     pos.x, pos.y, pos.z = float(com[0]), float(com[1]), float(com[2])
-    q.z, q.w = math.sin(yaw / 2.0), math.cos(yaw / 2.0)  # yaw_quaternion, filled in place
+    _, _, q.z, q.w = yaw_quaternion(yaw)  # filled in place
     msg = PoseArray()
     msg.header.stamp = stamp
     msg.header.frame_id = ODOM_FRAME
@@ -421,7 +400,7 @@ def markers_msg(timeline: FootTimeline, ref: np.ndarray, stamp: Time) -> MarkerA
                 continue
             m = Marker(header=header, ns="footsteps", id=i, type=Marker.CUBE, action=Marker.ADD)
             m.pose.position = Point(x=kf.x, y=kf.y, z=_FOOT[2] / 2)
-            m.pose.orientation = yaw_quaternion(kf.yaw)
+            m.pose.orientation = yaw_quaternion_msg(kf.yaw)
             m.scale.x, m.scale.y, m.scale.z = _FOOT
             m.color = colours[side]
             m.lifetime = Duration(sec=0)

@@ -30,10 +30,10 @@ from sensor_msgs.msg import Imu, JointState, PointCloud2, PointField
 from std_msgs.msg import Header
 
 from walk_control.core.foot_timeline import FootTimeline
-from walk_control.core.orientation import pose_to_matrix as pose6_to_matrix
-from walk_control.core.orientation import quaternion_rotation
 from walk_control.core.pattern_generator import Side
 from walk_control.core.robot_model import BODY_JOINTS, FSR_FRAMES
+from walk_control.core.rotations import log_so3, quaternion_rotation
+from walk_control.core.rotations import pose_to_matrix as pose6_to_matrix
 from walk_control.core.walk_stages import ControllerOutput, Measurement
 from walk_control.nodes.cdr import JointStateWriter
 from walk_control.nodes.conversions import (
@@ -396,22 +396,12 @@ def odometry_msg(
         R = torso[:3, :3]
         v_world = (torso[:3, 3] - previous[:3, 3]) / dt
         dR = previous[:3, :3].T @ R  # rotation from the previous to this pose, in the body
-        w_body = _log_so3(dR) / dt
+        w_body = log_so3(dR) / dt
         v_body = R.T @ v_world
         tw = odom.twist.twist
         tw.linear.x, tw.linear.y, tw.linear.z = (float(v) for v in v_body)
         tw.angular.x, tw.angular.y, tw.angular.z = (float(v) for v in w_body)
     return odom
-
-
-def _log_so3(R: np.ndarray) -> np.ndarray:
-    """Rotation vector of ``R`` (small angles per tick)."""
-    c = max(-1.0, min(1.0, (float(np.trace(R)) - 1.0) / 2.0))
-    theta = math.acos(c)
-    v = np.array([R[2, 1] - R[1, 2], R[0, 2] - R[2, 0], R[1, 0] - R[0, 1]])
-    if theta < 1e-9:
-        return 0.5 * v
-    return theta / (2.0 * math.sin(theta)) * v
 
 
 # -- diagnostics -----------------------------------------------------------------------------
