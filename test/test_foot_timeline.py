@@ -7,7 +7,7 @@ import numpy as np
 import pytest
 
 from walk_control.core.foot_timeline import FootTimeline, Keyframe, Mark, TimelineError
-from walk_control.core.pattern_generator import Side
+from walk_control.core.gait import Side
 from walk_control.core.swing_leg import SwingTrajectory
 from walk_control.core.walk_planner import WalkPlanner, load_walk_planner_params
 

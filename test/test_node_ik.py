@@ -60,7 +60,7 @@ class Driver(Node):
 def _right_swing_footsteps(start_ns: int, k_from: int):
     """Footsteps in which the right foot swings from tick ``k_from`` on (stance left)."""
     from walk_control.core.foot_timeline import FootTimeline, Keyframe, Mark
-    from walk_control.core.pattern_generator import Side
+    from walk_control.core.gait import Side
     from walk_control.nodes.conversions import timeline_to_path
 
     k0 = start_ns // TICK_NS

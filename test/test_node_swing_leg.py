@@ -217,7 +217,7 @@ def test_conversions_round_trip_and_refusals() -> None:
     """Footsteps, modifications, controller state and IMU conversions: exact round trips,
     clear ValueErrors for unknown frames, missing names and NaN."""
     from walk_control.core.foot_timeline import TimelineError
-    from walk_control.core.pattern_generator import Side
+    from walk_control.core.gait import Side
     from walk_control.nodes.conversions import (
         controller_error_from_msg,
         modifications_to_path,

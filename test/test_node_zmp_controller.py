@@ -22,7 +22,7 @@ from sensor_msgs.msg import Imu, JointState, PointCloud2
 from std_msgs.msg import Header
 
 from walk_control.core.foot_timeline import FootTimeline, Keyframe, Mark
-from walk_control.core.pattern_generator import Side
+from walk_control.core.gait import Side
 from walk_control.core.robot_frame import initial_walking_pose
 from walk_control.core.robot_model import FSR_FRAMES
 from walk_control.core.rotations import pose_to_matrix as pose6_to_matrix

@@ -9,13 +9,11 @@ from dataclasses import replace
 import numpy as np
 import pytest
 
+from walk_control.core.gait import SegmentKind, Side, SupportPhase
 from walk_control.core.params import ParameterError
 from walk_control.core.pattern_generator import (
     PatternGenerator,
     PatternParams,
-    SegmentKind,
-    Side,
-    SupportPhase,
     load_pattern_params,
 )
 

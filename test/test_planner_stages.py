@@ -8,7 +8,7 @@ import numpy as np
 import pytest
 
 from walk_control.core.foot_timeline import FootTimeline
-from walk_control.core.pattern_generator import Side
+from walk_control.core.gait import Side
 from walk_control.core.planner_stages import (
     ModificationRefusedError,
     PatternStage,

@@ -6,8 +6,8 @@ from __future__ import annotations
 import numpy as np
 import pytest
 
+from walk_control.core.gait import SupportPhase
 from walk_control.core.params import ParameterError
-from walk_control.core.pattern_generator import SupportPhase
 from walk_control.core.swing_leg import (
     SwingParams,
     SwingShape,

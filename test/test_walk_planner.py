@@ -7,7 +7,7 @@ from __future__ import annotations
 import numpy as np
 import pytest
 
-from walk_control.core.pattern_generator import SupportPhase
+from walk_control.core.gait import SupportPhase
 from walk_control.core.preview_control import ControllerParams, ZmpIpController, design
 from walk_control.core.walk_planner import WalkPlanner
 

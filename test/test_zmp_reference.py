@@ -7,13 +7,9 @@ from dataclasses import replace
 import numpy as np
 import pytest
 
+from walk_control.core.gait import SegmentKind, SupportPhase
 from walk_control.core.params import ParameterError
-from walk_control.core.pattern_generator import (
-    PatternGenerator,
-    PatternParams,
-    SegmentKind,
-    SupportPhase,
-)
+from walk_control.core.pattern_generator import PatternGenerator, PatternParams
 from walk_control.core.zmp_reference import ZmpParams, ZmpReference, bezier3, load_zmp_params
 
 P = PatternParams()

@@ -14,7 +14,7 @@ from dataclasses import dataclass, field
 
 import numpy as np
 
-from walk_control.core.pattern_generator import Side
+from walk_control.core.gait import Side
 from walk_control.core.rotations import (
     pose_to_matrix,
     quaternion_matrix,

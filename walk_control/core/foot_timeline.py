@@ -1,6 +1,6 @@
 """The walk plan as it crosses the topic ``/walk/footsteps``: foot keyframes sorted by time.
 
-The pattern generator (5.1) owns the :class:`~walk_control.core.pattern_generator.Plan`; the
+The pattern generator (5.1) owns the :class:`~walk_control.core.gait.Plan`; the
 swing-leg controller (5.4) and the ZMP/IP controller (5.3) only need *where each foot is and
 when it moves*. A :class:`FootTimeline` is that, ROS-free, built from a ``Plan``
 (:meth:`FootTimeline.from_plan`) or from the rows of a message (:meth:`FootTimeline.from_rows`;
@@ -43,14 +43,7 @@ from dataclasses import dataclass
 
 import numpy as np
 
-from walk_control.core.pattern_generator import (
-    OPEN_END,
-    Footstep,
-    Plan,
-    SegmentKind,
-    Side,
-    SupportPhase,
-)
+from walk_control.core.gait import OPEN_END, Footstep, Plan, SegmentKind, Side, SupportPhase
 
 
 class KeyKind(enum.Enum):

@@ -35,8 +35,8 @@ from walk_control.core.params import (
     from_mapping,
     require_nonnegative,
     require_positive,
+    walk_section,
 )
-from walk_control.core.pattern_generator import _merged
 from walk_control.core.rotations import euler_to_rotation, floats6, rotation_to_euler
 
 SECTION = "swing_leg"
@@ -182,5 +182,5 @@ def load_orientation_params(
     path: str | Path | None = None, controller_path: str | Path | None = None
 ) -> OrientationParams:
     """OrientationParams from ``config/walk.yaml`` (``swing_leg: orientation.*``)."""
-    values = _merged(path, controller_path, SECTION)
+    values = walk_section(path, controller_path, SECTION)
     return from_mapping(OrientationParams, values, source=str(path or "walk.yaml"), prefix=PREFIX)

@@ -213,3 +213,17 @@ def require_finite(name: str, value: Any) -> None:
         raise ParameterError(f"{name} must be numeric, got {value!r}") from exc
     if not np.all(np.isfinite(arr)):
         raise ParameterError(f"{name} must be finite, got {value!r}")
+
+
+def walk_section(
+    path: str | Path | None, controller_path: str | Path | None, section: str
+) -> dict[str, object]:
+    """A section of ``config/walk.yaml`` over the shared values: ``/**`` of controller.yaml,
+    then ``/**`` and ``section`` of walk.yaml (later keys win; one dict, flattened keys)."""
+    ctrl = load_file(controller_path or config_path("controller.yaml"))
+    walk = load_file(path or config_path("walk.yaml"))
+    values: dict[str, object] = {}
+    values.update(ctrl.get("/**", {}))
+    values.update(walk.get("/**", {}))
+    values.update(walk.get(section, {}))
+    return values

@@ -32,8 +32,9 @@ from typing import NamedTuple
 import numpy as np
 
 from walk_control.core.foot_timeline import FootTimeline, Swing
+from walk_control.core.gait import Plan, SegmentKind, Side
 from walk_control.core.orientation import OrientationController
-from walk_control.core.pattern_generator import PatternGenerator, Plan, SegmentKind, Side
+from walk_control.core.pattern_generator import PatternGenerator
 from walk_control.core.step_adjustment import Candidate, Modification, StepAdjuster
 from walk_control.core.swing_leg import SwingShape, SwingTrajectory
 from walk_control.core.walk_planner import WalkPlannerParams

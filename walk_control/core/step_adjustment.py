@@ -39,8 +39,8 @@ from walk_control.core.params import (
     require_int_at_least,
     require_nonnegative,
     require_positive,
+    walk_section,
 )
-from walk_control.core.pattern_generator import _merged
 
 SECTION = "swing_leg"
 PREFIX = "step_adjustment."
@@ -234,7 +234,7 @@ def load_step_adjustment_params(
     path: str | Path | None = None, controller_path: str | Path | None = None
 ) -> StepAdjustmentParams:
     """StepAdjustmentParams from ``config/walk.yaml`` (``swing_leg: step_adjustment.*``)."""
-    values = _merged(path, controller_path, SECTION)
+    values = walk_section(path, controller_path, SECTION)
     return from_mapping(
         StepAdjustmentParams, values, source=str(path or "walk.yaml"), prefix=PREFIX
     )

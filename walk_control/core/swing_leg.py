@@ -35,8 +35,8 @@ from walk_control.core.params import (
     require_finite,
     require_int_at_least,
     require_nonnegative,
+    walk_section,
 )
-from walk_control.core.pattern_generator import _merged
 
 SECTION = "swing_leg"
 
@@ -197,5 +197,5 @@ def load_swing_params(
     path: str | Path | None = None, controller_path: str | Path | None = None
 ) -> SwingParams:
     """SwingParams from ``config/walk.yaml`` (section ``swing_leg``)."""
-    values = _merged(path, controller_path, SECTION)
+    values = walk_section(path, controller_path, SECTION)
     return from_mapping(SwingParams, values, source=str(path or "walk.yaml"))

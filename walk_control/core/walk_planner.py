@@ -31,22 +31,21 @@ from pathlib import Path
 
 import numpy as np
 
+from walk_control.core.gait import Footstep, Plan, Segment, SegmentKind, Side, SupportPhase
 from walk_control.core.orientation import (
     OrientationController,
     OrientationParams,
     load_orientation_params,
 )
-from walk_control.core.params import ParameterError, require_int_at_least, require_positive
+from walk_control.core.params import (
+    ParameterError,
+    require_int_at_least,
+    require_positive,
+    walk_section,
+)
 from walk_control.core.pattern_generator import (
-    Footstep,
     PatternGenerator,
     PatternParams,
-    Plan,
-    Segment,
-    SegmentKind,
-    Side,
-    SupportPhase,
-    _merged,
     load_pattern_params,
 )
 from walk_control.core.step_adjustment import (
@@ -89,7 +88,7 @@ def load_walk_planner_params(
     path: str | Path | None = None, controller_path: str | Path | None = None
 ) -> WalkPlannerParams:
     """Everything from ``config/walk.yaml`` + ``/**`` of ``config/controller.yaml``."""
-    shared = _merged(path, controller_path, "pattern_generator")
+    shared = walk_section(path, controller_path, "pattern_generator")
     n = int(shared.get("preview_samples", 100))  # type: ignore[call-overload]
     pattern = load_pattern_params(path, controller_path)
     if pattern.horizon_samples < n + 1:

@@ -33,16 +33,8 @@ from dataclasses import dataclass, field
 
 import numpy as np
 
-from walk_control.core.params import ParameterError, from_mapping, require_finite
-from walk_control.core.pattern_generator import (
-    Footstep,
-    Plan,
-    Segment,
-    SegmentKind,
-    Side,
-    SupportPhase,
-    _merged,
-)
+from walk_control.core.gait import Footstep, Plan, Segment, SegmentKind, Side, SupportPhase
+from walk_control.core.params import ParameterError, from_mapping, require_finite, walk_section
 
 SECTION = "pattern_generator"
 PREFIX = "zmp."
@@ -233,7 +225,7 @@ class ZmpReference:
 
 def load_zmp_params(path: str | None = None, controller_path: str | None = None) -> ZmpParams:
     """ZmpParams from ``config/walk.yaml`` (``pattern_generator: zmp.*``)."""
-    values = _merged(path, controller_path, SECTION)
+    values = walk_section(path, controller_path, SECTION)
     return from_mapping(ZmpParams, values, source=str(path or "walk.yaml"), prefix=PREFIX)
 
 

@@ -35,7 +35,7 @@ from std_msgs.msg import ColorRGBA, Header
 from visualization_msgs.msg import Marker, MarkerArray
 
 from walk_control.core.foot_timeline import FootTimeline, Mark, Row, TimelineError
-from walk_control.core.pattern_generator import Side
+from walk_control.core.gait import Side
 from walk_control.core.rotations import (
     euler_to_rotation,
     mean_yaw,

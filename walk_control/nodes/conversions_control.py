@@ -30,7 +30,7 @@ from sensor_msgs.msg import Imu, JointState, PointCloud2, PointField
 from std_msgs.msg import Header
 
 from walk_control.core.foot_timeline import FootTimeline
-from walk_control.core.pattern_generator import Side
+from walk_control.core.gait import Side
 from walk_control.core.robot_model import BODY_JOINTS, FSR_FRAMES
 from walk_control.core.rotations import log_so3, quaternion_rotation
 from walk_control.core.rotations import pose_to_matrix as pose6_to_matrix

@@ -30,9 +30,9 @@ from nav_msgs.msg import Odometry, Path
 from sensor_msgs.msg import JointState
 
 from walk_control import trace
+from walk_control.core.gait import Side
 from walk_control.core.leg_ik import LegIKParams
 from walk_control.core.params import ParameterError
-from walk_control.core.pattern_generator import Side
 from walk_control.core.robot_frame import ArmSwingParams, initial_walking_pose
 from walk_control.core.robot_model import BODY_JOINTS
 from walk_control.core.walk_stages import IkOutput, IkStage
