@@ -40,12 +40,13 @@ swing_leg:
     degree: 3                  # B-spline degree
     control_progress: [0.0, 0.0, 0.0, 0.15, 0.6, 1.0, 1.0, 1.0, 1.0, 1.0]  # along the step
     control_height: [0.0, 0.0, 0.6, 1.0, 1.0, 1.0, 0.7, 0.3, 0.0, 0.0]     # scaled to peak
-    step_adjustment:           # Fig. 5.5
+    step_modification:         # Fig. 5.5
+      enabled: true            # step modification on/off
       p_max_m: 0.10            # [m] bound on |s_i + m_i|
       i_max: 3                 # candidates tried before giving up
       swing_deadline: 0.05     # [s] swing target frozen this long before touchdown
       min_lateral_distance: 0.07   # [m] no leg crossing (sole origins)
-      max_step_x: 0.12         # [m] reach along x from the previous foot
+      max_reach_x: 0.12        # [m] reach along x from the previous foot
       max_lateral_distance: 0.22   # [m] reach sideways from the previous foot
       min_norm: 0.01           # [m] per-cycle modifications smaller than this are left to the
                                # controller (normal walking: median 0.8 mm, 90 % < 4 mm;

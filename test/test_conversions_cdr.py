@@ -12,8 +12,7 @@ from nav_msgs.msg import Path
 from rclpy.serialization import deserialize_message, serialize_message
 
 from walk_control.core.foot_timeline import TimelineError
-from walk_control.core.planner_stages import PatternStage
-from walk_control.core.walk_planner import load_walk_planner_params
+from walk_control.core.stages import PatternStage, load_walk_params
 from walk_control.nodes.conversions import (
     FootstepsCache,
     sample_time,
@@ -27,7 +26,7 @@ DT = 0.01
 
 def _walk_paths(n: int = 600) -> list[Path]:
     """Footsteps of a walk with forward, sideways and turning commands (marks, yaw, both feet)."""
-    stage = PatternStage(load_walk_planner_params())
+    stage = PatternStage(load_walk_params())
     cache = FootstepsCache()
     out = []
     for k in range(n):

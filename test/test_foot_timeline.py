@@ -1,5 +1,6 @@
 """FootTimeline (the plan on /walk/footsteps): built from a Plan and rebuilt from message rows
-it gives exactly WalkPlanner's phases, stance sides and planned foot poses."""
+it gives exactly the phases, stance sides, planned foot poses and step-modification
+candidates that the Plan's segments give (the reference below reads the segments directly)."""
 
 from __future__ import annotations
 
@@ -7,11 +8,12 @@ import numpy as np
 import pytest
 
 from walk_control.core.foot_timeline import FootTimeline, Keyframe, Mark, TimelineError
-from walk_control.core.gait import Side
-from walk_control.core.swing_leg import SwingTrajectory
-from walk_control.core.walk_planner import WalkPlanner, load_walk_planner_params
+from walk_control.core.gait import Plan, Segment, SegmentKind, Side, SupportPhase
+from walk_control.core.stages import load_walk_params
+from walk_control.core.swing_trajectory import SwingTrajectory
+from walk_control.core.walk_planner import WalkPlanner
 
-PARAMS = load_walk_planner_params()
+PARAMS = load_walk_params()
 
 
 def _forward(k: int) -> tuple[float, float, float]:
@@ -36,12 +38,60 @@ def _stop_and_go(k: int) -> tuple[float, float, float]:
 PROFILES = {"forward": _forward, "sideways": _sideways, "turning": _turning, "stop": _stop_and_go}
 
 
-def _reference(scratch: WalkPlanner, plan, kk: int):
-    """WalkPlanner's own answer for sample kk of plan (fresh swing trajectories)."""
-    scratch._swings.clear()
-    left, right, s = scratch.feet_at(plan, kk)
+def _ground(f) -> np.ndarray:
+    return np.array([f.x, f.y, 0.0, 0.0, 0.0, f.yaw])
+
+
+def _plan_support_side(seg: Segment, kk: int) -> Side:
+    """The stance foot from a segment: SS its stance; DS after a step the foot of the last
+    phase; START's weight shift the first stance foot; STAND the left foot (convention)."""
+    if seg.stance is not None and kk >= seg.k_ss:
+        return seg.stance.side
+    if seg.kind in (SegmentKind.STEP, SegmentKind.STOP) and seg.landed is not None:
+        return seg.landed.side.other
+    if seg.kind is SegmentKind.START and seg.stance is not None:
+        return seg.stance.side
+    return Side.LEFT
+
+
+def _reference(plan: Plan, shape, kk: int):
+    """The plan's own answer for sample kk: phase, stance, feet (fresh swing trajectory)."""
     seg = plan.segment_at(kk)
-    return seg.phase(kk), WalkPlanner._support_side(seg, kk), left, right, s
+    left, right, s = _ground(seg.left), _ground(seg.right), None
+    if seg.phase(kk) is not SupportPhase.DOUBLE and seg.swing_from is not None:
+        assert seg.swing_to is not None
+        s = (kk - seg.k_ss) / max(seg.k_end - seg.k_ss, 1)
+        start = np.array([seg.swing_from.x, seg.swing_from.y, seg.swing_from.yaw])
+        target = np.array([seg.swing_to.x, seg.swing_to.y, seg.swing_to.yaw])
+        pose = SwingTrajectory(start, target, shape).pose(s)
+        if seg.swing_from.side is Side.LEFT:
+            left = pose
+        else:
+            right = pose
+    return seg.phase(kk), _plan_support_side(seg, kk), left, right, s
+
+
+def _plan_candidates(plan: Plan) -> list[tuple]:
+    """Footsteps not yet landed from the segments: (side, t0, xy, stance xy, stance yaw,
+    in swing)."""
+    k = plan.k_now
+    out = []
+    for seg in plan.segments:
+        f = seg.swing_to
+        if f is None or seg.stance is None or f.k_land is None or f.k_land <= k:
+            continue
+        swinging = seg.k_ss <= k < seg.k_end
+        out.append(
+            (
+                int(f.side),
+                f.k_land - k,
+                (f.x, f.y),
+                (seg.stance.x, seg.stance.y),
+                seg.stance.yaw,
+                swinging,
+            )
+        )
+    return out
 
 
 def _timeline_feet(tl: FootTimeline, shape, kk: int):
@@ -56,9 +106,9 @@ def _timeline_feet(tl: FootTimeline, shape, kk: int):
 
 
 @pytest.mark.parametrize("name, commit", [(n, None) for n in PROFILES] + [("stop", 0)])
-def test_round_trip_matches_walk_planner(name: str, commit: int | None) -> None:
+def test_round_trip_matches_the_plan(name: str, commit: int | None) -> None:
     """Every 3rd tick, every sample of the N+1 horizon: phase, stance side, both feet (and
-    the swing phase) from the rebuilt timeline equal WalkPlanner's exactly (also with
+    the swing phase) from the rebuilt timeline equal the plan's exactly (also with
     commit_samples=0: a START that begins at the command's sample)."""
     from dataclasses import replace
 
@@ -66,7 +116,7 @@ def test_round_trip_matches_walk_planner(name: str, commit: int | None) -> None:
     params = PARAMS
     if commit is not None:
         params = replace(PARAMS, pattern=replace(PARAMS.pattern, commit_samples=commit))
-    wp, scratch = WalkPlanner(params), WalkPlanner(params)
+    wp = WalkPlanner(params)
     n = PARAMS.preview_samples
     checked = mismatches = 0
     worst = 0.0
@@ -77,9 +127,9 @@ def test_round_trip_matches_walk_planner(name: str, commit: int | None) -> None:
             continue
         tl = FootTimeline.from_rows(FootTimeline.from_plan(out.plan).rows(), k_now=k)
         for kk in range(k, k + n + 1):
-            phase, side, left, right, s = _reference(scratch, out.plan, kk)
+            phase, side, left, right, s = _reference(out.plan, wp.swing.shape, kk)
             kinds.add(out.plan.segment_at(kk).kind.value)
-            tleft, tright, ts = _timeline_feet(tl, scratch.shape, kk)
+            tleft, tright, ts = _timeline_feet(tl, wp.swing.shape, kk)
             err = max(np.abs(tleft - left).max(), np.abs(tright - right).max())
             worst = max(worst, err)
             checked += 1
@@ -100,14 +150,14 @@ def test_round_trip_matches_walk_planner(name: str, commit: int | None) -> None:
 def test_walking_in_place_swings_with_equal_poses() -> None:
     """Stepping in place (walk=True at zero speed, 6.5): lift-off and touchdown poses are
     equal, the foot still swings between them (pairs, not pose differences)."""
-    wp, scratch = WalkPlanner(PARAMS), WalkPlanner(PARAMS)
+    wp = WalkPlanner(PARAMS)
     swings = 0
     for k in range(400):
         out = wp.tick(k, (0.0, 0.0, 0.0), walk=True)
     tl = FootTimeline.from_rows(FootTimeline.from_plan(out.plan).rows(), k_now=k)
     for kk in range(k, k + 101):
-        phase, side, left, right, _s = _reference(scratch, out.plan, kk)
-        tleft, tright, ts = _timeline_feet(tl, scratch.shape, kk)
+        phase, side, left, right, _s = _reference(out.plan, wp.swing.shape, kk)
+        tleft, tright, ts = _timeline_feet(tl, wp.swing.shape, kk)
         assert tl.phase(kk) == phase and tl.support_side(kk) == side
         assert np.array_equal(tleft, left) and np.array_equal(tright, right)
         swings += ts is not None
@@ -117,8 +167,8 @@ def test_walking_in_place_swings_with_equal_poses() -> None:
     assert np.allclose(lift[0].pose, lift[1].pose)
 
 
-def test_future_steps_are_walk_planner_candidates() -> None:
-    """future_steps(k) gives WalkPlanner.candidates' touchdowns, stance feet and t0."""
+def test_future_steps_are_the_plans_candidates() -> None:
+    """future_steps(k) gives the plan's future touchdowns, stance feet and t0."""
     wp = WalkPlanner(PARAMS)
     compared = 0
     for k in range(600):
@@ -127,16 +177,16 @@ def test_future_steps_are_walk_planner_candidates() -> None:
             continue
         tl = FootTimeline.from_plan(out.plan)
         fut = tl.future_steps(k)
-        cands = wp.candidates()
+        cands = _plan_candidates(out.plan)
         assert len(fut) == len(cands)
-        for f, c in zip(fut, cands, strict=True):
-            assert int(f.side) == c.side and f.k_touchdown - k == c.t0
-            assert (f.pose[0], f.pose[1]) == c.xy
-            assert (f.stance[0], f.stance[1]) == c.previous_xy and f.stance[2] == c.previous_yaw
+        for f, (side, t0, xy, stance_xy, stance_yaw, in_swing) in zip(fut, cands, strict=True):
+            assert int(f.side) == side and f.k_touchdown - k == t0
+            assert (f.pose[0], f.pose[1]) == xy
+            assert (f.stance[0], f.stance[1]) == stance_xy and f.stance[2] == stance_yaw
             swinging = f.k_liftoff <= k < f.k_touchdown
-            assert swinging == (c.in_swing_remaining is not None)
+            assert swinging == in_swing
             compared += 1
-    print(f"{compared} future footsteps compared with WalkPlanner.candidates")
+    print(f"{compared} future footsteps compared with the plan's segments")
     assert compared > 100
 
 

@@ -14,7 +14,6 @@ import pytest
 
 from walk_control.core.foot_timeline import FootTimeline
 from walk_control.core.orientation import compensate
-from walk_control.core.planner_stages import PatternStage, SwingLegStage
 from walk_control.core.preview_control import design, load_controller_params
 from walk_control.core.rotations import (
     euler_to_rotation,
@@ -31,8 +30,8 @@ from walk_control.core.sensor_estimates import (
     tilt_rotation,
     zmp_from_fsr,
 )
-from walk_control.core.swing_leg import SwingShape
-from walk_control.core.walk_planner import load_walk_planner_params
+from walk_control.core.stages import PatternStage, SwingLegStage, load_walk_params
+from walk_control.core.swing_trajectory import SwingShape
 
 ROUNDING = 1e-15  # a few ulps of values of order 1
 
@@ -94,7 +93,7 @@ def test_swing_shape_memo_returns_the_spline_values() -> None:
 
 @pytest.fixture(scope="module")
 def walking_timelines() -> list[tuple[int, FootTimeline]]:
-    params = load_walk_planner_params()
+    params = load_walk_params()
     stage = PatternStage(params)
     out = []
     for k in range(400):
@@ -105,7 +104,7 @@ def walking_timelines() -> list[tuple[int, FootTimeline]]:
 
 
 def test_limited_candidates_are_the_first_ones(walking_timelines) -> None:
-    params = load_walk_planner_params()
+    params = load_walk_params()
     swing = SwingLegStage(params, design(load_controller_params()).G_e)
     counts = []
     for k, tl in walking_timelines:
@@ -224,7 +223,7 @@ def test_message_conversions_fast_paths() -> None:
 
 
 def test_pattern_stage_reuses_the_timeline_only_for_the_same_segments() -> None:
-    stage = PatternStage(load_walk_planner_params())
+    stage = PatternStage(load_walk_params())
     reused = 0
     for k in range(300):
         cmd = (0.1, 0.0, 0.0) if k < 150 else (0.05, 0.03, 0.3)

@@ -18,7 +18,7 @@ from std_msgs.msg import Header
 from walk_control.core.robot_frame import initial_walking_pose
 from walk_control.core.robot_model import BODY_JOINTS
 from walk_control.core.rotations import pose_to_matrix, rot_z
-from walk_control.core.walk_stages import IkStage
+from walk_control.core.stages import IkStage
 from walk_control.nodes.common import LOCKSTEP_QOS, RELIABLE_QOS, stamp_to_ns
 from walk_control.nodes.conversions_control import (
     foot_targets_from_msg,
@@ -216,7 +216,7 @@ def test_ik_node_parameters_refused_with_reason(ros) -> None:
 
 
 def test_stance_from_targets() -> None:
-    from walk_control.nodes.ik import stance_from_targets
+    from walk_control.core.stages import stance_from_targets
 
     got = [
         stance_from_targets(0.0, 0.02, "right"),

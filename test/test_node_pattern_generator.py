@@ -23,7 +23,7 @@ from std_msgs.msg import String
 
 from walk_control.core.foot_timeline import rows_equal
 from walk_control.core.gait import Side
-from walk_control.core.planner_stages import PatternStage
+from walk_control.core.stages import PatternStage
 from walk_control.nodes.common import LOCKSTEP_QOS, RELIABLE_QOS, sim_time_parameter
 from walk_control.nodes.conversions import (
     modifications_to_path,

@@ -16,8 +16,8 @@ from ros_helpers import spin_until
 from sensor_msgs.msg import Imu, JointState
 from std_msgs.msg import Header
 
-from walk_control.core.planner_stages import PatternStage, SwingLegStage
 from walk_control.core.rotations import matrix_to_pose
+from walk_control.core.stages import PatternStage, SwingLegStage
 from walk_control.nodes.common import LOCKSTEP_QOS, sim_time_parameter
 from walk_control.nodes.conversions import (
     modifications_from_path,
@@ -160,7 +160,7 @@ def test_large_error_gives_a_modification(graph, enabled: bool) -> None:
     """A 1 cm CoM error while walking: /walk/step_modification carries the footstep chosen by
     Fig. 5.5 (foot, touchdown stamp, target = the stage's); step_modification=false: none."""
     executor, make = graph
-    sl, drv = make(step_modification=enabled)
+    sl, drv = make(**{"step_modification.enabled": enabled})
     ps = PatternStage(sl.planner_params)
     ref_stage = SwingLegStage(sl.planner_params, sl.gain_table)
     T = 230
@@ -208,7 +208,7 @@ def test_bad_inputs_counted(graph) -> None:
     print(sl.counters)
     assert sl.counters["bad_footsteps"] == 1 and sl.counters["bad_controller_state"] == 1
     assert sl.counters["bad_imu"] == 1 and sl.counters["ticks"] == 3
-    (res,) = sl.set_parameters([Parameter("step_adjustment.p_max_m", value=-1.0)])
+    (res,) = sl.set_parameters([Parameter("step_modification.p_max_m", value=-1.0)])
     print("p_max_m -1 ->", res.reason)
     assert not res.successful and "p_max_m" in res.reason
 

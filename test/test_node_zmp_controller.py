@@ -1,4 +1,4 @@
-"""The ``zmp_controller`` node in-process: same numbers as ZmpIpStage, NaN input, parameters.
+"""The ``zmp_controller`` node in-process: same numbers as ControllerStage, NaN input, parameters.
 
 Plus the closed loop: sim_bridge + zmp_controller + ik + a fake planner/swing leg publishing a
 standing reference; the simulated Nao stands 3 s.
@@ -26,7 +26,7 @@ from walk_control.core.gait import Side
 from walk_control.core.robot_frame import initial_walking_pose
 from walk_control.core.robot_model import FSR_FRAMES
 from walk_control.core.rotations import pose_to_matrix as pose6_to_matrix
-from walk_control.core.walk_stages import Measurement, ZmpIpStage
+from walk_control.core.stages import ControllerStage, Measurement
 from walk_control.nodes.common import LOCKSTEP_QOS, RELIABLE_QOS, stamp_to_ns
 from walk_control.nodes.conversions import timeline_to_path, zmp_reference_to_cloud
 from walk_control.nodes.conversions_control import (
@@ -119,14 +119,14 @@ def _scenario(k: int, rng: np.random.Generator) -> dict[str, Any]:
 
 
 def test_controller_node_equals_stage_and_handles_nan(ros) -> None:
-    """Node output == direct ZmpIpStage calls (exact) for 8 ticks incl. NaN joints/IMU/FSR."""
+    """Node output == direct ControllerStage calls (exact) for 8 ticks incl. NaN joints/IMU/FSR."""
     from walk_control.nodes.zmp_controller import ZmpControllerNode
 
     executor, add = ros
     node = add(ZmpControllerNode())
     drv = add(Driver())
     assert spin_until(executor, drv.ready, 10.0)
-    stage = ZmpIpStage(node.stage.params, node.stage.feedback)
+    stage = ControllerStage(node.stage.params, node.stage.feedback)
     n1 = stage.params.preview_samples + 1
     rng = np.random.default_rng(3)
     left0, right0 = sole(0.0, FOOT_Y), sole(0.0, -FOOT_Y)
@@ -210,7 +210,11 @@ def test_controller_node_equals_stage_and_handles_nan(ros) -> None:
 
 def test_stance_from_footsteps() -> None:
     """Stance and planned soles of sample k from the footsteps timeline (contract format)."""
-    from walk_control.nodes.conversions_control import TimelineCache, feet_of_sample
+    from walk_control.core.stages import feet_of_sample as stage_feet
+    from walk_control.nodes.conversions_control import TimelineCache
+
+    def feet_of_sample(path, k, dt, cache=None):
+        return stage_feet((cache or TimelineCache()).get(path, dt), k)
 
     left0, right0 = sole(0, FOOT_Y), sole(0, -FOOT_Y)
     left1, right1 = sole(0.05, FOOT_Y), sole(0.1, -FOOT_Y)
@@ -448,27 +452,30 @@ SENSOR = ("/joint_states", "/imu", "/fsr/raw")
 def test_full_graph_reproduces_walk_loop(ros) -> None:
     """sim_bridge + pattern_generator + zmp_controller + swing_leg + ik vs ``run_walk``.
 
-    Same world start (the bridge's spawn pose), walking 0.1 m/s from 0.2 s without step
-    modification and tilt compensation (as ``run_walk(modification=False)``): model state and
-    measurements agree to 1e-12 for 3 s (standing, weight shift, swings of both feet; measured:
-    bit-exact). With modifications the two drift apart after the first one by chaos from
-    1e-17 rounding (a modification crosses the graph as an absolute footstep target).
+    Same world start (the bridge's spawn pose), the shipped parameters (observer, step
+    modification and tilt compensation on), 0.1 m/s forward from 0.2 s, then turning: the
+    loop hands the stages what the topics carry (the footsteps' yaws and the foot targets'
+    orientations as quaternions), so model state, measurements and joint commands are
+    bit-identical to the graph's, modifications included.
     """
 
     from geometry_msgs.msg import Twist
 
     from sim_bridge.node import SimBridgeNode
     from sim_bridge.world import NaoWorld
+    from walk_control.core.robot_model import BODY_JOINTS
     from walk_control.nodes.ik import IkNode
     from walk_control.nodes.pattern_generator import PatternGeneratorNode
     from walk_control.nodes.swing_leg import SwingLegNode
     from walk_control.nodes.zmp_controller import ZmpControllerNode
     from walk_control.walk_loop import run_walk
 
-    n_ticks = 300
+    n_ticks = 500
 
     def profile(t: float) -> tuple[float, float, float]:
-        return (0.1, 0.0, 0.0) if t >= 0.2 else (0.0, 0.0, 0.0)
+        if t < 0.2:
+            return (0.0, 0.0, 0.0)
+        return (0.1, 0.0, 0.0) if t < 3.0 else (0.05, 0.02, 0.3)
 
     class Driver(Node):
         def __init__(self) -> None:
@@ -476,7 +483,9 @@ def test_full_graph_reproduces_walk_loop(ros) -> None:
             self.pub = self.create_publisher(Twist, "/cmd_vel", RELIABLE_QOS)
             self.create_subscription(Clock, "/clock", self._on_clock, LOCKSTEP_QOS)
             self.create_subscription(JointState, "/walk/controller_state", self._on, LOCKSTEP_QOS)
+            self.create_subscription(JointState, "/joint_commands", self._on_cmd, LOCKSTEP_QOS)
             self.states: dict[int, np.ndarray] = {}
+            self.commands: dict[int, dict[str, float]] = {}
 
         def _on_clock(self, msg: Clock) -> None:
             tw = Twist()
@@ -486,26 +495,29 @@ def test_full_graph_reproduces_walk_loop(ros) -> None:
         def _on(self, msg: JointState) -> None:
             self.states[stamp_to_ns(msg.header.stamp)] = np.array(msg.position)
 
+        def _on_cmd(self, msg: JointState) -> None:
+            self.commands[stamp_to_ns(msg.header.stamp)] = dict(
+                zip(msg.name, msg.position, strict=True)
+            )
+
     executor, add = ros
     drv = add(Driver())
-    # as run_walk(modification=False): no step modification, no tilt compensation
-    no_mod = [
-        Parameter("step_modification", value=False),
-        Parameter("use_imu_tilt", value=False),
-    ]
     nodes = [
         add(PatternGeneratorNode()),
         add(ZmpControllerNode()),
-        add(SwingLegNode(parameter_overrides=no_mod)),
+        add(SwingLegNode()),
         add(IkNode()),
     ]
     bridge = add(SimBridgeNode(NaoWorld))
-    assert spin_until(executor, lambda: len(drv.states) >= n_ticks, 120.0)
-    log = run_walk(profile, n_ticks * 0.01, modification=False, use_imu_tilt=False)
+    assert spin_until(executor, lambda: len(drv.commands) >= n_ticks, 180.0)
+    log = run_walk(profile, n_ticks * 0.01)
     a = log.arrays()
     g = np.array([drv.states[k * TICK_NS] for k in range(n_ticks)])
     idx = {n: i for i, n in enumerate(CONTROLLER_STATE_NAMES)}
+    names = sorted(BODY_JOINTS)
+    cmd = np.array([[drv.commands[k * TICK_NS][n] for n in names] for k in range(n_ticks)])
     pairs = {
+        "joint_commands": (cmd, a["joint_commands"]),
         "com": (g[:, [idx["com_x"], idx["com_y"]]], a["com_model"]),
         "zmp": (g[:, [idx["zmp_x"], idx["zmp_y"]]], a["zmp_model"]),
         "meas_com": (g[:, [idx["meas_com_x"], idx["meas_com_y"]]], a["com_measured"]),
@@ -524,8 +536,12 @@ def test_full_graph_reproduces_walk_loop(ros) -> None:
         if first is not None:
             print("   graph", x[first], "loop", y[first])
         worst[name] = float(np.max(d))
-    assert max(worst.values()) <= 1e-12, worst
+    print(
+        f"modifications: graph {nodes[2].counters['modifications']}, loop {len(log.modifications)}"
+    )
+    assert max(worst.values()) == 0.0, worst
     assert min(swing.values()) > 10  # the comparison covers swings of both feet
+    assert len(log.modifications) >= 1  # ... and at least one step modification
     assert nodes[1].counters["swing_pose_from_footsteps"] == 0
     assert nodes[3].counters["stance_from_targets"] == 0
     assert not bridge.obs.truth.fallen

@@ -15,7 +15,8 @@ from walk_control.core.orientation import (
 )
 from walk_control.core.params import ParameterError
 from walk_control.core.rotations import matrix_to_pose, pose_to_matrix, tilt_matrix
-from walk_control.core.walk_planner import WalkPlanner, WalkPlannerParams
+from walk_control.core.stages import WalkParams
+from walk_control.core.walk_planner import WalkPlanner
 
 
 def tilt_about(pose: np.ndarray, pivot: np.ndarray, roll: float, pitch: float) -> np.ndarray:
@@ -95,7 +96,7 @@ def test_planner_swing_command_continuous_under_tilt():
     """Constant torso tilt: the commanded swing foot does not jump at lift-off (blend)."""
 
     def liftoff_change(blend: float, tilt: tuple[float, float]) -> float:
-        wp = WalkPlanner(WalkPlannerParams(orientation=OrientationParams(swing_blend=blend)))
+        wp = WalkPlanner(WalkParams(orientation=OrientationParams(swing_blend=blend)))
         outs = [wp.tick(k, (0.1, 0.0, 0.0), torso_tilt=tilt) for k in range(200)]
         feet = np.array([np.stack([o.left_foot[:3], o.right_foot[:3]]) for o in outs])
         change = np.abs(np.diff(feet, axis=0)).max(axis=(1, 2))

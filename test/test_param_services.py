@@ -21,7 +21,7 @@ NODES = ("pattern_generator", "zmp_controller", "swing_leg", "ik")
 CASES = (
     ("pattern_generator", "cmd_limits.v_x", -0.1, "v_x", 0.08),
     ("zmp_controller", "observer_gain_scale", -1.0, "observer_gain_scale", 0.2),
-    ("swing_leg", "step_adjustment.p_max_m", -1.0, "p_max_m", 0.03),
+    ("swing_leg", "step_modification.p_max_m", -1.0, "p_max_m", 0.03),
     ("ik", "leg_ik.yaw_tolerance", -0.5, "yaw_tolerance", 0.05),
 )
 

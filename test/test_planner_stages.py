@@ -4,20 +4,23 @@ once it is inside the preview window (except by a step modification)."""
 
 from __future__ import annotations
 
+from dataclasses import replace
+
 import numpy as np
 import pytest
 
 from walk_control.core.foot_timeline import FootTimeline
 from walk_control.core.gait import Side
-from walk_control.core.planner_stages import (
+from walk_control.core.preview_control import design, load_controller_params
+from walk_control.core.stages import (
     ModificationRefusedError,
     PatternStage,
     SwingLegStage,
+    load_walk_params,
 )
-from walk_control.core.preview_control import design, load_controller_params
-from walk_control.core.walk_planner import WalkPlanner, load_walk_planner_params
+from walk_control.core.walk_planner import WalkPlanner
 
-PARAMS = load_walk_planner_params()
+PARAMS = load_walk_params()
 G_E = design(load_controller_params()).G_e
 N = PARAMS.preview_samples
 
@@ -111,8 +114,9 @@ def test_apply_modification_refused() -> None:
 
 
 def test_swing_stage_without_modification() -> None:
-    """step_modification=False: never a modification, feet still planned."""
-    ps, sl = PatternStage(PARAMS), SwingLegStage(PARAMS, G_E, step_modification=False)
+    """step_modification.enabled false: never a modification, feet still planned."""
+    off = replace(PARAMS, modification=replace(PARAMS.modification, enabled=False))
+    ps, sl = PatternStage(PARAMS), SwingLegStage(off, G_E)
     big = np.full((3, 2), 0.02)
     heights = []
     for k in range(400):
@@ -214,3 +218,32 @@ def test_start_does_not_kick_the_model_zmp() -> None:
             f"{out[cs] * 1e3:.3f} mm"
         )
     assert out[PARAMS.pattern.commit_samples] < 1e-3 and out[0] > 0.05
+
+
+def test_transported_timeline_is_what_the_message_delivers() -> None:
+    """FootTimeline.transported (what the ROS-free loop hands to the stages) has exactly the
+    rows a node decodes from /walk/footsteps, as a message and from its CDR bytes (a turning
+    walk, so the yaws go through non-trivial quaternions)."""
+    from rclpy.serialization import serialize_message
+
+    from walk_control.nodes.conversions import (
+        sample_time,
+        timeline_from_cdr,
+        timeline_from_path,
+        timeline_to_path,
+    )
+
+    ps = PatternStage(PARAMS)
+    compared = 0
+    for k in range(700):
+        _, tl = ps.tick(k, _command(k))
+        if k % 50:
+            continue
+        path = timeline_to_path(tl, 0.01, sample_time(k, 0.01))
+        got = tl.transported().rows()
+        assert got == timeline_from_path(path, 0.01).rows()
+        assert got == timeline_from_cdr(serialize_message(path), 0.01).rows()
+        compared += len(got)
+    yaws = {r[4] for r in got if r[0] is not None}
+    print(f"{compared} rows compared; last yaws {sorted(yaws)[:4]}")
+    assert compared > 100 and any(abs(y) > 0.01 for y in yaws)

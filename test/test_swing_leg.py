@@ -8,7 +8,7 @@ import pytest
 
 from walk_control.core.gait import SupportPhase
 from walk_control.core.params import ParameterError
-from walk_control.core.swing_leg import (
+from walk_control.core.swing_trajectory import (
     SwingParams,
     SwingShape,
     SwingTrajectory,

@@ -96,8 +96,8 @@ def test_random_commands_and_modifications_stay_sane():
     pp = wp.params.pattern
     lim = np.array(pp.max_velocity)[[0, 2, 3]]
     bound = pp.foot_width * (1 + np.cos(pp.max_step_yaw)) / 2
-    bound -= wp.params.adjustment.p_max_m  # a modification may bring them closer
-    bound = max(bound, wp.params.adjustment.min_lateral_distance - 1e-9)
+    bound -= wp.params.modification.p_max_m  # a modification may bring them closer
+    bound = max(bound, wp.params.modification.min_lateral_distance - 1e-9)
     cmd, walk = np.zeros(3), None
     n_mod = 0
     min_lat = np.inf

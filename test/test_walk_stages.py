@@ -9,12 +9,12 @@ from walk_control.core.kinematics import NaoKinematics
 from walk_control.core.preview_control import ZmpIpController
 from walk_control.core.robot_frame import initial_walking_pose
 from walk_control.core.rotations import pose_to_matrix
-from walk_control.core.walk_stages import (
+from walk_control.core.stages import (
+    ControllerStage,
     FeedbackParams,
     IkStage,
     Measurement,
     ParameterError,
-    ZmpIpStage,
 )
 
 
@@ -38,7 +38,7 @@ def _feet() -> tuple[np.ndarray, np.ndarray]:
 
 def test_observer_off_equals_plain_controller(kin: NaoKinematics) -> None:
     """With both sources 'none' the stage is exactly the preview controller (open loop)."""
-    stage = ZmpIpStage(
+    stage = ControllerStage(
         feedback=FeedbackParams(zmp_source="none", com_source="none"), kinematics=kin
     )
     ref = ZmpIpController(stage.design)
@@ -59,7 +59,7 @@ def test_observer_off_equals_plain_controller(kin: NaoKinematics) -> None:
 
 def test_measurements_standing(kin: NaoKinematics) -> None:
     """Standing in the initial pose: measured CoM (4.1), FSR ZMP (4.2) at the feet's middle."""
-    stage = ZmpIpStage(feedback=FeedbackParams(), kinematics=kin)
+    stage = ControllerStage(feedback=FeedbackParams(), kinematics=kin)
     lw, rw = _feet()
     com, zmp, com_imu = stage.measure(_standing_measurement(kin), "left", lw, rw)
     print("measured CoM", com, "FSR ZMP", zmp, "IMU CoM", com_imu)
@@ -71,7 +71,7 @@ def test_measurements_standing(kin: NaoKinematics) -> None:
 
 def test_unavailable_measurement_gives_no_correction(kin: NaoKinematics) -> None:
     """Unloaded FSRs (below min_fsr_force) give NaN ZMP and no ZMP correction; never NaN state."""
-    stage = ZmpIpStage(feedback=FeedbackParams(com_source="none"), kinematics=kin)
+    stage = ControllerStage(feedback=FeedbackParams(com_source="none"), kinematics=kin)
     stage.reset(np.zeros(2), np.zeros(2))
     m = _standing_measurement(kin)
     m = Measurement(m.q, m.imu_orientation, m.imu_acc, np.zeros(8))
@@ -86,7 +86,7 @@ def test_unavailable_measurement_gives_no_correction(kin: NaoKinematics) -> None
 def test_observer_error_scaled(kin: NaoKinematics) -> None:
     """e_k = κ L (ŷ − C_m x̂) (4.5) with the configured scale κ."""
     for kappa in (1.0, 0.1):
-        stage = ZmpIpStage(
+        stage = ControllerStage(
             feedback=FeedbackParams(
                 zmp_source="fsr", com_source="joints", observer_gain_scale=kappa
             ),

@@ -1,8 +1,10 @@
 """The walk's four stages in one Python loop against the simulated Nao, without ROS.
 
-Same objects as the node graph (``WalkPlanner``, :class:`ZmpIpStage`, :class:`IkStage`), one
-call each per 10 ms tick, in the order of Fig. 5.1. Used for tuning, fast batch experiments
-and as the reference the node graph is compared against.
+The same stage objects as the node graph (:mod:`walk_control.core.stages`), called once each
+per 10 ms tick in the graph's order (Fig. 5.1), with what the graph's topics carry between
+them: the velocity command through the pattern generator's filter, the footsteps and foot
+targets in the representation the messages have (see :mod:`walk_control.core.stages`). Used
+for tuning, fast batch experiments and as the reference the node graph is compared against.
 """
 
 from __future__ import annotations
@@ -14,26 +16,26 @@ from dataclasses import dataclass, field
 
 import numpy as np
 
-from walk_control.core.gait import Side
+from walk_control.core.preview_control import load_controller_params
 from walk_control.core.rotations import (
-    pose_to_matrix,
     quaternion_matrix,
     quaternion_roll_pitch,
     tilt_angle,
     yaw_of,
 )
-from walk_control.core.walk_planner import (
-    WalkPlanner,
-    WalkPlannerParams,
-    load_walk_planner_params,
-)
-from walk_control.core.walk_stages import (
+from walk_control.core.stages import (
+    ControllerStage,
     FeedbackParams,
+    FootTargets,
     IkStage,
     Measurement,
-    ZmpIpStage,
+    PatternStage,
+    SwingLegStage,
+    WalkParams,
     load_feedback_params,
+    load_walk_params,
 )
+from walk_control.core.velocity_command import VelocityCommandFilter, VelocityCommandParams
 
 Profile = Callable[[float], tuple[float, float, float]]
 
@@ -57,6 +59,7 @@ class WalkLog:
     right: list[np.ndarray] = field(default_factory=list)
     left_true: list[np.ndarray] = field(default_factory=list)
     right_true: list[np.ndarray] = field(default_factory=list)
+    joint_commands: list[np.ndarray] = field(default_factory=list)
     modifications: list[tuple[float, int, float, float]] = field(default_factory=list)
     unreachable: int = 0
     fell: bool = False
@@ -80,66 +83,66 @@ def run_walk(
     seed: int = 0,
     on_tick: Callable[[int, object], None] | None = None,
     stop_on_fall: bool = True,
-    planner_params: WalkPlannerParams | None = None,
+    planner_params: WalkParams | None = None,
     initial_joints: dict[str, float] | None = None,
     use_imu_tilt: bool = True,
 ) -> WalkLog:
     """Walk ``profile(t) -> (v_x, v_y, ω)`` for ``duration`` s; returns the log.
 
     As the node graph does by default: the IMU tilt feeds the orientation controller (5.5,
-    ``use_imu_tilt``) and the shared HipYawPitch follows the stance leg of sample k+1.
+    ``use_imu_tilt``), the shared HipYawPitch follows the stance leg of sample k+1, the
+    command passes the ``cmd_limits`` filter. ``modification`` false turns Fig. 5.5 off
+    (as ``swing_leg`` ``step_modification.enabled: false``).
     """
+    from dataclasses import replace
+
     from sim_bridge.world import NaoWorld
 
-    planner = WalkPlanner(planner_params or load_walk_planner_params())
-    ctrl = ZmpIpStage(feedback=feedback or load_feedback_params())
+    params = planner_params or load_walk_params()
+    if not modification:
+        params = replace(params, modification=replace(params.modification, enabled=False))
+    ctrl = ControllerStage(load_controller_params(), feedback or load_feedback_params())
+    pattern = PatternStage(params)
+    swing = SwingLegStage(params, ctrl.design.G_e)
     ik = IkStage(kinematics=ctrl.kin)
+    commands = VelocityCommandFilter(VelocityCommandParams.from_file())
+    known = ctrl.kin.joint_limits
     world = NaoWorld(sim_params)
     log = WalkLog()
     try:
         # the bridge's own spawn pose (the walk's arms; legs solved for the same c_z)
         obs = world.reset(seed=seed, initial_joints=initial_joints)
-        ctrl.reset(np.zeros(2), np.zeros(2))
-        G_e = ctrl.design.G_e
         dt = ctrl.params.dt
         n = round(duration / dt)
-        prev = None  # planner output of the previous tick: poses of this sample
+        targets: FootTargets | None = None  # the foot targets of the previous tick
         for k in range(n):
             t = k * dt
             tic = time.perf_counter()
-            cmd = profile(t)
-            q = dict(zip(obs.joint_names, obs.q.tolist(), strict=True))
-            # as the swing_leg node: an unusable orientation gives no tilt compensation
-            tilt = (
-                (quaternion_roll_pitch(*obs.imu_orientation.tolist()) or (0.0, 0.0))
-                if use_imu_tilt
-                else None
-            )
-            out = planner.tick(k, cmd, torso_tilt=tilt)
-            if prev is None:
-                lw = pose_to_matrix(out.left_foot_planned)
-                rw = pose_to_matrix(out.right_foot_planned)
-                stance = "left"
-            else:
-                lw = pose_to_matrix(prev.left_foot_planned)
-                rw = pose_to_matrix(prev.right_foot_planned)
-                stance = "left" if prev.support_side is Side.LEFT else "right"
+            cmd = commands.update(t, *profile(t))
+            ref, timeline = pattern.tick(k, (cmd.v_x, cmd.v_y, cmd.omega))
+            received = timeline.transported()  # /walk/footsteps as the other nodes read it
+            q = {n: v for n, v in zip(obs.joint_names, obs.q.tolist(), strict=True) if n in known}
             meas = Measurement(q, obs.imu_orientation, obs.acc, obs.fsr)
-            c = ctrl.step(out.zmp_ref, meas, stance, lw, rw)
-            if modification:
-                mod = planner.modify(c.error, G_e)
-                if mod is not None:
-                    log.modifications.append((t, mod.step, *mod.offset))
-            com_target = np.array([*c.state_next[0], out.com_height])
-            side = "left" if out.support_side is Side.LEFT else "right"
-            res = ik.step(com_target, out.left_foot, out.right_foot, q, hip_yaw_from=side)
+            feet, _ = ctrl.feet(k, received, targets)
+            c = ctrl.step_sample(ref, feet, meas)
+            # as the swing_leg node: an unusable orientation gives no tilt compensation
+            tilt = None
+            if use_imu_tilt:
+                tilt = quaternion_roll_pitch(*obs.imu_orientation.tolist()) or (0.0, 0.0)
+            out = swing.step(k, received, c.error, tilt)
+            if out.modification is not None:
+                pattern.apply_modification(*out.modification.target)
+                log.modifications.append((t, out.modification.step, *out.modification.offset))
+            targets = out.targets(c.state_next[0])
+            side = ik.hip_yaw_side(k, received, targets)
+            res = ik.step_targets(targets, q, side)
             log.compute_s.append(time.perf_counter() - tic)
             if not res.reachable:
                 log.unreachable += 1
             # log sample k
             log.t.append(t)
-            log.cmd.append(tuple(cmd))
-            log.zmp_ref.append(out.zmp_ref[0].copy())
+            log.cmd.append((cmd.v_x, cmd.v_y, cmd.omega))
+            log.zmp_ref.append(ref[0].copy())
             log.com_model.append(c.state_next[0].copy())
             log.zmp_model.append(c.state_next[2].copy())
             log.com_measured.append(c.measured_com)
@@ -149,14 +152,14 @@ def run_walk(
             R = quaternion_matrix(obs.truth.torso_orientation)
             log.yaw_true.append(yaw_of(R))
             log.tilt.append(math.degrees(tilt_angle(R)))
-            log.left.append(out.left_foot.copy())
-            log.right.append(out.right_foot.copy())
+            log.left.append(out.left.copy())
+            log.right.append(out.right.copy())
             log.left_true.append(obs.truth.sole_positions[0].copy())
             log.right_true.append(obs.truth.sole_positions[1].copy())
+            log.joint_commands.append(np.array([res.angles[j] for j in sorted(res.angles)]))
             if on_tick is not None:
                 on_tick(k, obs)
             obs = world.step(res.angles)
-            prev = out
             if obs.truth.fallen:
                 log.fell = True
                 log.fall_time = obs.truth.fall_time

@@ -44,6 +44,7 @@ from dataclasses import dataclass
 import numpy as np
 
 from walk_control.core.gait import OPEN_END, Footstep, Plan, SegmentKind, Side, SupportPhase
+from walk_control.core.rotations import quaternion_yaw, yaw_quaternion
 
 
 class KeyKind(enum.Enum):
@@ -166,6 +167,20 @@ class FootTimeline:
                 raise TimelineError(f"both feet in the air at sample {b0} ({sa.name}, {sb.name})")
         self.k_now = k_now if k_now is not None else min(keys[0].k for keys in self._feet.values())
         self._rows: list[Row] | None = None
+        self._transported: FootTimeline | None = None
+
+    def transported(self) -> FootTimeline:
+        """This timeline as it arrives through ``/walk/footsteps``: each yaw sent as the unit
+        quaternion ``(0, 0, sin(ψ/2), cos(ψ/2))`` (zero: the identity) and read back. The
+        ROS-free loop hands this to the stages that read the message in the graph, so both
+        compute with the same numbers. Memoised (``at`` copies share it)."""
+        if self._transported is None:
+            rows = [
+                (side, k, x, y, quaternion_yaw(*yaw_quaternion(yaw)) if yaw else 0.0, mark)
+                for side, k, x, y, yaw, mark in self.rows()
+            ]
+            self._transported = FootTimeline.from_rows(rows, k_now=self.k_now)
+        return self._transported.at(self.k_now)
 
     def at(self, k_now: int) -> FootTimeline:
         """The same keyframes with ``k_now`` moved (a shallow copy: the timeline is immutable,

@@ -2,7 +2,7 @@
 
 - sensors (``/joint_states``, ``/imu``, ``/fsr/raw``) → :class:`Measurement` plus the list of
   inputs that were not finite (the stage then measures nothing from them, see
-  :meth:`ZmpIpStage.measure`),
+  :meth:`ControllerStage.measure`),
 - ``/walk/zmp_reference`` (PointCloud2) → ``(N+1, 2)`` reference window,
 - ``/walk/footsteps`` (Path) → stance side and planned sole poses of one sample (through
   :class:`~walk_control.core.foot_timeline.FootTimeline`),
@@ -19,8 +19,6 @@ import functools
 import math
 import struct
 from collections.abc import Mapping, Sequence
-from dataclasses import dataclass
-from typing import NamedTuple
 
 import numpy as np
 from builtin_interfaces.msg import Time
@@ -30,11 +28,9 @@ from sensor_msgs.msg import Imu, JointState, PointCloud2, PointField
 from std_msgs.msg import Header
 
 from walk_control.core.foot_timeline import FootTimeline
-from walk_control.core.gait import Side
 from walk_control.core.robot_model import BODY_JOINTS, FSR_FRAMES
 from walk_control.core.rotations import log_so3, quaternion_rotation
-from walk_control.core.rotations import pose_to_matrix as pose6_to_matrix
-from walk_control.core.walk_stages import ControllerOutput, Measurement
+from walk_control.core.stages import ControllerOutput, FootTargets, Measurement
 from walk_control.nodes.cdr import JointStateWriter
 from walk_control.nodes.conversions import (
     pose_msg,
@@ -179,15 +175,6 @@ def matrix_to_pose(T: np.ndarray) -> Pose:
     return pose_msg(T[:3, :3], x, y, z)
 
 
-class SampleFeet(NamedTuple):
-    """Stance side, planned world soles (4×4) and the swinging foot (or None) of a sample."""
-
-    stance: str
-    left: np.ndarray
-    right: np.ndarray
-    swinging: str | None
-
-
 class RawFootsteps:
     """``/walk/footsteps`` as received with ``raw=True`` (CDR bytes): ``header.stamp`` read from
     the bytes, the message deserialized only when asked (:meth:`message`).
@@ -269,27 +256,6 @@ class TimelineCache:
         return self._timeline
 
 
-def feet_of_sample(
-    path: Path | RawFootsteps, k: int, dt: float, cache: TimelineCache | None = None
-) -> SampleFeet:
-    """Stance side (``"left"``/``"right"``) and planned world soles (4×4) of sample ``k``
-    from ``/walk/footsteps``: :meth:`FootTimeline.support_side` (in DS the foot of the last
-    single support) and :meth:`FootTimeline.ground_pose6` (a swinging foot: its lift-off
-    pose). ``ValueError`` (``TimelineError``) if the keyframes do not form a timeline."""
-    tl = (cache or TimelineCache()).get(path, dt)
-    stance = "left" if tl.support_side(k) is Side.LEFT else "right"
-    soles = []
-    for side in (Side.LEFT, Side.RIGHT):
-        kf = tl.ground_keyframe(side, k)
-        soles.append(pose6_to_matrix((kf.x, kf.y, 0.0, 0.0, 0.0, kf.yaw)))  # on the ground
-    swinging = None
-    if tl.swing(Side.LEFT, k) is not None:
-        swinging = "left"
-    elif tl.swing(Side.RIGHT, k) is not None:
-        swinging = "right"
-    return SampleFeet(stance, soles[0], soles[1], swinging)
-
-
 # -- controller output ----------------------------------------------------------------------
 
 
@@ -325,16 +291,6 @@ def point_msg(stamp: Time, x: float, y: float, z: float, frame: str = ODOM_FRAME
 
 
 # -- foot targets, commands, odometry --------------------------------------------------------
-
-
-@dataclass(frozen=True)
-class FootTargets:
-    """``/walk/foot_targets`` decoded: world soles (4×4), CoM target (3,), torso R (3×3)."""
-
-    left: np.ndarray
-    right: np.ndarray
-    com: np.ndarray
-    torso_rotation: np.ndarray
 
 
 def foot_targets_from_msg(msg: PoseArray) -> FootTargets:

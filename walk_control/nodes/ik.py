@@ -30,12 +30,11 @@ from nav_msgs.msg import Odometry, Path
 from sensor_msgs.msg import JointState
 
 from walk_control import trace
-from walk_control.core.gait import Side
 from walk_control.core.leg_ik import LegIKParams
 from walk_control.core.params import ParameterError
 from walk_control.core.robot_frame import ArmSwingParams, initial_walking_pose
 from walk_control.core.robot_model import BODY_JOINTS
-from walk_control.core.walk_stages import IkOutput, IkStage
+from walk_control.core.stages import HIP_YAW_MODES, IkOutput, IkStage
 from walk_control.nodes.common import (
     LOCKSTEP_QOS,
     RELIABLE_QOS,
@@ -62,8 +61,6 @@ from walk_control.nodes.conversions_control import (
 from walk_control.nodes.lean import LeanNode
 
 NODE_NAME = "ik"
-HIP_YAW_MODES = ("stance", "mean", "left", "right")
-STANCE_Z_MARGIN = 1e-4  # [m] the stance sole is lower than the swing sole by more than this
 
 
 @dataclass(frozen=True)
@@ -100,15 +97,6 @@ class IkNodeParams:
             raise ParameterError(f"com_height must be in (0, 1) m, got {self.com_height}")
 
 
-def stance_from_targets(left_z: float, right_z: float, previous: str) -> str:
-    """The lower sole is the stance sole; equal heights (double support) keep ``previous``."""
-    if left_z < right_z - STANCE_Z_MARGIN:
-        return "left"
-    if right_z < left_z - STANCE_Z_MARGIN:
-        return "right"
-    return previous
-
-
 class IkNode(LeanNode):
     """See the module docstring. ``counters`` and ``timer`` are public (tests, diagnostics)."""
 
@@ -141,7 +129,6 @@ class IkNode(LeanNode):
             "restarts": 0,
             "stance_from_targets": 0,
         }
-        self._stance = "left"
         self.outputs = TickOutputs(self.counters)
         self._past: dict[int, dict[str, Any]] = {}
         self._timelines = TimelineCache()
@@ -208,7 +195,7 @@ class IkNode(LeanNode):
             self.sync.reset()
             self.outputs.reset()
             self._prev_torso = None
-            self._stance = "left"
+            self.stage.reset()
             for t, m in self._past.pop(ns, {}).items():
                 self.sync.add(ns, t, m)
             self._past.clear()
@@ -226,15 +213,11 @@ class IkNode(LeanNode):
             dt = self.node_params.value.dt
             try:
                 tl = self._timelines.get(steps, dt)
-                side = tl.support_side(sample_of(stamp_ns, dt) + 1)
-                self._stance = "left" if side is Side.LEFT else "right"
-                return self._stance
+                return self.stage.hip_yaw_side(sample_of(stamp_ns, dt), tl, ft)
             except ValueError as exc:
                 self.log.warning("footsteps", f"footsteps unusable for the stance: {exc}")
         self.counters["stance_from_targets"] += 1
-        lz, rz = float(ft.left[2, 3]), float(ft.right[2, 3])
-        self._stance = stance_from_targets(lz, rz, self._stance)
-        return self._stance
+        return self.stage.hip_yaw_side(0, None, ft)
 
     def _on_tick(self, stamp_ns: int, msgs: dict[str, Any]) -> None:
         if self.outputs.resend(stamp_ns):  # re-published tick: the same command again

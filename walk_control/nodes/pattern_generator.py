@@ -57,9 +57,8 @@ from visualization_msgs.msg import MarkerArray
 from walk_control import trace
 from walk_control.core.params import require_int_at_least, require_nonnegative
 from walk_control.core.pattern_generator import PatternParams
-from walk_control.core.planner_stages import ModificationRefusedError, PatternStage
+from walk_control.core.stages import ModificationRefusedError, PatternStage, WalkParams
 from walk_control.core.velocity_command import VelocityCommandFilter, VelocityCommandParams
-from walk_control.core.walk_planner import WalkPlannerParams
 from walk_control.core.zmp_reference import ZmpParams
 from walk_control.nodes.common import (
     LOCKSTEP_QOS,
@@ -171,7 +170,7 @@ class PatternGeneratorNode(LeanNode):
             on_change=self._on_cmd_limits,
         ).value
         self.dt = pattern.dt
-        self.planner_params = WalkPlannerParams(
+        self.planner_params = WalkParams(
             pattern=pattern,
             zmp=zmp,
             preview_samples=n,

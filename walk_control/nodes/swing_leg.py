@@ -14,10 +14,10 @@ and ``/imu`` (torso tilt) of stamp t_k with a :class:`StampSynchronizer` and cal
 The ``G_e`` table is designed at start-up from the controller weights of
 ``config/controller.yaml`` (section ``zmp_controller``) with this node's ``dt``,
 ``com_height`` and ``preview_samples``. Parameters: :class:`SwingParams`,
-``step_adjustment.*`` (:class:`StepAdjustmentParams`), ``orientation.*``
-(:class:`OrientationParams`), all changeable at run time (validated); ``step_modification``
-turns Fig. 5.5 on/off, ``use_imu_tilt`` feeds the measured tilt to the orientation controller
-(off: no compensation, as :func:`walk_control.walk_loop.run_walk`).
+``step_modification.*`` (:class:`StepModificationParams`; ``step_modification.enabled`` turns
+Fig. 5.5 on/off), ``orientation.*`` (:class:`OrientationParams`), all changeable at run time
+(validated); ``use_imu_tilt`` feeds the measured tilt to the orientation controller (off: no
+compensation, as :func:`walk_control.walk_loop.run_walk` with ``use_imu_tilt=False``).
 
 Bad input: an unusable footsteps message → the last good timeline is used (it covers the
 horizon); unusable controller state → no modification this tick, the last CoM target; a bad
@@ -42,11 +42,10 @@ from walk_control.core.foot_timeline import FootTimeline
 from walk_control.core.orientation import OrientationParams
 from walk_control.core.params import require_int_at_least, require_positive
 from walk_control.core.pattern_generator import PatternParams
-from walk_control.core.planner_stages import SwingLegStage
 from walk_control.core.preview_control import design, load_controller_params
-from walk_control.core.step_adjustment import StepAdjustmentParams
-from walk_control.core.swing_leg import SwingParams, SwingShape
-from walk_control.core.walk_planner import WalkPlannerParams
+from walk_control.core.stages import SwingLegStage, WalkParams
+from walk_control.core.step_modification import StepModificationParams
+from walk_control.core.swing_trajectory import SwingParams, SwingShape
 from walk_control.nodes.cdr import path_msg_cdr, pose_array_msg_cdr
 from walk_control.nodes.common import (
     LOCKSTEP_QOS,
@@ -86,9 +85,6 @@ class SwingNodeParams:
     dt: float = field(default=0.01, metadata={"doc": "[s] control period", "read_only": True})
     com_height: float = field(default=0.26, metadata={"doc": "[m] c_z", "read_only": True})
     preview_samples: int = field(default=100, metadata={"doc": "N", "read_only": True})
-    step_modification: bool = field(
-        default=True, metadata={"doc": "Fig. 5.5 step modification on/off"}
-    )
     use_imu_tilt: bool = field(
         default=True, metadata={"doc": "feed the /imu tilt to the orientation controller (5.5)"}
     )
@@ -111,12 +107,12 @@ class SwingLegNode(LeanNode):
         swing = declare_dataclass_parameters(
             self, SwingParams, defaults=defaults, on_change=self._on_swing
         ).value
-        adjustment = declare_dataclass_parameters(
+        modification = declare_dataclass_parameters(
             self,
-            StepAdjustmentParams,
+            StepModificationParams,
             defaults=defaults,
-            prefix="step_adjustment.",
-            on_change=self._on_adjustment,
+            prefix="step_modification.",
+            on_change=self._on_modification_params,
         ).value
         orientation = declare_dataclass_parameters(
             self,
@@ -127,10 +123,10 @@ class SwingLegNode(LeanNode):
         ).value
         p = self.node_params
         self.dt = p.dt
-        self.planner_params = WalkPlannerParams(
+        self.planner_params = WalkParams(
             pattern=PatternParams(dt=p.dt, horizon_samples=p.preview_samples + 1),
             swing=swing,
-            adjustment=adjustment,
+            modification=modification,
             orientation=orientation,
             preview_samples=p.preview_samples,
             com_height=p.com_height,
@@ -184,22 +180,17 @@ class SwingLegNode(LeanNode):
             )
 
     def _new_stage(self) -> SwingLegStage:
-        return SwingLegStage(
-            self.planner_params,
-            self.gain_table,
-            step_modification=self.node_params.step_modification,
-        )
+        return SwingLegStage(self.planner_params, self.gain_table)
 
     # ------------------------------------------------------------------ parameters
     def _on_node_params(self, value: SwingNodeParams) -> None:
         self.node_params = value
-        self.stage.step_modification = value.step_modification
 
     def _on_swing(self, value: SwingParams) -> None:
         self.stage.shape = SwingShape(value)  # new swings; those in the air keep theirs
 
-    def _on_adjustment(self, value: StepAdjustmentParams) -> None:
-        self.stage.adjuster.params = value
+    def _on_modification_params(self, value: StepModificationParams) -> None:
+        self.stage.modifier.params = value
 
     def _on_orientation(self, value: OrientationParams) -> None:
         self.stage.orientation.params = value

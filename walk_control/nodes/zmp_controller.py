@@ -4,7 +4,7 @@ Per lockstep tick k it joins ``/joint_states``, ``/imu``, ``/fsr/raw`` (sensors 
 ``/walk/zmp_reference`` and ``/walk/footsteps`` (planned for t_k) by stamp and makes exactly
 the call of :func:`walk_control.walk_loop.run_walk`::
 
-    out = ZmpIpStage.step(zmp_ref, Measurement, stance_k, left_planned_k, right_planned_k)
+    out = ControllerStage.step(zmp_ref, Measurement, stance_k, left_planned_k, right_planned_k)
 
 then publishes ``/walk/controller_state`` (x̂_{k+1}, e_k, measurements; contracts.md) and, for
 plots, ``/walk/com``, ``/walk/zmp`` (model, x̂_{k+1}) and ``/walk/zmp_measured``, all stamped
@@ -33,11 +33,7 @@ from sensor_msgs.msg import Imu, JointState, PointCloud2
 
 from walk_control import trace
 from walk_control.core.preview_control import ControllerParams
-from walk_control.core.walk_stages import (
-    ControllerOutput,
-    FeedbackParams,
-    ZmpIpStage,
-)
+from walk_control.core.stages import ControllerOutput, ControllerStage, FeedbackParams, SampleFeet
 from walk_control.nodes.common import (
     LOCKSTEP_QOS,
     RELIABLE_QOS,
@@ -57,7 +53,6 @@ from walk_control.nodes.conversions_control import (
     TimelineCache,
     controller_state_cdr,
     diagnostics_msg,
-    feet_of_sample,
     foot_targets_from_msg,
     measurement_from_msgs,
     ns_to_time,
@@ -84,7 +79,7 @@ class ZmpControllerNode(LeanNode):
         self.feedback_binding = declare_dataclass_parameters(
             self, FeedbackParams, defaults=defaults, on_change=self._on_feedback
         )
-        self.stage = ZmpIpStage(self.controller_params, self.feedback_binding.value)
+        self.stage = ControllerStage(self.controller_params, self.feedback_binding.value)
         self.log = RateLimitedLogger(self.get_logger(), period=1.0)
         self.timer = CycleTimer()
         self.counters: dict[str, int] = {
@@ -103,11 +98,10 @@ class ZmpControllerNode(LeanNode):
             "targets_superseded": 0,
             "bad_foot_targets": 0,
         }
-        self._started = False
         self.outputs = TickOutputs(self.counters)
         self._past: dict[int, dict[str, Any]] = {}
         self._last_ref: np.ndarray | None = None
-        self._last_feet: tuple[str, np.ndarray, np.ndarray] | None = None
+        self._last_feet: SampleFeet | None = None
         self._timelines = TimelineCache()
         self._targets: dict[int, FootTargets] = {}  # /walk/foot_targets by stamp (last few)
         self._dt_ns = round(self.controller_params.dt * 1e9)
@@ -196,7 +190,7 @@ class ZmpControllerNode(LeanNode):
             self.counters["restarts"] += 1
             self.get_logger().warning(f"stamp {ns} ns before the last tick {last} ns: restart")
             self.sync.reset()
-            self._started = False
+            self.stage.reset()
             self._targets.clear()
             self._targets_seen = False
             self._deferred = None
@@ -250,28 +244,22 @@ class ZmpControllerNode(LeanNode):
             ref = np.vstack([self._last_ref[1:], self._last_ref[-1:]])  # previous, shifted
             self._last_ref = ref
         try:
-            feet = feet_of_sample(
-                msgs["/walk/footsteps"],
+            timeline = self._timelines.get(msgs["/walk/footsteps"], stage.params.dt)
+            # the swinging sole of sample k: where the targets of tick k-1 put it
+            feet, planned = stage.feet(
                 sample_of(stamp_ns, stage.params.dt),
-                stage.params.dt,
-                self._timelines,
+                timeline,
+                self._targets.get(stamp_ns - self._dt_ns),
             )
-            stance, left, right = feet.stance, feet.left, feet.right
-            if feet.swinging is not None:  # its pose at sample k: the targets of tick k-1
-                prev = self._targets.get(stamp_ns - self._dt_ns)
-                if prev is None:
-                    self.counters["swing_pose_from_footsteps"] += 1
-                elif feet.swinging == "left":
-                    left = prev.left
-                else:
-                    right = prev.right
-            self._last_feet = (stance, left, right)
+            if planned:
+                self.counters["swing_pose_from_footsteps"] += 1
+            self._last_feet = feet
         except ValueError as exc:
             self.counters["bad_footsteps"] += 1
             self.log.warning("footsteps", f"footsteps rejected: {exc}")
             if self._last_feet is None:
                 return None
-        stance, left, right = self._last_feet
+        feet = self._last_feet
         meas, bad = measurement_from_msgs(
             msgs["/joint_states"], msgs["/imu"], msgs["/fsr/raw"], tuple(stage.kin.joint_limits)
         )
@@ -279,17 +267,13 @@ class ZmpControllerNode(LeanNode):
             key = "bad_" + name
             self.counters[key] += 1
             self.log.warning(key, f"non-finite {name} at {stamp_ns} ns: not measured this tick")
-        if not self._started:
-            mid = 0.5 * (left[:2, 3] + right[:2, 3])
-            stage.reset(mid, ref[0])
-            self._started = True
         try:
-            out = stage.step(ref, meas, stance, left, right)
+            out = stage.step_sample(ref, feet, meas)
         except ValueError as exc:  # the controller leaves its state unchanged
             self.counters["step_errors"] += 1
             self.log.warning("step", f"controller step failed ({exc}); open loop this tick")
             try:
-                out = stage.step(ref, None, stance, left, right)
+                out = stage.step_sample(ref, feet, None)
             except ValueError:
                 return None
         if not np.all(np.isfinite(out.state_next)):  # pragma: no cover - the core guards this

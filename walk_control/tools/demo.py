@@ -88,9 +88,9 @@ def run_loop_backend(args: argparse.Namespace, segments: tuple[Segment, ...]) ->
 
 def planner_timing() -> dict[str, float]:
     """How late a command takes effect: the commit horizon, the start weight shift, one step."""
-    from walk_control.core.walk_planner import load_walk_planner_params
+    from walk_control.core.stages import load_walk_params
 
-    p = load_walk_planner_params().pattern
+    p = load_walk_params().pattern
     return {
         "lag": p.commit_samples * p.dt,
         "start_lag": p.start_ds_duration,
@@ -99,9 +99,9 @@ def planner_timing() -> dict[str, float]:
 
 
 def _max_acc() -> tuple[float, float, float]:
-    from walk_control.core.walk_planner import load_walk_planner_params
+    from walk_control.core.stages import load_walk_params
 
-    p = load_walk_planner_params().pattern
+    p = load_walk_params().pattern
     return (p.max_acc_x, p.max_acc_y, p.max_acc_yaw)
 
 

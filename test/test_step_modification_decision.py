@@ -9,13 +9,14 @@ import numpy as np
 import pytest
 
 from walk_control.core.params import ParameterError
-from walk_control.core.step_adjustment import (
+from walk_control.core.stages import WalkParams
+from walk_control.core.step_modification import (
     Candidate,
-    StepAdjuster,
-    StepAdjustmentParams,
-    load_step_adjustment_params,
+    StepModificationParams,
+    StepModifier,
+    load_step_modification_params,
 )
-from walk_control.core.walk_planner import WalkPlanner, WalkPlannerParams
+from walk_control.core.walk_planner import WalkPlanner
 from walk_control.core.zmp_reference import ZmpReference
 
 N = 100
@@ -24,7 +25,7 @@ G = np.array([[1.0, 0.1, 0.0]]) * (1.0 + 0.02 * np.arange(2, N + 2))[:, None]
 
 
 #: Fig. 5.5 exactly (no deadband, every t0 of the table): the logic under test here.
-FIG55 = StepAdjustmentParams(min_norm=0.0, max_t0=0)
+FIG55 = StepModificationParams(min_norm=0.0, max_t0=0)
 
 
 def cand(step, t0, xy=(0.05, 0.05), prev=(0.0, -0.05), side=1, acc=(0.0, 0.0), swing=None):
@@ -49,7 +50,7 @@ def err(cx=0.0, cy=0.0):
 
 def test_gain_and_first_candidate():
     """m_i = G_{e,t0} e per axis for the first acceptable candidate."""
-    adj = StepAdjuster(FIG55)
+    adj = StepModifier(FIG55)
     e = err(0.01, -0.005)
     e[1] = (0.02, 0.0)
     mod = adj.decide(e, G, [cand(0, 20), cand(1, 58)])
@@ -61,8 +62,8 @@ def test_gain_and_first_candidate():
 
 def test_p_max_skip_and_give_up():
     """|s_i + m_i| > p_max_m skips step i; after i_max candidates: None."""
-    p = StepAdjustmentParams(p_max_m=0.05, i_max=2, min_norm=0.0, max_t0=0)
-    adj = StepAdjuster(p)
+    p = StepModificationParams(p_max_m=0.05, i_max=2, min_norm=0.0, max_t0=0)
+    adj = StepModifier(p)
     e = err(0.01)
     full = cand(0, 20, acc=(0.045, 0.0))  # 0.045 + m (≈ 0.014) > 0.05
     mod = adj.decide(e, G, [full, cand(1, 58)])
@@ -71,7 +72,7 @@ def test_p_max_skip_and_give_up():
     mod = adj.decide(e, G, [full, cand(1, 58, acc=(0.04, 0.0)), cand(2, 96)])
     print(f"give up after i_max=2: {mod}, {[r.reason for r in adj.last_rejections]}")
     assert mod is None and len(adj.last_rejections) == 2
-    mod = StepAdjuster(replace(p, i_max=3)).decide(
+    mod = StepModifier(replace(p, i_max=3)).decide(
         e, G, [full, cand(1, 58, acc=(0.04, 0.0)), cand(2, 96)]
     )
     assert mod is not None and mod.step == 2
@@ -79,7 +80,7 @@ def test_p_max_skip_and_give_up():
 
 def test_leg_crossing_and_reach_rejected():
     """A left foot pushed across the right one (or out of reach) is not modified."""
-    adj = StepAdjuster(FIG55)
+    adj = StepModifier(FIG55)
     e = err(0.0, -0.04)  # m_y = -0.056 at t0=20: left foot to lateral 0.044 < min 0.07
     mod = adj.decide(e, G, [cand(0, 20), cand(1, 58, side=-1, xy=(0.2, -0.05), prev=(0.1, 0.05))])
     print(f"crossing: {[r.reason for r in adj.last_rejections]}, chose {mod}")
@@ -91,7 +92,7 @@ def test_leg_crossing_and_reach_rejected():
 
 def test_swing_deadline_and_t0_range():
     """The swing foot close to touchdown and t0 outside 2..N+1 are skipped."""
-    adj = StepAdjuster(StepAdjustmentParams(swing_deadline=0.05, min_norm=0.0, max_t0=0))
+    adj = StepModifier(StepModificationParams(swing_deadline=0.05, min_norm=0.0, max_t0=0))
     mod = adj.decide(err(0.005), G, [cand(0, 4, swing=0.04), cand(1, 42)])
     assert mod.step == 1 and "touchdown" in adj.last_rejections[0].reason
     mod = adj.decide(err(0.005), G, [cand(0, 1), cand(1, N + 2)])
@@ -102,8 +103,8 @@ def test_swing_deadline_and_t0_range():
 
 def test_planner_accumulates_and_shifts_reference():
     """WalkPlanner.modify: s_i accumulates over cycles; the reference shifts from k + t0."""
-    wp = WalkPlanner(WalkPlannerParams(adjustment=FIG55))
-    zr: ZmpReference = wp.zmp
+    wp = WalkPlanner(WalkParams(modification=FIG55))
+    zr: ZmpReference = wp.stage.zmp
     e = err(0.002, 0.001)
     total = np.zeros(2)
     chosen = None
@@ -135,7 +136,7 @@ def test_matches_control_core_table():
     d = design(ControllerParams())
     e = err(0.003, -0.002)
     e[1] = (0.01, 0.02)
-    mod = StepAdjuster(FIG55).decide(e, d.G_e, [cand(0, 25)])
+    mod = StepModifier(FIG55).decide(e, d.G_e, [cand(0, 25)])
     ref = modification(d, e, 25)
     print(f"m = {mod.offset}, control core {ref}")
     assert np.allclose(mod.offset, ref, rtol=1e-12, atol=0)
@@ -143,18 +144,18 @@ def test_matches_control_core_table():
 
 def test_params():
     with pytest.raises(ParameterError, match="p_max_m"):
-        StepAdjustmentParams(p_max_m=float("nan"))
+        StepModificationParams(p_max_m=float("nan"))
     with pytest.raises(ParameterError, match="i_max"):
-        StepAdjustmentParams(i_max=0)
-    assert load_step_adjustment_params() == StepAdjustmentParams()
+        StepModificationParams(i_max=0)
+    assert load_step_modification_params() == StepModificationParams()
     with pytest.raises(ValueError, match="shape"):
-        StepAdjuster(FIG55).decide(np.zeros((3, 2)), np.zeros((N, 4)), [])
+        StepModifier(FIG55).decide(np.zeros((3, 2)), np.zeros((N, 4)), [])
 
 
 def test_deadband_and_max_t0():
     """Shipped filters: |m| <= min_norm is left to the controller; t0 > max_t0 is skipped."""
-    p = StepAdjustmentParams(min_norm=0.01, max_t0=50)
-    adj = StepAdjuster(p)
+    p = StepModificationParams(min_norm=0.01, max_t0=50)
+    adj = StepModifier(p)
     small = adj.decide(err(0.001), G, [cand(0, 20)])
     print("small error (|m| = 1.4 mm): modification", small)
     assert small is None

@@ -1,0 +1,897 @@
+"""The four stages of Fig. 5.1, one per walk node, called by the nodes and the ROS-free loop.
+
+Each stage is a plain object with one call per 10 ms cycle. Its arguments and results are
+exactly what crosses the node's topics, so the graph (``walk_control.nodes``) and the ROS-free
+loop (:mod:`walk_control.walk_loop`) run the same code; the nodes only turn messages into these
+arguments and back. Per cycle ``k`` (``t = k dt``), in the graph's order::
+
+    zmp_ref, timeline = pattern.tick(k, command)                          # pattern_generator
+    feet, _ = controller.feet(k, timeline, targets_prev)                  # zmp_controller
+    c = controller.step_sample(zmp_ref, feet, measurement)
+    out = swing.step(k, timeline, c.error, c.state_next, tilt)            # swing_leg
+    if out.modification:                                                  # before tick k+1
+        pattern.apply_modification(*out.modification.target)
+    targets = out.targets(c.state_next[0])                                # ik
+    joints = ik.step_targets(targets, measured_q, ik.hip_yaw_side(k, timeline, targets))
+
+- :class:`PatternStage`: velocity command → footsteps (5.1) → reference ZMP window (5.2);
+  applies step modifications (4.8–4.10: the footstep and all later ones move, so the reference
+  shifts from its touchdown sample on). Output: ``zmp_ref`` (N+1, 2) and the
+  :class:`~walk_control.core.foot_timeline.FootTimeline` of ``/walk/footsteps``.
+- :class:`ControllerStage`: ZMP/IP controller + observer (5.3): measured CoM/ZMP against the
+  model state, ``x̂_{k+1}`` whose CoM the robot gets, and the observer error ``e_k``.
+- :class:`SwingLegStage`: swing B-splines (5.4, re-targeted when a touchdown moves), the
+  step-modification decision of Fig. 5.5 with the ``G_e`` table (eq. 4.30), the orientation
+  controller (5.5). Output: :class:`FootTargets` for sample ``k+1``.
+- :class:`IkStage`: eq. 5.1 into robot coordinates, leg IK with the shared HipYawPitch, arm
+  swing (5.6).
+
+What crosses a topic in a lossy representation crosses the in-process loop the same way: foot
+target orientations as unit quaternions (:meth:`FootTargets.from_poses`), footstep yaws as
+quaternions (:meth:`FootTimeline.transported`). So the loop computes what the graph computes.
+"""
+
+from __future__ import annotations
+
+import logging
+import math
+from collections import deque
+from collections.abc import Mapping
+from dataclasses import dataclass, field
+from pathlib import Path
+from typing import NamedTuple
+
+import numpy as np
+
+from walk_control.core.foot_timeline import FootTimeline, Swing
+from walk_control.core.gait import Plan, SegmentKind, Side
+from walk_control.core.kinematics import NaoKinematics
+from walk_control.core.leg_ik import LegIK, LegIKParams
+from walk_control.core.observer import Observer
+from walk_control.core.orientation import (
+    OrientationController,
+    OrientationParams,
+    load_orientation_params,
+)
+from walk_control.core.params import (
+    ParameterError,
+    config_path,
+    from_mapping,
+    load_section,
+    require_int_at_least,
+    require_positive,
+    walk_section,
+)
+from walk_control.core.pattern_generator import (
+    PatternGenerator,
+    PatternParams,
+    load_pattern_params,
+)
+from walk_control.core.preview_control import (
+    ControllerParams,
+    PreviewDesign,
+    ZmpIpController,
+    design,
+    load_controller_params,
+)
+from walk_control.core.robot_frame import ArmSwingParams, arm_swing, robot_frame
+from walk_control.core.robot_model import BODY_JOINTS, HEAD_JOINTS
+from walk_control.core.rotations import (
+    euler_to_rotation,
+    mean_yaw,
+    pose_to_matrix,
+    quaternion_rotation,
+    rotation_to_quaternion,
+    yaw_quaternion,
+)
+from walk_control.core.sensor_estimates import com_from_imu, zmp_from_accelerometer, zmp_from_fsr
+from walk_control.core.step_modification import (
+    Candidate,
+    Modification,
+    StepModificationParams,
+    StepModifier,
+    load_step_modification_params,
+)
+from walk_control.core.swing_trajectory import (
+    SwingParams,
+    SwingShape,
+    SwingTrajectory,
+    load_swing_params,
+)
+from walk_control.core.zmp_reference import ZmpParams, ZmpReference, load_zmp_params
+
+_LOG = logging.getLogger(__name__)
+
+__all__ = [
+    "COM_SOURCES",
+    "PHASE_NAMES",
+    "ZMP_SOURCES",
+    "ControllerOutput",
+    "ControllerStage",
+    "FeedbackParams",
+    "FootTargets",
+    "FootstepModification",
+    "IkOutput",
+    "IkStage",
+    "Measurement",
+    "ModificationRefusedError",
+    "PatternStage",
+    "SampleFeet",
+    "SwingLegOutput",
+    "SwingLegStage",
+    "WalkParams",
+    "load_feedback_params",
+    "load_walk_params",
+    "stance_from_targets",
+]
+
+
+# -- parameters --------------------------------------------------------------------------------
+
+
+@dataclass(frozen=True)
+class WalkParams:
+    """All planning parameters (5.1–5.5); ``preview_samples`` (N) and ``com_height`` come from
+    the ``/**`` section of ``config/controller.yaml``."""
+
+    pattern: PatternParams = field(default_factory=PatternParams)
+    zmp: ZmpParams = field(default_factory=ZmpParams)
+    swing: SwingParams = field(default_factory=SwingParams)
+    modification: StepModificationParams = field(default_factory=StepModificationParams)
+    orientation: OrientationParams = field(default_factory=OrientationParams)
+    preview_samples: int = 100
+    com_height: float = 0.26
+
+    def __post_init__(self) -> None:
+        require_int_at_least("preview_samples", self.preview_samples, 1)
+        require_positive("com_height", self.com_height)
+        if self.pattern.horizon_samples < self.preview_samples + 1:
+            raise ParameterError(
+                f"pattern_generator.horizon_samples ({self.pattern.horizon_samples}) must be "
+                f">= preview_samples + 1 ({self.preview_samples + 1})"
+            )
+
+
+def load_walk_params(
+    path: str | Path | None = None, controller_path: str | Path | None = None
+) -> WalkParams:
+    """Everything from ``config/walk.yaml`` + ``/**`` of ``config/controller.yaml``."""
+    shared = walk_section(path, controller_path, "pattern_generator")
+    n = int(shared.get("preview_samples", 100))  # type: ignore[call-overload]
+    pattern = load_pattern_params(path, controller_path)
+    if pattern.horizon_samples < n + 1:
+        from dataclasses import replace
+
+        pattern = replace(pattern, horizon_samples=n + 1)
+    return WalkParams(
+        pattern=pattern,
+        zmp=load_zmp_params(path, controller_path),  # type: ignore[arg-type]
+        swing=load_swing_params(path, controller_path),
+        modification=load_step_modification_params(path, controller_path),
+        orientation=load_orientation_params(path, controller_path),
+        preview_samples=n,
+        com_height=float(shared.get("com_height", 0.26)),  # type: ignore[arg-type]
+    )
+
+
+ZMP_SOURCES = ("fsr", "accelerometer", "none")
+COM_SOURCES = ("joints", "imu", "none")
+
+
+@dataclass(frozen=True)
+class FeedbackParams:
+    """Which sensors close the loop (Ch. 4); section ``zmp_controller`` of controller.yaml.
+
+    ``zmp_source``: ``fsr`` (eq. 4.2), ``accelerometer`` (eq. 2.1 with the IMU) or ``none``;
+    ``com_source``: ``joints`` (eq. 4.1), ``imu`` (Fig. 4.2) or ``none``. With both ``none``
+    the observer is off and the controller runs open loop (the "without sensors" arm of 6.4).
+    ``min_fsr_force``: below this summed force the FSR ZMP is undefined and the model's own
+    ZMP is used as the measurement (no correction on that axis).
+    """
+
+    zmp_source: str = field(
+        default="fsr", metadata={"doc": "ZMP measurement: fsr (eq. 4.2), accelerometer, none"}
+    )
+    com_source: str = field(
+        default="joints", metadata={"doc": "CoM measurement: joints (eq. 4.1), imu, none"}
+    )
+    min_fsr_force: float = field(
+        default=5.0, metadata={"doc": "[N] summed FSR force below which no FSR ZMP"}
+    )
+    observer_gain_scale: float = field(
+        default=1.0, metadata={"doc": "scales e_k (4.5); 0 = observer off", "range": (0, 10)}
+    )
+    measurement_delay: int = field(
+        default=0,
+        metadata={
+            "doc": "[ticks] the sensors of tick k show the model state of tick k - d (servo lag)",
+            "range": (0, 20),
+        },
+    )
+
+    def __post_init__(self) -> None:
+        if self.zmp_source not in ZMP_SOURCES:
+            raise ParameterError(
+                f"zmp_source must be one of {ZMP_SOURCES}, got {self.zmp_source!r}"
+            )
+        if self.com_source not in COM_SOURCES:
+            raise ParameterError(
+                f"com_source must be one of {COM_SOURCES}, got {self.com_source!r}"
+            )
+        if not (self.min_fsr_force >= 0.0) or not math.isfinite(self.min_fsr_force):
+            raise ParameterError(f"min_fsr_force must be finite >= 0, got {self.min_fsr_force}")
+        if (
+            isinstance(self.measurement_delay, bool)
+            or not isinstance(self.measurement_delay, int)
+            or not (0 <= self.measurement_delay <= 20)
+        ):
+            raise ParameterError(
+                f"measurement_delay must be an integer in 0..20, got {self.measurement_delay!r}"
+            )
+        if not (0.0 <= self.observer_gain_scale <= 10.0):
+            raise ParameterError(
+                f"observer_gain_scale must be in [0, 10], got {self.observer_gain_scale}"
+            )
+
+    @property
+    def observer_on(self) -> bool:
+        return self.observer_gain_scale > 0 and (
+            self.zmp_source != "none" or self.com_source != "none"
+        )
+
+
+def load_feedback_params(path: str | Path | None = None) -> FeedbackParams:
+    path = config_path("controller.yaml") if path is None else Path(path)
+    values = load_section(path, "zmp_controller")
+    return from_mapping(FeedbackParams, values, source=str(path))
+
+
+# -- what crosses the topics --------------------------------------------------------------------
+
+
+@dataclass(frozen=True)
+class Measurement:
+    """The sensor readings of one tick, as the controller needs them."""
+
+    q: Mapping[str, float]  # measured joint angles [rad]
+    imu_orientation: np.ndarray  # (4,) x, y, z, w, torso in the world
+    imu_acc: np.ndarray  # (3,) specific force, torso frame [m/s²]
+    fsr: np.ndarray  # (8,) [N], robot_model.FSR_FRAMES order
+
+
+def pose6_quaternion(pose6: np.ndarray) -> tuple[float, float, float, float]:
+    """Unit quaternion ``(x, y, z, w)`` of a 6-D pose's orientation (how it is sent)."""
+    _, _, _, roll, pitch, yaw = np.asarray(pose6, dtype=float).tolist()
+    return rotation_to_quaternion(euler_to_rotation(roll, pitch, yaw))
+
+
+def _pose_matrix(position: tuple[float, float, float], q: tuple[float, ...]) -> np.ndarray:
+    """4×4 from a position and a unit quaternion (the receiving side of a Pose)."""
+    r = quaternion_rotation(*q)
+    return np.array(
+        [*r[0:3], position[0], *r[3:6], position[1], *r[6:9], position[2], 0.0, 0.0, 0.0, 1.0]
+    ).reshape(4, 4)
+
+
+@dataclass(frozen=True)
+class FootTargets:
+    """``/walk/foot_targets``: world soles (4×4), CoM target (3,), torso rotation (3×3).
+
+    :meth:`from_poses` builds them from the swing leg's 6-D poses the way they reach the
+    receivers of the message: orientations as unit quaternions (the torso upright, its yaw the
+    circular mean of the feet's), turned back into matrices.
+    """
+
+    left: np.ndarray
+    right: np.ndarray
+    com: np.ndarray
+    torso_rotation: np.ndarray
+
+    @classmethod
+    def from_poses(
+        cls, left: np.ndarray, right: np.ndarray, com: tuple[float, float, float]
+    ) -> FootTargets:
+        lq, rq = pose6_quaternion(left), pose6_quaternion(right)
+        cq = yaw_quaternion(mean_yaw(float(left[5]), float(right[5])))
+        lp = tuple(np.asarray(left[:3], dtype=float).tolist())
+        rp = tuple(np.asarray(right[:3], dtype=float).tolist())
+        c = (float(com[0]), float(com[1]), float(com[2]))
+        TC = _pose_matrix(c, cq)
+        return cls(_pose_matrix(lp, lq), _pose_matrix(rp, rq), TC[:3, 3].copy(), TC[:3, :3].copy())
+
+
+class SampleFeet(NamedTuple):
+    """Stance side, planned world soles (4×4) and the swinging foot (or None) of a sample."""
+
+    stance: str
+    left: np.ndarray
+    right: np.ndarray
+    swinging: str | None
+
+
+def feet_of_sample(timeline: FootTimeline, k: int) -> SampleFeet:
+    """Stance side (``"left"``/``"right"``) and planned world soles (4×4) of sample ``k``:
+    :meth:`FootTimeline.support_side` (in DS the foot of the last single support) and the
+    ground poses (a swinging foot: its lift-off pose)."""
+    stance = "left" if timeline.support_side(k) is Side.LEFT else "right"
+    soles = []
+    for side in (Side.LEFT, Side.RIGHT):
+        kf = timeline.ground_keyframe(side, k)
+        soles.append(pose_to_matrix((kf.x, kf.y, 0.0, 0.0, 0.0, kf.yaw)))  # on the ground
+    swinging = None
+    if timeline.swing(Side.LEFT, k) is not None:
+        swinging = "left"
+    elif timeline.swing(Side.RIGHT, k) is not None:
+        swinging = "right"
+    return SampleFeet(stance, soles[0], soles[1], swinging)
+
+
+# -- pattern generator (5.1, 5.2) ---------------------------------------------------------------
+
+#: ``/walk/support_phase`` values.
+PHASE_NAMES = ("double", "single_left", "single_right", "stand")
+
+
+class ModificationRefusedError(ValueError):
+    """A step modification names a footstep that is not in the plan's future."""
+
+
+class PatternStage:
+    """Pattern generator (5.1) + reference ZMP (5.2) + application of modifications (4.3)."""
+
+    def __init__(self, params: WalkParams | None = None) -> None:
+        self.params = p = params or WalkParams()
+        self.pattern = PatternGenerator(p.pattern)
+        self.zmp = ZmpReference(p.zmp, t_ss=p.pattern.n_ss * p.pattern.dt, dt=p.pattern.dt)
+        self.rejected_commands = 0
+        self.modifications_applied = 0
+        self.modifications_refused = 0
+        self.phases: np.ndarray | None = None  # SupportPhase per sample of the last window
+        self.timeline: FootTimeline | None = None
+        self._timeline_segments: tuple = ()  # the plan segments self.timeline was built from
+        self._last_command = np.zeros(3)
+
+    @property
+    def plan(self) -> Plan:
+        return self.pattern.plan
+
+    def tick(
+        self,
+        k: int,
+        command: np.ndarray | tuple[float, float, float],
+        walk: bool | None = None,
+    ) -> tuple[np.ndarray, FootTimeline]:
+        """Plan sample ``k`` with the filtered command → ``(zmp_ref (N+1, 2), timeline)``.
+
+        A non-finite command is rejected (counted, logged) and the previous one is used.
+        ``walk``: see :meth:`PatternGenerator.update` (``True``: step in place at zero speed).
+        """
+        cmd = np.asarray(command, dtype=float).reshape(3)
+        if not np.isfinite(cmd).all():
+            self.rejected_commands += 1
+            _LOG.warning("non-finite command %s rejected, keeping %s", cmd, self._last_command)
+            cmd = self._last_command
+        self._last_command = cmd.copy()
+        plan = self.pattern.update(int(k), cmd, walk)
+        ref, self.phases = self.zmp.window(plan, plan.k_now, self.params.preview_samples)
+        if self.timeline is not None and plan.segments == self._timeline_segments:
+            # most ticks the segments (committed and forecast) are the same: same keyframes
+            self.timeline = self.timeline.at(plan.k_now)
+        else:
+            self.timeline = FootTimeline.from_plan(plan)
+            self._timeline_segments = plan.segments
+        return ref, self.timeline
+
+    def apply_modification(
+        self, side: Side | int, touchdown_k: int, new_xy: tuple[float, float] | np.ndarray
+    ) -> np.ndarray:
+        """Move the footstep of ``side`` landing at ``touchdown_k`` to ``new_xy`` and every
+        later footstep by the same offset (4.8–4.10, Fig. 5.5); returns the offset.
+
+        Raises :class:`ModificationRefusedError` if no such footstep is in the future of the plan
+        (landed already, or unknown) or ``new_xy`` is not finite; the plan is then unchanged.
+        """
+        xy = np.asarray(new_xy, dtype=float).reshape(2)
+        if not np.all(np.isfinite(xy)):
+            self.modifications_refused += 1
+            raise ModificationRefusedError(f"non-finite target {xy}")
+        plan = self.plan
+        side = Side(int(side))
+        for f in plan.footsteps():
+            if f.side is side and f.k_land == int(touchdown_k) and f.k_land > plan.k_now:
+                offset = xy - f.xy
+                self.pattern.apply_modification(f.index, offset)
+                self.modifications_applied += 1
+                return offset
+        self.modifications_refused += 1
+        raise ModificationRefusedError(
+            f"no future {side.name.lower()} footstep landing at sample {touchdown_k} "
+            f"(now {plan.k_now})"
+        )
+
+    def phase_name(self, kk: int | None = None) -> str:
+        """``/walk/support_phase`` at sample ``kk`` (default: now): ``double``,
+        ``single_left``, ``single_right`` or ``stand``."""
+        plan = self.plan
+        kk = plan.k_now if kk is None else kk
+        seg = plan.segment_at(kk)
+        if seg.kind is SegmentKind.STAND:
+            return PHASE_NAMES[3]
+        return PHASE_NAMES[int(seg.phase(kk))]
+
+
+# -- ZMP/IP controller with observer (5.3) -------------------------------------------------------
+
+
+@dataclass(frozen=True)
+class ControllerOutput:
+    """``x̂_{k+1}`` (3,2) whose CoM the robot gets, ``e_k`` and what was measured at ``k``."""
+
+    k: int
+    state_next: np.ndarray
+    error: np.ndarray
+    measured_com: np.ndarray  # (2,) world, NaN if not measured
+    measured_zmp: np.ndarray  # (2,) world, NaN if not measured
+    com_imu: np.ndarray  # (2,) CoM from the IMU (Fig. 4.2), NaN if unavailable
+
+
+class ControllerStage:
+    """ZMP/IP controller + observer (5.3): owns the model state, adds the observer error.
+
+    The sensors are interpreted with the planned foot poses of their sample (4.1, 4.2): the
+    stance foot and the soles on the ground from the timeline, a swinging sole where the
+    previous tick's foot targets put it (:meth:`feet`).
+    """
+
+    def __init__(
+        self,
+        params: ControllerParams | None = None,
+        feedback: FeedbackParams | None = None,
+        kinematics: NaoKinematics | None = None,
+    ) -> None:
+        self.params = params or load_controller_params()
+        self.feedback = feedback or FeedbackParams()
+        self.design: PreviewDesign = design(self.params)
+        self.controller = ZmpIpController(self.design)
+        self.observer = Observer(self.design)
+        self.kin = kinematics or NaoKinematics()
+        self.k = 0
+        self.started = False
+        self._history: deque[np.ndarray] = deque()
+
+    def reset(self, com_xy: np.ndarray | None = None, zmp_xy: np.ndarray | None = None) -> None:
+        """Start the model at rest at ``com_xy`` with the integral for ``zmp_xy``; without
+        ``com_xy``: forget the walk (the next :meth:`step_sample` starts between the feet)."""
+        self.k = 0
+        self._history.clear()
+        self.started = com_xy is not None
+        if com_xy is not None:
+            self.controller.reset(com_xy, zmp_xy)
+
+    def feet(
+        self, k: int, timeline: FootTimeline, previous_targets: FootTargets | None
+    ) -> tuple[SampleFeet, bool]:
+        """The planned feet of sample ``k`` (the swinging sole from ``previous_targets``, the
+        foot targets of tick ``k-1``), and whether the swing pose had to come from the plan."""
+        feet = feet_of_sample(timeline, k)
+        if feet.swinging is None:
+            return feet, False
+        if previous_targets is None:
+            return feet, True
+        if feet.swinging == "left":
+            return feet._replace(left=previous_targets.left), False
+        return feet._replace(right=previous_targets.right), False
+
+    def measure(
+        self,
+        m: Measurement,
+        stance: str,
+        left_world: np.ndarray,
+        right_world: np.ndarray,
+    ) -> tuple[np.ndarray, np.ndarray, np.ndarray]:
+        """Measured CoM (4.1), ZMP (4.2 or 2.1) and CoM from the IMU (Fig. 4.2), world (2,).
+
+        Foot poses are the *planned* ones of this sample (4×4); ``stance`` is the support
+        foot ("left"/"right"; in DS the foot of the last single support).
+        """
+        nan2 = np.full(2, np.nan)
+        planned = left_world if stance == "left" else right_world
+        try:  # non-finite or unknown joints: no CoM measurement (and no IMU CoM) this tick
+            st = self.kin.state(m.q)
+        except ValueError:
+            st = None
+        if st is None:
+            com_world = np.full(3, np.nan)
+            c_imu = None
+        else:
+            c_sole = st.com_in_sole(stance)
+            com_world = planned[:3, :3] @ c_sole + planned[:3, 3]
+            c_imu = com_from_imu(
+                c_sole,
+                st.sole_in_torso[stance],
+                m.imu_orientation,
+                planned,
+                self.params.com_height,
+            )
+        com = com_world[:2].copy()
+        com_imu = nan2 if c_imu is None else c_imu[:2]
+        fb = self.feedback
+        zmp = None
+        if fb.zmp_source == "fsr":
+            zmp = zmp_from_fsr(m.fsr, left_world, right_world, min_total_force=fb.min_fsr_force)
+        elif fb.zmp_source == "accelerometer":
+            zmp = zmp_from_accelerometer(
+                m.imu_acc,
+                m.imu_orientation,
+                com_world,
+                self.params.com_height,
+                self.params.gravity,
+            )
+        return com, (nan2 if zmp is None else zmp), com_imu
+
+    def step_sample(
+        self, zmp_ref: np.ndarray, feet: SampleFeet, measurement: Measurement | None
+    ) -> ControllerOutput:
+        """One cycle with the planned feet of its sample (:meth:`feet`); the model starts at
+        rest between the feet at the first cycle after construction or :meth:`reset`."""
+        if not self.started:
+            self.reset(0.5 * (feet.left[:2, 3] + feet.right[:2, 3]), zmp_ref[0])
+        return self.step(zmp_ref, measurement, feet.stance, feet.left, feet.right)
+
+    def step(
+        self,
+        zmp_ref: np.ndarray,
+        measurement: Measurement | None,
+        stance: str,
+        left_world: np.ndarray,
+        right_world: np.ndarray,
+    ) -> ControllerOutput:
+        """Measure, ``e_k = L(ŷ_k − C_m x̂_{k−d})`` (4.5), ``x̂_{k+1}`` (3.38/4.6).
+
+        ``d`` = ``measurement_delay``: the joints reach a target about one tick after it is
+        sent, so the sensors of tick k show the model state of tick k − d; comparing them with
+        ``x̂_k`` would read the tracking lag as a disturbance (with d = 0 the observer keeps
+        "correcting" the lag, and step modification walks against the commanded motion).
+        ``ValueError`` (state unchanged) for a bad reference window.
+        """
+        x = self.controller.state
+        fb = self.feedback
+        # dead-time compensation: compare the measurement with the model state it shows
+        self._history.append(x)
+        d = fb.measurement_delay
+        while len(self._history) > d + 1:
+            self._history.popleft()
+        x_meas = self._history[0]
+        error = None
+        if measurement is None:
+            com = zmp = com_imu = np.full(2, np.nan)
+        else:
+            com, zmp, com_imu = self.measure(measurement, stance, left_world, right_world)
+            if fb.observer_on:
+                if fb.com_source == "imu":
+                    y_com = com_imu
+                elif fb.com_source == "joints":
+                    y_com = com
+                else:
+                    y_com = np.full(2, np.nan)
+                # an unavailable measurement gives no correction: use the model's own value
+                y_com = np.where(np.isfinite(y_com), y_com, x_meas[0])
+                y_zmp = np.where(np.isfinite(zmp), zmp, x_meas[2])
+                error = self.observer.error(x_meas, y_com, y_zmp)
+                if fb.observer_gain_scale != 1.0:
+                    error = fb.observer_gain_scale * error
+        if error is None:  # observer off or nothing measured: e_k = 0
+            error = np.zeros((3, 2))
+        state_next = self.controller.step(zmp_ref, error)
+        out = ControllerOutput(self.k, state_next, error, com, zmp, com_imu)
+        self.k += 1
+        return out
+
+
+# -- swing leg (5.4), step modification (Fig. 5.5), orientation (5.5) -----------------------------
+
+_NO_OFFSET = (0.0, 0.0)  # s_i of a footstep not modified yet
+
+
+@dataclass(frozen=True)
+class FootstepModification:
+    """A Fig. 5.5 decision as it crosses ``/walk/step_modification``: the footstep of foot
+    ``side`` landing at sample ``touchdown_k`` gets the new world target ``xy``.
+
+    ``offset`` is ``m_i`` (= ``xy`` − old target), ``accumulated`` ``s_i`` after it, ``t0`` the
+    samples from ``T`` to the first shifted reference sample (eq. 4.10), ``step`` = ``i``.
+    """
+
+    side: Side
+    touchdown_k: int
+    xy: tuple[float, float]
+    offset: tuple[float, float]
+    accumulated: tuple[float, float]
+    step: int
+    t0: int
+
+    @property
+    def target(self) -> tuple[Side, int, tuple[float, float]]:
+        """Arguments of :meth:`PatternStage.apply_modification`."""
+        return self.side, self.touchdown_k, self.xy
+
+
+class SwingLegOutput(NamedTuple):
+    """Feet for sample ``k+1`` (world 6-D, after the orientation controller if a tilt was
+    given), the CoM height ``c_z`` (lowered, 5.5) and the modification (or ``None``)."""
+
+    left: np.ndarray
+    right: np.ndarray
+    com_height: float
+    modification: FootstepModification | None
+
+    def targets(self, com_xy: np.ndarray) -> FootTargets:
+        """The foot targets with the CoM of ``x̂_{k+1}`` at ``c_z`` (``/walk/foot_targets``)."""
+        return FootTargets.from_poses(
+            self.left, self.right, (float(com_xy[0]), float(com_xy[1]), self.com_height)
+        )
+
+
+class SwingLegStage:
+    """Swing trajectories (5.4), step modification (Fig. 5.5), orientation controller (5.5).
+
+    State: the swing trajectories in flight (keyed by foot and touchdown sample), the
+    accumulated modification ``s_i`` of each future footstep it modified, and the orientation
+    controller's stored tilt. ``gain_table``: ``G_e`` (N, 3), rows ``t0 = 2 .. N+1``
+    (``preview_control.design(params).G_e``); ``None`` or ``params.modification.enabled``
+    false turns step modification off.
+    """
+
+    def __init__(self, params: WalkParams | None = None, gain_table: np.ndarray | None = None):
+        self.params = p = params or WalkParams()
+        self.dt = p.pattern.dt
+        self.shape = SwingShape(p.swing)
+        self.modifier = StepModifier(p.modification, dt=self.dt)
+        self.orientation = OrientationController(p.orientation, com_height=p.com_height)
+        self.gain_table = None if gain_table is None else np.asarray(gain_table, dtype=float)
+        self._swings: dict[tuple[Side, int], tuple[SwingTrajectory, float]] = {}
+        self._accumulated: dict[tuple[Side, int], np.ndarray] = {}
+        # last step's details (for the nodes and tests)
+        self.support_side: Side = Side.LEFT
+        self.swing_phase: float | None = None
+        self.left_planned = np.zeros(6)
+        self.right_planned = np.zeros(6)
+        self.modifications = 0
+
+    @property
+    def step_modification(self) -> bool:
+        return self.gain_table is not None and self.modifier.params.enabled
+
+    def _swing_pose(self, sw: Swing, kk: int) -> np.ndarray:
+        """Create at first sight, re-target when the touchdown moved."""
+        key = (sw.side, sw.touchdown.k)
+        target = sw.touchdown.pose
+        if key not in self._swings:
+            self._swings[key] = (SwingTrajectory(sw.liftoff.pose, target, self.shape), sw.s)
+        traj, s_last = self._swings[key]
+        if (
+            max(abs(a - b) for a, b in zip(traj.target.tolist(), target.tolist(), strict=True))
+            > 1e-12
+        ):
+            traj.retarget(min(s_last, sw.s), target)
+        self._swings[key] = (traj, sw.s)
+        return traj.pose(sw.s)
+
+    def candidates(
+        self, k: int, timeline: FootTimeline, limit: int | None = None
+    ) -> list[Candidate]:
+        """Fig. 5.5 candidates at ``k``: footsteps not landed, step 0 first, the first
+        ``limit`` if given. ``footstep_index`` is the touchdown sample."""
+        out: list[Candidate] = []
+        for lo, td, stance in timeline.future_keyframes(k, limit):
+            in_swing = (td.k - k) * self.dt if lo.k <= k < td.k else None
+            s_i = self._accumulated.get((td.side, td.k), _NO_OFFSET)
+            out.append(
+                Candidate(
+                    step=len(out),
+                    footstep_index=td.k,
+                    side=int(td.side),
+                    xy=(float(td.x), float(td.y)),
+                    previous_xy=(float(stance.x), float(stance.y)),
+                    previous_yaw=float(stance.yaw),
+                    t0=td.k - k,
+                    accumulated=(float(s_i[0]), float(s_i[1])),
+                    in_swing_remaining=in_swing,
+                )
+            )
+        return out
+
+    def feet(
+        self, k: int, timeline: FootTimeline, torso_tilt: tuple[float, float] | None
+    ) -> tuple[np.ndarray, np.ndarray, float]:
+        """Feet (world 6-D) and CoM height ``c_z`` for sample ``k+1``."""
+        kk = k + 1
+        left, right, sw = timeline.feet(kk)
+        self.left_planned, self.right_planned = left.copy(), right.copy()
+        s = None
+        if sw is not None:
+            pose = self._swing_pose(sw, kk)
+            s = sw.s
+            if sw.side is Side.LEFT:
+                left = self.left_planned = pose
+            else:
+                right = self.right_planned = pose
+        support = timeline.support_side(kk)
+        roll, pitch = torso_tilt if torso_tilt is not None else (0.0, 0.0)
+        ori = self.orientation.update(touchdown=timeline.touchdown_at(kk), roll=roll, pitch=pitch)
+        if torso_tilt is not None:
+            stance, other = (left, right) if support is Side.LEFT else (right, left)
+            air = None
+            if sw is not None:
+                air = s * (sw.touchdown.k - sw.liftoff.k) * self.dt
+            w = self.orientation.swing_weight(air)
+            st, ot = OrientationController.apply(ori, stance, other, swing_weight=w)
+            left, right = (st, ot) if support is Side.LEFT else (ot, st)
+        for key in [key for key in self._swings if key[1] <= kk]:
+            del self._swings[key]
+        for key in [key for key in self._accumulated if key[1] <= k]:
+            del self._accumulated[key]
+        self.support_side, self.swing_phase = support, s
+        return left, right, float(ori.com_height)
+
+    def step(
+        self,
+        k: int,
+        timeline: FootTimeline,
+        controller_error: np.ndarray | None,
+        torso_tilt: tuple[float, float] | None,
+    ) -> SwingLegOutput:
+        """Feet and CoM height for sample ``k+1``, then the modification decided from
+        ``e_k`` (3, 2) (``None``: no decision this tick)."""
+        left, right, com_height = self.feet(k, timeline, torso_tilt)
+        mod = None
+        if self.step_modification and controller_error is not None:
+            mod = self.decide(k, timeline, np.asarray(controller_error, dtype=float))
+        return SwingLegOutput(left, right, com_height, mod)
+
+    def decide(
+        self, k: int, timeline: FootTimeline, error: np.ndarray
+    ) -> FootstepModification | None:
+        """Fig. 5.5 via :class:`StepModifier`; records ``s_i`` of the chosen footstep."""
+        assert self.gain_table is not None
+        cands = self.candidates(k, timeline, limit=self.modifier.params.i_max)  # all it tries
+        m: Modification | None = self.modifier.decide(error, self.gain_table, cands)
+        if m is None:
+            return None
+        c = cands[m.step]
+        key = (Side(c.side), c.footstep_index)
+        self._accumulated[key] = np.asarray(m.accumulated, dtype=float)
+        self.modifications += 1
+        xy = (c.xy[0] + m.offset[0], c.xy[1] + m.offset[1])
+        return FootstepModification(
+            side=Side(c.side),
+            touchdown_k=c.footstep_index,
+            xy=xy,
+            offset=m.offset,
+            accumulated=m.accumulated,
+            step=m.step,
+            t0=m.t0,
+        )
+
+
+# -- coordinates and IK (5.6) ---------------------------------------------------------------------
+
+HIP_YAW_MODES = ("stance", "mean", "left", "right")
+STANCE_Z_MARGIN = 1e-4  # [m] the stance sole is lower than the swing sole by more than this
+
+
+def stance_from_targets(left_z: float, right_z: float, previous: str) -> str:
+    """The lower sole is the stance sole; equal heights (double support) keep ``previous``."""
+    if left_z < right_z - STANCE_Z_MARGIN:
+        return "left"
+    if right_z < left_z - STANCE_Z_MARGIN:
+        return "right"
+    return previous
+
+
+@dataclass(frozen=True)
+class IkOutput:
+    """Joint targets; ``reachable`` ignores ``yaw_coupling`` (reported in ``yaw_coupling``).
+
+    The shared HipYawPitch cannot give both feet their yaw (11 DoF); with ``hip_yaw_from`` =
+    the stance side the stance leg is exact and the swing foot carries the residual, which is
+    a soft warning, not an unreachable target. ``torso_world`` is the eq. 5.1 torso pose
+    (4×4, world) the feet were transformed with (``None`` if the target was rejected).
+    """
+
+    angles: dict[str, float]  # every BODY_JOINT
+    reachable: bool
+    reasons: tuple[str, ...]
+    yaw_coupling: bool = False
+    torso_world: np.ndarray | None = None
+
+
+class IkStage:
+    """Eq. 5.1 into robot coordinates, leg IK with the shared HipYawPitch, arm swing (5.6)."""
+
+    def __init__(
+        self,
+        kinematics: NaoKinematics | None = None,
+        arms: ArmSwingParams | None = None,
+        ik_params: LegIKParams | None = None,
+    ) -> None:
+        self.kin = kinematics or NaoKinematics()
+        self.ik = LegIK(self.kin, ik_params)
+        self.arms = arms or ArmSwingParams.from_file()
+        self._last: dict[str, float] | None = None
+        self.stance = "left"  # the last stance side used for the shared hip joint
+
+    def reset(self) -> None:
+        self.stance = "left"
+
+    def hip_yaw_side(self, k: int, timeline: FootTimeline | None, targets: FootTargets) -> str:
+        """Stance of sample ``k+1`` (the targets' sample) for the shared HipYawPitch: from the
+        timeline (as the plan's), else the lower sole of the targets (kept in DS).
+        ``ValueError`` if the timeline does not cover ``k+1``."""
+        if timeline is not None:
+            side = timeline.support_side(k + 1)
+            self.stance = "left" if side is Side.LEFT else "right"
+            return self.stance
+        lz, rz = float(targets.left[2, 3]), float(targets.right[2, 3])
+        self.stance = stance_from_targets(lz, rz, self.stance)
+        return self.stance
+
+    def step(
+        self,
+        com_target_world: np.ndarray,
+        left_world: np.ndarray,
+        right_world: np.ndarray,
+        measured_q: Mapping[str, float],
+        torso_rotation_world: np.ndarray | None = None,
+        hip_yaw_from: str = "mean",
+    ) -> IkOutput:
+        """Joint targets for the CoM target (3,) and sole poses (6-D or 4×4, world).
+
+        ``hip_yaw_from``: ``"mean"``, ``"left"`` or ``"right"`` (pass the stance side, see
+        :class:`IkOutput`). Non-finite input (target or measured joints) → the previous
+        solution again with reason ``bad_target: ...``; raises only before any solution.
+        """
+        try:
+            TL = _as_matrix(left_world)
+            TR = _as_matrix(right_world)
+            c = np.asarray(com_target_world, float)
+            c_b = self.kin.com_in_torso(measured_q)  # eq. 5.1: previous cycle's measured q
+            torso, left_r, right_r = robot_frame(
+                c, TL, TR, c_b, torso_rotation_world=torso_rotation_world
+            )
+        except ValueError as exc:
+            if self._last is None:
+                raise
+            return IkOutput(dict(self._last), False, (f"bad_target: {exc}",))
+        res = self.ik.solve(left_r, right_r, hip_yaw_from=hip_yaw_from)
+        angles = dict.fromkeys(BODY_JOINTS, 0.0)
+        angles.update(arm_swing(left_r, right_r, self.arms))
+        for name in HEAD_JOINTS:
+            angles[name] = 0.0
+        angles.update(res.angles)
+        self._last = angles
+        hard = tuple(r for r in res.reasons if r != "yaw_coupling")
+        return IkOutput(
+            angles,
+            not hard,
+            tuple(res.reasons),
+            yaw_coupling="yaw_coupling" in res.reasons,
+            torso_world=torso,
+        )
+
+    def step_targets(
+        self, targets: FootTargets, measured_q: Mapping[str, float], side: str
+    ) -> IkOutput:
+        """:meth:`step` for the foot targets of ``/walk/foot_targets``."""
+        return self.step(
+            targets.com, targets.left, targets.right, measured_q, targets.torso_rotation, side
+        )
+
+
+def _as_matrix(pose: np.ndarray) -> np.ndarray:
+    arr = np.asarray(pose, dtype=float)
+    if arr.shape == (4, 4):
+        return arr
+    if arr.shape == (6,):
+        return pose_to_matrix(arr)
+    raise ValueError(f"pose must be 6-D (x, y, z, roll, pitch, yaw) or 4x4, got {arr.shape}")
