@@ -459,11 +459,14 @@ def test_full_graph_reproduces_walk_loop(ros) -> None:
     bit-identical to the graph's, modifications included.
     """
 
+    from dataclasses import replace
+
     from geometry_msgs.msg import Twist
 
     from sim_bridge.node import SimBridgeNode
     from sim_bridge.world import NaoWorld
     from walk_control.core.robot_model import BODY_JOINTS
+    from walk_control.core.stages import load_walk_params
     from walk_control.nodes.ik import IkNode
     from walk_control.nodes.pattern_generator import PatternGeneratorNode
     from walk_control.nodes.swing_leg import SwingLegNode
@@ -502,15 +505,23 @@ def test_full_graph_reproduces_walk_loop(ros) -> None:
 
     executor, add = ros
     drv = add(Driver())
+    # a 2 mm deadband (shipped: 1 cm) so that this short walk modifies steps
+    min_norm = 0.002
     nodes = [
         add(PatternGeneratorNode()),
         add(ZmpControllerNode()),
-        add(SwingLegNode()),
+        add(
+            SwingLegNode(
+                parameter_overrides=[Parameter("step_modification.min_norm", value=min_norm)]
+            )
+        ),
         add(IkNode()),
     ]
     bridge = add(SimBridgeNode(NaoWorld))
     assert spin_until(executor, lambda: len(drv.commands) >= n_ticks, 180.0)
-    log = run_walk(profile, n_ticks * 0.01)
+    params = load_walk_params()
+    params = replace(params, modification=replace(params.modification, min_norm=min_norm))
+    log = run_walk(profile, n_ticks * 0.01, planner_params=params)
     a = log.arrays()
     g = np.array([drv.states[k * TICK_NS] for k in range(n_ticks)])
     idx = {n: i for i, n in enumerate(CONTROLLER_STATE_NAMES)}
@@ -541,7 +552,7 @@ def test_full_graph_reproduces_walk_loop(ros) -> None:
     )
     assert max(worst.values()) == 0.0, worst
     assert min(swing.values()) > 10  # the comparison covers swings of both feet
-    assert len(log.modifications) >= 1  # ... and at least one step modification
+    assert len(log.modifications) >= 3  # ... and step modifications
     assert nodes[1].counters["swing_pose_from_footsteps"] == 0
     assert nodes[3].counters["stance_from_targets"] == 0
     assert not bridge.obs.truth.fallen
