@@ -155,7 +155,8 @@ def test_controller_node_equals_stage_and_handles_nan(ros) -> None:
             lifted[2, 3] = 0.01
             targets = foot_targets_msg(ns_to_time(ns - TICK_NS), lifted, right0, np.zeros(3))
             drv.pub_targets.publish(targets)
-            assert spin_until(executor, lambda t=ns - TICK_NS: t in node._targets, 5.0)
+            got = lambda t=ns - TICK_NS: node.previous("/walk/foot_targets", t) is not None  # noqa: E731
+            assert spin_until(executor, got, 5.0)
             left_k = foot_targets_from_msg(targets).left
         drv.pubs["/walk/footsteps"].publish(footsteps_path(keys, ns))
         drv.pubs["/walk/zmp_reference"].publish(reference_path(ref, ns))

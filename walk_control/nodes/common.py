@@ -65,7 +65,6 @@ __all__ = [
     "ParameterBinding",
     "RateLimitedLogger",
     "StampSynchronizer",
-    "TickOutputs",
     "config_defaults",
     "declare_dataclass_parameters",
     "default_use_sim_time",
@@ -396,50 +395,6 @@ class RateLimitedLogger:
 
 #: Logged by :func:`run_node` once the node is constructed and spinning (bring-up waits for it).
 READY_MARKER = "node ready"
-
-
-class TickOutputs:
-    """A chain node's messages of its newest tick, sent once and re-sent unchanged when the
-    bridge re-publishes that tick (lockstep watchdog: a lost message must not stall the
-    chain, and a repeated tick must not step the controller twice); ``diagnostics_due`` paces
-    ``/diagnostics`` at one per second of stamp time, starting with the first tick."""
-
-    DIAGNOSTICS_PERIOD_NS = 1_000_000_000
-
-    def __init__(self, counters: dict[str, int]) -> None:
-        self.counters = counters  # the node's: "ticks" and "republished" are counted here
-        self.stamp: int | None = None
-        self.msgs: list[tuple[Any, Any]] = []
-        self._next_diag_ns = 0
-
-    def resend(self, stamp_ns: int) -> bool:
-        """Re-send the newest tick's messages if ``stamp_ns`` is that tick; True if so."""
-        if stamp_ns != self.stamp:
-            return False
-        self.counters["republished"] += 1
-        for pub, msg in self.msgs:
-            pub.publish(msg)
-        return True
-
-    def send(self, stamp_ns: int, msgs: list[tuple[Any, Any]]) -> None:
-        """Publish ``(publisher, message or CDR bytes)`` in order and keep them."""
-        for pub, msg in msgs:
-            pub.publish(msg)
-        self.msgs = msgs
-        self.stamp = stamp_ns
-        self.counters["ticks"] += 1
-
-    def reset(self) -> None:
-        """Time went back (simulation reset): the next tick is new whatever its stamp."""
-        self.stamp = None
-        self.msgs = []
-        self._next_diag_ns = 0
-
-    def diagnostics_due(self, stamp_ns: int) -> bool:
-        if stamp_ns < self._next_diag_ns:
-            return False
-        self._next_diag_ns = stamp_ns + self.DIAGNOSTICS_PERIOD_NS
-        return True
 
 
 def declare_sched_priority(node: Node) -> int:

@@ -19,17 +19,14 @@ bad input gives the previous command again. Never a NaN joint.
 from __future__ import annotations
 
 import math
-import time
 from dataclasses import dataclass, field
 from typing import Any
 
 import numpy as np
-from diagnostic_msgs.msg import DiagnosticArray
 from geometry_msgs.msg import PoseArray
 from nav_msgs.msg import Odometry, Path
 from sensor_msgs.msg import JointState
 
-from walk_control import trace
 from walk_control.core.leg_ik import LegIKParams
 from walk_control.core.params import ParameterError
 from walk_control.core.robot_frame import ArmSwingParams, initial_walking_pose
@@ -38,27 +35,21 @@ from walk_control.core.stages import HIP_YAW_MODES, IkOutput, IkStage
 from walk_control.nodes.common import (
     LOCKSTEP_QOS,
     RELIABLE_QOS,
-    RateLimitedLogger,
-    StampSynchronizer,
-    TickOutputs,
     config_defaults,
     declare_dataclass_parameters,
     run_node,
-    stamp_to_ns,
 )
 from walk_control.nodes.conversions import sample_of
 from walk_control.nodes.conversions_control import (
-    CycleTimer,
     FootTargets,
     RawFootsteps,
     TimelineCache,
-    diagnostics_msg,
     foot_targets_from_msg,
     joint_command_cdr,
     ns_to_time,
     odometry_msg,
 )
-from walk_control.nodes.lean import LeanNode
+from walk_control.nodes.lockstep import Input, LockstepNode, Outputs
 
 NODE_NAME = "ik"
 
@@ -97,11 +88,19 @@ class IkNodeParams:
             raise ParameterError(f"com_height must be in (0, 1) m, got {self.com_height}")
 
 
-class IkNode(LeanNode):
-    """See the module docstring. ``counters`` and ``timer`` are public (tests, diagnostics)."""
+class IkNode(LockstepNode):
+    """See the module docstring. ``stage`` and ``last_output`` are public."""
 
     def __init__(self, **kwargs: Any) -> None:
-        super().__init__(NODE_NAME, **kwargs)
+        counters = (
+            "unreachable",
+            "yaw_coupling",
+            "bad_targets",
+            "bad_joint_states",
+            "held",
+            "stance_from_targets",
+        )
+        super().__init__(NODE_NAME, counters=counters, **kwargs)
         defaults = config_defaults(NODE_NAME, ["controller.yaml", "kinematics.yaml"])
         for section, prefix in (("leg_ik", "leg_ik."), ("arm_swing", "arm_swing.")):
             for k, v in config_defaults(section, ["kinematics.yaml"]).items():
@@ -116,57 +115,23 @@ class IkNode(LeanNode):
             self, ArmSwingParams, defaults=defaults, prefix="arm_swing.", on_change=self._on_arms
         )
         self.stage = IkStage(arms=arm_b.value, ik_params=ik_b.value)
-        self.log = RateLimitedLogger(self.get_logger(), period=1.0)
-        self.timer = CycleTimer()
-        self.counters: dict[str, int] = {
-            "ticks": 0,
-            "republished": 0,
-            "unreachable": 0,
-            "yaw_coupling": 0,
-            "bad_targets": 0,
-            "bad_joint_states": 0,
-            "held": 0,
-            "restarts": 0,
-            "stance_from_targets": 0,
-        }
-        self.outputs = TickOutputs(self.counters)
-        self._past: dict[int, dict[str, Any]] = {}
         self._timelines = TimelineCache()
         self._prev_torso: tuple[int, np.ndarray] | None = None
         self._last_angles: dict[str, float] | None = None
         self.last_output: IkOutput | None = None
-
         self.pub_cmd = self.create_publisher(JointState, "/joint_commands", LOCKSTEP_QOS)
         self.pub_odom = self.create_publisher(Odometry, "/odom", RELIABLE_QOS)
-        self.pub_diag = self.create_publisher(DiagnosticArray, "/diagnostics", RELIABLE_QOS)
         # /walk/footsteps is required: with it optional, the stance (and so the shared
         # HipYawPitch) depended on arrival order (measured: 6-31 fallbacks per run, the
         # runs then differed); require_footsteps=false for use without a pattern generator
-        required = ("/walk/foot_targets", "/joint_states")
-        if self.node_params.value.require_footsteps:
-            required = (*required, "/walk/footsteps")
-        self.sync = StampSynchronizer(
-            required,
-            self._on_tick,
-            optional=() if self.node_params.value.require_footsteps else ("/walk/footsteps",),
-            refire=True,
+        p = self.node_params.value
+        inputs = (
+            Input("/walk/foot_targets", PoseArray),
+            Input("/joint_states", JointState, restart=True),
+            # raw: parsed only when the keyframes change
+            Input("/walk/footsteps", Path, wrap=RawFootsteps, optional=not p.require_footsteps),
         )
-        self.create_subscription(
-            Path,
-            "/walk/footsteps",
-            lambda m: self._on_msg("/walk/footsteps", RawFootsteps(m)),
-            LOCKSTEP_QOS,
-            raw=True,  # parsed only when the keyframes change
-        )
-        self.create_subscription(
-            PoseArray,
-            "/walk/foot_targets",
-            lambda m: self._on_msg("/walk/foot_targets", m),
-            LOCKSTEP_QOS,
-        )
-        self.create_subscription(
-            JointState, "/joint_states", lambda m: self._on_msg("/joint_states", m), LOCKSTEP_QOS
-        )
+        self.listen(inputs, dt=p.dt)
 
     # ------------------------------------------------------------------ parameters
     def _on_node_params(self, value: IkNodeParams) -> None:
@@ -178,33 +143,14 @@ class IkNode(LeanNode):
     def _on_arms(self, value: ArmSwingParams) -> None:
         self.stage.arms = value
 
-    # ------------------------------------------------------------------ input
-    def _on_msg(self, topic: str, msg: Any) -> None:
-        ns = stamp_to_ns(msg.header.stamp)
-        trace.mark("ik.in", ns, topic)
-        last = self.sync.last_fired
-        if last is not None and ns < last and topic != "/joint_states":
-            # older than the last tick: late, or the first message after a simulation reset
-            # (replayed below once /joint_states shows that time went back)
-            self._past.setdefault(ns, {})[topic] = msg
-            while len(self._past) > 10:
-                del self._past[min(self._past)]
-        if topic == "/joint_states" and last is not None and ns < last:
-            self.counters["restarts"] += 1
-            self.get_logger().warning(f"stamp {ns} ns before the last tick {last} ns: restart")
-            self.sync.reset()
-            self.outputs.reset()
-            self._prev_torso = None
-            self.stage.reset()
-            for t, m in self._past.pop(ns, {}).items():
-                self.sync.add(ns, t, m)
-            self._past.clear()
-        self.sync.add(ns, topic, msg)
+    def on_restart(self, stamp_ns: int) -> None:
+        self._prev_torso = None
+        self.stage.reset()
 
+    # ------------------------------------------------------------------ the tick
     def _hip_yaw_from(self, stamp_ns: int, msgs: dict[str, Any], ft: FootTargets) -> str:
-        """Stance of sample k+1 (the targets' sample): from the footsteps of t_k if they came
-        before the targets (``FootTimeline.support_side``, as the planner's), else the lower
-        sole (kept in double support)."""
+        """Stance of sample k+1 (the targets' sample): from the footsteps of t_k
+        (``FootTimeline.support_side``, as the planner's), else the lower sole (counted)."""
         mode = self.node_params.value.hip_yaw_from
         if mode != "stance":
             return mode
@@ -219,17 +165,22 @@ class IkNode(LeanNode):
         self.counters["stance_from_targets"] += 1
         return self.stage.hip_yaw_side(0, None, ft)
 
-    def _on_tick(self, stamp_ns: int, msgs: dict[str, Any]) -> None:
-        if self.outputs.resend(stamp_ns):  # re-published tick: the same command again
-            return
-        trace.mark("ik.fire", stamp_ns)
-        tic = time.perf_counter()
-        angles, torso = self._compute(stamp_ns, msgs)
-        self.timer.add(time.perf_counter() - tic)
-        trace.mark("ik.computed", stamp_ns)
-        self._publish(stamp_ns, angles, torso)
+    def compute(self, stamp_ns: int, msgs: dict[str, Any]) -> Outputs:
+        angles, torso = self._angles(stamp_ns, msgs)
+        stamp = ns_to_time(stamp_ns)
+        out: Outputs = [(self.pub_cmd, joint_command_cdr(stamp_ns, angles))]
+        if torso is not None:
+            prev, dt = None, 0.0
+            if self._prev_torso is not None:
+                prev = self._prev_torso[1]
+                dt = (stamp_ns - self._prev_torso[0]) * 1e-9
+            if self.pub_odom.get_subscription_count():  # for users only: skip if unread
+                out.append((self.pub_odom, odometry_msg(stamp, torso, prev, dt)))
+            self._prev_torso = (stamp_ns, torso)
+        self._last_angles = dict(angles)
+        return out
 
-    def _compute(
+    def _angles(
         self, stamp_ns: int, msgs: dict[str, Any]
     ) -> tuple[dict[str, float], np.ndarray | None]:
         js: JointState = msgs["/joint_states"]
@@ -250,7 +201,7 @@ class IkNode(LeanNode):
             return self._hold(), None
         side = self._hip_yaw_from(stamp_ns, msgs, ft)
         try:
-            out = self.stage.step(ft.com, ft.left, ft.right, q, ft.torso_rotation, side)
+            out = self.stage.step_targets(ft, q, side)
         except ValueError as exc:  # before any solution: nothing to fall back on
             self.counters["bad_targets"] += 1
             self.log.warning("targets", f"IK input rejected: {exc}")
@@ -277,40 +228,6 @@ class IkNode(LeanNode):
             pose = initial_walking_pose(cz, kinematics=self.stage.kin, arms=self.stage.arms)
             self._last_angles = dict(pose)
         return self._last_angles
-
-    # ------------------------------------------------------------------ output
-    def _publish(self, stamp_ns: int, angles: dict[str, float], torso: np.ndarray | None) -> None:
-        stamp = ns_to_time(stamp_ns)
-        msgs: list[tuple[Any, Any]] = [(self.pub_cmd, joint_command_cdr(stamp_ns, angles))]
-        if torso is not None:
-            prev, dt = None, 0.0
-            if self._prev_torso is not None:
-                prev = self._prev_torso[1]
-                dt = (stamp_ns - self._prev_torso[0]) * 1e-9
-            if self.pub_odom.get_subscription_count():  # for users only: skip if unread
-                msgs.append((self.pub_odom, odometry_msg(stamp, torso, prev, dt)))
-            self._prev_torso = (stamp_ns, torso)
-        self.outputs.send(stamp_ns, msgs)
-        trace.mark("ik.out", stamp_ns)
-        self._last_angles = dict(angles)
-        if self.outputs.diagnostics_due(stamp_ns):
-            self.publish_diagnostics(stamp_ns)
-
-    def diagnostics(self) -> dict[str, Any]:
-        out: dict[str, Any] = dict(self.counters)
-        out.update(self.sync.counters.as_dict())
-        out.update(self.timer.stats())
-        return out
-
-    def publish_diagnostics(self, stamp_ns: int) -> None:
-        counters = {**self.counters, **self.sync.counters.as_dict()}
-        self.pub_diag.publish(
-            diagnostics_msg(ns_to_time(stamp_ns), NODE_NAME, counters, self.timer)
-        )
-
-    def destroy_node(self) -> None:
-        self.get_logger().info(f"ik: {self.diagnostics()}")
-        super().destroy_node()
 
 
 NODE_CLASS = IkNode

@@ -41,20 +41,16 @@ from __future__ import annotations
 
 import bisect
 import dataclasses
-import time
 from dataclasses import dataclass, field
 from typing import Any
 
-from diagnostic_msgs.msg import DiagnosticArray
 from geometry_msgs.msg import Twist, TwistStamped
 from nav_msgs.msg import Path
-from rclpy.clock import Clock, ClockType
 from rosgraph_msgs.msg import Clock as ClockMsg
 from sensor_msgs.msg import PointCloud2
 from std_msgs.msg import String
 from visualization_msgs.msg import MarkerArray
 
-from walk_control import trace
 from walk_control.core.params import require_int_at_least, require_nonnegative
 from walk_control.core.pattern_generator import PatternParams
 from walk_control.core.stages import ModificationRefusedError, PatternStage, WalkParams
@@ -63,7 +59,6 @@ from walk_control.core.zmp_reference import ZmpParams
 from walk_control.nodes.common import (
     LOCKSTEP_QOS,
     RELIABLE_QOS,
-    RateLimitedLogger,
     config_defaults,
     declare_dataclass_parameters,
     run_node,
@@ -78,8 +73,8 @@ from walk_control.nodes.conversions import (
     timeline_to_path,
     zmp_reference_to_cloud,
 )
-from walk_control.nodes.conversions_control import CycleTimer, diagnostics_msg
-from walk_control.nodes.lean import LeanNode
+from walk_control.nodes.lockstep import Input, LockstepNode, Outputs
+from walk_control.nodes.sync import stamp_to_ns
 
 NODE_NAME = "pattern_generator"
 DIAGNOSTICS_PERIOD = 100  # ticks (1 s of sim time at dt = 0.01)
@@ -138,12 +133,25 @@ class PatternNodeParams:
         require_int_at_least("markers_every", self.markers_every, 0)
 
 
-class PatternGeneratorNode(LeanNode):
-    """See the module docstring; ``stage`` (:class:`PatternStage`), ``filter`` and
-    ``counters`` are public (tests, diagnostics)."""
+class PatternGeneratorNode(LockstepNode):
+    """See the module docstring; ``stage`` (:class:`PatternStage`) and ``filter`` are public."""
+
+    extra_waits = ("command",)
 
     def __init__(self, **kwargs: Any) -> None:
-        super().__init__(NODE_NAME, **kwargs)
+        counters = (
+            "cmd_received",
+            "cmd_scheduled",
+            "cmd_late",
+            "modifications_applied",
+            "modifications_refused",
+            "modifications_late",
+            "modifications_duplicate",
+            "bad_modification_msgs",
+            "plan_errors",
+        )
+        normal = ("cmd_received", "cmd_accepted", "modifications_applied")
+        super().__init__(NODE_NAME, counters=counters, normal=normal, **kwargs)
         defaults = config_defaults(NODE_NAME, ["controller.yaml", "walk.yaml"])
         self.node_params = declare_dataclass_parameters(
             self, PatternNodeParams, defaults=defaults, on_change=self._on_node_params
@@ -176,54 +184,22 @@ class PatternGeneratorNode(LeanNode):
             preview_samples=n,
             com_height=float(defaults.get("com_height", 0.26)),
         )
-        self.log = RateLimitedLogger(self.get_logger(), period=1.0)
         # the filter rate-limits its own warnings (cmd_limits.warn_period)
         self.filter = VelocityCommandFilter(cmd, warn=self.get_logger().warning)
         self.stage = PatternStage(self.planner_params)
-        self.timer = CycleTimer()
-        self.counters: dict[str, int] = {
-            k: 0
-            for k in (
-                "ticks",
-                "planned_ahead",
-                "republished",
-                "restarts",
-                "cmd_received",
-                "cmd_scheduled",
-                "cmd_late",
-                "command_timeouts",
-                "modification_timeouts",
-                "modifications_applied",
-                "modifications_refused",
-                "modifications_late",
-                "modifications_duplicate",
-                "bad_modification_msgs",
-                "plan_errors",
-            )
-        }
         if pattern.commit_samples < n + 1:
             self.get_logger().warning(
                 f"commit_samples={pattern.commit_samples} < preview_samples + 1 = {n + 1}: a "
                 "command can change the reference inside the preview window"
             )
-        self._last_k: int | None = None  # last planned (published) tick
-        self._clock_k: int | None = None  # newest /clock tick received
-        self._pending_k: int | None = None  # /clock tick waiting to be planned
-        self._waiting_since: float | None = None
-        self._mod_k: int | None = None  # last tick whose /walk/step_modification was handled
-        self._chain_runs = False
+        self._mod_k: int | None = None  # last tick whose /walk/step_modification was applied
         self._t_clock = 0.0
         self._t_filter = 0.0  # time of the last scheduled command given to the filter
-        # the messages of the last few planned ticks (a re-published clock t_k re-sends tick
-        # k's, also when tick k+1 was already planned ahead)
-        self._cached: dict[int, list[tuple[Any, Any]]] = {}
         self._steps_cache = FootstepsCache()
-
         self.pub_ref = self.create_publisher(PointCloud2, "/walk/zmp_reference", LOCKSTEP_QOS)
         self.pub_steps = self.create_publisher(Path, "/walk/footsteps", LOCKSTEP_QOS)
         self.pub_phase = self.create_publisher(String, "/walk/support_phase", RELIABLE_QOS)
         self.pub_markers = self.create_publisher(MarkerArray, "/walk/markers", RELIABLE_QOS)
-        self.pub_diag = self.create_publisher(DiagnosticArray, "/diagnostics", RELIABLE_QOS)
         # stamped commands wait here until the tick of their stamp is planned: (ns, seq, twist)
         self._cmd_queue: list[tuple[int, int, Twist]] = []
         self._cmd_seq = 0
@@ -232,13 +208,13 @@ class PatternGeneratorNode(LeanNode):
             self.create_subscription(TwistStamped, "/cmd_vel", self._on_cmd_stamped, RELIABLE_QOS)
         else:
             self.create_subscription(Twist, "/cmd_vel", self._on_cmd, RELIABLE_QOS)
-        self.create_subscription(ClockMsg, "/clock", self._on_clock, LOCKSTEP_QOS)
-        self.create_subscription(
-            Path, "/walk/step_modification", self._on_modification, LOCKSTEP_QOS
+        self._apply_node_params()
+        inputs = (
+            Input("/clock", ClockMsg, restart=True, stamp=_clock_stamp),
+            Input("/walk/step_modification", Path, previous="modification"),
         )
-        self._wall = self.create_timer(
-            0.02, self._poll, clock=Clock(clock_type=ClockType.STEADY_TIME)
-        )
+        p = self.node_params
+        self.listen(inputs, dt=self.dt, fire_ahead=p.plan_ahead, ahead_counter="planned_ahead")
 
     # ------------------------------------------------------------------ parameters
     def _on_cmd_limits(self, value: VelocityCommandParams) -> None:
@@ -247,8 +223,15 @@ class PatternGeneratorNode(LeanNode):
 
     def _on_node_params(self, value: PatternNodeParams) -> None:
         self.node_params = value
+        self._apply_node_params()
 
-    # ------------------------------------------------------------------ input
+    def _apply_node_params(self) -> None:
+        p = self.node_params
+        self.wait_timeout = p.modification_timeout
+        self.wait_for_previous = p.wait_for_modification
+        self.fire_ahead = p.plan_ahead
+
+    # ------------------------------------------------------------------ commands
     def _on_cmd(self, tw: Twist) -> None:
         self.counters["cmd_received"] += 1
         self.filter.update(self._t_clock, tw.linear.x, tw.linear.y, tw.angular.z)
@@ -257,19 +240,22 @@ class PatternGeneratorNode(LeanNode):
         """A stamped command takes effect at the first planned tick ≥ its stamp (zero stamp:
         on arrival). Arrival order across topics then cannot change the walk: lockstep runs
         and sim-time bag replays are repeatable when commands are sent ahead of their time."""
-        ns = msg.header.stamp.sec * 1_000_000_000 + msg.header.stamp.nanosec
+        ns = stamp_to_ns(msg.header.stamp)
         if ns == 0:
             self._on_cmd(msg.twist)
             return
         self.counters["cmd_received"] += 1
-        planned_ns = -1 if self._last_k is None else round(self._last_k * self.dt * 1e9)
-        if ns <= planned_ns:
+        if self._last_planned_ns is not None and ns <= self._last_planned_ns:
             self.counters["cmd_late"] += 1  # its tick is already planned: applies next tick
         self._cmd_seq += 1
         bisect.insort(self._cmd_queue, (ns, self._cmd_seq, msg.twist), key=lambda e: e[:2])
         self._cmd_max_ns = max(self._cmd_max_ns, ns)
         if self.node_params.wait_for_commands:
-            self._try_plan()
+            self.retry()
+
+    @property
+    def _last_planned_ns(self) -> int | None:
+        return max(self._sent) if self._sent else None
 
     def _apply_scheduled_commands(self, k: int) -> None:
         t_ns = k * dt_ns(self.dt)
@@ -280,51 +266,32 @@ class PatternGeneratorNode(LeanNode):
             self._t_filter = t_cmd
             self.filter.update(t_cmd, tw.linear.x, tw.linear.y, tw.angular.z)
 
-    def _on_clock(self, msg: ClockMsg) -> None:
-        k = sample_of(msg.clock, self.dt)
-        first = self._clock_k is None or k > self._clock_k
-        if self._clock_k is not None and k < self._clock_k:
-            self._restart(k)
-            first = True
-        self._clock_k = k
-        self._t_clock = k * self.dt
-        if self._last_k is not None and k <= self._last_k:
-            if first:  # planned ahead (plan_ahead): already out
-                self.counters["planned_ahead"] += 1
-                return
-            if k in self._cached:  # the bridge re-published tick k (watchdog): same answer
-                self.counters["republished"] += 1
-                for pub, m in self._cached[k]:
-                    pub.publish(m)
-            return
-        if self._pending_k is None or k > self._pending_k:
-            self._pending_k = k
-        if self._waiting_since is None:
-            self._waiting_since = time.monotonic()
-        self._try_plan()
+    def missing(self, stamp_ns: int) -> list[str]:
+        """A lockstep command stream (``wait_for_commands``): tick t_k waits for a command
+        stamped >= t_k."""
+        p = self.node_params
+        if p.wait_for_commands and p.cmd_vel_stamped and self._cmd_max_ns < stamp_ns:
+            return ["command"]
+        return []
 
-    def _restart(self, k: int) -> None:
-        self.counters["restarts"] += 1
-        self.get_logger().warning(f"clock went back to sample {k} (< {self._last_k}): restart")
+    # ------------------------------------------------------------------ lockstep hooks
+    def on_restart(self, stamp_ns: int) -> None:
         self.stage = PatternStage(self.planner_params)
         self.filter.reset()
-        self._last_k = self._pending_k = self._mod_k = self._clock_k = None
-        self._waiting_since = None
-        self._cached = {}
+        self._mod_k = None
         self._t_filter = 0.0
         # commands stamped before the new time are from the old run
-        self._cmd_queue = [e for e in self._cmd_queue if e[0] >= k * dt_ns(self.dt)]
+        self._cmd_queue = [e for e in self._cmd_queue if e[0] >= stamp_ns]
         self._cmd_max_ns = max((e[0] for e in self._cmd_queue), default=-1)
 
-    def _on_modification(self, msg: Path) -> None:
-        self._chain_runs = True
+    def on_late_previous(self, topic: str, stamp_ns: int, msg: Any) -> None:
+        self._apply_modifications(msg)
+
+    def _apply_modifications(self, msg: Path) -> None:
+        """The swing leg's Fig. 5.5 decision of tick k_m: move the footsteps it names."""
         k_m = sample_of(msg.header.stamp, self.dt)
         if self._mod_k is not None and k_m <= self._mod_k:
             self.counters["modifications_duplicate"] += 1
-            return
-        if self._last_k is None or k_m > self._last_k:
-            # not a tick we planned (e.g. after a restart): ignore
-            self.counters["bad_modification_msgs"] += 1
             return
         try:
             mods = modifications_from_path(msg, self.dt)
@@ -332,7 +299,8 @@ class PatternGeneratorNode(LeanNode):
             self.counters["bad_modification_msgs"] += 1
             self.log.warning("bad_mod", f"step_modification rejected: {exc}")
             mods = []
-        if k_m < self._last_k and mods:
+        last = self._last_planned_ns
+        if mods and last is not None and k_m < sample_of(last, self.dt):
             self.counters["modifications_late"] += 1
             self.log.warning("late_mod", f"step modification of tick {k_m} arrived late")
         for side, k_td, xy in mods:
@@ -343,102 +311,12 @@ class PatternGeneratorNode(LeanNode):
                 self.counters["modifications_refused"] += 1
                 self.log.warning("refused_mod", f"step modification refused: {exc}")
         self._mod_k = k_m
-        if (
-            self.node_params.plan_ahead
-            and k_m == self._last_k
-            and (self._pending_k is None or self._pending_k <= k_m)
-        ):
-            self._pending_k = k_m + 1  # the next tick: its clock has not come yet
-            self._waiting_since = time.monotonic()
-        self._try_plan()
 
-    def _poll(self) -> None:
-        """Wall-clock check of the lockstep wait."""
-        if self._pending_k is None or self._waiting_since is None:
-            return
-        if time.monotonic() - self._waiting_since > self.node_params.modification_timeout:
-            self._try_plan(timed_out=True)
-
-    # ------------------------------------------------------------------ planning
-    def _waiting(self) -> bool:
-        return (
-            self.node_params.wait_for_modification
-            and self._chain_runs
-            and self._last_k is not None
-            and self._mod_k != self._last_k
-        )
-
-    def _waiting_for_command(self) -> bool:
-        if not (self.node_params.wait_for_commands and self.node_params.cmd_vel_stamped):
-            return False
-        assert self._pending_k is not None
-        return self._cmd_max_ns < round(self._pending_k * self.dt * 1e9)
-
-    def _try_plan(self, timed_out: bool = False) -> None:
-        if self._pending_k is None:
-            return
-        if self._waiting_for_command():
-            if not timed_out:
-                return
-            self.counters["command_timeouts"] += 1
-            self.log.warning(
-                "cmd_wait_timeout",
-                f"no /cmd_vel stamped >= tick {self._pending_k} within "
-                f"{self.node_params.modification_timeout} s: planning with the last command",
-            )
-        if self._waiting():
-            if not timed_out:
-                return
-            self.counters["modification_timeouts"] += 1
-            self.log.warning(
-                "mod_timeout",
-                f"no /walk/step_modification for tick {self._last_k} within "
-                f"{self.node_params.modification_timeout} s: planning tick {self._pending_k}",
-            )
-        k, self._pending_k, self._waiting_since = self._pending_k, None, None
-        self._plan(k)
-
-    def _plan(self, k: int) -> None:
-        trace.mark("pattern_generator.fire", k * dt_ns(self.dt))
-        tic = time.perf_counter()
-        self._apply_scheduled_commands(k)
-        cmd = self.filter.current(k * self.dt)
-        walk = True if self.node_params.step_in_place and not cmd.timed_out else None
-        try:
-            ref, timeline = self.stage.tick(k, (cmd.v_x, cmd.v_y, cmd.omega), walk)
-        except ValueError as exc:  # the core refuses (e.g. time went backwards): skip the tick
-            self.counters["plan_errors"] += 1
-            self.log.warning("plan", f"tick {k} not planned: {exc}")
-            return
-        stamp = sample_time(k, self.dt)
-        msgs: list[tuple[Any, Any]] = [
-            (self.pub_ref, zmp_reference_to_cloud(ref, stamp)),
-            (self.pub_steps, timeline_to_path(timeline, self.dt, stamp, self._steps_cache)),
-        ]
-        if self.pub_phase.get_subscription_count():  # monitors only: skip if unread
-            msgs.append((self.pub_phase, String(data=self.stage.phase_name(k))))
-        self.timer.add(time.perf_counter() - tic)
-        for pub, m in msgs:
-            pub.publish(m)
-        trace.mark("pattern_generator.out", k * dt_ns(self.dt))
-        every = self.node_params.markers_every
-        if every and k % every == 0 and self.pub_markers.get_subscription_count():
-            self.pub_markers.publish(markers_msg(timeline, ref, stamp))
-        self._cached[k] = msgs
-        for old in [j for j in self._cached if j < k - 2]:
-            del self._cached[old]
-        self._last_k = k
-        self.counters["ticks"] += 1
-        if self.counters["ticks"] % DIAGNOSTICS_PERIOD == 1:
-            self.publish_diagnostics(k)
-
-    # ------------------------------------------------------------------ diagnostics
-    def diagnostics(self) -> dict[str, int]:
-        """Node counters plus the command filter's (``cmd_rejected``: NaN/inf,
-        ``cmd_clamped``: beyond the limits, ``cmd_timeouts``)."""
-        out = dict(self.counters)
+    def extra_diagnostics(self) -> dict[str, int]:
+        """The command filter's counters (``cmd_rejected``: NaN/inf, ``cmd_clamped``: beyond
+        the limits, ``cmd_timeouts``)."""
         c = self.filter.counters
-        out.update(
+        return dict(
             cmd_accepted=c.accepted,
             cmd_rejected=c.rejected,
             cmd_clamped=c.clamped,
@@ -447,20 +325,38 @@ class PatternGeneratorNode(LeanNode):
             cmd_clamped_v_y=c.clamped_axes["v_y"],
             cmd_clamped_omega=c.clamped_axes["omega"],
         )
+
+    # ------------------------------------------------------------------ the tick
+    def compute(self, stamp_ns: int, msgs: dict[str, Any]) -> Outputs | None:
+        k = sample_of(stamp_ns, self.dt)
+        self._t_clock = max(self._t_clock, k * self.dt)
+        mod = msgs.get("/walk/step_modification")
+        if mod is not None:  # the modification of the last planned tick, applied first
+            self._apply_modifications(mod)
+        self._apply_scheduled_commands(k)
+        cmd = self.filter.current(k * self.dt)
+        walk = True if self.node_params.step_in_place and not cmd.timed_out else None
+        try:
+            ref, timeline = self.stage.tick(k, (cmd.v_x, cmd.v_y, cmd.omega), walk)
+        except ValueError as exc:  # the core refuses (e.g. time went backwards): skip the tick
+            self.counters["plan_errors"] += 1
+            self.log.warning("plan", f"tick {k} not planned: {exc}")
+            return None
+        stamp = sample_time(k, self.dt)
+        out: Outputs = [
+            (self.pub_ref, zmp_reference_to_cloud(ref, stamp)),
+            (self.pub_steps, timeline_to_path(timeline, self.dt, stamp, self._steps_cache)),
+        ]
+        if self.pub_phase.get_subscription_count():  # monitors only: skip if unread
+            out.append((self.pub_phase, String(data=self.stage.phase_name(k))))
+        every = self.node_params.markers_every
+        if every and k % every == 0 and self.pub_markers.get_subscription_count():
+            out.append((self.pub_markers, markers_msg(timeline, ref, stamp)))
         return out
 
-    def publish_diagnostics(self, k: int) -> None:
-        """Problem counters as key/values (level WARN if any is non-zero); the normal
-        traffic counters in the message text."""
-        counters = self.diagnostics()
-        normal = ("cmd_received", "cmd_accepted", "modifications_applied")
-        text = ", ".join(f"{key} {counters.pop(key)}" for key in normal)
-        msg = diagnostics_msg(sample_time(k, self.dt), NODE_NAME, counters, self.timer, text)
-        self.pub_diag.publish(msg)
 
-    def destroy_node(self) -> None:
-        self.get_logger().info(f"pattern_generator: {self.diagnostics()}")
-        super().destroy_node()
+def _clock_stamp(msg: ClockMsg) -> Any:
+    return msg.clock
 
 
 NODE_CLASS = PatternGeneratorNode

@@ -27,17 +27,14 @@ warnings. A re-fired stamp re-publishes the cached answer; a stamp going back re
 
 from __future__ import annotations
 
-import time
 from dataclasses import dataclass, field
 from typing import Any
 
 import numpy as np
-from diagnostic_msgs.msg import DiagnosticArray
 from geometry_msgs.msg import PoseArray
 from nav_msgs.msg import Path
 from sensor_msgs.msg import Imu, JointState
 
-from walk_control import trace
 from walk_control.core.foot_timeline import FootTimeline
 from walk_control.core.orientation import OrientationParams
 from walk_control.core.params import require_int_at_least, require_positive
@@ -49,14 +46,9 @@ from walk_control.core.swing_trajectory import SwingParams, SwingShape
 from walk_control.nodes.cdr import path_msg_cdr, pose_array_msg_cdr
 from walk_control.nodes.common import (
     LOCKSTEP_QOS,
-    RELIABLE_QOS,
-    RateLimitedLogger,
-    StampSynchronizer,
-    TickOutputs,
     config_defaults,
     declare_dataclass_parameters,
     run_node,
-    stamp_to_ns,
 )
 from walk_control.nodes.conversions import (
     controller_error_from_msg,
@@ -67,12 +59,10 @@ from walk_control.nodes.conversions import (
     tilt_from_imu,
 )
 from walk_control.nodes.conversions_control import (
-    CycleTimer,
     RawFootsteps,
     TimelineCache,
-    diagnostics_msg,
 )
-from walk_control.nodes.lean import LeanNode
+from walk_control.nodes.lockstep import Input, LockstepNode, Outputs
 
 NODE_NAME = "swing_leg"
 TOPICS = ("/walk/controller_state", "/walk/footsteps", "/imu")
@@ -95,11 +85,18 @@ class SwingNodeParams:
         require_int_at_least("preview_samples", self.preview_samples, 1)
 
 
-class SwingLegNode(LeanNode):
-    """See the module docstring; ``stage``, ``counters``, ``last_output`` are public."""
+class SwingLegNode(LockstepNode):
+    """See the module docstring; ``stage`` and ``last_output`` are public."""
 
     def __init__(self, **kwargs: Any) -> None:
-        super().__init__(NODE_NAME, **kwargs)
+        inputs = (
+            Input("/walk/controller_state", JointState),
+            Input("/walk/footsteps", Path, wrap=RawFootsteps, restart=True),
+            Input("/imu", Imu),
+        )
+        counters = ("modifications", "bad_footsteps", "bad_controller_state", "bad_imu")
+        normal = ("modifications", "sync_received", "sync_fired")
+        super().__init__(NODE_NAME, counters=counters, normal=normal, **kwargs)
         defaults = config_defaults(NODE_NAME, ["controller.yaml", "walk.yaml"])
         self.node_params = declare_dataclass_parameters(
             self, SwingNodeParams, defaults=defaults, on_change=self._on_node_params
@@ -139,48 +136,14 @@ class SwingLegNode(LeanNode):
             }
         )
         self.gain_table = design(ctrl).G_e
-        self.stage = self._new_stage()
-        self.log = RateLimitedLogger(self.get_logger(), period=1.0)
-        self.timer = CycleTimer()
-        self.counters: dict[str, int] = {
-            k: 0
-            for k in (
-                "ticks",
-                "republished",
-                "restarts",
-                "modifications",
-                "bad_footsteps",
-                "bad_controller_state",
-                "bad_imu",
-                "skipped",
-            )
-        }
-        self.outputs = TickOutputs(self.counters)
+        self.stage = SwingLegStage(self.planner_params, self.gain_table)
         self._timeline: FootTimeline | None = None
         self._timelines = TimelineCache()  # rebuilt only when the keyframes change
         self._com: np.ndarray | None = None
         self.last_output = None
-
         self.pub_mod = self.create_publisher(Path, "/walk/step_modification", LOCKSTEP_QOS)
         self.pub_targets = self.create_publisher(PoseArray, "/walk/foot_targets", LOCKSTEP_QOS)
-        self.pub_diag = self.create_publisher(DiagnosticArray, "/diagnostics", RELIABLE_QOS)
-        self.sync = StampSynchronizer(TOPICS, self._on_tick, refire=True)
-        for topic, mtype in zip(TOPICS, (JointState, Path, Imu), strict=True):
-            if topic == "/walk/footsteps":  # raw: parsed only when the keyframes change
-                self.create_subscription(
-                    mtype,
-                    topic,
-                    lambda m: self._on_msg("/walk/footsteps", RawFootsteps(m)),
-                    LOCKSTEP_QOS,
-                    raw=True,
-                )
-                continue
-            self.create_subscription(
-                mtype, topic, lambda m, t=topic: self._on_msg(t, m), LOCKSTEP_QOS
-            )
-
-    def _new_stage(self) -> SwingLegStage:
-        return SwingLegStage(self.planner_params, self.gain_table)
+        self.listen(inputs, dt=p.dt)
 
     # ------------------------------------------------------------------ parameters
     def _on_node_params(self, value: SwingNodeParams) -> None:
@@ -195,27 +158,14 @@ class SwingLegNode(LeanNode):
     def _on_orientation(self, value: OrientationParams) -> None:
         self.stage.orientation.params = value
 
-    # ------------------------------------------------------------------ input
-    def _on_msg(self, topic: str, msg: Any) -> None:
-        ns = stamp_to_ns(msg.header.stamp)
-        trace.mark("swing_leg.in", ns, topic)
-        last = self.sync.last_fired
-        if topic == "/walk/footsteps" and last is not None and ns < last:
-            self.counters["restarts"] += 1
-            self.get_logger().warning(f"stamp {ns} ns before the last tick {last} ns: restart")
-            self.sync.reset()
-            self.stage = self._new_stage()
-            self.outputs.reset()
-            self._timeline = None
-            self._timelines = TimelineCache()
-            self._com = None
-        self.sync.add(ns, topic, msg)
+    def on_restart(self, stamp_ns: int) -> None:
+        self.stage = SwingLegStage(self.planner_params, self.gain_table)
+        self._timeline = None
+        self._timelines = TimelineCache()
+        self._com = None
 
-    def _on_tick(self, stamp_ns: int, msgs: dict[str, Any]) -> None:
-        if self.outputs.resend(stamp_ns):  # re-published tick: the same answer again
-            return
-        trace.mark("swing_leg.fire", stamp_ns)
-        tic = time.perf_counter()
+    # ------------------------------------------------------------------ the tick
+    def compute(self, stamp_ns: int, msgs: dict[str, Any]) -> Outputs | None:
         k = sample_of(stamp_ns, self.dt)
         try:
             self._timeline = self._timelines.get(msgs["/walk/footsteps"], self.dt)
@@ -223,8 +173,7 @@ class SwingLegNode(LeanNode):
             self.counters["bad_footsteps"] += 1
             self.log.warning("footsteps", f"footsteps rejected ({exc}); using the last ones")
         if self._timeline is None:
-            self.counters["skipped"] += 1
-            return
+            return None
         error = None
         try:
             error, x_next = controller_error_from_msg(msgs["/walk/controller_state"])
@@ -233,8 +182,7 @@ class SwingLegNode(LeanNode):
             self.counters["bad_controller_state"] += 1
             self.log.warning("state", f"controller state rejected ({exc})")
         if self._com is None:
-            self.counters["skipped"] += 1
-            return
+            return None
         tilt = None
         if self.node_params.use_imu_tilt:
             tilt = tilt_from_imu(msgs["/imu"])
@@ -245,46 +193,23 @@ class SwingLegNode(LeanNode):
         try:
             out = self.stage.step(k, self._timeline, error, tilt)
         except ValueError as exc:  # a timeline that does not cover k+1 (stale)
-            self.counters["skipped"] += 1
             self.log.warning("step", f"swing-leg step failed: {exc}")
-            return
+            return None
         stamp = ns_to_time(stamp_ns)
         mods = [] if out.modification is None else [out.modification.target]
         com = (float(self._com[0]), float(self._com[1]), out.com_height)
-        targets = (out.left, out.right, com)
-        # the targets first: ik is on the sensor-to-command path, the pattern generator (which
-        # plans tick k+1 on the modification) is not — in one executor events run in order
-        msgs = [
-            (self.pub_targets, pose_array_msg_cdr(foot_targets_to_msg(stamp, *targets))),
-            (self.pub_mod, path_msg_cdr(modifications_to_path(mods, self.dt, stamp))),
-        ]
-        self.timer.add(time.perf_counter() - tic)
-        trace.mark("swing_leg.computed", stamp_ns)
-        self.outputs.send(stamp_ns, msgs)
-        trace.mark("swing_leg.out", stamp_ns)
         if out.modification is not None:
             self.counters["modifications"] += 1
         self.last_output = out
-        if self.outputs.diagnostics_due(stamp_ns):
-            self.publish_diagnostics(stamp_ns)
-
-    # ------------------------------------------------------------------ diagnostics
-    def diagnostics(self) -> dict[str, int]:
-        out = dict(self.counters)
-        out.update(self.sync.counters.as_dict())
-        return out
-
-    def publish_diagnostics(self, stamp_ns: int) -> None:
-        counters = self.diagnostics()
-        normal = ("modifications", "sync_received", "sync_fired")
-        text = ", ".join(f"{key} {counters.pop(key)}" for key in normal)
-        self.pub_diag.publish(
-            diagnostics_msg(ns_to_time(stamp_ns), NODE_NAME, counters, self.timer, text)
-        )
-
-    def destroy_node(self) -> None:
-        self.get_logger().info(f"swing_leg: {self.diagnostics()}")
-        super().destroy_node()
+        # the targets first: ik is on the sensor-to-command path, the pattern generator (which
+        # plans tick k+1 on the modification) is not — in one executor events run in order
+        return [
+            (
+                self.pub_targets,
+                pose_array_msg_cdr(foot_targets_to_msg(stamp, out.left, out.right, com)),
+            ),
+            (self.pub_mod, path_msg_cdr(modifications_to_path(mods, self.dt, stamp))),
+        ]
 
 
 NODE_CLASS = SwingLegNode

@@ -22,10 +22,6 @@ def stamp_to_ns(stamp: Any) -> Stamp:
     return int(stamp.sec) * 1_000_000_000 + int(stamp.nanosec)
 
 
-def ns_to_sec(ns: Stamp) -> float:
-    return ns * 1e-9
-
-
 @dataclass
 class SyncCounters:
     """What the synchronizer did with its input (exposed for diagnostics and tests)."""
@@ -134,6 +130,16 @@ class StampSynchronizer:
         self.counters.fired += 1
         self._callback(stamp, dict(msgs))
         return True
+
+    def mark_fired(self, stamp: Stamp) -> None:
+        """The owner computed ``stamp`` without its inputs (ahead of them): treat it as fired
+        (older pending stamps are dropped as stale, later messages for it as for a fired one)."""
+        stale = [s for s in self._pending if s <= stamp]
+        for s in stale:
+            del self._pending[s]
+        self.counters.dropped_stale += len(stale)
+        self._last_fired = int(stamp)
+        self._last_msgs = {}
 
     def reset(self) -> None:
         """Forget everything pending and the last fired stamp (counters are kept)."""

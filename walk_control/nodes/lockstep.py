@@ -1,0 +1,368 @@
+"""The lockstep node base: everything a walk node does around its one ``compute`` per tick.
+
+The walk runs in lockstep with the simulator bridge (DESIGN.md, Time): every message of tick
+``k`` carries ``header.stamp = t_k``. A walk node is its parameters plus :meth:`compute`, from
+the input messages of one tick to its output messages; :class:`LockstepNode` owns the rest,
+once for all four nodes:
+
+- **synchronisation**: the inputs of tick k are joined by stamp
+  (:class:`~walk_control.nodes.sync.StampSynchronizer`); tick k fires when all required
+  inputs of t_k are in;
+- **inputs of the previous tick** (:attr:`Input.previous`): a message the node needs from the
+  tick it computed last (the swing leg's foot targets for the controller, the step
+  modification for the pattern generator). Once the chain runs, a tick waits for it — for
+  determinism — at most ``wait_timeout`` wall seconds (then it goes on without it, counted
+  ``<key>_timeouts`` and logged); a newer complete tick ends the wait (``<key>_superseded``).
+  With ``fire_ahead`` the previous-tick input alone fires the next tick (the pattern
+  generator plans t_k as soon as the modification of t_(k-1) is in, before its clock);
+- **re-publish**: a topic delivering the stamp of a tick already computed again (the bridge's
+  watchdog re-publishes a tick whose command was lost) re-sends that tick's messages
+  unchanged instead of stepping the controller twice (``republished``);
+- **restart**: a stamp going back on a :attr:`Input.restart` topic is a simulation reset:
+  the node forgets the walk (:meth:`on_restart`) and takes the new run's first messages,
+  also those that came before the one that showed it (``restarts``);
+- **timing and diagnostics**: compute time per tick (:class:`CycleTimer`), the node's counters
+  plus the synchroniser's on ``/diagnostics`` once per second of stamp time, the final
+  counters logged at shutdown.
+
+Single-threaded and event-driven (no blocking waits), so the nodes also run composed in one
+executor.
+"""
+
+from __future__ import annotations
+
+import time
+from collections.abc import Callable, Iterable, Sequence
+from dataclasses import dataclass
+from typing import Any
+
+from diagnostic_msgs.msg import DiagnosticArray
+from rclpy.clock import Clock, ClockType
+
+from walk_control import trace
+from walk_control.nodes.common import LOCKSTEP_QOS, RELIABLE_QOS, RateLimitedLogger
+from walk_control.nodes.conversions_control import CycleTimer, diagnostics_msg, ns_to_time
+from walk_control.nodes.lean import LeanNode
+from walk_control.nodes.sync import StampSynchronizer, stamp_to_ns
+
+__all__ = ["Input", "LockstepNode", "Outputs"]
+
+#: ``(publisher, message or CDR bytes)`` in publishing order.
+Outputs = list[tuple[Any, Any]]
+
+
+def _header_stamp(msg: Any) -> Any:
+    return msg.header.stamp
+
+
+@dataclass(frozen=True)
+class Input:
+    """One input topic of a lockstep node.
+
+    ``wrap``: subscribe raw (CDR bytes) and hand ``wrap(bytes)`` on (it must have the
+    stamp ``stamp(wrapped)`` reads). ``restart``: a stamp going back here is a simulation
+    reset. ``previous``: the message of the last computed tick is needed (``previous`` is its
+    counter key); ``optional``: joined if it came, not waited for.
+    """
+
+    topic: str
+    msg_type: Any
+    wrap: Callable[[bytes], Any] | None = None
+    restart: bool = False
+    previous: str = ""
+    optional: bool = False
+    stamp: Callable[[Any], Any] = _header_stamp
+
+
+class LockstepNode(LeanNode):
+    """See the module docstring. ``counters``, ``timer``, ``sync`` and ``log`` are public."""
+
+    #: messages of this many newest ticks are kept for a re-publish
+    KEEP_TICKS = 3
+    DIAGNOSTICS_PERIOD_NS = 1_000_000_000
+    #: [s wall] period of the check of a waiting tick
+    WAIT_CHECK_PERIOD = 0.02
+
+    def __init__(
+        self,
+        name: str,
+        *,
+        counters: Iterable[str] = (),
+        normal: Sequence[str] = (),
+        **kwargs: Any,
+    ) -> None:
+        """The node; its inputs are subscribed by :meth:`listen` (after its parameters)."""
+        super().__init__(name, **kwargs)
+        self.node_name = name
+        self.normal = tuple(normal)
+        self.wait_timeout = 1.0  # [s wall] nodes set it from their parameters
+        self.wait_for_previous = True
+        self.counters: dict[str, int] = dict.fromkeys(
+            ["ticks", "republished", "restarts", "skipped", *counters], 0
+        )
+        self.timer = CycleTimer()
+        self.log = RateLimitedLogger(self.get_logger(), period=1.0)
+        self.pub_diag = self.create_publisher(DiagnosticArray, "/diagnostics", RELIABLE_QOS)
+        self.inputs: dict[str, Input] = {}
+        self.fire_ahead = False
+        self.ahead_counter = ""
+        self._ahead: int | None = None  # the tick last fired ahead of its current inputs
+        self._sent: dict[int, Outputs] = {}  # the messages of the newest ticks
+        self._arrived: set[str] = set()  # topics that delivered the newest fired stamp
+        self._previous: dict[str, dict[int, Any]] = {}
+        self._previous_seen = False  # the chain runs: wait for the previous-tick inputs
+        self._past: dict[int, dict[str, Any]] = {}  # messages older than the last tick
+        self._waiting: tuple[int, dict[str, Any]] | None = None
+        self._waiting_since = 0.0
+        self._next_diag_ns = 0
+
+    def listen(
+        self,
+        inputs: Sequence[Input],
+        *,
+        dt: float,
+        fire_ahead: bool = False,
+        ahead_counter: str = "",
+    ) -> None:
+        """Subscribe the inputs (tick period ``dt`` [s]); see :class:`Input` and the module
+        docstring for ``fire_ahead``."""
+        self.dt_ns = round(dt * 1e9)
+        self.inputs = {i.topic: i for i in inputs}
+        self.fire_ahead = fire_ahead
+        self.ahead_counter = ahead_counter
+        if ahead_counter:  # counts the current inputs that came after their tick fired ahead
+            self.counters[ahead_counter] = 0
+        prev = [i for i in inputs if i.previous]
+        for key in [i.previous for i in prev] + list(self.extra_waits):
+            self.counters[f"{key}_timeouts"] = 0
+            self.counters[f"{key}_superseded"] = 0
+        self._previous = {i.topic: {} for i in prev}
+        current = [i for i in inputs if not i.previous]
+        self.sync = StampSynchronizer(
+            [i.topic for i in current if not i.optional],
+            self._on_complete,
+            optional=[i.topic for i in current if i.optional],
+            refire=True,
+        )
+        for i in inputs:
+            self._subscribe(i)
+        if prev or self.extra_waits:
+            self.create_timer(
+                self.WAIT_CHECK_PERIOD,
+                self._check_wait,
+                clock=Clock(clock_type=ClockType.STEADY_TIME),
+            )
+
+    # -- to be provided by the node ------------------------------------------------------------
+    def compute(self, stamp_ns: int, msgs: dict[str, Any]) -> Outputs | None:
+        """Tick ``stamp_ns``'s output messages from its inputs (``None``: skip, counted)."""
+        raise NotImplementedError
+
+    def on_restart(self, stamp_ns: int) -> None:
+        """The simulation was reset (time went back to ``stamp_ns``): forget the walk."""
+
+    def missing(self, stamp_ns: int) -> list[str]:
+        """Node-specific inputs tick ``stamp_ns`` still waits for (counter keys)."""
+        return []
+
+    #: node-specific wait keys (:meth:`missing`), so that the wait timer runs
+    extra_waits: tuple[str, ...] = ()
+
+    def extra_diagnostics(self) -> dict[str, Any]:
+        """More counters for ``/diagnostics`` (e.g. the command filter's)."""
+        return {}
+
+    def on_late_previous(self, topic: str, stamp_ns: int, msg: Any) -> None:
+        """A previous-tick input that came after the next tick was computed without it."""
+
+    # -- inputs --------------------------------------------------------------------------------
+    def _subscribe(self, i: Input) -> None:
+        if i.wrap is not None:
+            wrap = i.wrap
+            self.create_subscription(
+                i.msg_type, i.topic, lambda m: self._on_input(i, wrap(m)), LOCKSTEP_QOS, raw=True
+            )
+        else:
+            self.create_subscription(
+                i.msg_type, i.topic, lambda m: self._on_input(i, m), LOCKSTEP_QOS
+            )
+
+    @property
+    def last_stamp(self) -> int | None:
+        """Stamp of the newest tick this node computed (or is computing)."""
+        return self.sync.last_fired
+
+    def previous(self, topic: str, stamp_ns: int) -> Any | None:
+        """The previous-tick input ``topic`` stamped ``stamp_ns``, if it came."""
+        return self._previous[topic].get(stamp_ns)
+
+    def _on_input(self, i: Input, msg: Any) -> None:
+        ns = stamp_to_ns(i.stamp(msg))
+        trace.mark(self.node_name + ".in", ns, i.topic)
+        if i.previous:
+            self._on_previous(i, ns, msg)
+            return
+        last = self.sync.last_fired
+        if last is not None and ns < last:
+            if not i.restart:
+                # late, or the first message after a simulation reset (replayed once the
+                # restart topic shows that time went back)
+                self.sync.counters.dropped_late += 1
+                self._past.setdefault(ns, {})[i.topic] = msg
+                while len(self._past) > 10:
+                    del self._past[min(self._past)]
+                return
+            self._restart(ns)
+        elif last is not None and ns == last:
+            if i.topic in self._arrived:  # the same tick again: the bridge re-published it
+                self._resend(ns)
+            else:  # came after its tick was computed without it (ahead, or optional)
+                self._arrived.add(i.topic)
+                if ns == self._ahead and self.ahead_counter:
+                    self.counters[self.ahead_counter] += 1
+            return
+        self.sync.add(ns, i.topic, msg)
+
+    def _on_previous(self, i: Input, ns: int, msg: Any) -> None:
+        store = self._previous[i.topic]
+        store[ns] = msg
+        while len(store) > 5:
+            del store[min(store)]
+        self._previous_seen = True
+        last = self._last_sent
+        if self._waiting is not None:
+            self.retry()
+        elif last is not None and ns < last:
+            self.on_late_previous(i.topic, ns, msg)  # the tick after it went on without it
+        elif self.fire_ahead and ns == last and not self._missing(ns + self.dt_ns):
+            # the next tick needs nothing else: compute it before its current inputs come
+            nxt = ns + self.dt_ns
+            self.sync.mark_fired(nxt)
+            self._arrived = set()
+            self._ahead = nxt
+            self._fire(nxt, {})
+
+    def _restart(self, ns: int) -> None:
+        self.counters["restarts"] += 1
+        self.get_logger().warning(
+            f"stamp {ns} ns before the last tick {self.sync.last_fired} ns: restart"
+        )
+        self.sync.reset()
+        self._sent.clear()
+        self._arrived = set()
+        for store in self._previous.values():
+            store.clear()
+        self._previous_seen = False
+        self._waiting = None
+        self._ahead = None
+        self._next_diag_ns = 0
+        self.on_restart(ns)
+        for topic, m in self._past.pop(ns, {}).items():
+            self.sync.add(ns, topic, m)
+        self._past.clear()
+
+    # -- ticks ---------------------------------------------------------------------------------
+    def _missing(self, stamp_ns: int) -> list[str]:
+        """What tick ``stamp_ns`` waits for: the previous-tick inputs of the last computed
+        tick (once the chain runs) and the node's own (:meth:`missing`)."""
+        out = self.missing(stamp_ns)
+        last = self._last_sent
+        if self.wait_for_previous and self._previous_seen and last is not None:
+            out += [
+                self.inputs[t].previous for t, store in self._previous.items() if last not in store
+            ]
+        return out
+
+    @property
+    def _last_sent(self) -> int | None:
+        return max(self._sent) if self._sent else None
+
+    def _on_complete(self, stamp_ns: int, msgs: dict[str, Any]) -> None:
+        self._arrived = set(msgs)
+        if self._waiting is not None:
+            # a newer tick while one still waits (real time: a skipped tick upstream): the
+            # waiting one goes on without what it waited for rather than stalling the chain
+            old, old_msgs = self._waiting
+            self._waiting = None
+            for key in self._missing(old):
+                self.counters[f"{key}_superseded"] += 1
+            self._fire(old, old_msgs)
+        if self._missing(stamp_ns):
+            self._waiting = (stamp_ns, msgs)
+            self._waiting_since = time.monotonic()
+            return
+        self._fire(stamp_ns, msgs)
+
+    def retry(self) -> None:
+        """Something a waiting tick needs may have come (a node's own input): re-check."""
+        if self._waiting is not None and not self._missing(self._waiting[0]):
+            stamp, msgs = self._waiting
+            self._waiting = None
+            self._fire(stamp, msgs)
+
+    def _check_wait(self) -> None:
+        if self._waiting is None or time.monotonic() - self._waiting_since <= self.wait_timeout:
+            return
+        stamp, msgs = self._waiting
+        self._waiting = None
+        for key in self._missing(stamp):
+            self.counters[f"{key}_timeouts"] += 1
+            self.log.warning(
+                f"{key}_timeout",
+                f"tick {stamp} ns: no {key} within {self.wait_timeout} s wall, going on without",
+            )
+        self._fire(stamp, msgs)
+
+    def _fire(self, stamp_ns: int, msgs: dict[str, Any]) -> None:
+        for topic in self._previous:
+            last = self._last_sent
+            if last is not None and last in self._previous[topic]:
+                msgs[topic] = self._previous[topic][last]
+        trace.mark(self.node_name + ".fire", stamp_ns)
+        tic = time.perf_counter()
+        out = self.compute(stamp_ns, msgs)
+        self.timer.add(time.perf_counter() - tic)
+        trace.mark(self.node_name + ".computed", stamp_ns)
+        if out is None:
+            self.counters["skipped"] += 1
+            return
+        for pub, m in out:
+            pub.publish(m)
+        trace.mark(self.node_name + ".out", stamp_ns)
+        self._sent[stamp_ns] = out
+        for old in sorted(self._sent)[: -self.KEEP_TICKS]:
+            del self._sent[old]
+        self.counters["ticks"] += 1
+        if stamp_ns >= self._next_diag_ns:
+            self._next_diag_ns = stamp_ns + self.DIAGNOSTICS_PERIOD_NS
+            self.publish_diagnostics(stamp_ns)
+
+    def _resend(self, stamp_ns: int) -> None:
+        out = self._sent.get(stamp_ns)
+        if out is None:
+            return
+        self.counters["republished"] += 1
+        for pub, m in out:
+            pub.publish(m)
+
+    # -- diagnostics ---------------------------------------------------------------------------
+    def diagnostics(self) -> dict[str, Any]:
+        """Counters, the node's extras, synchroniser counters and compute times [ms]."""
+        out: dict[str, Any] = dict(self.counters)
+        out.update(self.extra_diagnostics())
+        out.update(self.sync.counters.as_dict())
+        out.update(self.timer.stats())
+        return out
+
+    def publish_diagnostics(self, stamp_ns: int) -> None:
+        """Problem counters as key/values (WARN if a fault counter is non-zero); the normal
+        traffic counters in the message text."""
+        counters = {**self.counters, **self.extra_diagnostics(), **self.sync.counters.as_dict()}
+        text = ", ".join(f"{key} {counters.pop(key)}" for key in self.normal if key in counters)
+        self.pub_diag.publish(
+            diagnostics_msg(ns_to_time(stamp_ns), self.node_name, counters, self.timer, text)
+        )
+
+    def destroy_node(self) -> None:
+        self.get_logger().info(f"{self.node_name}: {self.diagnostics()}")
+        super().destroy_node()
