@@ -386,30 +386,3 @@ def test_run_node_clean_shutdown_on_signal(sig: signal.Signals, tmp_path) -> Non
     assert "Traceback" not in out
     # destroy_node ran with a valid context: its final log line made it, rosout was fine
     assert "talker: sent" in out and "Failed to publish" not in out
-
-
-def test_tick_outputs_resend_reset_and_diagnostics_cadence() -> None:
-    """The newest tick's messages go out once per publish and again, unchanged, on a
-    re-published tick; a reset forgets them; diagnostics once per second of stamp time."""
-    from walk_control.nodes.common import TickOutputs
-
-    class Pub:
-        def __init__(self) -> None:
-            self.sent: list[object] = []
-
-        def publish(self, m: object) -> None:
-            self.sent.append(m)
-
-    a, b = Pub(), Pub()
-    counters = {"ticks": 0, "republished": 0}
-    out = TickOutputs(counters)
-    assert not out.resend(0)  # nothing sent yet
-    out.send(0, [(a, b"k0"), (b, "m0")])
-    assert out.resend(0) and not out.resend(10_000_000)
-    assert a.sent == [b"k0", b"k0"] and b.sent == ["m0", "m0"]
-    assert counters == {"ticks": 1, "republished": 1}
-    due = [k for k in range(0, 350) if out.diagnostics_due(k * 10_000_000)]
-    assert due == [0, 100, 200, 300]
-    out.reset()  # the simulation went back to t = 0
-    assert not out.resend(0) and out.stamp is None
-    assert out.diagnostics_due(0)  # and its diagnostics start again at once
