@@ -56,16 +56,17 @@ from walk_control import trace
 from walk_control.core.params import ParameterError
 from walk_control.core.robot_model import FSR_FRAMES, IMU_FRAME, SOLE_FRAMES, TORSO_FRAME
 from walk_control.core.rotations import quaternion_matrix
-from walk_control.nodes.cdr import JointStateWriter, clock_cdr, imu_cdr
 from walk_control.nodes.common import (
     LATCHED_QOS,
     LOCKSTEP_QOS,
     RELIABLE_QOS,
     RateLimitedLogger,
     run_node,
-    stamp_to_ns,
 )
 from walk_control.nodes.lean import LeanNode
+from walk_control.nodes.wire.cdr import JointStateWriter, clock_cdr
+from walk_control.nodes.wire.sensors import imu_cdr
+from walk_control.nodes.wire.stamps import ns_to_time, stamp_to_ns
 
 MODES = ("lockstep", "realtime")
 _FSR_RAW_CDR = JointStateWriter("sole", FSR_FRAMES)
@@ -112,10 +113,6 @@ def _flat_defaults(obj: Any, prefix: str = "") -> dict[str, Any]:
         else:
             out[prefix + f.name] = value
     return out
-
-
-def _time(ns: int) -> Time:
-    return Time(sec=int(ns // 1_000_000_000), nanosec=int(ns % 1_000_000_000))
 
 
 class SimBridgeNode(LeanNode):
@@ -253,7 +250,7 @@ class SimBridgeNode(LeanNode):
         obs = self.obs
         ns = self.tick_ns
         trace.mark("sim_bridge.publish", ns)
-        stamp = _time(ns)
+        stamp = ns_to_time(ns)
         # CDR bytes written directly: rclpy's message conversion cost ~0.2 ms per message
         self.pub_clock.publish(clock_cdr(ns))
         names = tuple(obs.joint_names)
@@ -291,7 +288,7 @@ class SimBridgeNode(LeanNode):
         if t.fallen and not self._fall_published:
             self._fall_published = True
             fall_ns = round(t.fall_time * 1e9)
-            self.pub_fall.publish(Header(stamp=_time(fall_ns), frame_id="fallen"))
+            self.pub_fall.publish(Header(stamp=ns_to_time(fall_ns), frame_id="fallen"))
             self.get_logger().warning(f"robot fell at t = {t.fall_time:.2f} s")
         self._published_at = time.monotonic()
         if ns not in self._sent:
@@ -332,7 +329,7 @@ class SimBridgeNode(LeanNode):
             status.values.append(
                 KeyValue(key=k, value=f"{v:.4f}" if isinstance(v, float) else str(v))
             )
-        msg = DiagnosticArray(header=Header(stamp=_time(self.tick_ns)), status=[status])
+        msg = DiagnosticArray(header=Header(stamp=ns_to_time(self.tick_ns)), status=[status])
         self.pub_diag.publish(msg)
 
     # ------------------------------------------------------------------ stepping

@@ -44,7 +44,8 @@ class Observer:
         from rclpy.qos import QoSProfile
         from std_msgs.msg import Header, Int64
 
-        from walk_control.nodes.common import LOCKSTEP_QOS, RELIABLE_QOS, stamp_to_ns
+        from walk_control.nodes.common import LOCKSTEP_QOS, RELIABLE_QOS
+        from walk_control.nodes.wire.stamps import stamp_to_ns
 
         self.own = context is None
         if self.own:

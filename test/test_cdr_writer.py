@@ -19,15 +19,15 @@ from rosgraph_msgs.msg import Clock
 from sensor_msgs.msg import Imu, JointState
 from std_msgs.msg import Header
 
-from walk_control.nodes.cdr import (
+from walk_control.nodes.wire.cdr import (
     JointStateWriter,
     clock_cdr,
-    imu_cdr,
     path_cdr,
     path_msg_cdr,
     pose_array_cdr,
     pose_array_msg_cdr,
 )
+from walk_control.nodes.wire.sensors import imu_cdr
 
 
 def _stamp(ns: int) -> Time:

@@ -13,13 +13,13 @@ from rclpy.serialization import deserialize_message, serialize_message
 
 from walk_control.core.foot_timeline import TimelineError
 from walk_control.core.stages import PatternStage, load_walk_params
-from walk_control.nodes.conversions import (
+from walk_control.nodes.wire.footsteps import (
     FootstepsCache,
-    sample_time,
     timeline_from_cdr,
     timeline_from_path,
     timeline_to_path,
 )
+from walk_control.nodes.wire.stamps import sample_time
 
 DT = 0.01
 

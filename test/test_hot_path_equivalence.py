@@ -177,12 +177,10 @@ def test_message_conversions_fast_paths() -> None:
 
     from walk_control.core.robot_model import BODY_JOINTS, FSR_FRAMES
     from walk_control.core.rotations import rotation_to_quaternion
-    from walk_control.nodes.conversions import foot_targets_to_msg
-    from walk_control.nodes.conversions_control import (
-        foot_targets_from_msg,
-        measurement_from_msgs,
-        ns_to_time,
-    )
+    from walk_control.core.stages import FootTargets
+    from walk_control.nodes.wire.foot_targets import foot_targets_from_msg, foot_targets_msg
+    from walk_control.nodes.wire.sensors import measurement_from_msgs
+    from walk_control.nodes.wire.stamps import ns_to_time
 
     rng = np.random.default_rng(2)
     d_quat = d_targets = 0.0
@@ -199,7 +197,8 @@ def test_message_conversions_fast_paths() -> None:
             ]
         )
         d_quat = max(d_quat, float(np.abs(Rq - R).max()))
-        ft = foot_targets_from_msg(foot_targets_to_msg(ns_to_time(0), left, right, (0, 0, 0.26)))
+        sent = FootTargets.from_poses(left, right, (0, 0, 0.26))
+        ft = foot_targets_from_msg(foot_targets_msg(ns_to_time(0), sent))
         for T, pose in ((ft.left, left), (ft.right, right)):
             d_targets = max(d_targets, float(np.abs(T - pose_to_matrix(pose)).max()))
     print(f"quaternion → matrix {d_quat:.2e}, foot targets round trip {d_targets:.2e}")

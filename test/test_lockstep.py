@@ -11,7 +11,7 @@ from geometry_msgs.msg import PointStamped
 
 from walk_control.nodes.common import LOCKSTEP_QOS, RELIABLE_QOS
 from walk_control.nodes.lockstep import Input, LockstepNode, Outputs
-from walk_control.nodes.sync import stamp_to_ns
+from walk_control.nodes.wire.stamps import stamp_to_ns
 
 TICK_NS = 10_000_000
 

@@ -15,7 +15,8 @@ from dataclasses import dataclass, field
 import pytest
 
 from walk_control.core.params import ParameterError, require_positive
-from walk_control.nodes.sync import StampSynchronizer, stamp_to_ns
+from walk_control.nodes.sync import StampSynchronizer
+from walk_control.nodes.wire.stamps import stamp_to_ns
 
 # -- stamp synchronizer (pure Python) --------------------------------------------------------
 

@@ -18,17 +18,20 @@ from std_msgs.msg import Header
 from walk_control.core.robot_frame import initial_walking_pose
 from walk_control.core.robot_model import BODY_JOINTS
 from walk_control.core.rotations import pose_to_matrix, rot_z
-from walk_control.core.stages import IkStage
-from walk_control.nodes.common import LOCKSTEP_QOS, RELIABLE_QOS, stamp_to_ns
-from walk_control.nodes.conversions_control import (
-    foot_targets_from_msg,
-    foot_targets_msg,
-    ns_to_time,
-)
-from walk_control.nodes.conversions_control import pose_to_matrix as msg_pose_to_matrix
+from walk_control.core.stages import FootTargets, IkStage
+from walk_control.nodes.common import LOCKSTEP_QOS, RELIABLE_QOS
+from walk_control.nodes.wire.foot_targets import foot_targets_from_msg
+from walk_control.nodes.wire.foot_targets import foot_targets_msg as _foot_targets_msg
+from walk_control.nodes.wire.foot_targets import pose_msg_matrix as msg_pose_to_matrix
+from walk_control.nodes.wire.stamps import ns_to_time, stamp_to_ns
 
 TICK_NS = 10_000_000
 POSE = initial_walking_pose(0.26)
+
+
+def foot_targets_msg(stamp, left, right, com, torso_rotation=None):
+    """The foot targets message of 4×4 soles, a CoM and a torso rotation."""
+    return _foot_targets_msg(stamp, FootTargets.from_matrices(left, right, com, torso_rotation))
 
 
 class Driver(Node):
@@ -61,7 +64,7 @@ def _right_swing_footsteps(start_ns: int, k_from: int):
     """Footsteps in which the right foot swings from tick ``k_from`` on (stance left)."""
     from walk_control.core.foot_timeline import FootTimeline, Keyframe, Mark
     from walk_control.core.gait import Side
-    from walk_control.nodes.conversions import timeline_to_path
+    from walk_control.nodes.wire.footsteps import timeline_to_path
 
     k0 = start_ns // TICK_NS
     keys = [Keyframe(0, Side.LEFT, 0.0, 0.05, 0.0), Keyframe(0, Side.RIGHT, 0.0, -0.05, 0.0)]

@@ -25,13 +25,11 @@ from walk_control.core.foot_timeline import rows_equal
 from walk_control.core.gait import Side
 from walk_control.core.stages import PatternStage
 from walk_control.nodes.common import LOCKSTEP_QOS, RELIABLE_QOS, sim_time_parameter
-from walk_control.nodes.conversions import (
-    modifications_to_path,
-    sample_time,
-    timeline_from_path,
-)
-from walk_control.nodes.conversions_control import zmp_reference_from_cloud
 from walk_control.nodes.pattern_generator import PatternGeneratorNode
+from walk_control.nodes.wire.footsteps import timeline_from_path
+from walk_control.nodes.wire.stamps import sample_time
+from walk_control.nodes.wire.step_modification import modifications_to_path
+from walk_control.nodes.wire.zmp_reference import zmp_reference_from_cloud
 
 DT = 0.01
 

@@ -19,14 +19,12 @@ from std_msgs.msg import Header
 from walk_control.core.rotations import matrix_to_pose
 from walk_control.core.stages import PatternStage, SwingLegStage
 from walk_control.nodes.common import LOCKSTEP_QOS, sim_time_parameter
-from walk_control.nodes.conversions import (
-    modifications_from_path,
-    sample_time,
-    timeline_from_path,
-    timeline_to_path,
-)
-from walk_control.nodes.conversions_control import CONTROLLER_STATE_NAMES, pose_to_matrix
 from walk_control.nodes.swing_leg import SwingLegNode
+from walk_control.nodes.wire.controller_state import CONTROLLER_STATE_NAMES
+from walk_control.nodes.wire.foot_targets import pose_msg_matrix as pose_to_matrix
+from walk_control.nodes.wire.footsteps import timeline_from_path, timeline_to_path
+from walk_control.nodes.wire.stamps import sample_time
+from walk_control.nodes.wire.step_modification import modifications_from_path
 
 DT = 0.01
 
@@ -218,11 +216,9 @@ def test_conversions_round_trip_and_refusals() -> None:
     clear ValueErrors for unknown frames, missing names and NaN."""
     from walk_control.core.foot_timeline import TimelineError
     from walk_control.core.gait import Side
-    from walk_control.nodes.conversions import (
-        controller_error_from_msg,
-        modifications_to_path,
-        tilt_from_imu,
-    )
+    from walk_control.nodes.wire.controller_state import controller_error_from_msg
+    from walk_control.nodes.wire.sensors import tilt_from_imu
+    from walk_control.nodes.wire.step_modification import modifications_to_path
 
     ps = PatternStage()
     for k in range(260):

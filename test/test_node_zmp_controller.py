@@ -26,20 +26,26 @@ from walk_control.core.gait import Side
 from walk_control.core.robot_frame import initial_walking_pose
 from walk_control.core.robot_model import FSR_FRAMES
 from walk_control.core.rotations import pose_to_matrix as pose6_to_matrix
-from walk_control.core.stages import ControllerStage, Measurement
-from walk_control.nodes.common import LOCKSTEP_QOS, RELIABLE_QOS, stamp_to_ns
-from walk_control.nodes.conversions import timeline_to_path, zmp_reference_to_cloud
-from walk_control.nodes.conversions_control import (
+from walk_control.core.stages import ControllerStage, FootTargets, Measurement
+from walk_control.nodes.common import LOCKSTEP_QOS, RELIABLE_QOS
+from walk_control.nodes.wire.controller_state import (
     CONTROLLER_STATE_NAMES,
     controller_state_values,
-    foot_targets_from_msg,
-    foot_targets_msg,
-    ns_to_time,
 )
+from walk_control.nodes.wire.foot_targets import foot_targets_from_msg
+from walk_control.nodes.wire.foot_targets import foot_targets_msg as _foot_targets_msg
+from walk_control.nodes.wire.footsteps import timeline_to_path
+from walk_control.nodes.wire.stamps import ns_to_time, stamp_to_ns
+from walk_control.nodes.wire.zmp_reference import zmp_reference_to_cloud
 
 TICK_NS = 10_000_000
 FOOT_Y = 0.05
 POSE = initial_walking_pose(0.26)
+
+
+def foot_targets_msg(stamp, left, right, com, torso_rotation=None):
+    """The foot targets message of 4×4 soles, a CoM and a torso rotation."""
+    return _foot_targets_msg(stamp, FootTargets.from_matrices(left, right, com, torso_rotation))
 
 
 # -- message builders ------------------------------------------------------------------------
@@ -212,7 +218,7 @@ def test_controller_node_equals_stage_and_handles_nan(ros) -> None:
 def test_stance_from_footsteps() -> None:
     """Stance and planned soles of sample k from the footsteps timeline (contract format)."""
     from walk_control.core.stages import feet_of_sample as stage_feet
-    from walk_control.nodes.conversions_control import TimelineCache
+    from walk_control.nodes.wire.footsteps import TimelineCache
 
     def feet_of_sample(path, k, dt, cache=None):
         return stage_feet((cache or TimelineCache()).get(path, dt), k)
@@ -249,7 +255,7 @@ def test_stance_from_footsteps() -> None:
     # compares the bytes after it (same answers, one rebuild per keyframe change)
     from rclpy.serialization import serialize_message
 
-    from walk_control.nodes.conversions_control import RawFootsteps
+    from walk_control.nodes.wire.footsteps import RawFootsteps
 
     raw_cache = TimelineCache()
     for k in ks:
@@ -272,7 +278,7 @@ def test_reference_cloud_round_trip_and_refusals() -> None:
     from rclpy.serialization import deserialize_message, serialize_message
     from sensor_msgs.msg import PointField
 
-    from walk_control.nodes.conversions_control import zmp_reference_from_cloud
+    from walk_control.nodes.wire.zmp_reference import zmp_reference_from_cloud
 
     rng = np.random.default_rng(3)
     ref = rng.normal(scale=0.1, size=(101, 2))

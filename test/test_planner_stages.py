@@ -48,7 +48,8 @@ def _through_rows(tl: FootTimeline, k: int) -> FootTimeline:
 
 
 def _through_messages(tl: FootTimeline, k: int) -> FootTimeline:
-    from walk_control.nodes.conversions import sample_time, timeline_from_path, timeline_to_path
+    from walk_control.nodes.wire.footsteps import timeline_from_path, timeline_to_path
+    from walk_control.nodes.wire.stamps import sample_time
 
     return timeline_from_path(timeline_to_path(tl, 0.01, sample_time(k, 0.01)), 0.01)
 
@@ -226,12 +227,12 @@ def test_transported_timeline_is_what_the_message_delivers() -> None:
     walk, so the yaws go through non-trivial quaternions)."""
     from rclpy.serialization import serialize_message
 
-    from walk_control.nodes.conversions import (
-        sample_time,
+    from walk_control.nodes.wire.footsteps import (
         timeline_from_cdr,
         timeline_from_path,
         timeline_to_path,
     )
+    from walk_control.nodes.wire.stamps import sample_time
 
     ps = PatternStage(PARAMS)
     compared = 0

@@ -26,7 +26,8 @@ from sim_bridge.node import SimBridgeNode
 from sim_bridge.params import SimParams
 from sim_bridge.world import NaoWorld, initial_walking_pose
 from walk_control.core.rotations import quaternion_matrix, tilt_angle
-from walk_control.nodes.common import LATCHED_QOS, LOCKSTEP_QOS, RELIABLE_QOS, stamp_to_ns
+from walk_control.nodes.common import LATCHED_QOS, LOCKSTEP_QOS, RELIABLE_QOS
+from walk_control.nodes.wire.stamps import stamp_to_ns
 
 G = 9.81
 POSE = dict(initial_walking_pose(0.26))

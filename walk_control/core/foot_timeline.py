@@ -4,7 +4,7 @@ The pattern generator (5.1) owns the :class:`~walk_control.core.gait.Plan`; the
 swing-leg controller (5.4) and the ZMP/IP controller (5.3) only need *where each foot is and
 when it moves*. A :class:`FootTimeline` is that, ROS-free, built from a ``Plan``
 (:meth:`FootTimeline.from_plan`) or from the rows of a message (:meth:`FootTimeline.from_rows`;
-the ``nav_msgs/Path`` conversion is :mod:`walk_control.nodes.conversions`).
+the ``nav_msgs/Path`` conversion is :mod:`walk_control.nodes.wire.footsteps`).
 
 Keyframes per foot (``docs/contracts.md``, "The walk graph's own topics"):
 

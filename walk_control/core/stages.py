@@ -33,6 +33,7 @@ quaternions (:meth:`FootTimeline.transported`). So the loop computes what the gr
 
 from __future__ import annotations
 
+import functools
 import logging
 import math
 from collections import deque
@@ -116,6 +117,7 @@ __all__ = [
     "Measurement",
     "ModificationRefusedError",
     "PatternStage",
+    "Pose7",
     "SampleFeet",
     "SwingLegOutput",
     "SwingLegStage",
@@ -259,45 +261,84 @@ class Measurement:
     fsr: np.ndarray  # (8,) [N], robot_model.FSR_FRAMES order
 
 
-def pose6_quaternion(pose6: np.ndarray) -> tuple[float, float, float, float]:
-    """Unit quaternion ``(x, y, z, w)`` of a 6-D pose's orientation (how it is sent)."""
-    _, _, _, roll, pitch, yaw = np.asarray(pose6, dtype=float).tolist()
-    return rotation_to_quaternion(euler_to_rotation(roll, pitch, yaw))
+#: A pose as a message carries it: position and unit quaternion ``(x, y, z, qx, qy, qz, qw)``.
+Pose7 = tuple[float, float, float, float, float, float, float]
 
 
-def _pose_matrix(position: tuple[float, float, float], q: tuple[float, ...]) -> np.ndarray:
+def pose6_to_pose7(pose6: np.ndarray) -> Pose7:
+    """6-D ``(x, y, z, roll, pitch, yaw)`` → position and unit quaternion (Shepperd)."""
+    x, y, z, roll, pitch, yaw = np.asarray(pose6, dtype=float).tolist()
+    return (x, y, z, *rotation_to_quaternion(euler_to_rotation(roll, pitch, yaw)))
+
+
+def pose7_to_matrix(p: Pose7) -> np.ndarray:
     """4×4 from a position and a unit quaternion (the receiving side of a Pose)."""
-    r = quaternion_rotation(*q)
-    return np.array(
-        [*r[0:3], position[0], *r[3:6], position[1], *r[6:9], position[2], 0.0, 0.0, 0.0, 1.0]
-    ).reshape(4, 4)
+    r = quaternion_rotation(p[3], p[4], p[5], p[6])
+    return np.array([*r[0:3], p[0], *r[3:6], p[1], *r[6:9], p[2], 0.0, 0.0, 0.0, 1.0]).reshape(
+        4, 4
+    )
 
 
 @dataclass(frozen=True)
 class FootTargets:
-    """``/walk/foot_targets``: world soles (4×4), CoM target (3,), torso rotation (3×3).
+    """``/walk/foot_targets``: world soles, CoM target with the torso orientation (sample k+1).
 
-    :meth:`from_poses` builds them from the swing leg's 6-D poses the way they reach the
-    receivers of the message: orientations as unit quaternions (the torso upright, its yaw the
-    circular mean of the feet's), turned back into matrices.
+    Held as the message holds them, positions and unit quaternions (:data:`Pose7`), so that
+    the sender, the receivers and the ROS-free loop compute with the same numbers; the
+    matrices (4×4 soles, CoM (3,), torso rotation 3×3) are derived from them.
     """
 
-    left: np.ndarray
-    right: np.ndarray
-    com: np.ndarray
-    torso_rotation: np.ndarray
+    left_pose: Pose7
+    right_pose: Pose7
+    com_pose: Pose7
 
     @classmethod
     def from_poses(
         cls, left: np.ndarray, right: np.ndarray, com: tuple[float, float, float]
     ) -> FootTargets:
-        lq, rq = pose6_quaternion(left), pose6_quaternion(right)
+        """From the swing leg's 6-D soles and the CoM target; the torso upright with the
+        circular mean of the feet's yaws."""
         cq = yaw_quaternion(mean_yaw(float(left[5]), float(right[5])))
-        lp = tuple(np.asarray(left[:3], dtype=float).tolist())
-        rp = tuple(np.asarray(right[:3], dtype=float).tolist())
         c = (float(com[0]), float(com[1]), float(com[2]))
-        TC = _pose_matrix(c, cq)
-        return cls(_pose_matrix(lp, lq), _pose_matrix(rp, rq), TC[:3, 3].copy(), TC[:3, :3].copy())
+        return cls(pose6_to_pose7(left), pose6_to_pose7(right), (*c, *cq))
+
+    @classmethod
+    def from_matrices(
+        cls,
+        left: np.ndarray,
+        right: np.ndarray,
+        com: np.ndarray,
+        torso_rotation: np.ndarray | None = None,
+    ) -> FootTargets:
+        """From 4×4 soles, the CoM (3,) and the torso rotation (default upright, yaw 0)."""
+
+        def pose(R: np.ndarray, t: np.ndarray) -> Pose7:
+            x, y, z = np.asarray(t, dtype=float).tolist()
+            return (x, y, z, *rotation_to_quaternion(R))
+
+        R = np.eye(3) if torso_rotation is None else np.asarray(torso_rotation, dtype=float)
+        L, Rt = np.asarray(left, dtype=float), np.asarray(right, dtype=float)
+        return cls(pose(L[:3, :3], L[:3, 3]), pose(Rt[:3, :3], Rt[:3, 3]), pose(R, com))
+
+    @functools.cached_property
+    def left(self) -> np.ndarray:
+        return pose7_to_matrix(self.left_pose)
+
+    @functools.cached_property
+    def right(self) -> np.ndarray:
+        return pose7_to_matrix(self.right_pose)
+
+    @functools.cached_property
+    def _com_matrix(self) -> np.ndarray:
+        return pose7_to_matrix(self.com_pose)
+
+    @property
+    def com(self) -> np.ndarray:
+        return self._com_matrix[:3, 3].copy()
+
+    @property
+    def torso_rotation(self) -> np.ndarray:
+        return self._com_matrix[:3, :3].copy()
 
 
 class SampleFeet(NamedTuple):

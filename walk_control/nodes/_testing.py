@@ -29,8 +29,8 @@ from walk_control.nodes.common import (
     StampSynchronizer,
     declare_dataclass_parameters,
     run_node,
-    stamp_to_ns,
 )
+from walk_control.nodes.wire.stamps import stamp_to_ns
 
 TICK_NS = 10_000_000  # 10 ms, the control period
 

@@ -54,7 +54,7 @@ from rclpy.signals import SignalHandlerOptions
 from walk_control.core.params import ParameterError, config_path, from_mapping, load_section
 from walk_control.nodes.sched import PARAMETER as SCHED_PARAMETER
 from walk_control.nodes.sched import apply_priority
-from walk_control.nodes.sync import StampSynchronizer, stamp_to_ns
+from walk_control.nodes.sync import StampSynchronizer
 
 __all__ = [
     "LATCHED_QOS",
@@ -70,7 +70,6 @@ __all__ = [
     "default_use_sim_time",
     "run_node",
     "sim_time_parameter",
-    "stamp_to_ns",
 ]
 
 T = TypeVar("T")

@@ -31,7 +31,7 @@ from walk_control.core.leg_ik import LegIKParams
 from walk_control.core.params import ParameterError
 from walk_control.core.robot_frame import ArmSwingParams, initial_walking_pose
 from walk_control.core.robot_model import BODY_JOINTS
-from walk_control.core.stages import HIP_YAW_MODES, IkOutput, IkStage
+from walk_control.core.stages import HIP_YAW_MODES, FootTargets, IkOutput, IkStage
 from walk_control.nodes.common import (
     LOCKSTEP_QOS,
     RELIABLE_QOS,
@@ -39,17 +39,12 @@ from walk_control.nodes.common import (
     declare_dataclass_parameters,
     run_node,
 )
-from walk_control.nodes.conversions import sample_of
-from walk_control.nodes.conversions_control import (
-    FootTargets,
-    RawFootsteps,
-    TimelineCache,
-    foot_targets_from_msg,
-    joint_command_cdr,
-    ns_to_time,
-    odometry_msg,
-)
 from walk_control.nodes.lockstep import Input, LockstepNode, Outputs
+from walk_control.nodes.wire.foot_targets import foot_targets_from_msg
+from walk_control.nodes.wire.footsteps import RawFootsteps, TimelineCache
+from walk_control.nodes.wire.joint_commands import joint_command_cdr
+from walk_control.nodes.wire.odometry import odometry_msg
+from walk_control.nodes.wire.stamps import ns_to_time, sample_of
 
 NODE_NAME = "ik"
 

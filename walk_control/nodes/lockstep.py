@@ -31,24 +31,59 @@ executor.
 
 from __future__ import annotations
 
+import math
 import time
 from collections.abc import Callable, Iterable, Sequence
 from dataclasses import dataclass
 from typing import Any
 
+import numpy as np
 from diagnostic_msgs.msg import DiagnosticArray
 from rclpy.clock import Clock, ClockType
 
 from walk_control import trace
 from walk_control.nodes.common import LOCKSTEP_QOS, RELIABLE_QOS, RateLimitedLogger
-from walk_control.nodes.conversions_control import CycleTimer, diagnostics_msg, ns_to_time
 from walk_control.nodes.lean import LeanNode
-from walk_control.nodes.sync import StampSynchronizer, stamp_to_ns
+from walk_control.nodes.sync import StampSynchronizer
+from walk_control.nodes.wire.diagnostics import diagnostics_msg
+from walk_control.nodes.wire.stamps import ns_to_time, stamp_to_ns
 
-__all__ = ["Input", "LockstepNode", "Outputs"]
+__all__ = ["CycleTimer", "Input", "LockstepNode", "Outputs"]
 
 #: ``(publisher, message or CDR bytes)`` in publishing order.
 Outputs = list[tuple[Any, Any]]
+
+
+class CycleTimer:
+    """Per-cycle compute times (perf_counter around the step) over the last ``window`` cycles."""
+
+    def __init__(self, window: int = 1000) -> None:
+        self._buf = np.zeros(int(window))
+        self._n = 0
+
+    def add(self, seconds: float) -> None:
+        self._buf[self._n % len(self._buf)] = seconds
+        self._n += 1
+
+    @property
+    def count(self) -> int:
+        return self._n
+
+    def stats(self) -> dict[str, float]:
+        """``compute_{median,p99,max}_ms`` of the window (NaN before the first cycle) and
+        ``compute_n`` (cycles in the window): the keys the demo report reads."""
+        n = min(self._n, len(self._buf))
+        if n == 0:
+            med = p99 = mx = math.nan
+        else:
+            v = self._buf[:n] * 1e3
+            med, p99, mx = float(np.median(v)), float(np.percentile(v, 99)), float(v.max())
+        return {
+            "compute_median_ms": med,
+            "compute_p99_ms": p99,
+            "compute_max_ms": mx,
+            "compute_n": n,
+        }
 
 
 def _header_stamp(msg: Any) -> Any:
@@ -360,7 +395,9 @@ class LockstepNode(LeanNode):
         counters = {**self.counters, **self.extra_diagnostics(), **self.sync.counters.as_dict()}
         text = ", ".join(f"{key} {counters.pop(key)}" for key in self.normal if key in counters)
         self.pub_diag.publish(
-            diagnostics_msg(ns_to_time(stamp_ns), self.node_name, counters, self.timer, text)
+            diagnostics_msg(
+                ns_to_time(stamp_ns), self.node_name, counters, self.timer.stats(), text
+            )
         )
 
     def destroy_node(self) -> None:

@@ -63,18 +63,12 @@ from walk_control.nodes.common import (
     declare_dataclass_parameters,
     run_node,
 )
-from walk_control.nodes.conversions import (
-    FootstepsCache,
-    dt_ns,
-    markers_msg,
-    modifications_from_path,
-    sample_of,
-    sample_time,
-    timeline_to_path,
-    zmp_reference_to_cloud,
-)
 from walk_control.nodes.lockstep import Input, LockstepNode, Outputs
-from walk_control.nodes.sync import stamp_to_ns
+from walk_control.nodes.wire.footsteps import FootstepsCache, timeline_to_path
+from walk_control.nodes.wire.markers import markers_msg
+from walk_control.nodes.wire.stamps import dt_ns, sample_of, sample_time, stamp_to_ns
+from walk_control.nodes.wire.step_modification import modifications_from_path
+from walk_control.nodes.wire.zmp_reference import zmp_reference_to_cloud
 
 NODE_NAME = "pattern_generator"
 DIAGNOSTICS_PERIOD = 100  # ticks (1 s of sim time at dt = 0.01)

@@ -43,26 +43,20 @@ from walk_control.core.preview_control import design, load_controller_params
 from walk_control.core.stages import SwingLegStage, WalkParams
 from walk_control.core.step_modification import StepModificationParams
 from walk_control.core.swing_trajectory import SwingParams, SwingShape
-from walk_control.nodes.cdr import path_msg_cdr, pose_array_msg_cdr
 from walk_control.nodes.common import (
     LOCKSTEP_QOS,
     config_defaults,
     declare_dataclass_parameters,
     run_node,
 )
-from walk_control.nodes.conversions import (
-    controller_error_from_msg,
-    foot_targets_to_msg,
-    modifications_to_path,
-    ns_to_time,
-    sample_of,
-    tilt_from_imu,
-)
-from walk_control.nodes.conversions_control import (
-    RawFootsteps,
-    TimelineCache,
-)
 from walk_control.nodes.lockstep import Input, LockstepNode, Outputs
+from walk_control.nodes.wire.cdr import path_msg_cdr
+from walk_control.nodes.wire.controller_state import controller_error_from_msg
+from walk_control.nodes.wire.foot_targets import foot_targets_cdr
+from walk_control.nodes.wire.footsteps import RawFootsteps, TimelineCache
+from walk_control.nodes.wire.sensors import tilt_from_imu
+from walk_control.nodes.wire.stamps import ns_to_time, sample_of
+from walk_control.nodes.wire.step_modification import modifications_to_path
 
 NODE_NAME = "swing_leg"
 TOPICS = ("/walk/controller_state", "/walk/footsteps", "/imu")
@@ -195,20 +189,18 @@ class SwingLegNode(LockstepNode):
         except ValueError as exc:  # a timeline that does not cover k+1 (stale)
             self.log.warning("step", f"swing-leg step failed: {exc}")
             return None
-        stamp = ns_to_time(stamp_ns)
         mods = [] if out.modification is None else [out.modification.target]
-        com = (float(self._com[0]), float(self._com[1]), out.com_height)
         if out.modification is not None:
             self.counters["modifications"] += 1
         self.last_output = out
         # the targets first: ik is on the sensor-to-command path, the pattern generator (which
         # plans tick k+1 on the modification) is not — in one executor events run in order
         return [
+            (self.pub_targets, foot_targets_cdr(stamp_ns, out.targets(self._com))),
             (
-                self.pub_targets,
-                pose_array_msg_cdr(foot_targets_to_msg(stamp, out.left, out.right, com)),
+                self.pub_mod,
+                path_msg_cdr(modifications_to_path(mods, self.dt, ns_to_time(stamp_ns))),
             ),
-            (self.pub_mod, path_msg_cdr(modifications_to_path(mods, self.dt, stamp))),
         ]
 
 

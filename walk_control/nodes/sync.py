@@ -17,11 +17,6 @@ from typing import Any
 Stamp = int  # nanoseconds since the (sim) epoch
 
 
-def stamp_to_ns(stamp: Any) -> Stamp:
-    """``builtin_interfaces/Time`` (or anything with ``sec``/``nanosec``) → int nanoseconds."""
-    return int(stamp.sec) * 1_000_000_000 + int(stamp.nanosec)
-
-
 @dataclass
 class SyncCounters:
     """What the synchronizer did with its input (exposed for diagnostics and tests)."""

@@ -29,28 +29,28 @@ from nav_msgs.msg import Path
 from sensor_msgs.msg import Imu, JointState, PointCloud2
 
 from walk_control.core.preview_control import ControllerParams
-from walk_control.core.stages import ControllerOutput, ControllerStage, FeedbackParams, SampleFeet
+from walk_control.core.stages import (
+    ControllerOutput,
+    ControllerStage,
+    FeedbackParams,
+    FootTargets,
+    SampleFeet,
+)
 from walk_control.nodes.common import (
     LOCKSTEP_QOS,
     RELIABLE_QOS,
     config_defaults,
     declare_dataclass_parameters,
     run_node,
-    stamp_to_ns,
-)
-from walk_control.nodes.conversions import sample_of
-from walk_control.nodes.conversions_control import (
-    FootTargets,
-    RawFootsteps,
-    TimelineCache,
-    controller_state_cdr,
-    foot_targets_from_msg,
-    measurement_from_msgs,
-    ns_to_time,
-    point_msg,
-    zmp_reference_from_cloud,
 )
 from walk_control.nodes.lockstep import Input, LockstepNode, Outputs
+from walk_control.nodes.wire.controller_state import controller_state_cdr
+from walk_control.nodes.wire.foot_targets import foot_targets_from_msg
+from walk_control.nodes.wire.footsteps import RawFootsteps, TimelineCache
+from walk_control.nodes.wire.points import point_msg
+from walk_control.nodes.wire.sensors import measurement_from_msgs
+from walk_control.nodes.wire.stamps import ns_to_time, sample_of, stamp_to_ns
+from walk_control.nodes.wire.zmp_reference import zmp_reference_from_cloud
 
 NODE_NAME = "zmp_controller"
 SENSOR_TOPICS = ("/joint_states", "/imu", "/fsr/raw")

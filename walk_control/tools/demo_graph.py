@@ -38,7 +38,7 @@ CMD_LEAD_TICKS = 5
 
 def _yaw_tilt(q: Any) -> tuple[float, float]:
     """Yaw [rad] and tilt from vertical [deg] of a ``geometry_msgs/Quaternion``."""
-    from walk_control.nodes.conversions import quaternion_msg_yaw as quaternion_yaw
+    from walk_control.nodes.wire.footsteps import quaternion_msg_yaw as quaternion_yaw
 
     r22 = 1 - 2 * (q.x * q.x + q.y * q.y)
     return quaternion_yaw(q), math.degrees(math.acos(max(-1.0, min(1.0, r22))))
@@ -103,8 +103,8 @@ def _make_driver(segments: Sequence[Segment], collector: DemoCollector, context:
     from std_msgs.msg import Header
 
     from walk_control.nodes.common import LATCHED_QOS, LOCKSTEP_QOS, RELIABLE_QOS
-    from walk_control.nodes.conversions import quaternion_msg_yaw as quaternion_yaw
-    from walk_control.nodes.sync import stamp_to_ns
+    from walk_control.nodes.wire.footsteps import quaternion_msg_yaw as quaternion_yaw
+    from walk_control.nodes.wire.stamps import stamp_to_ns
 
     profile = profile_function(segments)
     kwargs = {} if context is None else {"context": context}

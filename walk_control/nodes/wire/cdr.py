@@ -15,13 +15,12 @@ import struct
 from collections.abc import Iterable, Sequence
 from typing import Any
 
-from walk_control.nodes.sync import stamp_to_ns
+from walk_control.nodes.wire.stamps import stamp_to_ns
 
 _ENCAPSULATION = b"\x00\x01\x00\x00"  # CDR_LE, options 0
 _I32 = struct.Struct("<iI")
 _U32 = struct.Struct("<I")
 _POSE = struct.Struct("<7d")
-
 Pose7 = tuple[float, float, float, float, float, float, float]  # x y z qx qy qz qw
 
 
@@ -129,39 +128,6 @@ def path_cdr(stamp_ns: int, frame_id: str, poses: Sequence[tuple[int, str, Pose7
     return buf.bytes()
 
 
-def clock_cdr(stamp_ns: int) -> bytes:
-    """``rosgraph_msgs/Clock``."""
-    sec, nsec = divmod(int(stamp_ns), 1_000_000_000)
-    return _ENCAPSULATION + _I32.pack(sec, nsec)
-
-
-_ZERO9 = (0.0,) * 9
-
-
-def imu_cdr(
-    stamp_ns: int,
-    frame_id: str,
-    orientation: Sequence[float],
-    angular_velocity: Sequence[float],
-    linear_acceleration: Sequence[float],
-) -> bytes:
-    """``sensor_msgs/Imu`` (x y z w orientation; covariances 0 = unknown, as the message's
-    defaults)."""
-    buf = _Buffer()
-    buf.header(stamp_ns, cdr_string(frame_id))
-    buf.align(8)
-    values = (
-        *orientation,
-        *_ZERO9,
-        *angular_velocity,
-        *_ZERO9,
-        *linear_acceleration,
-        *_ZERO9,
-    )
-    buf.raw(struct.pack("<37d", *values))
-    return buf.bytes()
-
-
 def _pose7_of(p: Any) -> Pose7:
     o, q = p.position, p.orientation
     return (o.x, o.y, o.z, q.x, q.y, q.z, q.w)
@@ -180,3 +146,59 @@ def path_msg_cdr(msg: Any) -> bytes:
         (stamp_to_ns(p.header.stamp), p.header.frame_id, _pose7_of(p.pose)) for p in msg.poses
     ]
     return path_cdr(stamp_to_ns(h.stamp), h.frame_id, poses)
+
+
+def clock_cdr(stamp_ns: int) -> bytes:
+    """``rosgraph_msgs/Clock``."""
+    sec, nsec = divmod(int(stamp_ns), 1_000_000_000)
+    return _ENCAPSULATION + _I32.pack(sec, nsec)
+
+
+# -- reading ---------------------------------------------------------------------------------
+
+
+def is_little_endian(data: bytes) -> bool:
+    """The encapsulation header says CDR little-endian (what rmw_fastrtps delivers)."""
+    return len(data) >= 4 and data[0] == 0 and data[1] == 1
+
+
+def read_stamp(data: bytes) -> tuple[int, int]:
+    """``header.stamp`` ``(sec, nanosec)`` of a little-endian message that starts with a
+    Header (it is the first field after the encapsulation)."""
+    return _I32.unpack_from(data, 4)
+
+
+def read_path(data: bytes) -> tuple[int, list[tuple[str, int, Pose7]]]:
+    """``nav_msgs/Path`` from little-endian CDR without building its Python message objects
+    (~10x cheaper than deserializing ~25 ``PoseStamped``): the header stamp [ns] and per pose
+    ``(frame_id, stamp [ns], (x, y, z, qx, qy, qz, qw))``. ``ValueError`` for a malformed or
+    truncated buffer."""
+    view = memoryview(data)[4:]  # CDR alignment counts from here
+
+    def string(pos: int) -> tuple[str, int]:
+        pos = (pos + 3) & ~3
+        (n,) = _U32.unpack_from(view, pos)
+        if n == 0 or pos + 4 + n > len(view):
+            raise ValueError(f"bad string at byte {pos}")
+        return bytes(view[pos + 4 : pos + 3 + n]).decode(), pos + 4 + n
+
+    try:
+        sec, nsec = _I32.unpack_from(view, 0)
+        _, pos = string(8)  # header.frame_id
+        pos = (pos + 3) & ~3
+        (count,) = _U32.unpack_from(view, pos)
+        pos += 4
+        if count > len(view) // 64:  # a PoseStamped takes at least 72 bytes
+            raise ValueError(f"{count} poses cannot fit in {len(view)} bytes")
+        poses: list[tuple[str, int, Pose7]] = []
+        for _ in range(count):
+            pos = (pos + 3) & ~3
+            s_sec, s_nsec = _I32.unpack_from(view, pos)
+            fid, pos = string(pos + 8)
+            pos = (pos + 7) & ~7
+            pose = _POSE.unpack_from(view, pos)
+            pos += 56
+            poses.append((fid, s_sec * 1_000_000_000 + s_nsec, pose))
+    except (struct.error, UnicodeDecodeError) as exc:
+        raise ValueError(f"malformed CDR ({exc})") from exc
+    return sec * 1_000_000_000 + nsec, poses

@@ -1,0 +1,86 @@
+"""``/walk/controller_state`` (``sensor_msgs/JointState`` as a named vector): ``x̂_{k+1}``,
+``e_k`` and the measurements of tick k, names :data:`CONTROLLER_STATE_NAMES` in ``position``
+(NaN where not measured). Written as CDR bytes on the hot path."""
+
+from __future__ import annotations
+
+import math
+
+import numpy as np
+from sensor_msgs.msg import JointState
+
+from walk_control.core.stages import ControllerOutput
+from walk_control.nodes.wire.cdr import JointStateWriter
+from walk_control.nodes.wire.frames import ODOM_FRAME
+
+__all__ = [
+    "CONTROLLER_STATE_NAMES",
+    "controller_error_from_msg",
+    "controller_state_cdr",
+    "controller_state_values",
+]
+
+#: ``/walk/controller_state`` names, in this order (contracts.md, "The walk graph's own topics").
+CONTROLLER_STATE_NAMES: tuple[str, ...] = (
+    "com_x",
+    "com_y",
+    "com_vx",
+    "com_vy",
+    "zmp_x",
+    "zmp_y",
+    "err_com_x",
+    "err_com_y",
+    "err_com_vx",
+    "err_com_vy",
+    "err_zmp_x",
+    "err_zmp_y",
+    "meas_com_x",
+    "meas_com_y",
+    "meas_zmp_x",
+    "meas_zmp_y",
+    "imu_com_x",
+    "imu_com_y",
+)
+
+#: Row names of ``e_k`` and ``x̂_{k+1}`` in ``/walk/controller_state`` (rows c, ċ, p).
+ERROR_NAMES = (
+    ("err_com_x", "err_com_y"),
+    ("err_com_vx", "err_com_vy"),
+    ("err_zmp_x", "err_zmp_y"),
+)
+STATE_NAMES = (("com_x", "com_y"), ("com_vx", "com_vy"), ("zmp_x", "zmp_y"))
+_ERROR_FLAT = tuple(n for row in ERROR_NAMES for n in row)  # row-major (3, 2)
+_STATE_FLAT = tuple(n for row in STATE_NAMES for n in row)
+
+_STATE_CDR = JointStateWriter(ODOM_FRAME, CONTROLLER_STATE_NAMES)
+
+
+def controller_state_values(out: ControllerOutput) -> list[float]:
+    """The named vector's values in :data:`CONTROLLER_STATE_NAMES` order."""
+    x, e = out.state_next, out.error
+    vals = [*x[0], *x[1], *x[2], *e[0], *e[1], *e[2]]
+    vals += [*out.measured_com, *out.measured_zmp, *out.com_imu]
+    return [float(v) for v in vals]
+
+
+def controller_state_cdr(stamp_ns: int, out: ControllerOutput) -> bytes:
+    """The message as CDR bytes (``publish(bytes)``: ~10x cheaper than a message object)."""
+    return _STATE_CDR(stamp_ns, controller_state_values(out))
+
+
+def controller_error_from_msg(msg: JointState) -> tuple[np.ndarray, np.ndarray]:
+    """``(e_k (3, 2), x̂_{k+1} (3, 2))`` from the named vector; ``ValueError`` if a name is
+    missing, names and values differ in length, or a value is not finite."""
+    if len(msg.name) != len(msg.position):
+        raise ValueError("controller_state: names and positions differ in length")
+    d = dict(zip(msg.name, msg.position, strict=True))
+    out = []
+    for names, flat in ((ERROR_NAMES, _ERROR_FLAT), (STATE_NAMES, _STATE_FLAT)):
+        try:
+            vals = [float(d[n]) for n in flat]
+        except KeyError as exc:
+            raise ValueError(f"controller_state: missing {exc.args[0]!r}") from None
+        if not all(map(math.isfinite, vals)):
+            raise ValueError(f"controller_state: non-finite values in {names}")
+        out.append(np.array(vals).reshape(3, 2))
+    return out[0], out[1]
