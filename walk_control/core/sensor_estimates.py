@@ -24,6 +24,7 @@ from pathlib import Path
 import numpy as np
 
 from walk_control.core.kinematics import check_pose
+from walk_control.core.lipm import zmp_from_com
 from walk_control.core.params import (
     config_path,
     from_mapping,
@@ -162,7 +163,7 @@ def zmp_from_accelerometer(
         return None
     acc = R @ f
     acc[2] -= gravity
-    return c[:2] - (com_height / gravity) * acc[:2]
+    return zmp_from_com(c[:2], acc[:2], com_height, gravity)  # eq. 2.1
 
 
 def tilt_rotation(predicted: np.ndarray, measured: np.ndarray) -> np.ndarray:
