@@ -7,13 +7,14 @@ from setuptools import find_packages, setup
 PACKAGE = "walk_control"
 HERE = Path(__file__).parent
 
-# ROS executables (installed to lib/walk_control by setup.cfg, found by `ros2 run`).
+# ROS executables (installed to lib/walk_control by setup.cfg, found by `ros2 run`): each sets
+# one BLAS thread before it imports its node (walk_control.process, bringup.WALK_NODES).
 NODES = {
-    "pattern_generator": "walk_control.nodes.pattern_generator:main",
-    "zmp_controller": "walk_control.nodes.zmp_controller:main",
-    "swing_leg": "walk_control.nodes.swing_leg:main",
-    "ik": "walk_control.nodes.ik:main",
-    "sim_bridge": "sim_bridge.node:main",
+    "pattern_generator": "walk_control.process:pattern_generator",
+    "zmp_controller": "walk_control.process:zmp_controller",
+    "swing_leg": "walk_control.process:swing_leg",
+    "ik": "walk_control.process:ik",
+    "sim_bridge": "walk_control.process:sim_bridge",
 }
 
 

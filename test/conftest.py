@@ -7,11 +7,15 @@ import sys
 
 import pytest
 
+from walk_control.process import single_blas_thread
+
 # Must be set before any rclpy.init(); harmless if the Makefile already set them.
 os.environ["ROS_AUTOMATIC_DISCOVERY_RANGE"] = "LOCALHOST"
 os.environ.setdefault("ROS_DOMAIN_ID", str(os.getpid() % 100 + 101))
 os.environ.setdefault("AMENT_PREFIX_PATH", sys.prefix)
 os.environ.setdefault("MPLBACKEND", "Agg")
+# One BLAS thread, as every walk process (walk_control.process): before numpy is imported.
+single_blas_thread()
 
 
 @pytest.fixture

@@ -259,11 +259,15 @@ def test_stop_escalates_for_stubborn_process(tmp_path: Path) -> None:
 
 
 def test_default_nodes_match_setup_py() -> None:
-    """The default graph is setup.py's five executables, each with every config file."""
+    """The default graph is setup.py's five executables, each with every config file; each
+    executable is the :mod:`walk_control.process` door that runs the graph's entry."""
+    import walk_control.process as process
+
     setup = (REPO / "setup.py").read_text()
     entries = dict(re.findall(r'"(\w+)": "([\w.:]+)"', setup.split("NODES = {")[1].split("}")[0]))
     print(entries)
-    assert dict(WALK_NODES) == entries
+    assert entries == {name: f"walk_control.process:{name}" for name, _ in WALK_NODES}
+    assert all(callable(getattr(process, name)) for name in entries)
     g = Graph(domain_id=DOMAIN)
     configs = sorted(p.name for p in (REPO / "config").glob("*.yaml"))
     for spec in default_nodes():

@@ -406,8 +406,11 @@ class Graph:
         return [sys.executable, "-m", "walk_control.nodes._exec", spec.entry, *self.args_for(spec)]
 
     def env(self) -> dict[str, str]:
-        """The parent's environment, kept on loopback, with this graph's domain."""
-        env = dict(os.environ)
+        """The parent's environment, kept on loopback, with this graph's domain (and one BLAS
+        thread, :func:`walk_control.process.single_blas_thread`, unless the parent set one)."""
+        from walk_control.process import single_blas_thread
+
+        env = single_blas_thread(dict(os.environ))
         env["ROS_AUTOMATIC_DISCOVERY_RANGE"] = "LOCALHOST"
         env["ROS_DOMAIN_ID"] = str(self.domain_id)
         env.setdefault("PYTHONUNBUFFERED", "1")

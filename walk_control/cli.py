@@ -24,6 +24,9 @@ COMMANDS: dict[str, tuple[str, str]] = {
 
 
 def main(argv: list[str] | None = None) -> int:
+    from walk_control.process import single_blas_thread
+
+    single_blas_thread()  # before any sub-command imports numpy (walk_control.process)
     # every sub-command that talks DDS (demo, up, bag, bench) stays on loopback
     os.environ["ROS_AUTOMATIC_DISCOVERY_RANGE"] = "LOCALHOST"
     parser = argparse.ArgumentParser(prog="nao-walk", description=__doc__.splitlines()[0])
