@@ -15,6 +15,7 @@ from pathlib import Path
 
 import pytest
 import yaml
+from toy_graph import toy_nodes
 
 from walk_control.bringup import (
     READY_MARKER,
@@ -25,12 +26,11 @@ from walk_control.bringup import (
     NodeSpec,
     NodeStartError,
     default_nodes,
-    toy_nodes,
 )
 
 REPO = Path(__file__).resolve().parents[1]
 DOMAIN = int(os.environ["ROS_DOMAIN_ID"])
-TESTING = "walk_control.nodes._testing"
+TESTING = "toy_graph"
 
 
 class Observer:
@@ -109,7 +109,7 @@ def test_processes_chatter_and_clean_stop(tmp_path: Path, observer: Observer) ->
     for name in ("talker", "listener"):
         text = (tmp_path / f"{name}.log").read_text()
         assert READY_MARKER in text and "Traceback" not in text
-        assert f"walk_control.nodes._testing:{name}_main" in text.splitlines()[0]
+        assert f"{TESTING}:{name}_main" in text.splitlines()[0]
 
 
 def test_processes_lockstep(tmp_path: Path, observer: Observer) -> None:
@@ -297,13 +297,25 @@ def test_default_nodes_match_setup_py() -> None:
         Graph(params={"nope": {}})
 
 
+def _up_command(toy: str, *args: str) -> list[str]:
+    """``nao-walk up ARGS`` with the toy graph in place of the walk graph (test-only nodes)."""
+    code = (
+        "import argparse, sys\n"
+        "from toy_graph import toy_nodes\n"
+        "from walk_control.tools import up\n"
+        "parser = argparse.ArgumentParser()\n"
+        "up.add_arguments(parser)\n"
+        f"sys.exit(up.run(parser.parse_args(sys.argv[1:]), specs=toy_nodes({toy!r})))"
+    )
+    return [sys.executable, "-c", code, *args]
+
+
 def test_nao_walk_up_cli(tmp_path: Path) -> None:
-    """``nao-walk up --toy chatter --duration 1.5`` starts, runs, stops cleanly, exits 0."""
+    """``nao-walk up --duration 1.5`` (toy chatter graph) starts, runs, stops cleanly, exits 0."""
     out = subprocess.run(
-        [
-            *(sys.executable, "-m", "walk_control.cli", "up", "--toy", "chatter"),
-            *("--duration", "1.5", "--out", str(tmp_path), "--domain-id", str(DOMAIN)),
-        ],
+        _up_command(
+            "chatter", *("--duration", "1.5", "--out", str(tmp_path), "--domain-id", str(DOMAIN))
+        ),
         capture_output=True,
         text=True,
         timeout=60,
@@ -344,12 +356,10 @@ def test_composed_manual_spin_and_callback_failure() -> None:
 
 
 def test_nao_walk_up_sigint(tmp_path: Path) -> None:
-    """Ctrl-C (SIGINT) on ``nao-walk up`` stops every node cleanly and exits 0."""
+    """Ctrl-C (SIGINT) on ``nao-walk up`` (toy lockstep graph) stops every node cleanly and
+    exits 0."""
     proc = subprocess.Popen(
-        [
-            *(sys.executable, "-m", "walk_control.cli", "up", "--toy", "lockstep"),
-            *("--out", str(tmp_path), "--domain-id", str(DOMAIN)),
-        ],
+        _up_command("lockstep", *("--out", str(tmp_path), "--domain-id", str(DOMAIN))),
         stdout=subprocess.PIPE,
         stderr=subprocess.STDOUT,
         text=True,

@@ -361,7 +361,7 @@ def test_rate_limited_logger() -> None:
 def test_run_node_clean_shutdown_on_signal(sig: signal.Signals, tmp_path) -> None:
     """A node under run_node exits 0 on SIGINT/SIGTERM without a traceback."""
     proc = subprocess.Popen(
-        [sys.executable, "-m", "walk_control.nodes._testing", "talker"],
+        [sys.executable, "-m", "toy_graph", "talker"],
         stdout=subprocess.PIPE,
         stderr=subprocess.STDOUT,
         text=True,

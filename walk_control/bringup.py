@@ -155,27 +155,6 @@ def default_nodes(names: Iterable[str] | None = None) -> list[NodeSpec]:
     return [s for s in specs if s.name in wanted]
 
 
-def toy_nodes(kind: str = "lockstep") -> list[NodeSpec]:
-    """Specs of the small test nodes in :mod:`walk_control.nodes._testing`."""
-    mod = "walk_control.nodes._testing"
-    pairs = {
-        "lockstep": ("ticker", "joiner"),
-        "chatter": ("talker", "listener"),
-    }
-    if kind not in pairs:
-        raise GraphError(f"unknown testing graph {kind!r}; known: {sorted(pairs)}")
-    return [
-        NodeSpec(
-            n,
-            f"{mod}:{n}_main",
-            node_class=f"{mod}:{n.capitalize()}Node",
-            params_files=(),
-            use_sim_time=False,
-        )
-        for n in pairs[kind]
-    ]
-
-
 def config_params_files(config_dir: str | Path = CONFIG_DIR) -> list[Path]:
     """Every ROS parameter file in ``config_dir`` (files that are not are skipped)."""
     out = []

@@ -28,12 +28,6 @@ def add_arguments(parser: argparse.ArgumentParser) -> None:
         "--nodes", default=None, help="comma-separated subset of the walk graph's nodes"
     )
     parser.add_argument(
-        "--toy",
-        choices=("lockstep", "chatter"),
-        default=None,
-        help="run a small test graph instead of the walk graph",
-    )
-    parser.add_argument(
         "--params-file", action="append", default=[], help="extra ROS parameter file"
     )
     parser.add_argument(
@@ -64,13 +58,12 @@ def parse_param(text: str) -> tuple[str, str, Any]:
     return node, name, yaml.safe_load(value)
 
 
-def run(args: argparse.Namespace) -> int:
-    from walk_control.bringup import REALTIME_PARAMS, Graph, GraphError, default_nodes, toy_nodes
+def run(args: argparse.Namespace, specs: list[Any] | None = None) -> int:
+    """Run the graph of ``args``; ``specs`` (``NodeSpec`` list) replaces the walk graph."""
+    from walk_control.bringup import REALTIME_PARAMS, Graph, GraphError, default_nodes
 
     try:
-        if args.toy:
-            specs = toy_nodes(args.toy)
-        else:
+        if specs is None:
             specs = default_nodes(args.nodes.split(",") if args.nodes else None)
         params: dict[str, dict[str, Any]] = {}
         for text in args.param:

@@ -1,4 +1,4 @@
-"""Small nodes for testing the bring-up and the node helpers (not part of the walk graph).
+"""Small nodes for testing the bring-up and the node helpers (test-only: not in the package).
 
 - ``talker`` / ``listener``: a String stream and a node that counts what it heard.
 - ``ticker`` / ``joiner``: the lockstep pattern of the real graph in miniature. The ticker
@@ -9,7 +9,8 @@
 - ``crasher``: fails at start-up after logging a few lines (bring-up error reporting);
   ``late_crasher`` fails in a callback after a while.
 
-Run one with ``python -m walk_control.nodes._testing NAME [--ros-args ...]``.
+Run one with ``python -m toy_graph NAME [--ros-args ...]`` (``test/`` on ``PYTHONPATH``, as
+conftest.py puts it for the bring-up's child processes); :func:`toy_nodes` gives their specs.
 """
 
 from __future__ import annotations
@@ -22,6 +23,7 @@ from typing import Any
 from rclpy.node import Node
 from std_msgs.msg import Header, Int64, String
 
+from walk_control.bringup import GraphError, NodeSpec
 from walk_control.core.params import ParameterError, require_positive
 from walk_control.nodes.common import (
     LOCKSTEP_QOS,
@@ -219,10 +221,30 @@ def hanging_stop_main(args: list[str] | None = None) -> int:
     return run_node(HangingStopNode, args, use_sim_time=False)
 
 
+def toy_nodes(kind: str = "lockstep") -> list[NodeSpec]:
+    """Specs of a two-node toy graph: ``lockstep`` (ticker, joiner) or ``chatter``."""
+    pairs = {
+        "lockstep": ("ticker", "joiner"),
+        "chatter": ("talker", "listener"),
+    }
+    if kind not in pairs:
+        raise GraphError(f"unknown testing graph {kind!r}; known: {sorted(pairs)}")
+    return [
+        NodeSpec(
+            n,
+            f"toy_graph:{n}_main",
+            node_class=f"toy_graph:{n.capitalize()}Node",
+            params_files=(),
+            use_sim_time=False,
+        )
+        for n in pairs[kind]
+    ]
+
+
 def main(argv: list[str] | None = None) -> int:
     argv = list(sys.argv if argv is None else argv)
     if len(argv) < 2 or argv[1] not in NODES:
-        print(f"usage: python -m walk_control.nodes._testing {{{','.join(NODES)}}} [--ros-args]")
+        print(f"usage: python -m toy_graph {{{','.join(NODES)}}} [--ros-args]")
         return 2
     return run_node(NODES[argv[1]], [argv[0], *argv[2:]], use_sim_time=False)
 
