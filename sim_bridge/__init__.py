@@ -14,7 +14,7 @@ _API = {
     "NaoWorld": "sim_bridge.world",
     "Observation": "sim_bridge.world",
     "GroundTruth": "sim_bridge.world",
-    "initial_walking_pose": "sim_bridge.world",
+    "initial_walking_pose": "sim_bridge.walking_pose",
     "MockWorld": "sim_bridge.mock_world",
     "SimParams": "sim_bridge.params",
     "load_sim_params": "sim_bridge.params",

@@ -14,6 +14,7 @@ import numpy as np
 
 from sim_bridge.commands import CommandCounters, CommandFilter
 from sim_bridge.params import ObstacleParams, SimParams
+from sim_bridge.walking_pose import initial_walking_pose
 from sim_bridge.world import GroundTruth, Observation, _ro
 from walk_control.core.robot_model import BODY_JOINTS
 
@@ -58,8 +59,6 @@ class MockWorld:
         self.seed = self.params.seed if seed is None else int(seed)
         self.tick = 0
         self.time = 0.0
-        from sim_bridge.world import initial_walking_pose
-
         pose = dict(initial_walking_pose(self.params.com_height))
         pose.update(initial_joints or {})
         CommandFilter(self.command_filter.limits).apply(list(pose), list(pose.values()), pose)

@@ -15,7 +15,6 @@ import os
 from collections import deque
 from collections.abc import Iterator, Mapping
 from dataclasses import dataclass
-from functools import lru_cache
 
 import numpy as np
 import pybullet as p
@@ -24,6 +23,7 @@ from sim_bridge import sensors
 from sim_bridge.commands import CommandCounters, CommandFilter
 from sim_bridge.model import fixed_frame_offsets, primitive_urdf_path, sole_box
 from sim_bridge.params import ObstacleParams, SimParams
+from sim_bridge.walking_pose import initial_walking_pose
 from walk_control.core.robot_model import (
     BODY_JOINTS,
     FSR_FRAMES,
@@ -40,22 +40,6 @@ from walk_control.core.rotations import (
 )
 
 SIDES = ("left", "right")
-
-
-def _arm_pose() -> dict[str, float]:
-    """Head straight, arms in the walk's own base pose (``arm_swing`` in config/kinematics.yaml),
-    so the robot spawns exactly in the pose the walk starts from (no jump at the first command).
-    """
-    import numpy as _np
-
-    from walk_control.core.robot_frame import ArmSwingParams, arm_swing
-
-    pose = {"HeadYaw": 0.0, "HeadPitch": 0.0}
-    pose.update(arm_swing(_np.eye(4), _np.eye(4), ArmSwingParams.from_file()))
-    return pose
-
-
-ARM_POSE: dict[str, float] = _arm_pose()
 
 
 def _ro(a: np.ndarray | list[float] | tuple[float, ...]) -> np.ndarray:
@@ -196,64 +180,6 @@ def _com(robot: int, client: int, kin: _Kin) -> np.ndarray:
     )
     pts = np.vstack([base, np.array([s[0] for s in states])])
     return kin.masses @ pts / kin.total_mass
-
-
-@lru_cache(maxsize=8)
-def initial_walking_pose(com_height: float = 0.26) -> tuple[tuple[str, float], ...]:
-    """Bent-knee start pose: torso upright, soles flat, feet at the hips' y = ±0.05 m, CoM at
-    ``com_height`` above the soles and horizontally above their midpoint.
-
-    Solved by Newton's method on pinocchio's forward kinematics of the same URDF (double
-    precision; PyBullet computes in single precision), torso frame fixed upright; ankle pitch
-    = −(hip pitch + knee) keeps the soles flat. Arms hang beside the body (``ARM_POSE``).
-    """
-    import pinocchio as pin
-
-    from walk_control.core.robot_model import nao_urdf_path
-
-    model = pin.buildModelFromUrdf(str(nao_urdf_path()), pin.JointModelFreeFlyer())
-    data = model.createData()
-    sole_ids = [model.getFrameId(SOLE_FRAMES[s]) for s in SIDES]
-
-    def configuration(hip: float, knee: float) -> dict[str, float]:
-        pose = dict(ARM_POSE)
-        for s in ("L", "R"):
-            pose.update(
-                {
-                    f"{s}HipYawPitch": 0.0,
-                    f"{s}HipRoll": 0.0,
-                    f"{s}HipPitch": hip,
-                    f"{s}KneePitch": knee,
-                    f"{s}AnklePitch": -(hip + knee),
-                    f"{s}AnkleRoll": 0.0,
-                }
-            )
-        return pose
-
-    def residual(x: np.ndarray) -> np.ndarray:
-        q = pin.neutral(model)
-        for name, value in configuration(*x).items():
-            q[model.joints[model.getJointId(name)].idx_q] = value
-        com = pin.centerOfMass(model, data, q)
-        pin.framesForwardKinematics(model, data, q)
-        mid = 0.5 * (data.oMf[sole_ids[0]].translation + data.oMf[sole_ids[1]].translation)
-        return np.array([com[2] - mid[2] - com_height, com[0] - mid[0]])
-
-    x = np.array([-0.6, 1.0])
-    for _ in range(50):
-        r = residual(x)
-        if np.max(np.abs(r)) < 1e-12:
-            break
-        J = np.empty((2, 2))
-        for k in range(2):
-            dx = np.zeros(2)
-            dx[k] = 1e-7
-            J[:, k] = (residual(x + dx) - r) / 1e-7
-        x = x - np.clip(np.linalg.solve(J, r), -0.2, 0.2)
-    if not np.max(np.abs(residual(x))) < 1e-9:
-        raise RuntimeError(f"initial pose for com_height={com_height} did not converge")
-    pose = configuration(float(x[0]), float(x[1]))
-    return tuple((j, pose[j]) for j in BODY_JOINTS)
 
 
 class NaoWorld:

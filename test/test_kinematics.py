@@ -8,8 +8,8 @@ import numpy as np
 import pinocchio as pin
 import pytest
 
+from sim_bridge.walking_pose import initial_walking_pose
 from walk_control.core.kinematics import NaoKinematics
-from walk_control.core.robot_frame import initial_walking_pose
 from walk_control.core.robot_model import BODY_JOINTS, FSR_FRAMES, nao_urdf_path
 
 
@@ -70,7 +70,7 @@ def test_total_mass_matches_pybullet(kin: NaoKinematics, bullet) -> None:
 def test_com_matches_pybullet(kin: NaoKinematics, bullet) -> None:
     """CoM of the initial pose and of random poses agrees with PyBullet within 1 mm."""
     rng = np.random.default_rng(4)
-    poses = [{}, initial_walking_pose(0.26, kinematics=kin)]
+    poses = [{}, initial_walking_pose(0.26)]
     poses += [_random_body_q(kin, rng) for _ in range(5)]
     worst = 0.0
     for q in poses:
@@ -126,7 +126,7 @@ def test_com_in_sole_and_world(kin: NaoKinematics) -> None:
 
 def test_initial_pose_geometry(kin: NaoKinematics) -> None:
     """Initial walking pose: CoM 0.26 m above both flat soles at y = ±0.05, over their middle."""
-    q = initial_walking_pose(0.26, kinematics=kin)
+    q = initial_walking_pose(0.26)
     st = kin.state(q)
     for side, y in (("left", 0.05), ("right", -0.05)):
         T = st.sole_in_torso[side]

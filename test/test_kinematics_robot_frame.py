@@ -7,6 +7,7 @@ import math
 import numpy as np
 import pytest
 
+from sim_bridge.walking_pose import initial_walking_pose
 from walk_control.core.kinematics import NaoKinematics
 from walk_control.core.leg_ik import LegIK
 from walk_control.core.params import ParameterError
@@ -15,7 +16,6 @@ from walk_control.core.robot_frame import (
     arm_swing,
     feet_in_robot_frame,
     full_command,
-    initial_walking_pose,
     mean_yaw,
 )
 from walk_control.core.robot_model import BODY_JOINTS
@@ -71,7 +71,7 @@ def test_previous_cycle_com_loop_converges(kin: NaoKinematics) -> None:
     """eq. 5.1 with c_b from the previous cycle's joints (no iteration inside a cycle): holding
     a target, the world CoM (eq. 4.1 via the planned stance pose) converges onto it."""
     ik = LegIK(kin)
-    q = initial_walking_pose(C_Z, kinematics=kin)
+    q = initial_walking_pose(C_Z)
     WL, WR = _pose(0.2, (0.4, 0.25, 0.0)), _pose(0.0, (0.43, 0.14, 0.0))
     c_target = np.array([0.43, 0.195, C_Z])
     errors = []
@@ -122,7 +122,7 @@ def test_arm_params() -> None:
         ArmSwingParams(elbow_yaw=float("inf"))
 
 
-def test_initial_pose_out_of_reach(kin: NaoKinematics) -> None:
+def test_initial_pose_out_of_reach() -> None:
     """A CoM height above straight legs is refused with the reachable maximum in the message."""
     with pytest.raises(ValueError, match="straight legs"):
-        initial_walking_pose(0.30, kinematics=kin)
+        initial_walking_pose(0.30)

@@ -15,7 +15,7 @@ from ros_helpers import spin_until
 from sensor_msgs.msg import JointState
 from std_msgs.msg import Header
 
-from walk_control.core.robot_frame import initial_walking_pose
+from sim_bridge.walking_pose import initial_walking_pose
 from walk_control.core.robot_model import BODY_JOINTS
 from walk_control.core.rotations import pose_to_matrix, rot_z
 from walk_control.core.walk_stages import IkStage
@@ -183,7 +183,7 @@ def test_ik_node_bad_input_never_nan(ros) -> None:
         lo, hi = limits[n]
         assert np.all(got[:, j] >= lo - 1e-9) and np.all(got[:, j] <= hi + 1e-9), n
     # before any solution: the walking pose; afterwards the previous command is repeated
-    pose = initial_walking_pose(0.26, kinematics=node.stage.kin, arms=node.stage.arms)
+    pose = initial_walking_pose(0.26)
     np.testing.assert_array_equal(got[0], [pose[n] for n in BODY_JOINTS])
     np.testing.assert_array_equal(got[2], got[1])
     np.testing.assert_array_equal(got[3], got[1])

@@ -21,9 +21,9 @@ from rosgraph_msgs.msg import Clock
 from sensor_msgs.msg import Imu, JointState, PointCloud2
 from std_msgs.msg import Header
 
+from sim_bridge.walking_pose import initial_walking_pose
 from walk_control.core.foot_timeline import FootTimeline, Keyframe, Mark
 from walk_control.core.pattern_generator import Side
-from walk_control.core.robot_frame import initial_walking_pose
 from walk_control.core.robot_model import FSR_FRAMES
 from walk_control.core.rotations import pose_to_matrix as pose6_to_matrix
 from walk_control.core.walk_stages import Measurement, ZmpIpStage

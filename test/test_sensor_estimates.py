@@ -8,9 +8,9 @@ import math
 import numpy as np
 import pytest
 
+from sim_bridge.walking_pose import initial_walking_pose
 from walk_control.core.kinematics import NaoKinematics
 from walk_control.core.params import ParameterError
-from walk_control.core.robot_frame import initial_walking_pose
 from walk_control.core.sensor_estimates import (
     SensorEstimateParams,
     com_from_imu,
@@ -146,7 +146,7 @@ def test_accelerometer_zmp_at_rest_and_quaternion() -> None:
 
 @pytest.fixture(scope="module")
 def stance(kin: NaoKinematics):
-    q = initial_walking_pose(C_Z, kinematics=kin)
+    q = initial_walking_pose(C_Z)
     q["LHipRoll"] += 0.05  # CoM not exactly above the sole origin
     q["LHipPitch"] -= 0.08
     st = kin.state(q)

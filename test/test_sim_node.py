@@ -24,7 +24,8 @@ from sim_bridge.metrics import torso_roll_pitch
 from sim_bridge.mock_world import MockWorld
 from sim_bridge.node import SimBridgeNode
 from sim_bridge.params import SimParams
-from sim_bridge.world import NaoWorld, initial_walking_pose
+from sim_bridge.walking_pose import initial_walking_pose
+from sim_bridge.world import NaoWorld
 from walk_control.core.rotations import quaternion_matrix, tilt_angle
 from walk_control.nodes.common import LATCHED_QOS, LOCKSTEP_QOS, RELIABLE_QOS, stamp_to_ns
 

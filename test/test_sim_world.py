@@ -12,7 +12,8 @@ from sim_bridge.commands import CommandFilter
 from sim_bridge.metrics import standing_metrics, torso_roll_pitch
 from sim_bridge.model import fixed_frame_offsets, sole_box
 from sim_bridge.params import ImuParams, ParameterError, SimParams, load_sim_params
-from sim_bridge.world import NaoWorld, initial_walking_pose
+from sim_bridge.walking_pose import initial_walking_pose
+from sim_bridge.world import NaoWorld
 from walk_control.core.robot_model import (
     BODY_JOINTS,
     LEFT_FSR_FRAMES,

@@ -5,9 +5,9 @@ from __future__ import annotations
 import numpy as np
 import pytest
 
+from sim_bridge.walking_pose import initial_walking_pose
 from walk_control.core.kinematics import NaoKinematics
 from walk_control.core.preview_control import ZmpIpController
-from walk_control.core.robot_frame import initial_walking_pose
 from walk_control.core.rotations import pose_to_matrix
 from walk_control.core.walk_stages import (
     FeedbackParams,
@@ -24,7 +24,7 @@ def kin() -> NaoKinematics:
 
 
 def _standing_measurement(kin: NaoKinematics) -> Measurement:
-    q = initial_walking_pose(0.26, kinematics=kin)
+    q = initial_walking_pose(0.26)
     fsr = np.full(8, 5.305402 * 9.81 / 8)
     return Measurement(q, np.array([0.0, 0.0, 0.0, 1.0]), np.array([0.0, 0.0, 9.81]), fsr)
 
@@ -116,7 +116,7 @@ def test_bad_feedback_params() -> None:
 def test_ik_stage_reaches_targets(kin: NaoKinematics) -> None:
     """Eq. 5.1 + IK: the commanded joints put CoM and soles where the world targets say."""
     ik = IkStage(kinematics=kin)
-    q = initial_walking_pose(0.26, kinematics=kin, arms=ik.arms)
+    q = initial_walking_pose(0.26)
     left = np.array([0.03, 0.05, 0.015, 0.0, 0.0, 0.0])  # equal yaws: no coupling residual
     right = np.array([-0.02, -0.05, 0.0, 0.0, 0.0, 0.0])
     com = np.array([0.005, 0.01, 0.26])
@@ -140,7 +140,7 @@ def test_ik_stage_reaches_targets(kin: NaoKinematics) -> None:
 def test_ik_stage_nan_target_keeps_last(kin: NaoKinematics) -> None:
     """A NaN target never reaches a joint: the last valid command is repeated and flagged."""
     ik = IkStage(kinematics=kin)
-    q = initial_walking_pose(0.26, kinematics=kin, arms=ik.arms)
+    q = initial_walking_pose(0.26)
     good = ik.step(
         np.array([0.0, 0.0, 0.26]),
         np.array([0, 0.05, 0, 0, 0, 0.0]),

@@ -1,4 +1,4 @@
-"""World targets → robot coordinates (eq. 5.1), arm swing (§5.6) and the initial walking pose.
+"""World targets → robot coordinates (eq. 5.1) and arm swing (§5.6).
 
 Eq. 5.1, ``RF = c_b − c + WF``: the torso is placed so that the CoM measured in robot
 coordinates ``c_b`` (FK of the *previous cycle's measured* joint angles, which avoids
@@ -17,16 +17,15 @@ from pathlib import Path
 
 import numpy as np
 
-from walk_control.core.kinematics import NaoKinematics, check_pose, pose_inverse
+from walk_control.core.kinematics import check_pose, pose_inverse
 from walk_control.core.params import (
     ParameterError,
     config_path,
     from_mapping,
     load_section,
     require_nonnegative,
-    require_positive,
 )
-from walk_control.core.robot_model import BODY_JOINTS, HEAD_JOINTS
+from walk_control.core.robot_model import BODY_JOINTS
 from walk_control.core.rotations import mean_yaw, rot_z, yaw_of
 
 
@@ -156,64 +155,6 @@ def arm_swing(
         "RElbowRoll": -p.elbow_roll,
         "RWristYaw": -p.wrist_yaw,
     }
-
-
-def initial_walking_pose(
-    com_height: float = 0.26,
-    foot_y: float = 0.05,
-    kinematics: NaoKinematics | None = None,
-    arms: ArmSwingParams | None = None,
-    com_over_feet: bool = True,
-    iterations: int = 30,
-) -> dict[str, float]:
-    """Joint angles of the Nao's initial walking pose (all BODY_JOINTS; head 0).
-
-    Torso upright, soles flat at ``y = ±foot_y`` in robot coordinates, the torso at the
-    height that puts the CoM ``com_height`` above the soles; with ``com_over_feet`` the feet
-    are shifted in x so the CoM is above the middle between them (the controller's initial
-    state ``c = p``), else they are straight below the hips. Arms in the ``arms`` base pose.
-    Fixed-point iteration on the torso height (the CoM moves with the knees); raises
-    ``ValueError`` if the pose is out of reach.
-    """
-    from walk_control.core.leg_ik import LegIK
-
-    require_positive("com_height", com_height)
-    require_positive("foot_y", foot_y)
-    kin = kinematics if kinematics is not None else NaoKinematics()
-    ik = LegIK(kin)
-    angles: dict[str, float] = dict.fromkeys(BODY_JOINTS, 0.0)
-    angles.update(arm_swing(np.eye(4), np.eye(4), arms))
-    for name in HEAD_JOINTS:
-        angles[name] = 0.0
-    h, x = 0.3, 0.0
-    result = None
-    for _ in range(iterations):
-        left, right = np.eye(4), np.eye(4)
-        left[:3, 3] = (x, foot_y, -h)
-        right[:3, 3] = (x, -foot_y, -h)
-        result = ik.solve(left, right)
-        angles.update(result.angles)
-        com = kin.com_in_torso(angles)
-        h_new = com_height - float(com[2])
-        x_new = float(com[0]) if com_over_feet else 0.0
-        if abs(h_new - h) < 1e-10 and abs(x_new - x) < 1e-10:
-            break
-        h, x = h_new, x_new
-    if result is None or not result.reachable:
-        reasons = result.reasons if result is not None else ()
-        raise ValueError(
-            f"initial pose with com_height={com_height} m unreachable {reasons}: with straight "
-            f"legs this model's CoM is {max_com_height(kin, arms):.4f} m above the soles"
-        )
-    return {name: float(angles[name]) for name in BODY_JOINTS}
-
-
-def max_com_height(kinematics: NaoKinematics, arms: ArmSwingParams | None = None) -> float:
-    """CoM height above the soles with straight legs and the arms' base pose [m] (upper bound)."""
-    angles = dict.fromkeys(BODY_JOINTS, 0.0)
-    angles.update(arm_swing(np.eye(4), np.eye(4), arms))
-    state = kinematics.state(angles)
-    return float(state.com_in_sole("left")[2])
 
 
 def full_command(

@@ -29,11 +29,12 @@ from geometry_msgs.msg import PoseArray
 from nav_msgs.msg import Odometry, Path
 from sensor_msgs.msg import JointState
 
+from sim_bridge.walking_pose import initial_walking_pose
 from walk_control import trace
 from walk_control.core.leg_ik import LegIKParams
 from walk_control.core.params import ParameterError
 from walk_control.core.pattern_generator import Side
-from walk_control.core.robot_frame import ArmSwingParams, initial_walking_pose
+from walk_control.core.robot_frame import ArmSwingParams
 from walk_control.core.robot_model import BODY_JOINTS
 from walk_control.core.walk_stages import IkOutput, IkStage
 from walk_control.nodes.common import (
@@ -291,7 +292,7 @@ class IkNode(LeanNode):
         self.counters["held"] += 1
         if self._last_angles is None:
             cz = self.node_params.value.com_height
-            pose = initial_walking_pose(cz, kinematics=self.stage.kin, arms=self.stage.arms)
+            pose = initial_walking_pose(cz)  # the pose the robot spawns in
             self._last_angles = dict(pose)
         return self._last_angles
 

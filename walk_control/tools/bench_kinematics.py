@@ -25,15 +25,15 @@ def main(argv: list[str]) -> int:
     args = parser.parse_args(argv)
     n = max(10, args.calls)
 
+    from sim_bridge.walking_pose import initial_walking_pose
     from walk_control.core.kinematics import NaoKinematics
     from walk_control.core.leg_ik import LegIK
-    from walk_control.core.robot_frame import initial_walking_pose
 
     t0 = time.perf_counter()
     kin = NaoKinematics()
     ik = LegIK(kin)
     print(f"model load: {1e3 * (time.perf_counter() - t0):.1f} ms (once)")
-    q0 = initial_walking_pose(0.26, kinematics=kin)
+    q0 = initial_walking_pose(0.26)
     base_l = kin.sole_pose_in_torso(q0, "left").copy()
     base_r = kin.sole_pose_in_torso(q0, "right").copy()
 

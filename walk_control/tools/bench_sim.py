@@ -15,7 +15,8 @@ def _world_rtf(seconds: float, fast: bool = False) -> dict[str, float]:
     import dataclasses
 
     from sim_bridge.params import load_sim_params
-    from sim_bridge.world import NaoWorld, initial_walking_pose
+    from sim_bridge.walking_pose import initial_walking_pose
+    from sim_bridge.world import NaoWorld
 
     prm = load_sim_params()
     if fast:  # the cheaper physics: 3 sub-steps (300 Hz), 10 solver iterations
@@ -55,7 +56,7 @@ def _ros_rtf(seconds: float) -> dict[str, float]:
     from sensor_msgs.msg import JointState
 
     from sim_bridge.node import SimBridgeNode
-    from sim_bridge.world import initial_walking_pose
+    from sim_bridge.walking_pose import initial_walking_pose
     from walk_control.nodes.common import LOCKSTEP_QOS
 
     pose = dict(initial_walking_pose())
