@@ -2,7 +2,7 @@
 
 Public API (imported lazily, so ``import sim_bridge`` stays cheap)::
 
-    from sim_bridge import NaoWorld, MockWorld, SimParams, load_sim_params, initial_walking_pose
+    from sim_bridge import World, NaoWorld, MockWorld, SimParams, initial_walking_pose
 """
 
 from __future__ import annotations
@@ -12,8 +12,9 @@ from typing import Any
 
 _API = {
     "NaoWorld": "sim_bridge.world",
-    "Observation": "sim_bridge.world",
-    "GroundTruth": "sim_bridge.world",
+    "World": "sim_bridge.backend",
+    "Observation": "sim_bridge.backend",
+    "GroundTruth": "sim_bridge.backend",
     "initial_walking_pose": "sim_bridge.walking_pose",
     "MockWorld": "sim_bridge.mock_world",
     "SimParams": "sim_bridge.params",

@@ -6,7 +6,7 @@ from collections.abc import Sequence
 
 import numpy as np
 
-from sim_bridge.world import Observation
+from sim_bridge.backend import Observation
 from walk_control.core.rotations import quaternion_matrix, roll_pitch, tilt_angle
 
 

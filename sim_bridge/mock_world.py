@@ -1,8 +1,9 @@
 """A kinematic stand-in for :class:`~sim_bridge.world.NaoWorld` (no physics) for node tests.
 
-Same interface: joints go to their (sanitised) targets at once, the torso stays upright at
-rest, each foot reports half the weight at the sole frame's origin, the accelerometer reads
-gravity. Fast (microseconds per step) and deterministic.
+The same :class:`~sim_bridge.backend.World`: joints go to their (sanitised) targets at once,
+the torso stays upright at rest, each foot reports half the weight at the sole frame's
+origin, the accelerometer reads gravity. Fast (microseconds per step), deterministic, and
+without PyBullet.
 """
 
 from __future__ import annotations
@@ -12,10 +13,10 @@ from collections.abc import Mapping
 
 import numpy as np
 
+from sim_bridge.backend import GroundTruth, Observation, World
+from sim_bridge.backend import read_only as _ro
 from sim_bridge.commands import CommandCounters, CommandFilter
 from sim_bridge.params import ObstacleParams, SimParams
-from sim_bridge.walking_pose import initial_walking_pose
-from sim_bridge.world import GroundTruth, Observation, _ro
 from walk_control.core.robot_model import BODY_JOINTS
 
 # URDF limits of the body joints (rad), enough for the command filter.
@@ -23,17 +24,15 @@ _DEFAULT_LIMIT = (-2.08567, 2.08567)
 MOCK_MASS = 5.305402  # [kg], the URDF's total mass
 
 
-class MockWorld:
+class MockWorld(World):
     """Kinematic world: ``reset`` / ``step`` / ``get_observation`` / ``close`` like NaoWorld."""
-
-    joint_names: tuple[str, ...] = BODY_JOINTS
 
     def __init__(
         self,
         params: SimParams | None = None,
         limits: Mapping[str, tuple[float, float]] | None = None,
     ) -> None:
-        self.params = params or SimParams()
+        super().__init__(params)
         if limits is None:
             try:  # the true limits if the URDF is there (cheap: parsed text only)
                 from sim_bridge.model import urdf_joint_limits
@@ -42,16 +41,13 @@ class MockWorld:
             except Exception:  # pragma: no cover
                 limits = {j: _DEFAULT_LIMIT for j in BODY_JOINTS}
         self.command_filter = CommandFilter(dict(limits), CommandCounters())
-        self._q = np.zeros(len(BODY_JOINTS))
         self.pushes: list[tuple[float, np.ndarray, np.ndarray]] = []
         self.obstacles: list[ObstacleParams] = []
-        self._obs: Observation | None = None
         self.fallen = False
-        self.total_mass = MOCK_MASS
 
     @property
-    def joint_limits(self) -> dict[str, tuple[float, float]]:
-        return dict(self.command_filter.limits)
+    def total_mass(self) -> float:
+        return MOCK_MASS
 
     def reset(
         self, seed: int | None = None, initial_joints: Mapping[str, float] | None = None
@@ -59,32 +55,15 @@ class MockWorld:
         self.seed = self.params.seed if seed is None else int(seed)
         self.tick = 0
         self.time = 0.0
-        pose = dict(initial_walking_pose(self.params.com_height))
-        pose.update(initial_joints or {})
-        CommandFilter(self.command_filter.limits).apply(list(pose), list(pose.values()), pose)
-        self._q = np.array([pose[j] for j in BODY_JOINTS])
+        self._command = self._spawn_command(initial_joints)
         self._obs = self._observe()
         return self._obs
 
-    def set_targets(self, targets: Mapping[str, float]) -> list[tuple[str, str]]:
-        current = dict(zip(BODY_JOINTS, self._q.tolist(), strict=True))
-        warnings = self.command_filter.apply(list(targets), list(targets.values()), current)
-        self._q = np.array([current[j] for j in BODY_JOINTS])
-        return warnings
-
     def step(self, targets: Mapping[str, float] | None = None) -> Observation:
-        if self._obs is None:
-            raise RuntimeError("MockWorld.step() before reset()")
-        if targets:
-            self.set_targets(targets)
+        self._begin_step(targets)
         self.tick += 1
         self.time = self.tick * self.params.dt
         self._obs = self._observe()
-        return self._obs
-
-    def get_observation(self) -> Observation:
-        if self._obs is None:
-            raise RuntimeError("MockWorld.get_observation() before reset()")
         return self._obs
 
     def apply_push(
@@ -93,9 +72,7 @@ class MockWorld:
         direction: tuple[float, float, float] | np.ndarray = (-1.0, 0.0, 0.0),
         point: tuple[float, float, float] | np.ndarray = (0.0, 0.0, 0.0),
     ) -> None:
-        if not math.isfinite(impulse) or impulse < 0:
-            raise ValueError(f"apply_push: impulse must be finite and >= 0, got {impulse!r}")
-        self.pushes.append((impulse, np.asarray(direction, float), np.asarray(point, float)))
+        self.pushes.append((impulse, *self._check_push(impulse, direction, point)))
 
     def add_obstacle(self, ob: ObstacleParams) -> int:
         self.obstacles.append(ob)
@@ -129,7 +106,7 @@ class MockWorld:
             tick=self.tick,
             time=self.time,
             joint_names=BODY_JOINTS,
-            q=_ro(self._q),
+            q=_ro(self._command),
             dq=_ro(np.zeros(len(BODY_JOINTS))),
             tau=_ro(np.zeros(len(BODY_JOINTS))),
             imu_orientation=_ro([0.0, 0.0, 0.0, 1.0]),

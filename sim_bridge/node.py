@@ -49,9 +49,10 @@ from rosgraph_msgs.msg import Clock
 from sensor_msgs.msg import Imu, JointState
 from std_msgs.msg import Header, String
 
+from sim_bridge.backend import Observation, World
 from sim_bridge.params import ObstacleParams, SimParams, sim_params_from_mapping
 from sim_bridge.recorder import GifRecorder
-from sim_bridge.world import NaoWorld, Observation
+from sim_bridge.world import NaoWorld
 from walk_control import trace
 from walk_control.core.params import ParameterError
 from walk_control.core.robot_model import FSR_FRAMES, IMU_FRAME, SOLE_FRAMES, TORSO_FRAME
@@ -123,7 +124,7 @@ class SimBridgeNode(LeanNode):
 
     def __init__(
         self,
-        world_factory: Callable[[SimParams], Any] | None = None,
+        world_factory: Callable[[SimParams], World] | None = None,
         node_name: str = "sim_bridge",
         **kwargs: Any,
     ) -> None:
@@ -148,7 +149,7 @@ class SimBridgeNode(LeanNode):
                 world_params,
                 actuator=dataclasses.replace(world_params.actuator, delay_cycles=delay - 1),
             )
-        self.world = factory(world_params)
+        self.world: World = factory(world_params)
         self.log = RateLimitedLogger(self.get_logger(), period=1.0)
         self.dt_ns = round(self.sim_params.dt * 1e9)
         # publishers (contracts.md: sensor topics RELIABLE depth 10)

@@ -1,10 +1,11 @@
-"""The simulated Nao in PyBullet (no rclpy): ``NaoWorld`` with reset / step / observe / close.
+"""The simulated Nao in PyBullet (no rclpy): ``NaoWorld``, a :class:`~sim_bridge.backend.World`.
 
 One :meth:`NaoWorld.step` is one 10 ms control period: the sanitised joint targets are held
 (position control, force = URDF effort limit · scale, target rate-limited to the URDF velocity
 limit) over ``substeps`` physics steps, then the sensors are read (dissertation §6.1: 100 Hz
-sensor and command cycle). Everything random (initial offset, noise, bias) comes from one
-``numpy`` generator seeded at reset, so two runs with the same seed are bit-identical.
+sensor and command cycle; the sensor models are :mod:`sim_bridge.sensors`). Everything random
+(initial offset, noise, bias) comes from one ``numpy`` generator seeded at reset, so two runs
+with the same seed are bit-identical.
 """
 
 from __future__ import annotations
@@ -14,16 +15,16 @@ import math
 import os
 from collections import deque
 from collections.abc import Iterator, Mapping
-from dataclasses import dataclass
 
 import numpy as np
 import pybullet as p
 
 from sim_bridge import sensors
+from sim_bridge.backend import GroundTruth, Observation, World
+from sim_bridge.backend import read_only as _ro
 from sim_bridge.commands import CommandCounters, CommandFilter
 from sim_bridge.model import fixed_frame_offsets, primitive_urdf_path, sole_box
 from sim_bridge.params import ObstacleParams, SimParams
-from sim_bridge.walking_pose import initial_walking_pose
 from walk_control.core.robot_model import (
     BODY_JOINTS,
     FSR_FRAMES,
@@ -32,56 +33,11 @@ from walk_control.core.robot_model import (
     RIGHT_FSR_FRAMES,
     SOLE_FRAMES,
 )
-from walk_control.core.rotations import (
-    cross3,
-    quaternion_matrix,
-    rotation_to_quaternion,
-    tilt_angle,
-)
+from walk_control.core.rotations import cross3, quaternion_matrix, tilt_angle
+
+__all__ = ["GroundTruth", "NaoWorld", "Observation"]
 
 SIDES = ("left", "right")
-
-
-def _ro(a: np.ndarray | list[float] | tuple[float, ...]) -> np.ndarray:
-    arr = np.array(a, dtype=float)
-    arr.setflags(write=False)
-    return arr
-
-
-@dataclass(frozen=True)
-class GroundTruth:
-    """Simulation-only truth (never available on the robot)."""
-
-    torso_position: np.ndarray  # (3,) world [m], torso frame origin
-    torso_orientation: np.ndarray  # (4,) quaternion x, y, z, w
-    torso_linear_velocity: np.ndarray  # (3,) world [m/s], of the torso frame origin
-    torso_angular_velocity: np.ndarray  # (3,) world [rad/s]
-    com: np.ndarray  # (3,) world [m]
-    com_velocity: np.ndarray  # (3,) world [m/s]
-    contact_force: np.ndarray  # (2,) left, right: normal force from PyBullet contacts [N]
-    contact_cop: np.ndarray  # (2, 2) per foot CoP of the contact points, sole frame [m]
-    sole_positions: np.ndarray  # (2, 3) world positions of l_sole / r_sole [m]
-    fallen: bool
-    fall_time: float  # [s], NaN while standing
-
-
-@dataclass(frozen=True)
-class Observation:
-    """One 100 Hz sensor sample, stamped with simulation time."""
-
-    tick: int
-    time: float  # [s]
-    joint_names: tuple[str, ...]
-    q: np.ndarray  # [rad] measured (encoder: noise, backlash)
-    dq: np.ndarray  # [rad/s]
-    tau: np.ndarray  # [N·m] applied motor torque
-    imu_orientation: np.ndarray  # (4,) x, y, z, w, IMU frame in the world
-    gyro: np.ndarray  # (3,) [rad/s] IMU frame
-    acc: np.ndarray  # (3,) [m/s²] specific force, IMU frame (+g z when level)
-    fsr: np.ndarray  # (8,) [N] ≥ 0, order robot_model.FSR_FRAMES
-    fsr_total: np.ndarray  # (2,) left, right [N]
-    fsr_cop: np.ndarray  # (2, 2) left, right CoP from the FSRs, sole frame [m]
-    truth: GroundTruth
 
 
 @contextlib.contextmanager
@@ -182,18 +138,14 @@ def _com(robot: int, client: int, kin: _Kin) -> np.ndarray:
     return kin.masses @ pts / kin.total_mass
 
 
-class NaoWorld:
+class NaoWorld(World):
     """The PyBullet Nao. ``reset(seed)`` → first observation; ``step(targets)`` → next one."""
 
-    joint_names: tuple[str, ...] = BODY_JOINTS
-
     def __init__(self, params: SimParams | None = None) -> None:
-        self.params = params or SimParams()
+        super().__init__(params)
         self.client = p.connect(p.DIRECT)
         self.robot = -1
         self.kin: _Kin | None = None
-        self._obs: Observation | None = None
-        self.command_filter: CommandFilter | None = None
         self.pushes_applied = 0
 
     # ------------------------------------------------------------------ lifecycle
@@ -202,12 +154,6 @@ class NaoWorld:
             with contextlib.suppress(p.error):
                 p.disconnect(self.client)
             self.client = -1
-
-    def __enter__(self) -> NaoWorld:
-        return self
-
-    def __exit__(self, *exc: object) -> None:
-        self.close()
 
     def reset(
         self, seed: int | None = None, initial_joints: Mapping[str, float] | None = None
@@ -250,22 +196,13 @@ class NaoWorld:
         self.obstacles: list[int] = []
         if prm.obstacle.kind != "none":
             self.add_obstacle(prm.obstacle)
-        # joints
-        pose = dict(initial_walking_pose(prm.com_height))
-        if initial_joints:
-            unknown = [j for j in initial_joints if j not in pose]
-            if unknown:
-                raise ValueError(f"reset(): unknown joints {unknown}; known: {list(pose)}")
-            pose.update({k: float(v) for k, v in initial_joints.items()})
-        # counters survive resets (they count bad commands over the world's life)
+        # joints; the filter's counters survive resets (bad commands over the world's life)
         counters = self.command_filter.counters if self.command_filter else CommandCounters()
         self.command_filter = CommandFilter({j: kin.limits[j] for j in BODY_JOINTS}, counters)
-        clean: dict[str, float] = {}
-        CommandFilter(self.command_filter.limits).apply(list(pose), list(pose.values()), clean)
+        self._command = self._spawn_command(initial_joints)
         self._idx = [kin.joint_index[j] for j in BODY_JOINTS]
-        for j in BODY_JOINTS:
-            p.resetJointState(self.robot, kin.joint_index[j], clean[j], physicsClientId=c)
-        self._command = np.array([clean[j] for j in BODY_JOINTS])
+        for j, angle in zip(BODY_JOINTS, self._command.tolist(), strict=True):
+            p.resetJointState(self.robot, kin.joint_index[j], angle, physicsClientId=c)
         self._target = self._command.copy()  # rate-limited motor target
         self._output = self._command.copy()  # joint-side target after backlash
         self._queue: deque[np.ndarray] = deque([self._command.copy()] * prm.actuator.delay_cycles)
@@ -293,8 +230,7 @@ class NaoWorld:
         torso_world = rz @ rel + offset + np.array([0.0, 0.0, lift + 1e-4])
         _place_torso(self.robot, c, kin, torso_world, p.getQuaternionFromEuler([0, 0, yaw]))
         # sensors
-        self._gyro_bias = self.rng.normal(0, prm.imu.gyro_bias, 3) if prm.imu.gyro_bias else 0.0
-        self._acc_bias = self.rng.normal(0, prm.imu.acc_bias, 3) if prm.imu.acc_bias else 0.0
+        self._imu_biases = sensors.imu_biases(prm.imu, self.rng)
         # settle into static equilibrium (joint sag under load, contact) before t = 0
         self._pending_push: tuple[np.ndarray, np.ndarray] | None = None
         self._push_done = True
@@ -359,29 +295,13 @@ class NaoWorld:
         Applied in the next step as a constant force ``impulse / physics_dt`` over its first
         physics sub-step (Δp = impulse exactly, in the world frame).
         """
-        d = np.asarray(direction, dtype=float)
-        pt = np.asarray(point, dtype=float)
-        if not (np.all(np.isfinite(d)) and np.linalg.norm(d) > 1e-9 and np.all(np.isfinite(pt))):
-            raise ValueError(f"apply_push: bad direction {direction!r} or point {point!r}")
-        if not (math.isfinite(impulse) and impulse >= 0):
-            raise ValueError(f"apply_push: impulse must be finite and >= 0, got {impulse!r}")
+        d, pt = self._check_push(impulse, direction, point)
         self._pending_push = (impulse * d / np.linalg.norm(d), pt)
 
     # ------------------------------------------------------------------ stepping
-    def set_targets(self, targets: Mapping[str, float]) -> list[tuple[str, str]]:
-        """Sanitise and store targets (see :mod:`sim_bridge.commands`); returns warnings."""
-        assert self.command_filter is not None, "call reset() first"
-        current = dict(zip(BODY_JOINTS, self._command.tolist(), strict=True))
-        warnings = self.command_filter.apply(list(targets), list(targets.values()), current)
-        self._command = np.array([current[j] for j in BODY_JOINTS])
-        return warnings
-
     def step(self, targets: Mapping[str, float] | None = None) -> Observation:
         """Advance one control period holding ``targets`` (missing joints keep theirs)."""
-        if self._obs is None:
-            raise RuntimeError("NaoWorld.step() before reset()")
-        if targets:
-            self.set_targets(targets)
+        self._begin_step(targets)
         prm = self.params
         act = prm.actuator
         c = self.client
@@ -438,11 +358,6 @@ class NaoWorld:
         self._obs = self._observe(acc_world, st)
         return self._obs
 
-    def get_observation(self) -> Observation:
-        if self._obs is None:
-            raise RuntimeError("NaoWorld.get_observation() before reset()")
-        return self._obs
-
     # ------------------------------------------------------------------ sensors
     def _read_state(self) -> dict[str, np.ndarray]:
         """One pass over PyBullet: base, links (frames, CoMs, velocities)."""
@@ -477,6 +392,7 @@ class NaoWorld:
     def _observe(
         self, acc_world: np.ndarray, st: dict[str, np.ndarray] | None = None
     ) -> Observation:
+        """The sensors (models: :mod:`sim_bridge.sensors`) and the ground truth of now."""
         prm = self.params
         c = self.client
         kin = self.kin
@@ -487,19 +403,13 @@ class NaoWorld:
         q = np.array([s[0] for s in js])
         dq = np.array([s[1] for s in js])
         tau = np.array([s[3] for s in js])
-        if prm.actuator.encoder_noise > 0:
-            q = q + rng.normal(0, prm.actuator.encoder_noise, q.shape)
+        q = sensors.encoder_angles(q, prm.actuator.encoder_noise, rng)
         R_torso = st["R_torso"]
-        R_imu = st["R_imu"]
         torso_pos = st["torso_pos"]
         w = st["w"]
-        gyro = R_imu.T @ w + self._gyro_bias
-        acc = sensors.specific_force(R_imu, acc_world, prm.gravity) + self._acc_bias
-        if prm.imu.gyro_noise > 0:
-            gyro = gyro + rng.normal(0, prm.imu.gyro_noise, 3)
-        if prm.imu.acc_noise > 0:
-            acc = acc + rng.normal(0, prm.imu.acc_noise, 3)
-        imu_q = _matrix_to_quat(R_imu)
+        imu_q, gyro, acc = sensors.imu_reading(
+            st["R_imu"], w, acc_world, prm.gravity, self._imu_biases, prm.imu, rng
+        )
         # links: CoMs, velocities and frames in one call
         states = p.getLinkStates(
             self.robot,
@@ -514,37 +424,14 @@ class NaoWorld:
             R = quaternion_matrix(np.array(ls[5]))
             T = self._sole_T[k]
             sole_pose.append((np.array(ls[4]) + R @ T[:3, 3], R @ T[:3, :3]))
-        # contacts → FSRs
-        foot_f: list[list[float]] = [[], []]
-        foot_p: list[list[np.ndarray]] = [[], []]
-        for cp in p.getContactPoints(bodyA=self.robot, physicsClientId=c):
-            link = cp[3]
-            if link == self._foot_links[0]:
-                k = 0
-            elif link == self._foot_links[1]:
-                k = 1
-            else:
-                continue
-            pos, R = sole_pose[k]
-            n = cp[7]
-            fn = cp[9] * (n[0] * R[0, 2] + n[1] * R[1, 2] + n[2] * R[2, 2])
-            if fn <= 0:
-                continue
-            foot_f[k].append(fn)
-            foot_p[k].append((R.T @ (np.array(cp[5]) - pos))[:2])
-        fsr = np.zeros(8)
-        totals = np.zeros(2)
-        cops = np.zeros((2, 2))
-        c_tot = np.zeros(2)
-        c_cop = np.zeros((2, 2))
-        for k in range(2):
-            quad = self._quads[k]
-            c_tot[k], c_cop[k] = sensors.contact_cop(np.array(foot_f[k]), np.array(foot_p[k]))
-            forces = sensors.distribute_to_fsrs(c_tot[k], c_cop[k], quad)
-            if prm.imu.fsr_noise > 0:
-                forces = np.maximum(forces + rng.normal(0, prm.imu.fsr_noise, 4), 0.0)
-            fsr[4 * k : 4 * k + 4] = forces
-            totals[k], cops[k] = sensors.cop_from_fsrs(forces, quad)
+        # contacts (link, point on the robot, normal on it, normal force) → FSRs
+        contacts = p.getContactPoints(bodyA=self.robot, physicsClientId=c)
+        foot_f, foot_p = sensors.foot_contacts(
+            ((cp[3], cp[5], cp[7], cp[9]) for cp in contacts), self._foot_links, sole_pose
+        )
+        fsr, totals, cops, c_tot, c_cop = sensors.fsr_readings(
+            foot_f, foot_p, self._quads, prm.imu.fsr_noise, rng
+        )
         # ground truth and fall detection
         pts = np.vstack([st["com_base"], np.array([s[0] for s in states])])
         vels = np.vstack([st["v_com"], np.array([s[6] for s in states])])
@@ -558,7 +445,7 @@ class NaoWorld:
             self.fall_time = self.time
         truth = GroundTruth(
             torso_position=_ro(torso_pos),
-            torso_orientation=_ro(_matrix_to_quat(R_torso)),
+            torso_orientation=_ro(sensors.unit_quaternion(R_torso)),
             torso_linear_velocity=_ro(v_torso),
             torso_angular_velocity=_ro(w),
             com=_ro(com),
@@ -602,11 +489,6 @@ class NaoWorld:
         assert self.kin is not None, "call reset() first"
         return self.kin.total_mass
 
-    @property
-    def joint_limits(self) -> dict[str, tuple[float, float]]:
-        assert self.kin is not None, "call reset() first"
-        return {j: self.kin.limits[j] for j in BODY_JOINTS}
-
     def contact_points(self) -> list[tuple[int, np.ndarray, float]]:
         """PyBullet's robot contact points: (link index, world position on robot, normal force)."""
         return [
@@ -627,9 +509,3 @@ class NaoWorld:
         )
         rgba = np.reshape(np.asarray(img[2], dtype=np.uint8), (height, width, 4))
         return rgba[:, :, :3].copy()
-
-
-def _matrix_to_quat(R: np.ndarray) -> np.ndarray:
-    """Unit quaternion (x, y, z, w) of rotation matrix ``R`` (w ≥ 0)."""
-    q = np.array(rotation_to_quaternion(R))
-    return q / np.linalg.norm(q)
