@@ -53,35 +53,33 @@ def _parser() -> argparse.ArgumentParser:
 
 
 class _Driver:
-    """``/cmd_vel`` on every new ``/clock``; wall time of each tick; last diagnostics."""
+    """``/cmd_vel`` on every new ``/clock`` (a :class:`LockstepDriver` hook); wall time of each
+    tick; last diagnostics."""
 
     def __init__(self, context: Any, speed: float) -> None:
         from diagnostic_msgs.msg import DiagnosticArray
         from geometry_msgs.msg import Twist
         from rclpy.node import Node
-        from rosgraph_msgs.msg import Clock
         from std_msgs.msg import Header
 
-        from walk_control.nodes.common import LATCHED_QOS, LOCKSTEP_QOS, RELIABLE_QOS
+        from walk_control.lockstep import LockstepDriver
+        from walk_control.nodes.common import LATCHED_QOS, RELIABLE_QOS
 
         self.node = Node("bench_graph_driver", context=context)
         self.speed = speed
         self.pub = self.node.create_publisher(Twist, "/cmd_vel", RELIABLE_QOS)
-        self.last_ns = -1
         self.ticks: list[tuple[int, float]] = []  # (stamp ns, perf_counter) per new tick
         self.diag: dict[str, dict[str, str]] = {}
         self.fell = False
         self._twist = Twist
 
-        def on_clock(msg: Clock) -> None:
-            ns = msg.clock.sec * 1_000_000_000 + msg.clock.nanosec
-            if ns == self.last_ns:
-                return
-            self.last_ns = ns
+        def on_tick(ns: int) -> None:
             self.ticks.append((ns, time.perf_counter()))
             tw = self._twist()
             tw.linear.x = float(self.speed)
             self.pub.publish(tw)
+
+        self.clock = LockstepDriver(self.node, on_tick=on_tick)
 
         self.sim_diags: list[tuple[float, dict[str, str]]] = []  # (sim time, values)
         self.on: float | None = None  # sim time of the first diagnostics with a command
@@ -99,7 +97,6 @@ class _Driver:
         def on_fall(msg: Header) -> None:
             self.fell = True
 
-        self.node.create_subscription(Clock, "/clock", on_clock, LOCKSTEP_QOS)
         self.node.create_subscription(DiagnosticArray, "/diagnostics", on_diag, RELIABLE_QOS)
         self.node.create_subscription(DiagnosticArray, "/sim/diagnostics", on_diag, RELIABLE_QOS)
         self.node.create_subscription(Header, "/sim/fall", on_fall, LATCHED_QOS)
@@ -148,10 +145,8 @@ def run(
     ``realtime``: the shipped real-time overlay; ``seconds`` are counted from one second after
     the first command reached the bridge (start-up: every tick before counts as missed), and
     the result has ``realtime`` = missed deadlines, ticks, the bridge's rate."""
-    import rclpy
-    from rclpy.executors import SingleThreadedExecutor
-
     from walk_control.bringup import REALTIME_PARAMS, Graph, default_domain_id
+    from walk_control.lockstep import GraphObserver, drive
 
     os.environ["ROS_AUTOMATIC_DISCOVERY_RANGE"] = "LOCALHOST"
     domain = int(domain_id if domain_id is not None else default_domain_id())
@@ -159,55 +154,37 @@ def run(
     t_start = time.perf_counter()
     files = [REALTIME_PARAMS] if realtime else []
     graph = Graph(mode=mode, domain_id=domain, spin="manual", params_files=files)
-    own = None
-    executor = None
     with graph:
-        if composed:
-            drv = _Driver(graph.context, speed)
-            graph.add_node(drv.node)
-
-            def spin() -> None:
-                graph.spin_once(0.01)
-
-        else:
-            own = rclpy.Context()
-            rclpy.init(context=own, domain_id=domain)
-            drv = _Driver(own, speed)
-            executor = SingleThreadedExecutor(context=own)
-            executor.add_node(drv.node)
-
-            def spin() -> None:
-                executor.spin_once(timeout_sec=0.01)
-                graph.check()
-
+        observer = GraphObserver(graph)
+        drv = _Driver(observer.context, speed)
+        observer.add(drv.node)
         pids = [p.pid for p in graph._procs.values()] if not composed else []
         cpu0: tuple[int, float] | None = None
+        end_ns = round(seconds * 1e9)
+
+        def done() -> bool:
+            now = drv.clock.now_ns
+            if realtime:
+                return drv.fell or (drv.on is not None and now >= (drv.on + 1.0 + seconds) * 1e9)
+            return drv.fell or now >= end_ns
+
+        def sample_cpu(_: float) -> None:
+            nonlocal cpu0
+            if cpu0 is None and drv.clock.now_ns >= 1e9:
+                cpu0 = (drv.clock.now_ns, _cpu_s(pids) + time.process_time())
+
         try:
-            end_ns = round(seconds * 1e9)
-            last, since = -1, time.perf_counter()
-            while not drv.fell:
-                if realtime:
-                    if drv.on is not None and drv.last_ns >= (drv.on + 1.0 + seconds) * 1e9:
-                        break
-                elif drv.last_ns >= end_ns:
-                    break
-                spin()
-                if cpu0 is None and drv.last_ns >= 1e9:
-                    cpu0 = (drv.last_ns, _cpu_s(pids) + time.process_time())
-                now = time.perf_counter()
-                if drv.last_ns != last:
-                    last, since = drv.last_ns, now
-                elif now - since > stall_timeout:
-                    raise RuntimeError(f"graph stalled at sim time {last * 1e-9:.2f} s")
-            cpu1 = (drv.last_ns, _cpu_s(pids) + time.process_time())
-            t_end = time.perf_counter() + 1.5  # the last diagnostics
-            while time.perf_counter() < t_end:
-                spin()
+            drive(
+                observer.spin,
+                lambda: drv.clock.now_ns,
+                done,
+                stall_timeout=stall_timeout,
+                every=sample_cpu,
+            )
+            cpu1 = (drv.clock.now_ns, _cpu_s(pids) + time.process_time())
+            observer.spin_for(1.5)  # the last diagnostics
         finally:
-            if executor is not None:
-                executor.shutdown()
-                drv.node.destroy_node()
-                rclpy.try_shutdown(context=own)
+            observer.close()
     rtf, sim_s, wall_s = _rtf(drv.ticks)
     cpu_ms = float("nan")
     if cpu0 is not None and cpu1[0] > cpu0[0]:

@@ -1,9 +1,10 @@
 """The demo through the node graph: bridge + four walk nodes, driven only via ``/cmd_vel``.
 
-The demo process owns one observer node (``demo_driver``, sim time): it publishes the scripted
-profile on ``/cmd_vel`` as ``TwistStamped`` stamped with the tick it is for, a few ticks ahead
-(the pattern generator runs with ``cmd_vel_stamped`` and applies each command at its stamp,
-so the lockstep run is repeatable whatever the arrival order), records every topic into a
+The demo process owns one observer node (``demo_driver``, sim time): its
+:class:`~walk_control.lockstep.LockstepDriver` publishes the scripted profile on ``/cmd_vel``
+as ``TwistStamped`` stamped with the tick it is for, a few ticks ahead (the pattern generator
+runs with ``cmd_vel_stamped`` and applies each command at its stamp, so the lockstep run is
+repeatable whatever the arrival order), records every topic into a
 rosbag2 bag with the project's :class:`~walk_control.bag.recorder_node.BagRecorder`, and
 collects what the report needs from the topics (ground truth, controller state, foot
 targets, footsteps, diagnostics).
@@ -13,7 +14,6 @@ from __future__ import annotations
 
 import argparse
 import math
-import os
 import sys
 import time
 from collections.abc import Sequence
@@ -23,17 +23,14 @@ from typing import Any
 
 import numpy as np
 
-from walk_control.tools.walk_report import (
-    Segment,
-    build_report,
-    plot_walk,
-    profile_function,
-    write_report,
+from walk_control.lockstep import (
+    CommandFeed,
+    GraphObserver,
+    LockstepDriver,
+    drive,
+    profile_commands,
 )
-
-#: The driver sends each (stamped) command this many ticks before its time, so it has always
-#: arrived when the pattern generator plans that tick (``cmd_vel_stamped``: deterministic).
-CMD_LEAD_TICKS = 5
+from walk_control.tools.walk_report import Segment, build_report, plot_walk, write_report
 
 
 def _yaw_tilt(q: Any) -> tuple[float, float]:
@@ -58,8 +55,6 @@ class DemoCollector:
         self.diagnostics: dict[str, dict[str, str]] = {}
         self.fell = False
         self.fall_time = math.nan
-        self.last_clock_ns = -1
-        self.cmd_sent_ns = -1
 
     def arrays(self) -> dict[str, np.ndarray]:
         stamps = sorted(set(self.truth) & set(self.ctrl) & set(self.ref) & set(self.feet))
@@ -91,14 +86,17 @@ class DemoCollector:
         return [(side, *pose) for (side, _), pose in sorted(self.footsteps.items())]
 
 
-def _make_driver(segments: Sequence[Segment], collector: DemoCollector, context: Any = None):
+def _make_driver(
+    segments: Sequence[Segment], collector: DemoCollector, context: Any
+) -> LockstepDriver:
+    """The ``demo_driver`` node: the profile on ``/cmd_vel`` from the first tick on, plus the
+    collector's subscriptions."""
     from diagnostic_msgs.msg import DiagnosticArray
     from geometry_msgs.msg import PointStamped, PoseArray, TwistStamped
     from nav_msgs.msg import Odometry
     from nav_msgs.msg import Path as PathMsg
     from rclpy.node import Node
     from rclpy.parameter import Parameter
-    from rosgraph_msgs.msg import Clock
     from sensor_msgs.msg import JointState, PointCloud2
     from std_msgs.msg import Header
 
@@ -106,32 +104,21 @@ def _make_driver(segments: Sequence[Segment], collector: DemoCollector, context:
     from walk_control.nodes.conversions import quaternion_msg_yaw as quaternion_yaw
     from walk_control.nodes.sync import stamp_to_ns
 
-    profile = profile_function(segments)
-    kwargs = {} if context is None else {"context": context}
     node = Node(
         "demo_driver",
         parameter_overrides=[Parameter("use_sim_time", value=True)],
-        **kwargs,
+        context=context,
     )
     pub = node.create_publisher(TwistStamped, "/cmd_vel", RELIABLE_QOS)
     c = collector
-    lead_ticks = CMD_LEAD_TICKS
 
-    def on_clock(msg: Clock) -> None:
-        ns = msg.clock.sec * 1_000_000_000 + msg.clock.nanosec
-        if ns == c.last_clock_ns:
-            return  # a re-published tick
-        c.last_clock_ns = ns
-        if c.cmd_sent_ns < 0:  # first tick: everything up to the lead at once
-            c.cmd_sent_ns = ns - 10_000_000
-        while c.cmd_sent_ns < ns + lead_ticks * 10_000_000:
-            c.cmd_sent_ns += 10_000_000
-            v = profile(c.cmd_sent_ns * 1e-9)
-            tw = TwistStamped()
-            tw.header.stamp.sec, tw.header.stamp.nanosec = divmod(c.cmd_sent_ns, 1_000_000_000)
-            tw.twist.linear.x, tw.twist.linear.y, tw.twist.angular.z = (float(x) for x in v)
-            pub.publish(tw)
-            c.cmd[c.cmd_sent_ns] = v
+    def send(stamp: int, tw: TwistStamped) -> None:
+        pub.publish(tw)
+        c.cmd[stamp] = (tw.twist.linear.x, tw.twist.linear.y, tw.twist.angular.z)
+
+    # the first tick: everything up to the lead at once
+    feed = CommandFeed(profile_commands(segments), send, start_at_first_tick=True)
+    driver = LockstepDriver(node, feed)
 
     def on_truth(msg: Odometry) -> None:
         p = msg.pose.pose.position
@@ -175,7 +162,6 @@ def _make_driver(segments: Sequence[Segment], collector: DemoCollector, context:
         for st in msg.status:
             c.diagnostics[st.name] = {kv.key: kv.value for kv in st.values}
 
-    node.create_subscription(Clock, "/clock", on_clock, LOCKSTEP_QOS)
     node.create_subscription(Odometry, "/sim/ground_truth/odom", on_truth, LOCKSTEP_QOS)
     node.create_subscription(PointStamped, "/sim/ground_truth/com", on_com, LOCKSTEP_QOS)
     node.create_subscription(JointState, "/walk/controller_state", on_ctrl, LOCKSTEP_QOS)
@@ -185,7 +171,7 @@ def _make_driver(segments: Sequence[Segment], collector: DemoCollector, context:
     node.create_subscription(Header, "/sim/fall", on_fall, LATCHED_QOS)
     node.create_subscription(DiagnosticArray, "/diagnostics", on_diag, RELIABLE_QOS)
     node.create_subscription(DiagnosticArray, "/sim/diagnostics", on_diag, RELIABLE_QOS)
-    return node
+    return driver
 
 
 def _diag_ms(diag: dict[str, dict[str, str]]) -> tuple[dict[str, dict], dict]:
@@ -235,9 +221,6 @@ def run_profile_on_graph(
     stall_timeout: float = 60.0,
 ) -> GraphRun:
     """Start the graph, drive ``segments`` on ``/cmd_vel``, collect, stop; build the report."""
-    import rclpy
-    from rclpy.executors import SingleThreadedExecutor
-
     from walk_control.bag.recorder_node import BagRecorder
     from walk_control.bringup import Graph, default_domain_id
     from walk_control.tools.demo import _max_acc, planner_timing
@@ -272,69 +255,43 @@ def run_profile_on_graph(
         spin="manual",
         stop_timeout=120.0 if gif else 10.0,  # the bridge writes the GIF when it stops
     )
-    own_context = None
-    executor = None
     with graph:
-        if mode == "composed":
-            driver = _make_driver(segments, collector, context=graph.context)
-            graph.add_node(driver)
-
-            def spin() -> None:
-                graph.spin_once(0.01)
-
-        else:
-            os.environ["ROS_AUTOMATIC_DISCOVERY_RANGE"] = "LOCALHOST"  # this process's DDS too
-            own_context = rclpy.Context()
-            rclpy.init(context=own_context, domain_id=domain)
-            driver = _make_driver(segments, collector, context=own_context)
-            executor = SingleThreadedExecutor(context=own_context)
-            executor.add_node(driver)
-
-            def spin() -> None:
-                executor.spin_once(timeout_sec=0.01)
-                graph.check()
-
-        recorder = BagRecorder(driver, bag_dir) if bag else None
-        last_print = 0.0
+        observer = GraphObserver(graph)
+        driver = _make_driver(segments, collector, observer.context)
+        observer.add(driver.node)
+        recorder = BagRecorder(driver.node, bag_dir) if bag else None
         interactive = sys.stdout.isatty()
         end_ns = round(duration * 1e9)
-        stalled_since = time.perf_counter()
-        last_ns = -1
+        last_print = [0.0]
+
+        def show(now: float) -> None:
+            if progress and now - last_print[0] > (0.5 if interactive else 5.0):
+                last_print[0] = now
+                k = max(driver.now_ns, 0) / 1e7
+                line = (
+                    f"[walk] sim {k * 0.01:6.2f}/{duration:.0f} s "
+                    f"({100 * k / n_ticks:5.1f} %)  wall {now - t_wall:6.1f} s"
+                )
+                print(
+                    ("\r" + line) if interactive else line,
+                    end="" if interactive else "\n",
+                    flush=True,
+                )
+
         try:
-            while collector.last_clock_ns < end_ns:
-                spin()
-                now = time.perf_counter()
-                if collector.last_clock_ns != last_ns:
-                    last_ns, stalled_since = collector.last_clock_ns, now
-                elif now - stalled_since > stall_timeout:
-                    raise RuntimeError(
-                        f"the graph stalled at sim time {last_ns * 1e-9:.2f} s for "
-                        f"{stall_timeout:.0f} s (node logs in {out / 'logs'})"
-                    )
-                if collector.fell and stop_on_fall:
-                    break
-                if progress and now - last_print > (0.5 if interactive else 5.0):
-                    last_print = now
-                    k = max(collector.last_clock_ns, 0) / 1e7
-                    line = (
-                        f"[walk] sim {k * 0.01:6.2f}/{duration:.0f} s "
-                        f"({100 * k / n_ticks:5.1f} %)  wall {now - t_wall:6.1f} s"
-                    )
-                    print(
-                        ("\r" + line) if interactive else line,
-                        end="" if interactive else "\n",
-                        flush=True,
-                    )
-            t_end = time.perf_counter() + 1.5  # let the last diagnostics arrive
-            while time.perf_counter() < t_end:
-                spin()
+            drive(
+                observer.spin,
+                lambda: driver.now_ns,
+                lambda: driver.now_ns >= end_ns or (collector.fell and stop_on_fall),
+                stall_timeout=stall_timeout,
+                where=f"node logs in {out / 'logs'}",
+                every=show,
+            )
+            observer.spin_for(1.5)  # let the last diagnostics arrive
         finally:
             if recorder is not None:
                 recorder.stop()
-            if executor is not None:
-                executor.shutdown()
-                driver.destroy_node()
-                rclpy.try_shutdown(context=own_context)
+            observer.close()
     if progress:
         print(flush=True)
     data = collector.arrays()
