@@ -13,7 +13,7 @@ keys what it sends to the graph's time, never to the wall clock:
   feeds its :class:`CommandFeed` and/or an ``on_tick`` hook on every new tick.
 - :class:`GraphObserver`: this process's own nodes beside a started
   :class:`~walk_control.bringup.Graph` (its executor when composed, else an own context).
-- :func:`drive`: spin until done; a clock that stops advancing is a :class:`GraphStalled`.
+- :func:`drive`: spin until done; a clock that stops advancing is a :class:`GraphStalledError`.
 - :func:`profile_commands`: the ``TwistStamped`` stream of a scripted profile.
 
 rclpy is imported only when a driver or observer is made.
@@ -32,7 +32,7 @@ __all__ = [
     "DT_NS",
     "CommandFeed",
     "GraphObserver",
-    "GraphStalled",
+    "GraphStalledError",
     "LockstepDriver",
     "drive",
     "profile_commands",
@@ -44,7 +44,7 @@ DT_NS = 10_000_000  # [ns] one control period (100 Hz)
 CMD_LEAD_TICKS = 5
 
 
-class GraphStalled(RuntimeError):
+class GraphStalledError(RuntimeError):
     """The graph's clock did not advance for ``timeout`` seconds of wall time."""
 
     def __init__(self, sim_ns: int, timeout: float, where: str = "") -> None:
@@ -205,7 +205,7 @@ def drive(
     where: str = "",
     every: Callable[[float], None] | None = None,
 ) -> None:
-    """``spin()`` until ``done()``; :class:`GraphStalled` if ``now_ns()`` (the graph's clock)
+    """``spin()`` until ``done()``; :class:`GraphStalledError` if ``now_ns()`` (the graph's clock)
     stays put for ``stall_timeout`` [s wall]. ``every(perf_counter)`` runs after each spin."""
     stalled_since, last = time.perf_counter(), now_ns()
     while not done():
@@ -215,22 +215,25 @@ def drive(
         if t != last:
             last, stalled_since = t, now
         elif now - stalled_since > stall_timeout:
-            raise GraphStalled(last, stall_timeout, where)
+            raise GraphStalledError(last, stall_timeout, where)
         if every is not None:
             every(now)
 
 
 def profile_commands(
-    segments: Sequence[Any], ticks: int | None = None
+    segments: Sequence[Any], *, endless: bool = False
 ) -> Iterator[tuple[int, Any]]:
     """``(stamp, TwistStamped)`` of every tick from 0 of a ``walk_report.Segment`` profile (its
-    command at the stamp; after its end the last one): ``ticks`` of them, or without end."""
+    command at the stamp): up to the profile's end plus the lead, or (``endless``, a live
+    driver) on and on with the last segment's command."""
     from geometry_msgs.msg import TwistStamped
 
     from walk_control.tools.walk_report import profile_function
 
     profile = profile_function(segments)
-    for k in range(ticks) if ticks is not None else itertools.count():
+    duration_ns = round(sum(s.duration for s in segments) * 1e9)
+    ticks = itertools.count() if endless else range(duration_ns // DT_NS + CMD_LEAD_TICKS + 1)
+    for k in ticks:
         ns = k * DT_NS
         tw = TwistStamped()
         tw.header.stamp.sec, tw.header.stamp.nanosec = divmod(ns, 1_000_000_000)

@@ -3,10 +3,12 @@
 Three clocks to play by:
 - ``mode="wall"``: recorded spacing relative to the start, divided by ``rate``;
   ``rate <= 0`` publishes as fast as possible.
-- ``mode="sim"``: sim-time-synchronised: the player subscribes to ``/clock`` and publishes each
-  message as soon as the graph's simulation time reaches the message's bag time (minus
-  ``lead``). In a lockstep graph the simulation only advances when the walk answers, so the
-  replay is keyed to the simulation, not to the wall clock: deterministic.
+- ``mode="sim"``: sim-time-synchronised: the player follows ``/clock`` (a
+  :class:`~walk_control.lockstep.LockstepDriver` with the bag as its
+  :class:`~walk_control.lockstep.CommandFeed`) and publishes each message as soon as the
+  graph's simulation time reaches the message's bag time (minus ``lead``). In a lockstep graph
+  the simulation only advances when the walk answers, so the replay is keyed to the
+  simulation, not to the wall clock: deterministic.
 Messages are published as their serialized bytes (``Publisher.publish(bytes)``), with the
 reliability/durability the recorded publishers offered. ``publish_clock`` drives ``/clock``
 from the bag times (the bag's own ``/clock`` topic is then not replayed).
@@ -126,17 +128,22 @@ class BagPlayer:
             self._clock_pub = node.create_publisher(
                 Clock, self.remap.get(clock_topic, clock_topic), QoSProfile(depth=10)
             )
-        self._index = 0
         self._last_clock: int | None = None
-        self._sim_now: int | None = None
-        self._clock_sub = None
+        self._clock = None
         self.stats = PlayStats(per_topic=dict.fromkeys(self._pubs, 0))
+        self._feed = None
         if mode == "sim":
             from rclpy.qos import QoSProfile
-            from rosgraph_msgs.msg import Clock
 
-            self._clock_sub = node.create_subscription(
-                Clock, clock_topic, self._on_clock, QoSProfile(depth=100)
+            from walk_control.lockstep import CommandFeed, LockstepDriver
+
+            self._feed = CommandFeed(
+                ((m.timestamp, m) for m in self.messages),
+                lambda _, message: self._publish(message),
+                self.lead_ns - self.sim_offset_ns,
+            )
+            self._clock = LockstepDriver(
+                node, self._feed, qos=QoSProfile(depth=100), clock_topic=clock_topic
             )
 
     # --- publishing ----------------------------------------------------------------------
@@ -152,17 +159,10 @@ class BagPlayer:
         self.stats.published += 1
         self.stats.per_topic[message.topic] += 1
 
-    def _on_clock(self, msg: Any) -> None:
-        """Sim mode: publish everything due at the graph's new simulation time."""
-        self._sim_now = msg.clock.sec * 1_000_000_000 + msg.clock.nanosec
-        due = self._sim_now + self.lead_ns - self.sim_offset_ns
-        while self._index < len(self.messages) and self.messages[self._index].timestamp <= due:
-            self._publish(self.messages[self._index])
-            self._index += 1
-
     @property
     def done(self) -> bool:
-        return self._index >= len(self.messages)
+        """Sim mode: everything published (wall mode: only an empty selection is done)."""
+        return self._feed.exhausted if self._feed is not None else not self.messages
 
     # --- blocking play -------------------------------------------------------------------
 
@@ -263,6 +263,6 @@ class BagPlayer:
             self.node.destroy_publisher(pub)
         if self._clock_pub is not None:
             self.node.destroy_publisher(self._clock_pub)
-        if self._clock_sub is not None:
-            self.node.destroy_subscription(self._clock_sub)
+        if self._clock is not None:
+            self._clock.close()
         self._pubs.clear()

@@ -186,14 +186,11 @@ def _bench_walk(
 ) -> dict[str, Any]:
     """Walk-bag figures: a real walk bag (recorded here unless given) replayed at maximum rate,
     its open-loop controller replay speed, and the recorder's cost on the lockstep cycle."""
-    from walk_control.bag.replay import (
-        _default_params,
-        _run_gated_walk,
-        profile_commands,
-        record_walk,
-        replay_controller,
-    )
+    from walk_control.bag.graph_params import walk_params
+    from walk_control.bag.replay import record_walk, replay_controller
+    from walk_control.bag.session import run_gated_walk
     from walk_control.bringup import default_domain_id
+    from walk_control.lockstep import profile_commands
     from walk_control.tools.walk_report import Segment
 
     out: dict[str, Any] = {}
@@ -229,13 +226,13 @@ def _bench_walk(
     short = [Segment("stand", 1.0, (0.0, 0.0, 0.0))]
     short.append(Segment("walk", overhead_seconds - 1.0, (0.1, 0.0, 0.0)))
     for label, record in (("without_recorder", False), ("with_recorder", True)):
-        res = _run_gated_walk(
+        res = run_gated_walk(
             profile_commands(short),
             root / f"overhead_{label}",
             end_ns=round(overhead_seconds * 1e9),
             mode="processes",
             domain_id=domain,
-            params=_default_params(0, None),
+            params=walk_params(0, None),
             logs=root / f"overhead_{label}_logs",
             progress=False,
             record=record,

@@ -117,7 +117,7 @@ def _make_driver(
         c.cmd[stamp] = (tw.twist.linear.x, tw.twist.linear.y, tw.twist.angular.z)
 
     # the first tick: everything up to the lead at once
-    feed = CommandFeed(profile_commands(segments), send, start_at_first_tick=True)
+    feed = CommandFeed(profile_commands(segments, endless=True), send, start_at_first_tick=True)
     driver = LockstepDriver(node, feed)
 
     def on_truth(msg: Odometry) -> None:
