@@ -327,8 +327,8 @@ def test_world_code_does_not_import_rclpy() -> None:
 
     code = (
         "import sys, importlib\n"
-        "for m in ('model', 'params', 'sensors', 'commands', 'world', 'mock_world', "
-        "'recorder', 'metrics'):\n"
+        "for m in ('model', 'params', 'sensors', 'commands', 'backend', 'walking_pose', "
+        "'world', 'mock_world', 'recorder', 'metrics'):\n"
         "    importlib.import_module('sim_bridge.' + m)\n"
         "bad = [m for m in sys.modules if m.startswith('rclpy')]\n"
         "print(sorted(bad)); sys.exit(1 if bad else 0)\n"
