@@ -71,6 +71,9 @@ class Observation:
 class World(abc.ABC):
     """A simulated Nao: ``reset(seed)`` → first observation; ``step(targets)`` → next one.
 
+    Abstract: ``reset``, ``step``, ``close``, ``add_obstacle``, ``render``, ``total_mass`` and
+    ``_queue_push`` (what :meth:`apply_push` hands on once the push is checked).
+
     One ``step`` is one control period (``params.dt``). Joint targets pass the
     :class:`~sim_bridge.commands.CommandFilter` (``command_filter``, whose counters survive
     resets) into the commanded vector ``_command`` (order ``joint_names``).
@@ -102,14 +105,8 @@ class World(abc.ABC):
         """Release the simulator (idempotent)."""
 
     @abc.abstractmethod
-    def apply_push(
-        self,
-        impulse: float,
-        direction: tuple[float, float, float] | np.ndarray = (-1.0, 0.0, 0.0),
-        point: tuple[float, float, float] | np.ndarray = (0.0, 0.0, 0.0),
-    ) -> None:
-        """Queue an impulse [N·s] on the torso at ``point`` (torso frame), world ``direction``
-        (checked by :meth:`_check_push`)."""
+    def _queue_push(self, impulse: float, direction: np.ndarray, point: np.ndarray) -> None:
+        """Apply a checked push (:meth:`apply_push`) from the next step on."""
 
     @abc.abstractmethod
     def add_obstacle(self, ob: ObstacleParams) -> int:
@@ -172,15 +169,18 @@ class World(abc.ABC):
         CommandFilter(self.command_filter.limits).apply(list(given), list(given.values()), clean)
         return np.array([clean[j] for j in BODY_JOINTS])
 
-    @staticmethod
-    def _check_push(
-        impulse: float, direction: np.ndarray | tuple, point: np.ndarray | tuple
-    ) -> tuple[np.ndarray, np.ndarray]:
-        """The direction and the point of a push as arrays; a ``ValueError`` for a bad one."""
+    def apply_push(
+        self,
+        impulse: float,
+        direction: tuple[float, float, float] | np.ndarray = (-1.0, 0.0, 0.0),
+        point: tuple[float, float, float] | np.ndarray = (0.0, 0.0, 0.0),
+    ) -> None:
+        """Queue an impulse [N·s] on the torso at ``point`` (torso frame), world ``direction``;
+        a ``ValueError`` for a non-finite or negative impulse, a zero or non-finite direction."""
         d = np.asarray(direction, dtype=float)
         pt = np.asarray(point, dtype=float)
         if not (np.all(np.isfinite(d)) and np.linalg.norm(d) > 1e-9 and np.all(np.isfinite(pt))):
             raise ValueError(f"apply_push: bad direction {direction!r} or point {point!r}")
         if not (math.isfinite(impulse) and impulse >= 0):
             raise ValueError(f"apply_push: impulse must be finite and >= 0, got {impulse!r}")
-        return d, pt
+        self._queue_push(impulse, d, pt)

@@ -66,13 +66,8 @@ class MockWorld(World):
         self._obs = self._observe()
         return self._obs
 
-    def apply_push(
-        self,
-        impulse: float,
-        direction: tuple[float, float, float] | np.ndarray = (-1.0, 0.0, 0.0),
-        point: tuple[float, float, float] | np.ndarray = (0.0, 0.0, 0.0),
-    ) -> None:
-        self.pushes.append((impulse, *self._check_push(impulse, direction, point)))
+    def _queue_push(self, impulse: float, direction: np.ndarray, point: np.ndarray) -> None:
+        self.pushes.append((impulse, direction, point))  # recorded, no physics
 
     def add_obstacle(self, ob: ObstacleParams) -> int:
         self.obstacles.append(ob)

@@ -284,19 +284,10 @@ class NaoWorld(World):
         self.obstacles.append(body)
         return body
 
-    def apply_push(
-        self,
-        impulse: float,
-        direction: tuple[float, float, float] | np.ndarray = (-1.0, 0.0, 0.0),
-        point: tuple[float, float, float] | np.ndarray = (0.0, 0.0, 0.0),
-    ) -> None:
-        """Queue an impulse [N·s] on the torso at ``point`` (torso frame), world ``direction``.
-
-        Applied in the next step as a constant force ``impulse / physics_dt`` over its first
-        physics sub-step (Δp = impulse exactly, in the world frame).
-        """
-        d, pt = self._check_push(impulse, direction, point)
-        self._pending_push = (impulse * d / np.linalg.norm(d), pt)
+    def _queue_push(self, impulse: float, direction: np.ndarray, point: np.ndarray) -> None:
+        """Applied in the next step as a constant force ``impulse / physics_dt`` over its first
+        physics sub-step (Δp = impulse exactly, in the world frame)."""
+        self._pending_push = (impulse * direction / np.linalg.norm(direction), point)
 
     # ------------------------------------------------------------------ stepping
     def step(self, targets: Mapping[str, float] | None = None) -> Observation:

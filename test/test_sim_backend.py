@@ -37,7 +37,7 @@ def test_both_worlds_implement_the_interface() -> None:
     for cls in (NaoWorld, MockWorld):
         assert issubclass(cls, World)
         assert not inspect.isabstract(cls), cls.__abstractmethods__
-    assert World.__abstractmethods__ >= {"reset", "step", "close", "apply_push", "total_mass"}
+    assert World.__abstractmethods__ >= {"reset", "step", "close", "_queue_push", "total_mass"}
     with pytest.raises(TypeError):
         World()  # type: ignore[abstract]
 
