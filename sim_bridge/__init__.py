@@ -2,26 +2,20 @@
 
 Public API (imported lazily, so ``import sim_bridge`` stays cheap)::
 
-    from sim_bridge import NaoWorld, MockWorld, SimParams, load_sim_params, initial_walking_pose
+    from sim_bridge import World, NaoWorld, MockWorld, SimParams, initial_walking_pose
 """
 
 from __future__ import annotations
 
 import importlib
-import os as _os
 from typing import Any
-
-# One BLAS thread: the walk's matrices are tiny (3x3 .. 101x3), a BLAS thread pool only costs
-# wake-ups, and with sched_priority its workers would spin at SCHED_FIFO beside the chain.
-# Must happen before numpy is imported; an explicit setting in the environment wins.
-for _var in ("OPENBLAS_NUM_THREADS", "OMP_NUM_THREADS", "MKL_NUM_THREADS"):
-    _os.environ.setdefault(_var, "1")
 
 _API = {
     "NaoWorld": "sim_bridge.world",
-    "Observation": "sim_bridge.world",
-    "GroundTruth": "sim_bridge.world",
-    "initial_walking_pose": "sim_bridge.world",
+    "World": "sim_bridge.backend",
+    "Observation": "sim_bridge.backend",
+    "GroundTruth": "sim_bridge.backend",
+    "initial_walking_pose": "walk_control.core.walking_pose",
     "MockWorld": "sim_bridge.mock_world",
     "SimParams": "sim_bridge.params",
     "load_sim_params": "sim_bridge.params",

@@ -23,10 +23,10 @@ from std_msgs.msg import Header
 
 from walk_control.core.foot_timeline import FootTimeline, Keyframe, Mark
 from walk_control.core.gait import Side
-from walk_control.core.robot_frame import initial_walking_pose
 from walk_control.core.robot_model import FSR_FRAMES
 from walk_control.core.rotations import pose_to_matrix as pose6_to_matrix
 from walk_control.core.stages import ControllerStage, FootTargets, Measurement
+from walk_control.core.walking_pose import initial_walking_pose
 from walk_control.nodes.common import LOCKSTEP_QOS, RELIABLE_QOS
 from walk_control.nodes.wire.controller_state import (
     CONTROLLER_STATE_NAMES,

@@ -24,8 +24,9 @@ from sim_bridge.metrics import torso_roll_pitch
 from sim_bridge.mock_world import MockWorld
 from sim_bridge.node import SimBridgeNode
 from sim_bridge.params import SimParams
-from sim_bridge.world import NaoWorld, initial_walking_pose
+from sim_bridge.world import NaoWorld
 from walk_control.core.rotations import quaternion_matrix, tilt_angle
+from walk_control.core.walking_pose import initial_walking_pose
 from walk_control.nodes.common import LATCHED_QOS, LOCKSTEP_QOS, RELIABLE_QOS
 from walk_control.nodes.wire.stamps import stamp_to_ns
 

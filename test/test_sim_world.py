@@ -12,7 +12,7 @@ from sim_bridge.commands import CommandFilter
 from sim_bridge.metrics import standing_metrics, torso_roll_pitch
 from sim_bridge.model import fixed_frame_offsets, sole_box
 from sim_bridge.params import ImuParams, ParameterError, SimParams, load_sim_params
-from sim_bridge.world import NaoWorld, initial_walking_pose
+from sim_bridge.world import NaoWorld
 from walk_control.core.robot_model import (
     BODY_JOINTS,
     LEFT_FSR_FRAMES,
@@ -20,6 +20,7 @@ from walk_control.core.robot_model import (
     nao_urdf_path,
 )
 from walk_control.core.rotations import quaternion_matrix
+from walk_control.core.walking_pose import initial_walking_pose
 
 G = 9.81
 
@@ -326,8 +327,8 @@ def test_world_code_does_not_import_rclpy() -> None:
 
     code = (
         "import sys, importlib\n"
-        "for m in ('model', 'params', 'sensors', 'commands', 'world', 'mock_world', "
-        "'recorder', 'metrics'):\n"
+        "for m in ('model', 'params', 'sensors', 'commands', 'backend', 'walking_pose', "
+        "'world', 'mock_world', 'recorder', 'metrics'):\n"
         "    importlib.import_module('sim_bridge.' + m)\n"
         "bad = [m for m in sys.modules if m.startswith('rclpy')]\n"
         "print(sorted(bad)); sys.exit(1 if bad else 0)\n"

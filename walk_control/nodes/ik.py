@@ -29,9 +29,10 @@ from sensor_msgs.msg import JointState
 
 from walk_control.core.leg_ik import LegIKParams
 from walk_control.core.params import ParameterError
-from walk_control.core.robot_frame import ArmSwingParams, initial_walking_pose
+from walk_control.core.robot_frame import ArmSwingParams
 from walk_control.core.robot_model import BODY_JOINTS
 from walk_control.core.stages import HIP_YAW_MODES, FootTargets, IkOutput, IkStage
+from walk_control.core.walking_pose import initial_walking_pose
 from walk_control.nodes.common import (
     LOCKSTEP_QOS,
     RELIABLE_QOS,
@@ -220,7 +221,7 @@ class IkNode(LockstepNode):
         self.counters["held"] += 1
         if self._last_angles is None:
             cz = self.node_params.value.com_height
-            pose = initial_walking_pose(cz, kinematics=self.stage.kin, arms=self.stage.arms)
+            pose = initial_walking_pose(cz)  # the pose the robot spawns in
             self._last_angles = dict(pose)
         return self._last_angles
 
