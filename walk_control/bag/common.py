@@ -8,7 +8,6 @@ from __future__ import annotations
 
 import importlib
 import math
-import struct
 from collections.abc import Iterable, Mapping
 from dataclasses import fields, is_dataclass
 from functools import cache
@@ -25,6 +24,8 @@ from rosbags.interfaces import (
 )
 from rosbags.typesys import Stores, get_typestore
 from rosbags.typesys.store import Typestore
+
+from walk_control.nodes.wire import cdr
 
 __all__ = [
     "HIDDEN_TOPICS",
@@ -97,7 +98,7 @@ def normalize_cdr(raw: bytes | memoryview, msgtype: str, *, canonical: bool = Fa
         return bytes(store.serialize_cdr(message, msgtype, little_endian=little))
     try:
         end = cdr_length(data, msgtype)
-    except _UnsupportedError:
+    except cdr.UnsupportedLayoutError:
         end = _rosbags_length(data, msgtype)
     return data[: min(len(data), 4 + ((end + 3) & ~3))]
 
@@ -117,92 +118,6 @@ def _rosbags_length(data: bytes, msgtype: str) -> int:
     return pos
 
 
-# --- a fast CDR length walker ----------------------------------------------------------------
-
-_PRIM_SIZE = {
-    "bool": 1, "byte": 1, "char": 1, "int8": 1, "uint8": 1, "int16": 2, "uint16": 2,
-    "int32": 4, "uint32": 4, "float32": 4, "int64": 8, "uint64": 8, "float64": 8,
-}  # fmt: skip
-_MAX_SEQUENCE = 1 << 28
-
-
-class _UnsupportedError(Exception):
-    """A layout the walker does not handle (wstring): use the rosbags parser."""
-
-
-@cache
-def _plan(msgtype: str) -> tuple[tuple[Any, ...], ...]:
-    """The message's fields as walker ops (compiled once per type)."""
-    ops: list[tuple[Any, ...]] = []
-    for _, (node, spec) in typestore().fielddefs[msgtype][1]:
-        kind = node.name
-        if kind == "BASE":
-            ops.append(_base_op(spec[0], "", 0))
-        elif kind == "NAME":
-            ops.append(("msg", _plan(spec)))
-        else:
-            (inner_node, inner_spec), count = spec
-            mode = "seq" if kind == "SEQUENCE" else "arr"
-            if inner_node.name == "BASE":
-                ops.append(_base_op(inner_spec[0], mode, count))
-            else:
-                ops.append((f"{mode}msg", count, _plan(inner_spec)))
-    return tuple(ops)
-
-
-def _base_op(name: str, mode: str, count: int) -> tuple[Any, ...]:
-    if name == "string":
-        return (f"{mode}str", count)
-    if name in _PRIM_SIZE:
-        return (f"{mode}prim", count, _PRIM_SIZE[name])
-    raise _UnsupportedError(name)
-
-
-def _walk(data: bytes, pos: int, plan: tuple[tuple[Any, ...], ...], unpack: Any) -> int:
-    """Position after a message starting at ``pos`` (offsets relative to the CDR body)."""
-    n_data = len(data)
-    for op in plan:
-        kind = op[0]
-        if kind == "prim":
-            size = op[2]
-            pos = ((pos + size - 1) & -size) + size
-        elif kind == "str":
-            pos = (pos + 3) & -4
-            (length,) = unpack(data, pos + 4)
-            if length < 1:
-                raise ValueError(f"string length {length}")
-            pos += 4 + length
-        elif kind == "msg":
-            pos = _walk(data, pos, op[1], unpack)
-        else:
-            if kind.startswith("seq"):
-                pos = (pos + 3) & -4
-                (count,) = unpack(data, pos + 4)
-                pos += 4
-                if count > _MAX_SEQUENCE or count > n_data - 4 - pos:
-                    raise ValueError(f"sequence of {count} in {n_data} bytes")
-            else:
-                count = op[1]
-            sub = kind[3:]
-            if sub == "prim":
-                size = op[2]
-                if count:
-                    pos = ((pos + size - 1) & -size) + count * size
-            elif sub == "str":
-                for _ in range(count):
-                    pos = (pos + 3) & -4
-                    (length,) = unpack(data, pos + 4)
-                    if length < 1:
-                        raise ValueError(f"string length {length}")
-                    pos += 4 + length
-            else:
-                for _ in range(count):
-                    pos = _walk(data, pos, op[2], unpack)
-        if pos + 4 > n_data:
-            raise ValueError(f"needs {pos + 4} bytes, has {n_data}")
-    return pos
-
-
 def cdr_length(data: bytes, msgtype: str) -> int:
     """Length of the CDR body (after the 4-byte header) of a ``msgtype`` message.
 
@@ -210,13 +125,12 @@ def cdr_length(data: bytes, msgtype: str) -> int:
     lengths and sequence counts to 4, the elements of an empty sequence not aligned. Raises
     ``BagError`` if the data are too short for what the layout announces.
     """
-    if msgtype not in typestore().fielddefs:
+    fielddefs = typestore().fielddefs
+    if msgtype not in fielddefs:
         raise BagError(f"unknown message type {msgtype!r}")
-    plan = _plan(msgtype)
-    unpack = struct.Struct("<I" if data[1] else ">I").unpack_from
     try:
-        return _walk(data, 0, plan, unpack)
-    except (ValueError, struct.error) as exc:
+        return cdr.body_length(data, cdr.layout(fielddefs, msgtype))
+    except ValueError as exc:
         raise BagError(f"{msgtype}: CDR data truncated or corrupt ({exc})") from None
 
 

@@ -13,6 +13,7 @@ from __future__ import annotations
 
 import struct
 from collections.abc import Iterable, Sequence
+from functools import cache
 from typing import Any
 
 from walk_control.nodes.wire.stamps import stamp_to_ns
@@ -202,3 +203,123 @@ def read_path(data: bytes) -> tuple[int, list[tuple[str, int, Pose7]]]:
     except (struct.error, UnicodeDecodeError) as exc:
         raise ValueError(f"malformed CDR ({exc})") from exc
     return sec * 1_000_000_000 + nsec, poses
+
+
+# -- the length of any message (bag writer) ---------------------------------------------------
+
+_PRIM_SIZE = {
+    "bool": 1, "byte": 1, "char": 1, "int8": 1, "uint8": 1, "int16": 2, "uint16": 2,
+    "int32": 4, "uint32": 4, "float32": 4, "int64": 8, "uint64": 8, "float64": 8,
+}  # fmt: skip
+_MAX_SEQUENCE = 1 << 28
+
+
+class UnsupportedLayoutError(Exception):
+    """A layout the walker does not handle (wstring): use the rosbags parser."""
+
+
+def layout(fielddefs: Any, msgtype: str) -> tuple[tuple[Any, ...], ...]:
+    """The fields of ``msgtype`` (rosbags' ``Typestore.fielddefs``) as walker ops, compiled
+    once per type."""
+    return _layout(_Defs(fielddefs), msgtype)
+
+
+class _Defs:
+    """A hashable handle on a type store's field definitions (for the compile cache)."""
+
+    __slots__ = ("defs",)
+
+    def __init__(self, defs: Any) -> None:
+        self.defs = defs
+
+    def __hash__(self) -> int:
+        return id(self.defs)
+
+    def __eq__(self, other: object) -> bool:
+        return isinstance(other, _Defs) and other.defs is self.defs
+
+
+@cache
+def _layout(defs: _Defs, msgtype: str) -> tuple[tuple[Any, ...], ...]:
+    ops: list[tuple[Any, ...]] = []
+    for _, (node, spec) in defs.defs[msgtype][1]:
+        kind = node.name
+        if kind == "BASE":
+            ops.append(_base_op(spec[0], "", 0))
+        elif kind == "NAME":
+            ops.append(("msg", _layout(defs, spec)))
+        else:
+            (inner_node, inner_spec), count = spec
+            mode = "seq" if kind == "SEQUENCE" else "arr"
+            if inner_node.name == "BASE":
+                ops.append(_base_op(inner_spec[0], mode, count))
+            else:
+                ops.append((f"{mode}msg", count, _layout(defs, inner_spec)))
+    return tuple(ops)
+
+
+def _base_op(name: str, mode: str, count: int) -> tuple[Any, ...]:
+    if name == "string":
+        return (f"{mode}str", count)
+    if name in _PRIM_SIZE:
+        return (f"{mode}prim", count, _PRIM_SIZE[name])
+    raise UnsupportedLayoutError(name)
+
+
+def _walk(data: bytes, pos: int, plan: tuple[tuple[Any, ...], ...], unpack: Any) -> int:
+    """Position after a message starting at ``pos`` (offsets relative to the CDR body)."""
+    n_data = len(data)
+    for op in plan:
+        kind = op[0]
+        if kind == "prim":
+            size = op[2]
+            pos = ((pos + size - 1) & -size) + size
+        elif kind == "str":
+            pos = (pos + 3) & -4
+            (length,) = unpack(data, pos + 4)
+            if length < 1:
+                raise ValueError(f"string length {length}")
+            pos += 4 + length
+        elif kind == "msg":
+            pos = _walk(data, pos, op[1], unpack)
+        else:
+            if kind.startswith("seq"):
+                pos = (pos + 3) & -4
+                (count,) = unpack(data, pos + 4)
+                pos += 4
+                if count > _MAX_SEQUENCE or count > n_data - 4 - pos:
+                    raise ValueError(f"sequence of {count} in {n_data} bytes")
+            else:
+                count = op[1]
+            sub = kind[3:]
+            if sub == "prim":
+                size = op[2]
+                if count:
+                    pos = ((pos + size - 1) & -size) + count * size
+            elif sub == "str":
+                for _ in range(count):
+                    pos = (pos + 3) & -4
+                    (length,) = unpack(data, pos + 4)
+                    if length < 1:
+                        raise ValueError(f"string length {length}")
+                    pos += 4 + length
+            else:
+                for _ in range(count):
+                    pos = _walk(data, pos, op[2], unpack)
+        if pos + 4 > n_data:
+            raise ValueError(f"needs {pos + 4} bytes, has {n_data}")
+    return pos
+
+
+def body_length(data: bytes, plan: tuple[tuple[Any, ...], ...]) -> int:
+    """Length of the CDR body (after the 4-byte header) of a message of layout ``plan``.
+
+    Follows Fast-CDR's (and rosbags') layout: every primitive aligned to its size, string
+    lengths and sequence counts to 4, the elements of an empty sequence not aligned.
+    ``ValueError`` if the data are too short for what the layout announces.
+    """
+    unpack = struct.Struct("<I" if data[1] else ">I").unpack_from
+    try:
+        return _walk(data, 0, plan, unpack)
+    except struct.error as exc:
+        raise ValueError(str(exc)) from None

@@ -6,9 +6,10 @@ integer nanoseconds, so ``k = round(t / dt)`` is exact. The one home of these co
 
 from __future__ import annotations
 
-from typing import Any
+from typing import TYPE_CHECKING, Any
 
-from builtin_interfaces.msg import Time
+if TYPE_CHECKING:  # the message package only where a Time is built: the bag tools import
+    from builtin_interfaces.msg import Time  # this module and run without the ROS wheels
 
 __all__ = ["dt_ns", "ns_to_time", "sample_of", "sample_time", "stamp_to_ns"]
 
@@ -23,6 +24,8 @@ def dt_ns(dt: float) -> int:
 
 
 def ns_to_time(ns: int) -> Time:
+    from builtin_interfaces.msg import Time
+
     sec, nsec = divmod(int(ns), 1_000_000_000)
     return Time(sec=sec, nanosec=nsec)
 
