@@ -177,8 +177,7 @@ class LockstepNode(LeanNode):
             [i.topic for i in current if not i.optional],
             self._on_complete,
             optional=[i.topic for i in current if i.optional],
-            refire=True,
-        )
+        )  # a fired stamp's messages are handled here (re-publish, ahead), not refired
         for i in inputs:
             self._subscribe(i)
         if prev or self.extra_waits:
@@ -221,11 +220,6 @@ class LockstepNode(LeanNode):
             self.create_subscription(
                 i.msg_type, i.topic, lambda m: self._on_input(i, m), LOCKSTEP_QOS
             )
-
-    @property
-    def last_stamp(self) -> int | None:
-        """Stamp of the newest tick this node computed (or is computing)."""
-        return self.sync.last_fired
 
     def previous(self, topic: str, stamp_ns: int) -> Any | None:
         """The previous-tick input ``topic`` stamped ``stamp_ns``, if it came."""
