@@ -227,10 +227,11 @@ class LockstepNode(LeanNode):
 
     def _on_input(self, i: Input, msg: Any) -> None:
         ns = stamp_to_ns(i.stamp(msg))
-        trace.mark(self.node_name + ".in", ns, i.topic)
-        if i.previous:
+        if i.previous:  # an input of the next tick, stamped with this one's
+            trace.mark(self.node_name + ".previous", ns, i.topic)
             self._on_previous(i, ns, msg)
             return
+        trace.mark(self.node_name + ".in", ns, i.topic)
         last = self.sync.last_fired
         if last is not None and ns < last:
             if not i.restart:
