@@ -108,20 +108,13 @@ def timeline_from_path(path: Path, dt: float) -> FootTimeline:
     Raises :class:`~walk_control.core.foot_timeline.TimelineError` (a ``ValueError``) for
     unknown frame ids, non-finite values or keyframes that do not form a timeline.
     """
-    keys = (
-        (
-            ps.header.frame_id,
-            stamp_to_ns(ps.header.stamp),
-            ps.pose.position.x,
-            ps.pose.position.y,
-            ps.pose.orientation.x,
-            ps.pose.orientation.y,
-            ps.pose.orientation.z,
-            ps.pose.orientation.w,
-        )
-        for ps in path.poses
-    )
-    return _timeline_from_keys(keys, stamp_to_ns(path.header.stamp), dt)
+    return _timeline_from_keys(_path_keys(path), stamp_to_ns(path.header.stamp), dt)
+
+
+def _path_keys(path: Path) -> Iterable[Key]:
+    for ps in path.poses:
+        p, q = ps.pose.position, ps.pose.orientation
+        yield (ps.header.frame_id, stamp_to_ns(ps.header.stamp), p.x, p.y, q.x, q.y, q.z, q.w)
 
 
 #: One keyframe as read from ``/walk/footsteps``: frame id, stamp [ns], x, y, qx, qy, qz, qw.
@@ -227,20 +220,7 @@ class TimelineCache:
                 self._key = key
                 self.rebuilds += 1
             return self._timeline
-        key = tuple(
-            (
-                ps.header.frame_id,
-                ps.header.stamp.sec,
-                ps.header.stamp.nanosec,
-                ps.pose.position.x,
-                ps.pose.position.y,
-                ps.pose.orientation.x,
-                ps.pose.orientation.y,
-                ps.pose.orientation.z,
-                ps.pose.orientation.w,
-            )
-            for ps in path.poses
-        )
+        key = tuple(_path_keys(path))
         if key != self._key or self._timeline is None:
             self._timeline = timeline_from_path(path, dt)  # raises before the cache changes
             self._key = key
