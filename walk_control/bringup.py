@@ -17,7 +17,7 @@
 - ``composed``: every node class instantiated in this process with the same ``--ros-args``
   (as ``cli_args``) in its own rclpy context, all in one SingleThreadedExecutor, spun in a
   background thread (``spin="thread"``) or by the caller (``spin="manual"``). Lockstep is
-  event-driven (DESIGN.md, Time), so this works and is the fast mode for batch runs.
+  event-driven (docs/architecture.md), so this works and is the fast mode for batch runs.
   Composed nodes start without their parameter services (``parameter_services=None``: on in
   processes mode, off composed): six services per node cost the one executor a wait-set entry
   each on every wait (composed walk graph 0.4x → 0.8x real time); in-process
@@ -139,7 +139,7 @@ WALL_TIME_NODES = frozenset({"sim_bridge"})
 def default_nodes(names: Iterable[str] | None = None) -> list[NodeSpec]:
     """Specs for the walk graph (optionally only ``names``), each with every config file.
 
-    Every node runs on sim time except the bridge, which makes it (DESIGN.md, Time).
+    Every node runs on sim time except the bridge, which makes it (docs/architecture.md).
     """
     specs = [
         NodeSpec(name, entry, use_sim_time=name not in WALL_TIME_NODES)

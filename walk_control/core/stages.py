@@ -8,7 +8,7 @@ arguments and back. Per cycle ``k`` (``t = k dt``), in the graph's order::
     zmp_ref, timeline = pattern.tick(k, command)                          # pattern_generator
     feet, _ = controller.feet(k, timeline, targets_prev)                  # zmp_controller
     c = controller.step_sample(zmp_ref, feet, measurement)
-    out = swing.step(k, timeline, c.error, c.state_next, tilt)            # swing_leg
+    out = swing.step(k, timeline, c.error, tilt)                          # swing_leg
     if out.modification:                                                  # before tick k+1
         pattern.apply_modification(*out.modification.target)
     targets = out.targets(c.state_next[0])                                # ik

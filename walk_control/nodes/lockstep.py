@@ -1,6 +1,6 @@
 """The lockstep node base: everything a walk node does around its one ``compute`` per tick.
 
-The walk runs in lockstep with the simulator bridge (DESIGN.md, Time): every message of tick
+The walk runs in lockstep with the simulator bridge (docs/architecture.md): every message of tick
 ``k`` carries ``header.stamp = t_k``. A walk node is its parameters plus :meth:`compute`, from
 the input messages of one tick to its output messages; :class:`LockstepNode` owns the rest,
 once for all four nodes:

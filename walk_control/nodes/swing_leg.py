@@ -1,15 +1,17 @@
 """``swing_leg`` node: swing trajectories (5.4), step modification (Fig. 5.5), orientation (5.5).
 
-Per lockstep tick k it joins ``/walk/controller_state`` (x̂_{k+1}, e_k), ``/walk/footsteps``
-and ``/imu`` (torso tilt) of stamp t_k with a :class:`StampSynchronizer` and calls
-:meth:`SwingLegStage.step` (``k = round(t_k / dt)``), then publishes, stamped t_k:
+Per lockstep tick k (:class:`~walk_control.nodes.lockstep.LockstepNode`) it takes
+``/walk/controller_state`` (x̂_{k+1}, e_k), ``/walk/footsteps`` and ``/imu`` (torso tilt) of
+stamp t_k, calls :meth:`SwingLegStage.step` (``k = round(t_k / dt)``) and publishes, stamped
+t_k:
 
+- ``/walk/foot_targets`` (``geometry_msgs/PoseArray``), first (ik is on the sensor-to-command
+  path): left sole, right sole (sample k+1, world, after the orientation controller), CoM
+  target (x̂_{k+1} CoM, height ``c_z`` lowered per 5.5) with the torso orientation target
+  (upright, yaw = mean feet yaw);
 - ``/walk/step_modification`` (``nav_msgs/Path``, every tick; empty ``poses`` = none): the new
   world target of the footstep chosen by Fig. 5.5 (``m = G_{e,t0} e_k``, eq. 4.30), for the
-  pattern generator to apply before it plans tick k+1 — published first;
-- ``/walk/foot_targets`` (``geometry_msgs/PoseArray``): left sole, right sole (sample k+1,
-  world, after the orientation controller), CoM target (x̂_{k+1} CoM, height ``c_z`` lowered
-  per 5.5) with the torso orientation target (upright, yaw = mean feet yaw).
+  pattern generator to apply before it plans tick k+1.
 
 The ``G_e`` table is designed at start-up from the controller weights of
 ``config/controller.yaml`` (section ``zmp_controller``) with this node's ``dt``,
@@ -22,7 +24,8 @@ compensation, as :func:`walk_control.walk_loop.run_walk` with ``use_imu_tilt=Fal
 Bad input: an unusable footsteps message → the last good timeline is used (it covers the
 horizon); unusable controller state → no modification this tick, the last CoM target; a bad
 IMU → no tilt this tick. Everything counted (``counters``, ``/diagnostics``), rate-limited
-warnings. A re-fired stamp re-publishes the cached answer; a stamp going back restarts.
+warnings. A re-published tick re-sends its answer; a stamp going back on the footsteps
+restarts.
 """
 
 from __future__ import annotations

@@ -1,6 +1,6 @@
 """Stamp synchronizer for the lockstep graph: fire when every required topic of a tick is in.
 
-The walk nodes run in lockstep with the bridge (DESIGN.md, Time): tick k's sensors, the ZMP
+The walk nodes run in lockstep with the bridge (docs/architecture.md): tick k's sensors, the ZMP
 reference for tick k, ... all carry ``header.stamp = t_k``. A node that needs several of
 them (the controller needs the sensors *and* the reference of tick k) feeds every message
 into a :class:`StampSynchronizer`, which calls back once per complete stamp, in stamp order.

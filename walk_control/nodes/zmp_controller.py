@@ -6,7 +6,7 @@ the call of :func:`walk_control.walk_loop.run_walk`::
 
     out = ControllerStage.step(zmp_ref, Measurement, stance_k, left_planned_k, right_planned_k)
 
-then publishes ``/walk/controller_state`` (x̂_{k+1}, e_k, measurements; contracts.md) and, for
+then publishes ``/walk/controller_state`` (x̂_{k+1}, e_k, measurements; docs/interfaces.md) and, for
 plots, ``/walk/com``, ``/walk/zmp`` (model, x̂_{k+1}) and ``/walk/zmp_measured``, all stamped
 t_k. Stance side and planned soles of sample k come from the footsteps
 (:class:`~walk_control.core.foot_timeline.FootTimeline`: ``support_side(k)``, ``ground_pose6``);

@@ -20,7 +20,7 @@ __all__ = [
     "controller_state_values",
 ]
 
-#: ``/walk/controller_state`` names, in this order (contracts.md, "The walk graph's own topics").
+#: ``/walk/controller_state`` names, in this order (docs/interfaces.md).
 CONTROLLER_STATE_NAMES: tuple[str, ...] = (
     "com_x",
     "com_y",
