@@ -1,8 +1,7 @@
 """Shared node infrastructure: QoS profiles, dataclass parameters, sim time, logging, main().
 
-Every walk node is message conversion and scheduling around a core object (docs/architecture.md).
-What
-they all need lives here:
+Every walk node is message conversion and scheduling around a core object
+(docs/architecture.md). What they all need lives here:
 
 - QoS profiles of ``docs/interfaces.md`` (:data:`LOCKSTEP_QOS`, :data:`SENSOR_QOS`,
   :data:`RELIABLE_QOS`, :data:`LATCHED_QOS`),
