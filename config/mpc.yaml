@@ -1,0 +1,29 @@
+# Linear MPC with footstep adaptation (dissertation Sec. 3.1, after Diedam 2008 / Herdt 2010):
+# an alternative controller of the zmp_controller node, in place of preview control + step
+# modification. Own file so that the node can be given it next to controller.yaml
+# (--params-file twice); dt, com_height and gravity come from the /** section of
+# config/controller.yaml, the support rectangle from walk.yaml (pattern_generator zmp.support_*).
+# Loaded by walk_control.core.mpc.load_mpc_params. Units: m, s.
+zmp_controller:
+  ros__parameters:
+    mpc:
+      horizon_samples: 100     # N [samples] (1 s: the current and the next two steps)
+      footsteps: 4             # M: stance foot + 3 future feet as QP variables
+      alpha: 1.0e+4            # velocity tracking (3.16)
+      beta: 1.0e+6             # CoM position tracking (3.16)
+      gamma: 1.0e+6            # footstep tracking (3.16)
+      stance_epsilon: 1.0e-4   # [m] the stance foot may move this much (3.30/3.31: 0.1 mm)
+      step_forward: 0.04       # [m] d^F: future foot vs its plan, along the foot, forward
+      step_backward: 0.04      # [m]   ... backward
+      step_outward: 0.05       # [m]   ... sideways away from the other foot
+      step_inward: 0.02        # [m]   ... towards the other foot (0.10 - 0.02 > 0.07: no crossing)
+      swing_deadline: 0.05     # [s] the swing target is fixed this long before touchdown
+      support_margin: 0.0      # [m] shrinks the support rectangle on all sides
+      slack_weight: 1.0e+14    # fallback QP: quadratic weight of the ZMP slack [1/m^2]
+      slack_linear_weight: 1.0e+10 # ... linear weight [1/m] (an exact penalty: no slack if feasible)
+      solver: daqp             # QP backend (walk_control.core.mpc_qp.make_solver)
+      feasibility_tol: 1.0e-6  # [m] accepted violation of a returned solution
+      reference_tail: 60       # samples of reference ZMP beyond the horizon for X_ref
+      min_modification: 5.0e-4 # [m] smaller changes of the next footstep are not applied
+      observer_q: [1.0, 1.0, 1.0]  # Q_L (diagonal) of the MPC observer (4.2)
+      observer_r: [1.0, 1.0]       # R_L (diagonal)

@@ -1,0 +1,261 @@
+"""The MPC as a controller stage: in place of :class:`~walk_control.core.walk_stages.ZmpIpStage`
+plus the step modification of Fig. 5.5 (5.3/5.4), one call per 10 ms cycle.
+
+Interface (what the graph's controller stage gets each tick and must return):
+
+- **in** — sample ``k``; the pattern generator's reference ZMP window ``(≥ N+1, 2)`` for
+  samples ``k ..`` (5.2; it defines ``X_ref``/``Ẋ_ref``, see
+  :func:`~walk_control.core.mpc.com_reference_filter`); the plan's
+  :class:`~walk_control.core.foot_timeline.FootTimeline` (footsteps, support phases, timing —
+  the ``/walk/footsteps`` contents); the sensor readings of tick ``k`` with the stance side and
+  the *planned* foot poses of this sample (exactly the arguments of ``ZmpIpStage.step``).
+- **out** — :class:`MpcStageOutput`: ``x̂_{k+1}`` (its CoM is the IK's target, as with the
+  ZMP/IP controller), the model ZMP, the observer error and measurements, the adapted
+  footsteps (``F_k`` of the QP, world), and ``modification``: the change of the *next*
+  footstep to apply to the plan now (``None``: none). Apply it like a Fig. 5.5 modification
+  (``PatternGenerator.apply_modification``: that footstep and all later ones move by it), so
+  that the plan, the swing leg's target and the next reference window contain it; the stage
+  remembers the accumulated modification of every footstep, whose ``d^F`` box (3.28/3.29) is
+  centred on its position without it.
+
+Only the next footstep is written back (receding horizon: the later ones are decided again
+every cycle). Changes below ``min_modification`` are not applied, so the plan is not
+re-targeted by sub-millimetre noise; the feet only move when a ZMP constraint is active,
+because the references ``X_ref``, ``Ẋ_ref`` follow the plan's own reference ZMP.
+
+State feedback (Sec. 3.1 says nothing about it; 4.2: "the observer could be used for both
+controllers ... analogous for MPC"): the observer 4.5 on the MPC's state ``(c, ċ, c̈)`` with
+``C_m = [[1, 0, 0], [1, 0, −c_z/g]]`` (measured CoM and ZMP), ``L`` by the same LQ design.
+Which sensors, the gain scale and the dead-time compensation (``measurement_delay``) are the
+ZMP/IP controller's :class:`~walk_control.core.walk_stages.FeedbackParams`; the sensor
+estimates (4.1, 4.2, Fig. 4.2) are ``ZmpIpStage.measure`` (one home).
+"""
+
+from __future__ import annotations
+
+import math
+from collections import deque
+from dataclasses import dataclass
+
+import numpy as np
+
+from walk_control.core.foot_timeline import FootTimeline
+from walk_control.core.kinematics import NaoKinematics
+from walk_control.core.mpc import (
+    MpcController,
+    MpcParams,
+    MpcStep,
+    com_reference_filter,
+    load_mpc_params,
+    observer_gain,
+    observer_output_matrix,
+    support_schedule,
+)
+from walk_control.core.mpc_qp import QpSolver
+from walk_control.core.preview_control import ControllerParams
+from walk_control.core.walk_stages import (
+    FeedbackParams,
+    Measurement,
+    ZmpIpStage,
+    load_feedback_params,
+)
+from walk_control.core.zmp_reference import ZmpParams
+
+__all__ = ["AdaptedFootstep", "FootModification", "MpcStage", "MpcStageOutput"]
+
+
+@dataclass(frozen=True)
+class AdaptedFootstep:
+    """A footstep of the QP: identity ``(side, touchdown sample)``, planned and adapted (2,)."""
+
+    side: int
+    k_touchdown: int
+    planned: np.ndarray
+    adapted: np.ndarray
+
+
+@dataclass(frozen=True)
+class FootModification:
+    """Move the footstep landing at ``k_touchdown`` (``side``) and all later ones by ``offset``."""
+
+    side: int
+    k_touchdown: int
+    offset: np.ndarray  # (2,) world [m]
+
+
+@dataclass(frozen=True)
+class MpcStageOutput:
+    """One cycle: ``x̂_{k+1}`` (rows c, ċ, c̈), what was measured, the feet, the QP's status."""
+
+    k: int
+    state_next: np.ndarray  # (3, 2)
+    zmp_next: np.ndarray  # (2,)
+    error: np.ndarray  # (3, 2) e_k
+    measured_com: np.ndarray  # (2,) NaN if not measured
+    measured_zmp: np.ndarray
+    com_imu: np.ndarray
+    footsteps: tuple[AdaptedFootstep, ...]  # feet 1 .. M-1 of the QP (future footsteps)
+    modification: FootModification | None
+    step: MpcStep
+
+
+class MpcStage:
+    """MPC + observer for the walk (module docstring)."""
+
+    def __init__(
+        self,
+        params: MpcParams | None = None,
+        feedback: FeedbackParams | None = None,
+        support: ZmpParams | None = None,
+        kinematics: NaoKinematics | None = None,
+        solver: QpSolver | None = None,
+    ) -> None:
+        self.params = p = params or load_mpc_params()
+        self.feedback = feedback or load_feedback_params()
+        self.controller = MpcController(p, support=support, solver=solver)
+        self.L = observer_gain(p)
+        self.C_m = observer_output_matrix(p)
+        self.K_X, self.K_V = com_reference_filter(p)
+        # sensor estimates of 4.1/4.2: the ZMP/IP stage's (its own controller is not used)
+        self._sensors = ZmpIpStage(
+            ControllerParams(dt=p.dt, com_height=p.com_height, gravity=p.gravity),
+            self.feedback,
+            kinematics,
+        )
+        self.kin = self._sensors.kin
+        self._dl = round(p.swing_deadline / p.dt)
+        self.k = 0
+        self._mods: dict[tuple[int, int], np.ndarray] = {}
+        self._ref_past: deque[np.ndarray] = deque(maxlen=max(p.reference_tail - 1, 0))
+        self._history: deque[np.ndarray] = deque()
+        self.modifications_applied = 0
+
+    def reset(self, com_xy: np.ndarray) -> None:
+        self.controller.reset(com_xy)
+        self.k = 0
+        self._mods.clear()
+        self._ref_past.clear()
+        self._history.clear()
+
+    @property
+    def diagnostics(self) -> dict:
+        return {**self.controller.diagnostics, "modifications": self.modifications_applied}
+
+    # -- references -------------------------------------------------------------------------
+    def com_references(self, zmp_ref: np.ndarray) -> tuple[np.ndarray, np.ndarray]:
+        """``X_ref``, ``Ẋ_ref`` (N, 2) of samples ``k+1 .. k+N`` from the window ``zmp_ref``
+        (rows = samples ``k ..``) and the references of the past samples (kept here)."""
+        p = self.params
+        N, T = p.horizon_samples, p.reference_tail
+        w = np.asarray(zmp_ref, dtype=float)
+        if w.ndim != 2 or w.shape[1] != 2 or w.shape[0] < 1 or not np.all(np.isfinite(w)):
+            raise ValueError(f"zmp_ref must be a finite (K, 2) window, got shape {w.shape}")
+        ext = np.empty((N + 2 * T, 2))
+        past = list(self._ref_past)
+        n_past = T - 1
+        fill = past[0] if past else w[0]
+        for i in range(n_past):  # samples k+1-T .. k-1
+            j = i - (n_past - len(past))
+            ext[i] = past[j] if j >= 0 else fill
+        if T >= 1:
+            ext[T - 1] = w[0]
+        fut = w[1 : N + T + 1]  # samples k+1 ..
+        ext[T : T + len(fut)] = fut
+        ext[T + len(fut) :] = w[-1]
+        return self.K_X @ ext, self.K_V @ ext
+
+    # -- the cycle --------------------------------------------------------------------------
+    def observer_error(
+        self,
+        measurement: Measurement | None,
+        stance: str,
+        left_world: np.ndarray,
+        right_world: np.ndarray,
+    ) -> tuple[np.ndarray, np.ndarray, np.ndarray, np.ndarray]:
+        """``e_k = scale · L (ŷ_k − C_m x̂_{k−d})`` (4.5) and the measured CoM, ZMP, IMU CoM."""
+        fb = self.feedback
+        x = self.controller.state
+        self._history.append(x)
+        while len(self._history) > fb.measurement_delay + 1:
+            self._history.popleft()
+        x_meas = self._history[0]
+        nan2 = np.full(2, np.nan)
+        if measurement is None:
+            return np.zeros((3, 2)), nan2, nan2, nan2
+        com, zmp, com_imu = self._sensors.measure(measurement, stance, left_world, right_world)
+        if not fb.observer_on:
+            return np.zeros((3, 2)), com, zmp, com_imu
+        y_model = self.C_m @ x_meas  # (2, 2): rows CoM, ZMP
+        if fb.com_source == "imu":
+            y_com = com_imu
+        elif fb.com_source == "joints":
+            y_com = com
+        else:
+            y_com = nan2
+        y_com = np.where(np.isfinite(y_com), y_com, y_model[0])
+        y_zmp = np.where(np.isfinite(zmp), zmp, y_model[1])
+        e = fb.observer_gain_scale * (self.L @ (np.array([y_com, y_zmp]) - y_model))
+        return e, com, zmp, com_imu
+
+    def plan_step(
+        self, zmp_ref: np.ndarray, timeline: FootTimeline, error: np.ndarray | None = None
+    ) -> tuple[MpcStep, tuple[AdaptedFootstep, ...], FootModification | None]:
+        """The controller part of :meth:`step` for a given observer error (no sensors)."""
+        p = self.params
+        c = self.controller
+        X_ref, V_ref = self.com_references(zmp_ref)
+        sch = support_schedule(
+            timeline,
+            self.k,
+            p.horizon_samples,
+            p.footsteps,
+            swing_deadline_samples=self._dl,
+            modifications=self._mods,
+        )
+        res = c.step(sch, X_ref, V_ref, error)
+        self._ref_past.append(np.asarray(zmp_ref[0], dtype=float).copy())
+        feet: list[AdaptedFootstep] = []
+        for j in range(1, sch.M):
+            fid = sch.foot_id[j]
+            if fid is None:
+                continue
+            feet.append(AdaptedFootstep(fid[0], fid[1], sch.foot_ref[j].copy(), res.feet[j]))
+        mod = None
+        if feet and sch.foot_free[1]:
+            d = feet[0].adapted - feet[0].planned
+            if math.hypot(*d) >= max(p.min_modification, 1e-12):
+                key = (feet[0].side, feet[0].k_touchdown)
+                self._mods[key] = self._mods.get(key, np.zeros(2)) + d
+                mod = FootModification(key[0], key[1], d)
+                self.modifications_applied += 1
+        # forget footsteps that have landed
+        for key in [key for key in self._mods if key[1] <= self.k]:
+            del self._mods[key]
+        self.k += 1
+        return res, tuple(feet), mod
+
+    def step(
+        self,
+        zmp_ref: np.ndarray,
+        timeline: FootTimeline,
+        measurement: Measurement | None,
+        stance: str,
+        left_world: np.ndarray,
+        right_world: np.ndarray,
+    ) -> MpcStageOutput:
+        """One cycle: measure, ``e_k`` (4.5), QP, ``x̂_{k+1}``; see the module docstring."""
+        k = self.k
+        e, com, zmp, com_imu = self.observer_error(measurement, stance, left_world, right_world)
+        res, feet, mod = self.plan_step(zmp_ref, timeline, e)
+        return MpcStageOutput(
+            k=k,
+            state_next=res.state_next,
+            zmp_next=res.zmp_next,
+            error=e,
+            measured_com=com,
+            measured_zmp=zmp,
+            com_imu=com_imu,
+            footsteps=feet,
+            modification=mod,
+            step=res,
+        )
