@@ -9,9 +9,9 @@ zmp_controller:
     mpc:
       horizon_samples: 100     # N [samples] (1 s: the current and the next two steps)
       footsteps: 4             # M: stance foot + 3 future feet as QP variables
-      alpha: 1.0e+4            # velocity tracking (3.16)
-      beta: 1.0e+6             # CoM position tracking (3.16)
-      gamma: 1.0e+6            # footstep tracking (3.16)
+      alpha: 1.0e+6            # velocity tracking (3.16), jerk weight 1
+      beta: 1.0e+8             # CoM position tracking (3.16)
+      gamma: 1.0e+8            # footstep tracking (3.16): feet move only when the support demands
       stance_epsilon: 1.0e-4   # [m] the stance foot may move this much (3.30/3.31: 0.1 mm)
       step_forward: 0.04       # [m] d^F: future foot vs its plan, along the foot, forward
       step_backward: 0.04      # [m]   ... backward

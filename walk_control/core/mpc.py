@@ -58,6 +58,7 @@ from __future__ import annotations
 
 import bisect
 import dataclasses
+import itertools
 import logging
 import math
 from collections import OrderedDict
@@ -70,7 +71,7 @@ import numpy as np
 import scipy.linalg
 
 from walk_control.core.foot_timeline import FootTimeline, Keyframe, Mark
-from walk_control.core.mpc_qp import LdpProblem, QpSolution, QpSolver, make_solver
+from walk_control.core.mpc_qp import LdpProblem, QpSolver, make_solver
 from walk_control.core.params import (
     ParameterError,
     config_path,
@@ -93,6 +94,7 @@ __all__ = [
     "com_reference_filter",
     "load_mpc_params",
     "observer_gain",
+    "observer_output_matrix",
     "prediction_matrices",
     "support_schedule",
 ]
@@ -128,9 +130,9 @@ class MpcParams:
     footsteps: int = field(
         default=4, metadata={"doc": "M: the stance foot and M-1 future feet as variables"}
     )
-    alpha: float = field(default=1e4, metadata={"doc": "α, CoM velocity tracking (3.16)"})
-    beta: float = field(default=1e6, metadata={"doc": "β, CoM position tracking (3.16)"})
-    gamma: float = field(default=1e6, metadata={"doc": "γ, footstep tracking (3.16)"})
+    alpha: float = field(default=1e6, metadata={"doc": "α, CoM velocity tracking (3.16)"})
+    beta: float = field(default=1e8, metadata={"doc": "β, CoM position tracking (3.16)"})
+    gamma: float = field(default=1e8, metadata={"doc": "γ, footstep tracking (3.16)"})
     stance_epsilon: float = field(
         default=1e-4, metadata={"doc": "[m] ε, movement allowed to the stance foot (3.30)"}
     )
@@ -334,7 +336,7 @@ def com_reference_filter(params: MpcParams) -> tuple[np.ndarray, np.ndarray]:
     return _readonly(K_X), _readonly(K_V)
 
 
-# --- support schedule (3.17, 3.23) ----------------------------------------------------------------
+# --- support schedule (3.17, 3.23) ---------------------------------------------------------
 
 
 @dataclass(frozen=True, eq=False)
@@ -471,7 +473,7 @@ def support_schedule(
         if k1 < mk <= k + N:
             events.add(mk)
     ev = sorted(events)
-    for t0, t1 in zip(ev[:-1], ev[1:], strict=True):
+    for t0, t1 in itertools.pairwise(ev):
         kk = np.arange(t0, t1)
         sl = slice(t0 - k1, t1 - k1)
         feet = [(i, p) for i, p in on_ground if p.k_land <= t0 < p.k_lift]
@@ -635,7 +637,6 @@ class MpcController:
         self._A_P = np.asarray(pred.A_P)
         self._B_P = np.asarray(pred.B_P)
         self.K_X, self.K_V = com_reference_filter(p)
-        self._dl = int(round(p.swing_deadline / p.dt))
         self._cache: OrderedDict[bytes, tuple[np.ndarray, np.ndarray]] = OrderedDict()
         self._cache_size = cache_size
         self.cache_hits = 0
