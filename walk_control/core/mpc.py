@@ -460,9 +460,16 @@ def support_schedule(
 
     marks = timeline.marks
     mark_k = [m[0] for m in marks]
-    row_a = np.empty(N, dtype=int)
-    row_b = np.empty(N, dtype=int)
-    row_w = np.empty(N)
+    ra: list[int] = []  # plain lists: a handful of intervals, numpy only at the end
+    rb: list[int] = []
+    rw: list[float] = []
+
+    def ramp(n: int, start: float, origin: int, t0: int, span: float, scale: float) -> list:
+        """``start + scale · clip((kk − origin + 0.5) / span, 0, 1)`` for kk = t0 .. t0+n−1."""
+        return [
+            start + scale * min(max((t0 + i - origin + 0.5) / span, 0.0), 1.0) for i in range(n)
+        ]
+
     # support is piecewise simple between events (touchdowns, lift-offs, marks)
     events = {k1, k + N + 1}
     for _i, p in on_ground:
@@ -472,16 +479,15 @@ def support_schedule(
     for mk in mark_k:
         if k1 < mk <= k + N:
             events.add(mk)
-    ev = sorted(events)
-    for t0, t1 in itertools.pairwise(ev):
-        kk = np.arange(t0, t1)
-        sl = slice(t0 - k1, t1 - k1)
+    for t0, t1 in itertools.pairwise(sorted(events)):
+        n = t1 - t0
         feet = [(i, p) for i, p in on_ground if p.k_land <= t0 < p.k_lift]
         if not feet:
             raise ValueError(f"no foot on the ground at sample {t0} (timeline {timeline})")
         if len(feet) == 1:
-            row_a[sl] = row_b[sl] = feet[0][0]
-            row_w[sl] = 1.0
+            ra += [feet[0][0]] * n
+            rb += [feet[0][0]] * n
+            rw += [1.0] * n
             continue
         # double support: a lifts first (ties: the older one), b is the new stance foot
         feet.sort(key=lambda f: (f[1].k_lift, f[1].k_land))
@@ -489,52 +495,53 @@ def support_schedule(
         landed = max(pa.k_land, pb.k_land)
         mi = bisect.bisect_right(mark_k, t0) - 1
         mark = marks[mi] if mi >= 0 else None
-        row_a[sl], row_b[sl] = ia, ib
         if mark is not None and mark[0] >= landed:  # no landing since the mark
-            if mark[1] is Mark.START and pa.k_lift < _NEVER:
-                span = max(pa.k_lift - mark[0], 1)
-                row_w[sl] = 0.5 + 0.5 * np.clip((kk - mark[0] + 0.5) / span, 0.0, 1.0)
+            if mark[1] is Mark.START and pa.k_lift < _NEVER:  # weight shift: from the middle
+                w = ramp(n, 0.5, mark[0], t0, max(pa.k_lift - mark[0], 1), 0.5)
             else:  # STAND
-                row_w[sl] = 0.5
+                w = [0.5] * n
         elif pa.k_lift < _NEVER:  # DS of a step: weight from a to b
-            span = max(pa.k_lift - landed, 1)
-            row_w[sl] = np.clip((kk - landed + 0.5) / span, 0.0, 1.0)
+            w = ramp(n, 0.0, landed, t0, max(pa.k_lift - landed, 1), 1.0)
         else:  # STOP: from the last stance foot to the middle, until the STAND mark
             nxt = bisect.bisect_right(mark_k, landed)
             k_stand = mark_k[nxt] if nxt < len(mark_k) else None
             if k_stand is None or k_stand <= landed:
-                row_w[sl] = 0.5
-            else:
-                # the older foot (the last SS stance) is b's opposite: ZMP moves from it
-                older, newer = (ia, ib) if pa.k_land <= pb.k_land else (ib, ia)
-                row_a[sl], row_b[sl] = older, newer
-                row_w[sl] = 0.5 * np.clip((kk - landed + 0.5) / (k_stand - landed), 0.0, 1.0)
+                w = [0.5] * n
+            else:  # the ZMP leaves the older foot (the last SS stance)
+                if pa.k_land > pb.k_land:
+                    ia, ib = ib, ia
+                w = ramp(n, 0.0, landed, t0, k_stand - landed, 0.5)
+        ra += [ia] * n
+        rb += [ib] * n
+        rw += w
 
     # the variable feet
     Mv = min(M, len(placements))
-    foot_ref = np.empty((M, 2))
-    foot_yaw = np.empty(M)
-    foot_side = np.empty(M, dtype=int)
-    foot_center = np.empty((M, 2))
-    foot_free = np.zeros(M, dtype=bool)
+    ref: list[tuple[float, float]] = []
+    centre: list[tuple[float, float]] = []
+    yaws: list[float] = []
+    sides: list[int] = []
+    free: list[bool] = []
     ids: list[tuple[int, int] | None] = []
     for j in range(M):
         p = placements[min(j, Mv - 1)]
-        foot_ref[j] = (p.x, p.y)
-        foot_yaw[j] = p.yaw
-        foot_side[j] = p.side
-        foot_center[j] = foot_ref[j]
+        ref.append((p.x, p.y))
+        yaws.append(p.yaw)
+        sides.append(p.side)
         if j >= Mv:  # padding: not referenced, fixed at the last planned foot
             ids.append(None)
+            centre.append((p.x, p.y))
+            free.append(False)
             continue
         ids.append((p.side, p.k_land))
-        if j == 0:
-            continue  # stance foot: fixed (3.30/3.31)
-        s = mods.get((p.side, p.k_land))
-        if s is not None:
-            foot_center[j] = foot_ref[j] - np.asarray(s, dtype=float)
+        s = mods.get((p.side, p.k_land)) if j > 0 else None
+        centre.append((p.x, p.y) if s is None else (p.x - float(s[0]), p.y - float(s[1])))
+        # the stance foot is fixed (3.30/3.31); so is a swing target close to touchdown
         frozen = j == 1 and swing is not None and p.k_land - k1 <= swing_deadline_samples
-        foot_free[j] = not frozen
+        free.append(j > 0 and not frozen)
+    row_a, row_b, row_w = np.array(ra), np.array(rb), np.array(rw)
+    foot_ref, foot_center = np.array(ref), np.array(centre)
+    foot_yaw, foot_side, foot_free = np.array(yaws), np.array(sides), np.array(free)
     return SupportSchedule(
         k=k,
         row_a=row_a,
@@ -630,13 +637,19 @@ class MpcController:
         self._sg = math.sqrt(p.gamma)
         # f_J = T_Jᵀ b_J = G_x0 x0 + G_V V_ref + G_X X_ref   (3.20 in y = R u)
         self._G_x0 = TJ.T @ (p.alpha * pred.B_S.T @ pred.A_S + p.beta * pred.B_P.T @ pred.A_P)
-        self._G_V = -p.alpha * TJ.T @ pred.B_S.T
-        self._G_X = -p.beta * TJ.T @ pred.B_P.T
+        # [G_X, G_V]: X_ref and Ẋ_ref stacked
+        self._G_XV = np.hstack([-p.beta * TJ.T @ pred.B_P.T, -p.alpha * TJ.T @ pred.B_S.T])
         self._W = pred.B_Z @ TJ  # ZMP rows in y: B_Z Ẍ = B_Z T_J y_J
         self._A_Z = np.asarray(pred.A_Z)
         self._A_P = np.asarray(pred.A_P)
         self._B_P = np.asarray(pred.B_P)
         self.K_X, self.K_V = com_reference_filter(p)
+        # simple bounds (3.30/3.31): the stance foot within ε of the frame's origin; jerks free
+        n = 2 * N + 2 * M
+        lb, ub = np.full(n, -np.inf), np.full(n, np.inf)
+        lb[[2 * N, 2 * N + M]] = -self._sg * p.stance_epsilon
+        ub[[2 * N, 2 * N + M]] = self._sg * p.stance_epsilon
+        self._lb, self._ub = _readonly(lb), _readonly(ub)
         self._cache: OrderedDict[bytes, tuple[np.ndarray, np.ndarray]] = OrderedDict()
         self._cache_size = cache_size
         self.cache_hits = 0
@@ -727,6 +740,16 @@ class MpcController:
         lo_b, hi_b = self._box(pick(side_var, side_const, b))
         lo = (1 - w)[:, None] * lo_a + w[:, None] * lo_b
         hi = (1 - w)[:, None] * hi_a + w[:, None] * hi_b
+        p = self.params
+        left = side_var[1:] > 0
+        foot_lo = np.stack(
+            [np.full(M - 1, -p.step_backward), np.where(left, -p.step_inward, -p.step_outward)],
+            axis=1,
+        )
+        foot_hi = np.stack(
+            [np.full(M - 1, p.step_forward), np.where(left, p.step_outward, p.step_inward)],
+            axis=1,
+        )
         U = np.zeros((len(a), M))  # (3.17) weights of the variable feet
         Uc = np.zeros((len(a), max(len(sch.const_feet), 1)))  # weights of constant feet
         rows = np.arange(len(a))
@@ -734,7 +757,20 @@ class MpcController:
             v = idx >= 0
             np.add.at(U, (rows[v], idx[v]), wt[v])
             np.add.at(Uc, (rows[~v], -idx[~v] - 1), wt[~v])
-        return {"phi": phi, "lo": lo, "hi": hi, "U": U, "Uc": Uc, "yaw_var": yaw_var}
+        return {
+            "phi": phi,
+            "c": np.cos(phi),
+            "s": np.sin(phi),
+            "lo": np.concatenate([lo[:, 0], lo[:, 1]]),  # local x' rows, then y' rows
+            "hi": np.concatenate([hi[:, 0], hi[:, 1]]),
+            "U": U,
+            "Uc": Uc,
+            "yaw_var": yaw_var,
+            "ct": np.cos(yaw_var[1:]),
+            "st": np.sin(yaw_var[1:]),
+            "foot_lo": foot_lo,  # d^F box of each future foot in its frame (3.28/3.29)
+            "foot_hi": foot_hi,
+        }
 
     def _configuration(
         self, sch: SupportSchedule, yaw0: float
@@ -824,59 +860,44 @@ class MpcController:
             raise ValueError("com_ref / com_vel_ref contain non-finite values")
         x = self._x if state is None else np.asarray(state, dtype=float)
         fr = self._frame(schedule)
-        # everything in the stance foot's frame
-        xl = np.array([fr.to_local(x[0]), fr.vec_to_local(x[1]), fr.vec_to_local(x[2])])
-        Xl, Vl = fr.to_local(X_ref), fr.vec_to_local(V_ref)
-        Fl = fr.to_local(schedule.foot_ref)
-        Cl = fr.to_local(schedule.foot_center)
         geo, A = self._configuration(schedule, fr.yaw)
-        # cost (3.19/3.20) in y = R u: f = Rᵀ⁻¹ b
-        fJ = self._G_x0 @ xl + self._G_V @ Vl + self._G_X @ Xl  # (N, 2)
-        # γ anchors each free foot to its plan *without* its own modification (the d^F box's
-        # centre): a modification that is no longer needed is taken back, none accumulates
-        anchor = np.where(schedule.foot_free[:, None], Cl, Fl)
-        f = np.concatenate([fJ[:, 0], fJ[:, 1], -sg * anchor[:, 0], -sg * anchor[:, 1]])
+        # everything in the stance foot's frame (its origin is the plan's stance foot)
+        R, o = fr.R, fr.origin
+        xl = np.stack([(x[0] - o) @ R, x[1] @ R, x[2] @ R])
+        XVl = np.concatenate([(X_ref - o) @ R, V_ref @ R])
+        free = schedule.foot_free
+        anchor = np.where(free[:, None], schedule.foot_center, schedule.foot_ref)
+        Al = (anchor - o) @ R
+        # cost (3.19/3.20) in y = R u: f = R⁻ᵀ b. γ anchors a free foot to its plan *without*
+        # its own modification (the d^F box's centre): a modification no longer needed is
+        # taken back, none accumulates
+        fJ = self._G_x0 @ xl + self._G_XV @ XVl  # (N, 2)
+        f = np.concatenate([fJ[:, 0], fJ[:, 1], -sg * Al[:, 0], -sg * Al[:, 1]])
         # ZMP rows (3.26/3.27): lo ≤ e·(A_Z x + B_Z Ẍ − U F − U_c F_c) ≤ hi
         az = self._A_Z @ xl  # (N, 2) free response of the ZMP
-        if len(schedule.const_feet):
-            az = az - geo["Uc"][:, : len(schedule.const_feet)] @ fr.to_local(
-                schedule.const_feet[:, :2]
-            )
-        c, s = np.cos(geo["phi"]), np.sin(geo["phi"])
-        ex = c * az[:, 0] + s * az[:, 1]
-        ey = -s * az[:, 0] + c * az[:, 1]
-        lo = np.concatenate([geo["lo"][:, 0] - ex, geo["lo"][:, 1] - ey])
-        hi = np.concatenate([geo["hi"][:, 0] - ex, geo["hi"][:, 1] - ey])
+        n_const = len(schedule.const_feet)
+        if n_const:
+            az = az - geo["Uc"][:, :n_const] @ ((schedule.const_feet[:, :2] - o) @ R)
+        c, s = geo["c"], geo["s"]
+        ezmp = np.concatenate([c * az[:, 0] + s * az[:, 1], c * az[:, 1] - s * az[:, 0]])
         # foot rows: e·F_j within the d^F box around its centre (or ε around the plan)
-        th = geo["yaw_var"][1:]
-        ct, st = np.cos(th), np.sin(th)
-        free = schedule.foot_free[1:]
-        side = schedule.foot_side[1:]
         eps = p.stance_epsilon
-        centre = np.where(free[:, None], Cl[1:], Fl[1:])
-        cx = ct * centre[:, 0] + st * centre[:, 1]
-        cy = -st * centre[:, 0] + ct * centre[:, 1]
-        out_lo = np.where(side > 0, -p.step_inward, -p.step_outward)
-        out_hi = np.where(side > 0, p.step_outward, p.step_inward)
-        dx_lo = np.where(free, -p.step_backward, -eps)
-        dx_hi = np.where(free, p.step_forward, eps)
-        dy_lo = np.where(free, out_lo, -eps)
-        dy_hi = np.where(free, out_hi, eps)
-        flo = np.empty(2 * (M - 1))
-        fhi = np.empty(2 * (M - 1))
-        flo[0::2], fhi[0::2] = cx + dx_lo, cx + dx_hi
-        flo[1::2], fhi[1::2] = cy + dy_lo, cy + dy_hi
-        lo = np.concatenate([lo, flo])
-        hi = np.concatenate([hi, fhi])
-        # simple bounds: the stance foot within ε of its plan (3.30/3.31); jerks free
-        n = 2 * N + 2 * M
-        lb = np.full(n, -np.inf)
-        ub = np.full(n, np.inf)
-        for ax in (0, 1):
-            i = 2 * N + ax * M
-            lb[i] = sg * (Fl[0, ax] - eps)
-            ub[i] = sg * (Fl[0, ax] + eps)
-        return LdpProblem(f=f, A=A, lo=lo, hi=hi, lb=lb, ub=ub), fr
+        fl = geo["foot_lo"]
+        fh = geo["foot_hi"]
+        Al1 = Al[1:]
+        cx = geo["ct"] * Al1[:, 0] + geo["st"] * Al1[:, 1]
+        cy = geo["ct"] * Al1[:, 1] - geo["st"] * Al1[:, 0]
+        fr1 = free[1:]
+        lo_f = np.empty(2 * (M - 1))
+        hi_f = np.empty(2 * (M - 1))
+        lo_f[0::2] = cx + np.where(fr1, fl[:, 0], -eps)
+        hi_f[0::2] = cx + np.where(fr1, fh[:, 0], eps)
+        lo_f[1::2] = cy + np.where(fr1, fl[:, 1], -eps)
+        hi_f[1::2] = cy + np.where(fr1, fh[:, 1], eps)
+        lo = np.concatenate([geo["lo"] - ezmp, lo_f])
+        hi = np.concatenate([geo["hi"] - ezmp, hi_f])
+        # simple bounds: the stance foot within ε of its plan = the frame's origin (3.30/3.31)
+        return LdpProblem(f=f, A=A, lo=lo, hi=hi, lb=self._lb, ub=self._ub), fr
 
     def soft_problem(self, hard: LdpProblem) -> LdpProblem:
         """The fallback QP: one slack ``σ ≥ 0`` on all ZMP rows (``y_σ = sqrt(w_q) σ``)."""

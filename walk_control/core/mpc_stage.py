@@ -126,7 +126,8 @@ class MpcStage:
         self._dl = round(p.swing_deadline / p.dt)
         self.k = 0
         self._mods: dict[tuple[int, int], np.ndarray] = {}
-        self._ref_past: deque[np.ndarray] = deque(maxlen=max(p.reference_tail - 1, 0))
+        self._ext = np.zeros((p.horizon_samples + 2 * p.reference_tail, 2))
+        self._n_past = 0  # valid past references at the start of _ext
         self._history: deque[np.ndarray] = deque()
         self.modifications_applied = 0
 
@@ -134,7 +135,7 @@ class MpcStage:
         self.controller.reset(com_xy)
         self.k = 0
         self._mods.clear()
-        self._ref_past.clear()
+        self._n_past = 0
         self._history.clear()
 
     @property
@@ -150,13 +151,11 @@ class MpcStage:
         w = np.asarray(zmp_ref, dtype=float)
         if w.ndim != 2 or w.shape[1] != 2 or w.shape[0] < 1 or not np.all(np.isfinite(w)):
             raise ValueError(f"zmp_ref must be a finite (K, 2) window, got shape {w.shape}")
-        ext = np.empty((N + 2 * T, 2))
-        past = list(self._ref_past)
+        ext = self._ext  # samples k+1-T .. k+N+T; rows 0 .. T-2 hold the past references
         n_past = T - 1
-        fill = past[0] if past else w[0]
-        for i in range(n_past):  # samples k+1-T .. k-1
-            j = i - (n_past - len(past))
-            ext[i] = past[j] if j >= 0 else fill
+        if self._n_past < n_past:  # fewer past samples than the tail: repeat the oldest
+            first = w[0] if self._n_past == 0 else ext[n_past - self._n_past]
+            ext[: n_past - self._n_past] = first
         if T >= 1:
             ext[T - 1] = w[0]
         fut = w[1 : N + T + 1]  # samples k+1 ..
@@ -213,7 +212,13 @@ class MpcStage:
             modifications=self._mods,
         )
         res = c.step(sch, X_ref, V_ref, error)
-        self._ref_past.append(np.asarray(zmp_ref[0], dtype=float).copy())
+        # the reference of sample k becomes the newest past one (rows shift by one)
+        n_past = p.reference_tail - 1
+        if n_past > 0:
+            ext = self._ext
+            ext[: n_past - 1] = ext[1:n_past]
+            ext[n_past - 1] = zmp_ref[0]
+            self._n_past = min(self._n_past + 1, n_past)
         feet: list[AdaptedFootstep] = []
         for j in range(1, sch.M):
             fid = sch.foot_id[j]
