@@ -24,6 +24,7 @@ zmp_controller:
       solver: daqp             # QP backend (walk_control.core.mpc_qp.make_solver)
       feasibility_tol: 1.0e-6  # [m] accepted violation of a returned solution
       reference_tail: 60       # samples of reference ZMP beyond the horizon for X_ref
-      min_modification: 5.0e-4 # [m] smaller changes of the next footstep are not applied
+      min_modification: 0.005  # [m] smaller changes of the next footstep are not applied (with
+                               # sensor noise the QP's next foot dithers by ~1 mm per cycle)
       observer_q: [1.0, 1.0, 1.0]  # Q_L (diagonal) of the MPC observer (4.2)
       observer_r: [1.0, 1.0]       # R_L (diagonal)

@@ -494,7 +494,7 @@ def test_configurations_are_cached() -> None:
     new = a["new_configuration"]
     print(log.diagnostics, "built after 5 s:", int(new[a["t"] > 5.0].sum()))
     assert new[a["t"] > 5.0].sum() == 0
-    assert log.diagnostics["configurations_cached"] <= 256
+    assert log.diagnostics["configurations_cached"] <= 128
 
 
 # --- closed loop on the LIPM --------------------------------------------------------------------

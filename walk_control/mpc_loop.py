@@ -59,7 +59,9 @@ class MpcWalkLog:
     stance: list[np.ndarray] = field(default_factory=list)  # (x, y) of the QP's stance foot
     capture_point: list[np.ndarray] = field(default_factory=list)
     status: list[str] = field(default_factory=list)
-    cycle_s: list[float] = field(default_factory=list)  # the stage's whole step
+    cycle_s: list[float] = field(default_factory=list)  # the stage's whole step, wall time
+    cycle_cpu_s: list[float] = field(default_factory=list)  # ... CPU time of this thread
+    iterations: list[int] = field(default_factory=list)  # active-set iterations (-1: unknown)
     solve_s: list[float] = field(default_factory=list)  # its QP solves
     shadow_s: dict[str, list[float]] = field(default_factory=dict)
     shadow_status: dict[str, list[str]] = field(default_factory=dict)
@@ -119,9 +121,12 @@ def run_mpc_model_walk(
         if dv is not None:
             e[1] = dv
         misses = stage.controller.cache_misses
+        cpu = time.thread_time()
         tic = time.perf_counter()
         res, _feet, mod = stage.plan_step(out.zmp_ref, timeline, e)
         log.cycle_s.append(time.perf_counter() - tic)
+        log.cycle_cpu_s.append(time.thread_time() - cpu)
+        log.iterations.append(res.iterations)
         log.new_configuration.append(stage.controller.cache_misses > misses)
         for name, backend in shadow.items():
             total, status = 0.0, "optimal"
@@ -161,4 +166,102 @@ def run_mpc_model_walk(
             if stop_on_fall:
                 break
     log.diagnostics = stage.diagnostics
+    return log
+
+
+def run_mpc_walk(
+    profile: Profile,
+    duration: float,
+    sim_params=None,  # sim_bridge.params.SimParams
+    params: MpcParams | None = None,
+    feedback: FeedbackParams | None = None,
+    seed: int = 0,
+    on_tick: Callable[[int, object], None] | None = None,
+    stop_on_fall: bool = True,
+    planner_params: WalkPlannerParams | None = None,
+    use_imu_tilt: bool = True,
+    adapt_footsteps: bool = True,
+):
+    """:func:`walk_control.walk_loop.run_walk` with :class:`MpcStage` as the controller.
+
+    Per tick as there: the plan (5.1, 5.2, swing legs 5.4, orientation 5.5), the controller
+    stage — here the MPC with its observer, from the planned poses and the sensors of tick k —
+    and the IK with the CoM of ``x̂_{k+1}``. The MPC's change of the next footstep goes into
+    the plan (``adapt_footsteps``; off: the MPC still plans with its footstep variables, the
+    robot steps where planned). Returns a :class:`walk_control.walk_loop.WalkLog` (its
+    ``modifications`` hold the MPC's) with the MPC's diagnostics in ``diagnostics``.
+    """
+    from sim_bridge.sensors import quat_to_matrix, tilt_angle
+    from sim_bridge.world import NaoWorld
+    from walk_control.core.orientation import pose_to_matrix, quaternion_roll_pitch
+    from walk_control.core.pattern_generator import Side
+    from walk_control.core.walk_stages import IkStage, Measurement, load_feedback_params
+    from walk_control.walk_loop import WalkLog
+
+    planner = WalkPlanner(planner_params or load_walk_planner_params())
+    mpc = MpcStage(params, feedback=feedback or load_feedback_params())
+    ik = IkStage(kinematics=mpc.kin)
+    world = NaoWorld(sim_params)
+    log = WalkLog()
+    log.mpc_status = []  # type: ignore[attr-defined]
+    try:
+        obs = world.reset(seed=seed)
+        mpc.reset(np.zeros(2))
+        dt = mpc.params.dt
+        prev = None
+        for k in range(round(duration / dt)):
+            t = k * dt
+            tic = time.perf_counter()
+            cmd = profile(t)
+            q = dict(zip(obs.joint_names, obs.q.tolist(), strict=True))
+            tilt = (
+                (quaternion_roll_pitch(*obs.imu_orientation.tolist()) or (0.0, 0.0))
+                if use_imu_tilt
+                else None
+            )
+            out = planner.tick(k, cmd, torso_tilt=tilt)
+            src = out if prev is None else prev
+            lw = pose_to_matrix(src.left_foot_planned)
+            rw = pose_to_matrix(src.right_foot_planned)
+            stance = "left" if prev is None or prev.support_side is Side.LEFT else "right"
+            meas = Measurement(q, obs.imu_orientation, obs.acc, obs.fsr)
+            c = mpc.step(out.zmp_ref, FootTimeline.from_plan(out.plan), meas, stance, lw, rw)
+            if adapt_footsteps and c.modification is not None:
+                if apply_to_plan(planner, k, c.modification):
+                    log.modifications.append((t, c.modification.side, *c.modification.offset))
+            com_target = np.array([*c.state_next[0], out.com_height])
+            side = "left" if out.support_side is Side.LEFT else "right"
+            res = ik.step(com_target, out.left_foot, out.right_foot, q, hip_yaw_from=side)
+            log.compute_s.append(time.perf_counter() - tic)
+            if not res.reachable:
+                log.unreachable += 1
+            log.t.append(t)
+            log.cmd.append(tuple(cmd))
+            log.zmp_ref.append(out.zmp_ref[0].copy())
+            log.com_model.append(c.state_next[0].copy())
+            log.zmp_model.append(c.zmp_next.copy())
+            log.com_measured.append(c.measured_com)
+            log.zmp_measured.append(c.measured_zmp)
+            log.com_true.append(obs.truth.com.copy())
+            log.torso_true.append(obs.truth.torso_position.copy())
+            R = quat_to_matrix(obs.truth.torso_orientation)
+            log.yaw_true.append(math.atan2(R[1, 0], R[0, 0]))
+            log.tilt.append(math.degrees(tilt_angle(R)))
+            log.left.append(out.left_foot.copy())
+            log.right.append(out.right_foot.copy())
+            log.left_true.append(obs.truth.sole_positions[0].copy())
+            log.right_true.append(obs.truth.sole_positions[1].copy())
+            log.mpc_status.append(c.step.status)  # type: ignore[attr-defined]
+            if on_tick is not None:
+                on_tick(k, obs)
+            obs = world.step(res.angles)
+            prev = out
+            if obs.truth.fallen:
+                log.fell = True
+                log.fall_time = obs.truth.fall_time
+                if stop_on_fall:
+                    break
+    finally:
+        world.close()
+    log.diagnostics = mpc.diagnostics  # type: ignore[attr-defined]
     return log

@@ -164,7 +164,7 @@ class MpcParams:
         default=60, metadata={"doc": "samples of reference ZMP before/after the horizon"}
     )
     min_modification: float = field(
-        default=5e-4, metadata={"doc": "[m] smaller changes of the next footstep are not applied"}
+        default=0.005, metadata={"doc": "[m] smaller changes of the next footstep are not applied"}
     )
     observer_q: tuple[float, ...] = (1.0, 1.0, 1.0)  # Q_L diagonal (4.2)
     observer_r: tuple[float, ...] = (1.0, 1.0)  # R_L diagonal
@@ -619,7 +619,7 @@ class MpcController:
         params: MpcParams | None = None,
         support: ZmpParams | None = None,
         solver: QpSolver | None = None,
-        cache_size: int = 256,
+        cache_size: int = 128,
     ) -> None:
         self.params = p = params or MpcParams()
         self.support = support or load_zmp_params()
@@ -972,7 +972,7 @@ class MpcController:
         self.counts["cycles"] += 1
         self.last_problems = [("hard", hard, y_warm)]
         sol = self.solver.solve(hard, y_warm)
-        solve_time, iters = sol.solve_time, max(sol.iterations, 0)
+        solve_time, iters = sol.solve_time, sol.iterations  # -1: not reported
         status, cause, slack = "optimal", "", 0.0
         y = sol.y if sol.ok else None
         if y is None:
@@ -983,7 +983,7 @@ class MpcController:
             self.last_problems.append(("soft", soft, y_soft))
             sol2 = self.solver.solve(soft, y_soft)
             solve_time += sol2.solve_time
-            iters += max(sol2.iterations, 0)
+            iters = iters + sol2.iterations if min(iters, sol2.iterations) >= 0 else -1
             hard_text = f"hard QP {sol.status}" + (f" ({sol.detail})" if sol.detail else "")
             if sol2.ok:
                 assert sol2.y is not None

@@ -41,6 +41,12 @@ def add_arguments(p: argparse.ArgumentParser) -> None:
     p.add_argument("--seed", type=int, default=0)
     p.add_argument("--no-gif", action="store_true", help="skip the GIF (faster)")
     p.add_argument("--short", action="store_true", help="a 12 s profile (smoke test)")
+    p.add_argument(
+        "--controller",
+        choices=("zmp_ip", "mpc"),
+        default="zmp_ip",
+        help="loop backend: preview control + step modification, or the MPC (Sec. 3.1)",
+    )
 
 
 def _progress(k: int, n: int, t0: float, extra: str = "") -> None:
@@ -55,6 +61,9 @@ def _progress(k: int, n: int, t0: float, extra: str = "") -> None:
 
 def run_loop_backend(args: argparse.Namespace, segments: tuple[Segment, ...]) -> int:
     from walk_control.walk_loop import run_walk
+
+    if getattr(args, "controller", "zmp_ip") == "mpc":
+        from walk_control.mpc_loop import run_mpc_walk as run_walk
 
     out: Path = args.out
     out.mkdir(parents=True, exist_ok=True)
@@ -78,7 +87,13 @@ def run_loop_backend(args: argparse.Namespace, segments: tuple[Segment, ...]) ->
         **planner_timing(),
         node_compute_s={"loop_total": log.compute_s},
         latency_s=[],
-        extra={"backend": "loop", "seed": args.seed, "modifications": len(log.modifications)},
+        extra={
+            "backend": "loop",
+            "controller": getattr(args, "controller", "zmp_ip"),
+            "seed": args.seed,
+            "modifications": len(log.modifications),
+            **({"mpc": log.diagnostics} if hasattr(log, "diagnostics") else {}),
+        },
     )
     write_report(report, out / "report.json")
     plot_walk(data, out)
@@ -127,6 +142,9 @@ def run(args: argparse.Namespace) -> int:
         )
     if args.backend == "loop":
         return run_loop_backend(args, segments)
+    if getattr(args, "controller", "zmp_ip") != "zmp_ip":
+        print("[demo] --controller mpc runs with --backend loop only (not in the graph yet)")
+        return 2
     from walk_control.tools.demo_graph import run_graph_backend
 
     return run_graph_backend(args, segments)
