@@ -321,6 +321,13 @@ def _support_rectangle_world(pose, box: ZmpParams) -> np.ndarray:
     return local @ R.T + (x, y)
 
 
+def _pose(feet: np.ndarray, sch: SupportSchedule, j: int) -> tuple:
+    """``(x, y, yaw, side)`` of foot ``j`` at the solution (constant feet: the plan's)."""
+    if j >= 0:
+        return (feet[j, 0], feet[j, 1], sch.foot_yaw[j], sch.foot_side[j])
+    return sch.foot_pose(j)
+
+
 def _in_hull(point: np.ndarray, corners: np.ndarray, tol: float) -> bool:
     from scipy.spatial import Delaunay
 
@@ -344,16 +351,11 @@ def test_solution_satisfies_every_constraint(push) -> None:
     box = c.support
     tol = 1e-6
 
-    def pose(j: int):
-        if j >= 0:
-            return (feet[j, 0], feet[j, 1], sch.foot_yaw[j], sch.foot_side[j])
-        return sch.foot_pose(j)
-
     for i in range(c.N):
         a, b = int(sch.row_a[i]), int(sch.row_b[i])
-        corners = _support_rectangle_world(pose(a), box)
+        corners = _support_rectangle_world(_pose(feet, sch, a), box)
         if a != b:
-            corners = np.vstack([corners, _support_rectangle_world(pose(b), box)])
+            corners = np.vstack([corners, _support_rectangle_world(_pose(feet, sch, b), box)])
         assert _in_hull(P[i], corners, tol), (i, P[i], corners)
     p = c.params
     assert np.all(np.abs(feet[0] - sch.foot_ref[0]) <= p.stance_epsilon + 1e-9)
@@ -550,3 +552,70 @@ def test_zmp_params_default_support_used() -> None:
     """The support rectangle is walk.yaml's (one home for the sole's support box)."""
     c = MpcController(MpcParams())
     assert c.support == load_zmp_params()
+
+
+def test_turning_walk_keeps_the_zmp_in_the_turned_feet() -> None:
+    """Turning (ω = 0.3 rad/s) and sideways: the feet are turned, the QP couples x and y; every
+    predicted ZMP of the applied plan lies in the support of its (turned) feet, the stance foot
+    stays, all QPs optimal."""
+    from walk_control.core.mpc_stage import MpcStage
+    from walk_control.mpc_loop import NO_FEEDBACK, apply_to_plan
+
+    p = load_mpc_params()
+    stage = MpcStage(p, feedback=NO_FEEDBACK)
+    planner = WalkPlanner(load_walk_planner_params())
+    c = stage.controller
+    checked = 0
+    for k in range(900):
+        cmd = (0.05, 0.0, 0.3) if k < 600 else (0.0, 0.04, 0.0)
+        out = planner.tick(k, cmd)
+        tl = FootTimeline.from_plan(out.plan)
+        sch = support_schedule(tl, k, p.horizon_samples, p.footsteps, swing_deadline_samples=5)
+        state = c.state
+        res, _, mod = stage.plan_step(out.zmp_ref, tl)
+        assert res.status == "optimal"
+        if mod is not None:
+            apply_to_plan(planner, k, mod)
+        if k % 25 or k < 300:
+            continue
+        assert np.ptp(sch.foot_yaw) > 0.05 or k >= 600  # turned feet in the horizon
+        P = c.pred.A_Z @ state + c.pred.B_Z @ res.jerk
+        for i in range(0, c.N, 3):
+            a, b = int(sch.row_a[i]), int(sch.row_b[i])
+
+            corners = _support_rectangle_world(_pose(res.feet, sch, a), c.support)
+            if a != b:
+                other = _support_rectangle_world(_pose(res.feet, sch, b), c.support)
+                corners = np.vstack([corners, other])
+            assert _in_hull(P[i], corners, 1e-6), (k, i)
+        assert np.all(np.abs(res.feet[0] - sch.foot_ref[0]) <= p.stance_epsilon + 1e-9)
+        checked += 1
+    print("checked cycles", checked, stage.diagnostics)
+    assert checked >= 20
+
+
+def test_com_reference_uses_the_past_references() -> None:
+    """X_ref of each cycle = the filter applied to the reference ZMP as it was planned for each
+    sample: the past ones from earlier windows (row 0 of each), the rest from this window."""
+    from walk_control.core.mpc_stage import MpcStage
+    from walk_control.mpc_loop import NO_FEEDBACK
+
+    p = load_mpc_params(overrides={"reference_tail": 30})
+    stage = MpcStage(p, feedback=NO_FEEDBACK)
+    K_X, K_V = com_reference_filter(p)
+    N, T = p.horizon_samples, p.reference_tail
+    past: list[np.ndarray] = []
+    for k, out in _walk_plans(160):
+        w = out.zmp_ref  # samples k .. k + 100
+        rows = []
+        for j in range(k + 1 - T, k + N + T + 1):
+            if j < k:
+                rows.append(past[max(j, 0)] if j >= 0 else past[0] if past else w[0])
+            else:
+                rows.append(w[min(j - k, len(w) - 1)])
+        ext = np.array(rows)
+        X, V = stage.com_references(w)
+        np.testing.assert_allclose(X, K_X @ ext, atol=1e-14)
+        np.testing.assert_allclose(V, K_V @ ext, atol=1e-11)
+        stage.plan_step(w, FootTimeline.from_plan(out.plan))
+        past.append(w[0].copy())
