@@ -619,3 +619,10 @@ def test_com_reference_uses_the_past_references() -> None:
         np.testing.assert_allclose(V, K_V @ ext, atol=1e-11)
         stage.plan_step(w, FootTimeline.from_plan(out.plan))
         past.append(w[0].copy())
+
+
+def test_support_margin_that_leaves_no_support_is_refused() -> None:
+    """A margin eating the whole support rectangle is a configuration error, not a QP that
+    fails every cycle."""
+    with pytest.raises(ParameterError, match="support_margin"):
+        MpcController(MpcParams(support_margin=0.03))

@@ -20,6 +20,12 @@ as the QP 3.1 with the reconstructed 3.19/3.20 (Appendix A, A.1–A.7; SPEC §1)
     Q   = blkdiag(I + α B_Sᵀ B_S + β B_Pᵀ B_P,  γ I_M)                          (3.19)
     b_k = (α B_Sᵀ (A_S x_k − Ẋ_ref) + β B_Pᵀ (A_P x_k − X_ref),  −γ F_ref)      (3.20)
 
+``X_ref``/``Ẋ_ref`` come from the plan's reference ZMP (:func:`com_reference_filter`);
+``F_ref`` of a future foot is its planned position *without* the MPC's own earlier change of
+it (the centre of its ``d^F`` box), so a change that is no longer needed is taken back
+instead of accumulating (anchored to the current plan, an active constraint moved a foot by
+2.2 mm per cycle up to its bound).
+
 Constraints (3.21–3.31):
 
 - ZMP in the support of each predicted sample (3.23/3.24): ``lo ≤ P_{k+1} − U_{k+1} F_k ≤ hi``
@@ -38,15 +44,19 @@ Constraints (3.21–3.31):
 axes share one QP (``2N + 2M`` variables). It is solved in the frame of the stance foot
 (the cost is invariant under rotation: equal weights on both axes), so its constraint matrix
 depends only on the support configuration: the rows of ``U`` and the feet's yaws *relative* to
-the stance foot. It is built once per configuration and cached (a straight walk has 38: one
-per sample of a step). ``Q`` never changes: it is factorised once (``Q = Rᵀ R``) and the QP is
-handed to the solver in least-distance form (:mod:`walk_control.core.mpc_qp`).
+the stance foot. It is built once per configuration and cached (a straight walk has 38 per
+step, one per sample, for each stance side). ``Q`` never changes: it is factorised once
+(``Q = Rᵀ R``) and the QP is handed to the solver in least-distance form
+(:mod:`walk_control.core.mpc_qp`).
 
-**Infeasible QPs** (6.2: "Solutions are not guaranteed"): if the hard QP fails, the same QP
-with one slack ``σ ≥ 0`` on every ZMP row (``lo − σ ≤ · ≤ hi + σ``, cost ``w_q σ²/2 + w_l σ``)
-is solved — always feasible, because the foot bounds are boxes around the plan; if that
-fails too, the previous solution shifted by one sample is applied. Both are counted, logged,
-and their cause is in :attr:`MpcController.diagnostics`.
+**Failed QPs** (6.2: "Solutions are not guaranteed"): if the hard QP fails, the same QP
+with one slack ``σ ≥ 0`` on every ZMP row (``lo − σ ≤ · ≤ hi + σ``, cost ``w_q σ²/2 + w_l σ``,
+an exact penalty) is solved — always feasible, because the foot bounds are boxes around the
+plan; if that fails too, the previous solution shifted by one sample is applied. Both are
+counted, logged, and their cause is in :attr:`MpcController.diagnostics`. (With the jerk as
+input, ``p_{k+1}`` is directly controllable, so the hard QP is feasible for every state; a
+hopeless state shows as a diverging CoM with the ZMP at the edge, not as infeasibility. What
+the fallback catches are numerical and backend failures.)
 
 Runtime conventions: state arrays are (3, 2): rows ``c, ċ, c̈``, columns x, y (world).
 Like the ZMP/IP controller (Ch. 3 intro, 5.3) the controller owns its model state, integrates it
@@ -622,7 +632,15 @@ class MpcController:
         cache_size: int = 128,
     ) -> None:
         self.params = p = params or MpcParams()
-        self.support = support or load_zmp_params()
+        self.support = s = support or load_zmp_params()
+        m = p.support_margin
+        if not (s.support_x_max - s.support_x_min > 2 * m) or not (
+            s.support_y_inner + s.support_y_outer > 2 * m
+        ):
+            raise ParameterError(
+                f"support_margin {m} leaves no support rectangle of {s.support_x_min}.."
+                f"{s.support_x_max} x -{s.support_y_inner}..{s.support_y_outer}"
+            )
         self.solver = solver or make_solver(p.solver, p.feasibility_tol)
         N, M = p.horizon_samples, p.footsteps
         self.N, self.M = N, M
@@ -635,22 +653,20 @@ class MpcController:
         self._RJ = RJ
         self._TJ = TJ
         self._sg = math.sqrt(p.gamma)
-        # f_J = T_Jᵀ b_J = G_x0 x0 + G_V V_ref + G_X X_ref   (3.20 in y = R u)
+        # f_J = T_Jᵀ b_J = G_x0 x0 + [G_X, G_V] (X_ref; Ẋ_ref)   (3.20 in y = R u)
         self._G_x0 = TJ.T @ (p.alpha * pred.B_S.T @ pred.A_S + p.beta * pred.B_P.T @ pred.A_P)
-        # [G_X, G_V]: X_ref and Ẋ_ref stacked
         self._G_XV = np.hstack([-p.beta * TJ.T @ pred.B_P.T, -p.alpha * TJ.T @ pred.B_S.T])
         self._W = pred.B_Z @ TJ  # ZMP rows in y: B_Z Ẍ = B_Z T_J y_J
         self._A_Z = np.asarray(pred.A_Z)
         self._A_P = np.asarray(pred.A_P)
         self._B_P = np.asarray(pred.B_P)
-        self.K_X, self.K_V = com_reference_filter(p)
         # simple bounds (3.30/3.31): the stance foot within ε of the frame's origin; jerks free
         n = 2 * N + 2 * M
         lb, ub = np.full(n, -np.inf), np.full(n, np.inf)
         lb[[2 * N, 2 * N + M]] = -self._sg * p.stance_epsilon
         ub[[2 * N, 2 * N + M]] = self._sg * p.stance_epsilon
         self._lb, self._ub = _readonly(lb), _readonly(ub)
-        self._cache: OrderedDict[bytes, tuple[np.ndarray, np.ndarray]] = OrderedDict()
+        self._cache: OrderedDict[bytes, tuple[dict[str, np.ndarray], np.ndarray]] = OrderedDict()
         self._cache_size = cache_size
         self.cache_hits = 0
         self.cache_misses = 0

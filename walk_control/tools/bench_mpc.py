@@ -62,7 +62,11 @@ def run_once(args: argparse.Namespace) -> dict[str, Any]:
     if args.N is not None:
         overrides["horizon_samples"] = args.N
     params = load_mpc_params(overrides=overrides)
-    compare = [c for c in args.compare.split(",") if c and c != args.solver]
+    available = set(available_solvers())
+    compare = [c for c in args.compare.split(",") if c and c != args.solver and c in available]
+    missing = [c for c in args.compare.split(",") if c and c not in available]
+    if missing:
+        print(f"bench mpc: not installed, skipped: {missing}")
     shadow = {name: make_solver(name, params.feasibility_tol) for name in compare}
     push = pushes(args.duration)
     t0 = time.perf_counter()
@@ -162,13 +166,25 @@ def main(argv: list[str]) -> int:
         help=f"comma-separated backends on the same QPs (available: {available_solvers()})",
     )
     parser.add_argument("--repeat", type=int, default=1, help="runs (spread over runs)")
+    parser.add_argument(
+        "--blas-threads", type=int, default=1, help="BLAS threads (a real-time loop uses one)"
+    )
     parser.add_argument("--json", action="store_true", help="print JSON lines only")
     args = parser.parse_args(argv)
     if args.solver is None:
         args.solver = load_mpc_params().solver
+    try:
+        from threadpoolctl import threadpool_limits
+    except ImportError:  # optional: numbers then depend on OpenBLAS's own threading
+        threadpool_limits = None
     runs = []
     for i in range(max(args.repeat, 1)):
-        r = run_once(args)
+        if threadpool_limits is not None:
+            with threadpool_limits(limits=args.blas_threads):
+                r = run_once(args)
+        else:
+            r = run_once(args)
+        r["blas_threads"] = args.blas_threads if threadpool_limits is not None else None
         runs.append(r)
         if args.json:
             print(json.dumps(r))
