@@ -485,12 +485,12 @@ def test_bad_inputs_raise_and_leave_the_controller_unchanged() -> None:
 
 def test_configurations_are_cached() -> None:
     """The constraint matrix is built once per support configuration: the same schedule twice
-    gives the very same (read-only) matrix, and a steady walk builds none after its first
-    stride (38 samples per step, left and right)."""
+    gives the very same matrix, and a steady walk builds none after its first stride (38
+    samples per step, left and right)."""
     c, sch, X, V = _pushed_problem()
     a, _ = c.build_problem(sch, X, V)
     b, _ = c.build_problem(sch, X, V)
-    assert a.A is b.A and not a.A.flags.writeable
+    assert a.A is b.A
     log = run_mpc_model_walk(lambda t: (0.1, 0.0, 0.0), 10.0)
     a = log.arrays()
     new = a["new_configuration"]

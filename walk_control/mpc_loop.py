@@ -63,7 +63,9 @@ class MpcWalkLog:
     cycle_cpu_s: list[float] = field(default_factory=list)  # ... CPU time of this thread
     iterations: list[int] = field(default_factory=list)  # active-set iterations (-1: unknown)
     solve_s: list[float] = field(default_factory=list)  # its QP solves
+    solve_cpu_s: list[float] = field(default_factory=list)
     shadow_s: dict[str, list[float]] = field(default_factory=dict)
+    shadow_cpu_s: dict[str, list[float]] = field(default_factory=dict)
     shadow_status: dict[str, list[str]] = field(default_factory=dict)
     support_change: list[bool] = field(default_factory=list)
     push: list[bool] = field(default_factory=list)
@@ -109,6 +111,7 @@ def run_mpc_model_walk(
     shadow = dict(shadow or {})
     for name in shadow:
         log.shadow_s[name] = []
+        log.shadow_cpu_s[name] = []
         log.shadow_status[name] = []
     omega = p.omega
     prev_stance = None
@@ -129,13 +132,15 @@ def run_mpc_model_walk(
         log.iterations.append(res.iterations)
         log.new_configuration.append(stage.controller.cache_misses > misses)
         for name, backend in shadow.items():
-            total, status = 0.0, "optimal"
+            total, cpu, status = 0.0, 0.0, "optimal"
             for _kind, problem, warm in stage.controller.last_problems:
                 sol = backend.solve(problem, warm)
                 total += sol.solve_time
+                cpu += sol.cpu_time
                 if not sol.ok:
                     status = sol.status
             log.shadow_s[name].append(total)
+            log.shadow_cpu_s[name].append(cpu)
             log.shadow_status[name].append(status)
         if mod is not None and apply_to_plan(planner, k, mod):
             log.modifications.append((t, mod.side, mod.k_touchdown, *mod.offset.tolist()))
@@ -151,6 +156,7 @@ def run_mpc_model_walk(
         log.capture_point.append(cp)
         log.status.append(res.status)
         log.solve_s.append(res.solve_time)
+        log.solve_cpu_s.append(res.solve_cpu)
         log.support_change.append(
             prev_stance is not None and bool(np.any(np.abs(prev_stance - res.feet_ref[0]) > 1e-9))
         )

@@ -588,7 +588,8 @@ class MpcStep:
     cause: str
     slack: float  # [m] max relaxation of a ZMP row (0 unless soft)
     iterations: int
-    solve_time: float  # [s] all QP solves of this cycle
+    solve_time: float  # [s] all QP solves of this cycle, wall time
+    solve_cpu: float = float("nan")  # [s] ... CPU time of the calling thread
 
 
 @dataclass
@@ -816,6 +817,8 @@ class MpcController:
         geo = self._rows(sch, yaw0)
         for v in geo.values():
             v.setflags(write=False)
+        # the matrix stays writable: daqp's binding takes no read-only buffer (a copy per
+        # cycle cost ~0.1 ms); problems share it, nobody may modify it
         out = (geo, self._matrix(geo))
         self._cache[key] = out
         if len(self._cache) > self._cache_size:
@@ -847,7 +850,6 @@ class MpcController:
         A[r, 2 * N + M + j] = np.sin(th) / sg
         A[r + 1, 2 * N + j] = -np.sin(th) / sg
         A[r + 1, 2 * N + M + j] = np.cos(th) / sg
-        A.setflags(write=False)
         return A
 
     def _frame(self, sch: SupportSchedule) -> _Frame:
@@ -989,6 +991,7 @@ class MpcController:
         self.last_problems = [("hard", hard, y_warm)]
         sol = self.solver.solve(hard, y_warm)
         solve_time, iters = sol.solve_time, sol.iterations  # -1: not reported
+        solve_cpu = sol.cpu_time
         status, cause, slack = "optimal", "", 0.0
         y = sol.y if sol.ok else None
         if y is None:
@@ -999,6 +1002,7 @@ class MpcController:
             self.last_problems.append(("soft", soft, y_soft))
             sol2 = self.solver.solve(soft, y_soft)
             solve_time += sol2.solve_time
+            solve_cpu += sol2.cpu_time
             iters = iters + sol2.iterations if min(iters, sol2.iterations) >= 0 else -1
             hard_text = f"hard QP {sol.status}" + (f" ({sol.detail})" if sol.detail else "")
             if sol2.ok:
@@ -1057,4 +1061,5 @@ class MpcController:
             slack=slack,
             iterations=iters,
             solve_time=solve_time,
+            solve_cpu=solve_cpu,
         )

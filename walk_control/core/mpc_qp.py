@@ -30,6 +30,7 @@ fallback (soft constraints, then the shifted previous solution).
 
 from __future__ import annotations
 
+import dataclasses
 import math
 import time
 import warnings
@@ -58,7 +59,7 @@ class LdpProblem:
     """``min ½|y|² + fᵀy`` s.t. ``lb ≤ y ≤ ub``, ``lo ≤ A y ≤ hi`` (bounds may be ±inf)."""
 
     f: np.ndarray  # (n,)
-    A: np.ndarray  # (m, n)
+    A: np.ndarray  # (m, n); may be shared between problems (the MPC caches it): never modify
     lo: np.ndarray  # (m,)
     hi: np.ndarray  # (m,)
     lb: np.ndarray  # (n,)
@@ -97,6 +98,7 @@ class QpSolution:
     solve_time: float  # [s] wall time of the backend call (conversion included)
     iterations: int = -1  # -1: not reported by the backend
     detail: str = ""
+    cpu_time: float = float("nan")  # [s] CPU time of this thread in the call
 
     @property
     def ok(self) -> bool:
@@ -124,7 +126,20 @@ def _checked(y: Any, problem: LdpProblem, tol: float) -> tuple[np.ndarray | None
     return y, ""
 
 
-class QpsolversSolver:
+class _Timed:
+    """Adds the CPU time of the calling thread to a backend's answer (``time.thread_time``:
+    it excludes the time the machine gave to other processes, unlike ``solve_time``)."""
+
+    def solve(self, problem: LdpProblem, warm: np.ndarray | None = None) -> QpSolution:
+        cpu = time.thread_time()
+        sol = self._solve(problem, warm)
+        return dataclasses.replace(sol, cpu_time=time.thread_time() - cpu)
+
+    def _solve(self, problem: LdpProblem, warm: np.ndarray | None) -> QpSolution:
+        raise NotImplementedError
+
+
+class QpsolversSolver(_Timed):
     """Any dense solver of ``qpsolvers`` (``daqp``, ``quadprog``, ``proxqp``, ...)."""
 
     def __init__(self, solver: str, feasibility_tol: float = 1e-6, **settings: Any) -> None:
@@ -148,7 +163,7 @@ class QpsolversSolver:
             eye = self._eye[n] = np.eye(n)
         return eye
 
-    def solve(self, problem: LdpProblem, warm: np.ndarray | None = None) -> QpSolution:
+    def _solve(self, problem: LdpProblem, warm: np.ndarray | None) -> QpSolution:
         qps = self._qpsolvers
         tic = time.perf_counter()
         up, low = np.isfinite(problem.hi), np.isfinite(problem.lo)
@@ -211,7 +226,7 @@ def _status_text(extras: dict) -> str:
     return ""
 
 
-class DaqpSolver:
+class DaqpSolver(_Timed):
     """daqp through its own API: two-sided rows as they are, exit flag and iteration count,
     warm start from the previous solution (``primal_start``: initial active set)."""
 
@@ -235,7 +250,7 @@ class DaqpSolver:
             self._A = (A, np.array(A))
         return self._A[1]
 
-    def solve(self, problem: LdpProblem, warm: np.ndarray | None = None) -> QpSolution:
+    def _solve(self, problem: LdpProblem, warm: np.ndarray | None) -> QpSolution:
         tic = time.perf_counter()
         n = problem.n
         eye = self._eye.get(n)
@@ -271,7 +286,7 @@ class DaqpSolver:
         return QpSolution(y, OPTIMAL, self.name, elapsed, iters)
 
 
-class QpoasesSolver:
+class QpoasesSolver(_Timed):
     """qpOASES through casadi's ``conic`` plugin (dense), hot-started between calls."""
 
     name = "qpoases"
@@ -296,7 +311,7 @@ class QpoasesSolver:
             self._eye[n] = ca.DM.eye(n)
         return fn
 
-    def solve(self, problem: LdpProblem, warm: np.ndarray | None = None) -> QpSolution:
+    def _solve(self, problem: LdpProblem, warm: np.ndarray | None) -> QpSolution:
         tic = time.perf_counter()
         try:
             fn = self._function(problem.n, problem.m)

@@ -84,6 +84,8 @@ def run_once(args: argparse.Namespace) -> dict[str, Any]:
         after_push[i : i + 10] = True
     cycle, solve = a["cycle_s"], a["solve_s"]
     assembly = cycle - solve
+    cycle_cpu, solve_cpu = a["cycle_cpu_s"], a["solve_cpu_s"]
+    assembly_cpu = cycle_cpu - solve_cpu
     result: dict[str, Any] = {
         "benchmark": "MPC per cycle, 0.1 m/s walk with pushes, LIPM plant",
         "N": params.horizon_samples,
@@ -96,7 +98,6 @@ def run_once(args: argparse.Namespace) -> dict[str, Any]:
         "modifications": len(log.modifications),
         "diagnostics": log.diagnostics,
         "wall_s": wall,
-        "cycle_cpu": _stats(a["cycle_cpu_s"]),
         "target": "p99 <= 5 ms, max <= 10 ms per cycle",
         "solvers": {},
     }
@@ -109,12 +110,15 @@ def run_once(args: argparse.Namespace) -> dict[str, Any]:
         "cycle": _stats(cycle),
         "cycle_at_support_changes": _stats(cycle[change]),
         "cycle_after_pushes": _stats(cycle[after_push]),
+        "solve_cpu": _stats(solve_cpu),
+        "cycle_cpu": _stats(cycle_cpu),
         "iterations_median": float(np.median(its)) if its.min() >= 0 else None,
         "iterations_max": int(its.max()) if its.min() >= 0 else None,
         "not_optimal": int(sum(s != "optimal" for s in log.status)),
     }
     for name in compare:
         sh = np.asarray(log.shadow_s[name])
+        sh_cpu = np.asarray(log.shadow_cpu_s[name])
         result["solvers"][name] = {
             "role": "same QPs, solution unused",
             "solve": _stats(sh),
@@ -123,6 +127,8 @@ def run_once(args: argparse.Namespace) -> dict[str, Any]:
             "cycle": _stats(assembly + sh),
             "cycle_at_support_changes": _stats((assembly + sh)[change]),
             "cycle_after_pushes": _stats((assembly + sh)[after_push]),
+            "solve_cpu": _stats(sh_cpu),
+            "cycle_cpu": _stats(assembly_cpu + sh_cpu),
             "not_optimal": int(sum(s != "optimal" for s in log.shadow_status[name])),
         }
     return result
@@ -143,12 +149,13 @@ def _print(r: dict[str, Any]) -> None:
         print(f"    cycle (whole)   all       {_fmt(s['cycle'])}")
         print(f"                    support   {_fmt(s['cycle_at_support_changes'])}")
         print(f"                    pushes    {_fmt(s['cycle_after_pushes'])}")
+        print(f"    CPU time        QP solve  {_fmt(s['solve_cpu'])}")
+        print(f"                    cycle     {_fmt(s['cycle_cpu'])}")
         if s.get("iterations_median") is not None:
             print(
                 f"    active-set iterations: median {s['iterations_median']:.0f}, "
                 f"max {s['iterations_max']}"
             )
-    print(f"  cycle CPU time (this thread, {next(iter(r['solvers']))}): {_fmt(r['cycle_cpu'])}")
     print(f"  target: {r['target']}; wall time of the run {r['wall_s']:.1f} s")
 
 
@@ -195,7 +202,7 @@ def main(argv: list[str]) -> int:
     if args.repeat > 1 and not args.json:
         print("-- spread over runs (min .. max)")
         for name in runs[0]["solvers"]:
-            for key in ("solve", "cycle"):
+            for key in ("solve", "cycle", "cycle_cpu"):
                 vals = {
                     q: [r["solvers"][name][key][q] for r in runs]
                     for q in runs[0]["solvers"][name][key]
