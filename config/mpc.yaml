@@ -23,6 +23,9 @@ zmp_controller:
       slack_linear_weight: 1.0e+10 # ... linear weight [1/m] (an exact penalty: no slack if feasible)
       solver: daqp             # QP backend (walk_control.core.mpc_qp.make_solver)
       feasibility_tol: 1.0e-6  # [m] accepted violation of a returned solution
+      warm_start: false        # daqp from the shifted previous solution: median 2 instead of 7
+                               # iterations but no faster (setup dominates), and after pushes up
+                               # to 110 iterations (cold: 86); max CPU 9.1 vs 2.8 ms (LIPM, 14 s)
       reference_tail: 60       # samples of reference ZMP beyond the horizon for X_ref
       min_modification: 0.005  # [m] smaller changes of the next footstep are not applied (with
                                # sensor noise the QP's next foot dithers by ~1 mm per cycle)

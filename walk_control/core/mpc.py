@@ -170,6 +170,10 @@ class MpcParams:
     feasibility_tol: float = field(
         default=1e-6, metadata={"doc": "[m] accepted constraint violation of a solution"}
     )
+    warm_start: bool = field(
+        default=False,
+        metadata={"doc": "start the solver from the previous solution, shifted by one sample"},
+    )
     reference_tail: int = field(
         default=60, metadata={"doc": "samples of reference ZMP before/after the horizon"}
     )
@@ -202,6 +206,8 @@ class MpcParams:
             "min_modification",
         ):
             require_nonnegative(name, getattr(self, name))
+        if not isinstance(self.warm_start, bool):
+            raise ParameterError(f"warm_start must be true or false, got {self.warm_start!r}")
         if not isinstance(self.solver, str) or not self.solver:
             raise ParameterError(f"solver must be a backend name, got {self.solver!r}")
         for name in ("observer_q", "observer_r"):
@@ -985,8 +991,8 @@ class MpcController:
         if e.shape != (3, 2) or not np.all(np.isfinite(e)):
             raise ValueError(f"observer_error must be finite with shape (3, 2), got {e.shape}")
         hard, fr = self.build_problem(schedule, com_ref, com_vel_ref)
-        warm = self._warm(schedule, fr)
-        y_warm = None if warm is None else self.encode(*warm, fr)
+        warm = self._warm(schedule, fr)  # also the "shifted" fallback
+        y_warm = None if warm is None or not self.params.warm_start else self.encode(*warm, fr)
         self.counts["cycles"] += 1
         self.last_problems = [("hard", hard, y_warm)]
         sol = self.solver.solve(hard, y_warm)

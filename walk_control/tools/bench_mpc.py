@@ -61,6 +61,8 @@ def run_once(args: argparse.Namespace) -> dict[str, Any]:
     overrides: dict[str, Any] = {"solver": args.solver}
     if args.N is not None:
         overrides["horizon_samples"] = args.N
+    if args.warm_start is not None:
+        overrides["warm_start"] = args.warm_start == "on"
     params = load_mpc_params(overrides=overrides)
     available = set(available_solvers())
     compare = [c for c in args.compare.split(",") if c and c != args.solver and c in available]
@@ -88,6 +90,7 @@ def run_once(args: argparse.Namespace) -> dict[str, Any]:
     assembly_cpu = cycle_cpu - solve_cpu
     result: dict[str, Any] = {
         "benchmark": "MPC per cycle, 0.1 m/s walk with pushes, LIPM plant",
+        "warm_start": params.warm_start,
         "N": params.horizon_samples,
         "M": params.footsteps,
         "variables": 2 * (params.horizon_samples + params.footsteps),
@@ -138,7 +141,8 @@ def _print(r: dict[str, Any]) -> None:
     print(
         f"MPC, N = {r['N']}, M = {r['M']} ({r['variables']} variables), {r['cycles']} cycles "
         f"({r['duration_s']:.0f} s at 100 Hz), {r['pushes']} pushes, fell: {r['fell']}, "
-        f"footstep modifications: {r['modifications']}, fallbacks: soft "
+        f"footstep modifications: {r['modifications']}, warm start: {r['warm_start']}, "
+        f"fallbacks: soft "
         f"{r['diagnostics']['soft']}, shifted {r['diagnostics']['shifted']}"
     )
     for name, s in r["solvers"].items():
@@ -171,6 +175,9 @@ def main(argv: list[str]) -> int:
         "--compare",
         default="qpoases,daqp,quadprog",
         help=f"comma-separated backends on the same QPs (available: {available_solvers()})",
+    )
+    parser.add_argument(
+        "--warm-start", choices=("on", "off"), default=None, help="default: config/mpc.yaml"
     )
     parser.add_argument("--repeat", type=int, default=1, help="runs (spread over runs)")
     parser.add_argument(
