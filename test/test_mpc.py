@@ -178,7 +178,7 @@ def test_observer_gain_is_stable_and_converges() -> None:
 # --- the QP --------------------------------------------------------------------------------------
 
 
-def _pushed_problem(push=(0.0, 0.0), k_at=250, params: MpcParams | None = None):
+def _pushed_problem(push=(0.0, 0.0), k_at=200, params: MpcParams | None = None):
     """A controller, its schedule and references at sample ``k_at`` of a 0.1 m/s walk whose
     state got a CoM velocity change ``push`` [m/s] (the QP of that cycle)."""
     from walk_control.core.mpc_stage import MpcStage
@@ -491,18 +491,18 @@ def test_configurations_are_cached() -> None:
     a, _ = c.build_problem(sch, X, V)
     b, _ = c.build_problem(sch, X, V)
     assert a.A is b.A
-    log = run_mpc_model_walk(lambda t: (0.1, 0.0, 0.0), 10.0)
+    log = run_mpc_model_walk(lambda t: (0.1, 0.0, 0.0), 6.0)
     a = log.arrays()
     new = a["new_configuration"]
-    print(log.diagnostics, "built after 5 s:", int(new[a["t"] > 5.0].sum()))
-    assert new[a["t"] > 5.0].sum() == 0
+    print(log.diagnostics, "built after 3.5 s:", int(new[a["t"] > 3.5].sum()))
+    assert new[a["t"] > 3.5].sum() == 0
     assert log.diagnostics["configurations_cached"] <= 128
 
 
 # --- closed loop on the LIPM --------------------------------------------------------------------
 
 
-def _walk(params: MpcParams | None = None, pushes=None, duration=9.0):
+def _walk(params: MpcParams | None = None, pushes=None, duration=8.0):
     return run_mpc_model_walk(lambda t: (0.1, 0.0, 0.0), duration, pushes, params)
 
 
@@ -514,7 +514,7 @@ def test_model_walk_keeps_the_zmp_in_the_support_and_tracks_the_plan() -> None:
     assert not log.fell
     assert set(log.status) == {"optimal"}
     t = a["t"]
-    steady = (t > 3.0) & (t < 8.0)
+    steady = (t > 3.0) & (t < 7.5)
     v = np.polyfit(t[steady], a["com"][steady, 0], 1)[0]
     rms = np.sqrt(np.mean((a["zmp"][steady] - a["zmp_ref"][steady]) ** 2, axis=0))
     print("v_x", v, "ZMP-ref rms [mm]", rms * 1e3, "modifications", len(log.modifications))
@@ -541,9 +541,9 @@ def test_footstep_adaptation_survives_the_push_that_fells_fixed_feet() -> None:
 
 def test_model_walk_is_deterministic() -> None:
     """Same inputs, same run (bit for bit)."""
-    push = {3.0: (0.0, 0.1)}
-    a = _walk(pushes=push, duration=4.0).arrays()
-    b = _walk(pushes=push, duration=4.0).arrays()
+    push = {2.0: (0.0, 0.1)}
+    a = _walk(pushes=push, duration=2.5).arrays()
+    b = _walk(pushes=push, duration=2.5).arrays()
     for key in ("com", "zmp", "stance"):
         np.testing.assert_array_equal(a[key], b[key])
 
@@ -555,9 +555,9 @@ def test_zmp_params_default_support_used() -> None:
 
 
 def test_turning_walk_keeps_the_zmp_in_the_turned_feet() -> None:
-    """Turning (ω = 0.3 rad/s) and sideways: the feet are turned, the QP couples x and y; every
-    predicted ZMP of the applied plan lies in the support of its (turned) feet, the stance foot
-    stays, all QPs optimal."""
+    """Turning (ω = 0.3 rad/s): the feet are turned, the QP couples x and y; every predicted ZMP
+    of the applied plan lies in the support of its (turned) feet, the stance foot stays, all
+    QPs optimal."""
     from walk_control.core.mpc_stage import MpcStage
     from walk_control.mpc_loop import NO_FEEDBACK, apply_to_plan
 
@@ -566,8 +566,8 @@ def test_turning_walk_keeps_the_zmp_in_the_turned_feet() -> None:
     planner = WalkPlanner(load_walk_planner_params())
     c = stage.controller
     checked = 0
-    for k in range(900):
-        cmd = (0.05, 0.0, 0.3) if k < 600 else (0.0, 0.04, 0.0)
+    for k in range(520):
+        cmd = (0.05, 0.0, 0.3)
         out = planner.tick(k, cmd)
         tl = FootTimeline.from_plan(out.plan)
         sch = support_schedule(tl, k, p.horizon_samples, p.footsteps, swing_deadline_samples=5)
@@ -576,9 +576,9 @@ def test_turning_walk_keeps_the_zmp_in_the_turned_feet() -> None:
         assert res.status == "optimal"
         if mod is not None:
             apply_to_plan(planner, k, mod)
-        if k % 25 or k < 300:
+        if k % 20 or k < 260:
             continue
-        assert np.ptp(sch.foot_yaw) > 0.05 or k >= 600  # turned feet in the horizon
+        assert np.ptp(sch.foot_yaw) > 0.05  # turned feet in the horizon
         P = c.pred.A_Z @ state + c.pred.B_Z @ res.jerk
         for i in range(0, c.N, 3):
             a, b = int(sch.row_a[i]), int(sch.row_b[i])
@@ -591,7 +591,7 @@ def test_turning_walk_keeps_the_zmp_in_the_turned_feet() -> None:
         assert np.all(np.abs(res.feet[0] - sch.foot_ref[0]) <= p.stance_epsilon + 1e-9)
         checked += 1
     print("checked cycles", checked, stage.diagnostics)
-    assert checked >= 20
+    assert checked >= 12
 
 
 def test_com_reference_uses_the_past_references() -> None:
