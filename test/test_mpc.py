@@ -626,3 +626,24 @@ def test_support_margin_that_leaves_no_support_is_refused() -> None:
     fails every cycle."""
     with pytest.raises(ParameterError, match="support_margin"):
         MpcController(MpcParams(support_margin=0.03))
+
+
+def test_stage_refuses_a_bad_reference_window_and_walks_on() -> None:
+    """A NaN in the reference window: ValueError, the stage unchanged; the next good cycle
+    runs as if the bad one had not happened."""
+    from walk_control.core.mpc_stage import MpcStage
+    from walk_control.mpc_loop import NO_FEEDBACK
+
+    stage = MpcStage(load_mpc_params(), feedback=NO_FEEDBACK)
+    ref = MpcStage(load_mpc_params(), feedback=NO_FEEDBACK)
+    for k, out in _walk_plans(160):
+        tl = FootTimeline.from_plan(out.plan)
+        if k == 150:
+            bad = out.zmp_ref.copy()
+            bad[40, 0] = np.nan
+            with pytest.raises(ValueError, match="finite"):
+                stage.step(bad, tl, None, "left", np.eye(4), np.eye(4))
+            assert stage.k == 150
+        a = stage.step(out.zmp_ref, tl, None, "left", np.eye(4), np.eye(4))
+        b = ref.step(out.zmp_ref, tl, None, "left", np.eye(4), np.eye(4))
+        np.testing.assert_array_equal(a.state_next, b.state_next)

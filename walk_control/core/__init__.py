@@ -11,6 +11,8 @@ Module map (dissertation Fig. 5.1):
 - ``pattern_generator``, ``zmp_reference``, ``swing_leg``, ``step_adjustment``,
   ``orientation``, ``walk_planner``: the walk's planning (§5.1, §5.2, §5.4, Fig. 5.5, §5.5)
   behind the ``WalkPlanner`` facade.
+- ``mpc``, ``mpc_qp``, ``mpc_stage``: the linear MPC with footstep adaptation (§3.1), its QP
+  backends, and the stage that can take the place of ZMP/IP controller + step modification.
 """
 
 from walk_control.core.observer import Observer

@@ -248,8 +248,15 @@ class MpcStage:
         left_world: np.ndarray,
         right_world: np.ndarray,
     ) -> MpcStageOutput:
-        """One cycle: measure, ``e_k`` (4.5), QP, ``x̂_{k+1}``; see the module docstring."""
+        """One cycle: measure, ``e_k`` (4.5), QP, ``x̂_{k+1}``; see the module docstring.
+
+        A malformed reference window raises ``ValueError`` before anything changes (the node
+        counts it and re-publishes its last output).
+        """
         k = self.k
+        w = np.asarray(zmp_ref, dtype=float)
+        if w.ndim != 2 or w.shape[1] != 2 or w.shape[0] < 1 or not np.all(np.isfinite(w)):
+            raise ValueError(f"zmp_ref must be a finite (K, 2) window, got shape {w.shape}")
         e, com, zmp, com_imu = self.observer_error(measurement, stance, left_world, right_world)
         res, feet, mod = self.plan_step(zmp_ref, timeline, e)
         return MpcStageOutput(
