@@ -21,7 +21,9 @@ zmp_controller:
       support_margin: 0.0      # [m] shrinks the support rectangle on all sides
       slack_weight: 1.0e+14    # fallback QP: quadratic weight of the ZMP slack [1/m^2]
       slack_linear_weight: 1.0e+10 # ... linear weight [1/m] (an exact penalty: no slack if feasible)
-      solver: daqp             # QP backend (walk_control.core.mpc_qp.make_solver)
+      solver: daqp-direct      # QP backend (mpc_qp.make_solver); daqp through its own API: the same
+                               # solver as qpsolvers' "daqp", whose wrapper stacks two-sided rows
+                               # into twice as many one-sided ones (about 2x slower, docs/mpc.md)
       feasibility_tol: 1.0e-6  # [m] accepted violation of a returned solution
       warm_start: false        # daqp from the shifted previous solution: median 2 instead of 7
                                # iterations but no faster (setup dominates), and after pushes up

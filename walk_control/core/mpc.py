@@ -166,7 +166,7 @@ class MpcParams:
         default=1e14, metadata={"doc": "w_q of the ZMP slack in the fallback QP"}
     )
     slack_linear_weight: float = field(default=1e10, metadata={"doc": "w_l of the ZMP slack"})
-    solver: str = field(default="daqp", metadata={"doc": "QP backend (mpc_qp.make_solver)"})
+    solver: str = field(default="daqp-direct", metadata={"doc": "QP backend (mpc_qp.make_solver)"})
     feasibility_tol: float = field(
         default=1e-6, metadata={"doc": "[m] accepted constraint violation of a solution"}
     )
