@@ -66,6 +66,7 @@ class MpcWalkLog:
     solve_cpu_s: list[float] = field(default_factory=list)
     shadow_s: dict[str, list[float]] = field(default_factory=dict)
     shadow_cpu_s: dict[str, list[float]] = field(default_factory=dict)
+    shadow_internal_s: dict[str, list[float]] = field(default_factory=dict)  # solver's own
     shadow_status: dict[str, list[str]] = field(default_factory=dict)
     support_change: list[bool] = field(default_factory=list)
     push: list[bool] = field(default_factory=list)
@@ -112,6 +113,7 @@ def run_mpc_model_walk(
     for name in shadow:
         log.shadow_s[name] = []
         log.shadow_cpu_s[name] = []
+        log.shadow_internal_s[name] = []
         log.shadow_status[name] = []
     omega = p.omega
     prev_stance = None
@@ -132,15 +134,17 @@ def run_mpc_model_walk(
         log.iterations.append(res.iterations)
         log.new_configuration.append(stage.controller.cache_misses > misses)
         for name, backend in shadow.items():
-            total, cpu, status = 0.0, 0.0, "optimal"
+            total, cpu, own, status = 0.0, 0.0, 0.0, "optimal"
             for _kind, problem, warm in stage.controller.last_problems:
                 sol = backend.solve(problem, warm)
                 total += sol.solve_time
                 cpu += sol.cpu_time
+                own += sol.internal_time
                 if not sol.ok:
                     status = sol.status
             log.shadow_s[name].append(total)
             log.shadow_cpu_s[name].append(cpu)
+            log.shadow_internal_s[name].append(own)
             log.shadow_status[name].append(status)
         if mod is not None and apply_to_plan(planner, k, mod):
             log.modifications.append((t, mod.side, mod.k_touchdown, *mod.offset.tolist()))

@@ -99,6 +99,7 @@ class QpSolution:
     iterations: int = -1  # -1: not reported by the backend
     detail: str = ""
     cpu_time: float = float("nan")  # [s] CPU time of this thread in the call
+    internal_time: float = float("nan")  # [s] the solver's own time, where it reports one
 
     @property
     def ok(self) -> bool:
@@ -277,13 +278,16 @@ class DaqpSolver(_Timed):
             )
         elapsed = time.perf_counter() - tic
         iters = int(info.get("iterations", -1))
+        own = float(info.get("setup_time", 0.0)) + float(info.get("solve_time", 0.0))
         if flag < 1:
             kind = INFEASIBLE if flag == -1 else FAILED
-            return QpSolution(None, kind, self.name, elapsed, iters, f"exitflag={flag}")
+            return QpSolution(
+                None, kind, self.name, elapsed, iters, f"exitflag={flag}", internal_time=own
+            )
         y, why = _checked(x, problem, self.feasibility_tol)
         if y is None:
-            return QpSolution(None, FAILED, self.name, elapsed, iters, why)
-        return QpSolution(y, OPTIMAL, self.name, elapsed, iters)
+            return QpSolution(None, FAILED, self.name, elapsed, iters, why, internal_time=own)
+        return QpSolution(y, OPTIMAL, self.name, elapsed, iters, internal_time=own)
 
 
 class QpoasesSolver(_Timed):
@@ -335,13 +339,14 @@ class QpoasesSolver(_Timed):
         elapsed = time.perf_counter() - tic
         iters = int(stats.get("iter_count", -1)) if isinstance(stats, dict) else -1
         status = str(stats.get("return_status", "")) if isinstance(stats, dict) else ""
+        own = float(stats.get("t_proc_solver", float("nan")))  # qpOASES itself, CPU
         if not stats.get("success", False):
             kind = INFEASIBLE if "infeasib" in status.lower() else FAILED
-            return QpSolution(None, kind, self.name, elapsed, iters, status)
+            return QpSolution(None, kind, self.name, elapsed, iters, status, internal_time=own)
         y, why = _checked(np.asarray(res["x"]).reshape(-1), problem, self.feasibility_tol)
         if y is None:
-            return QpSolution(None, FAILED, self.name, elapsed, iters, why)
-        return QpSolution(y, OPTIMAL, self.name, elapsed, iters)
+            return QpSolution(None, FAILED, self.name, elapsed, iters, why, internal_time=own)
+        return QpSolution(y, OPTIMAL, self.name, elapsed, iters, internal_time=own)
 
 
 def available_solvers() -> list[str]:

@@ -131,6 +131,7 @@ def run_once(args: argparse.Namespace) -> dict[str, Any]:
             "cycle_at_support_changes": _stats((assembly + sh)[change]),
             "cycle_after_pushes": _stats((assembly + sh)[after_push]),
             "solve_cpu": _stats(sh_cpu),
+            "solver_internal": _stats(np.asarray(log.shadow_internal_s[name])),
             "cycle_cpu": _stats(assembly_cpu + sh_cpu),
             "not_optimal": int(sum(s != "optimal" for s in log.shadow_status[name])),
         }
@@ -155,6 +156,9 @@ def _print(r: dict[str, Any]) -> None:
         print(f"                    pushes    {_fmt(s['cycle_after_pushes'])}")
         print(f"    CPU time        QP solve  {_fmt(s['solve_cpu'])}")
         print(f"                    cycle     {_fmt(s['cycle_cpu'])}")
+        own = s.get("solver_internal")
+        if own is not None and np.isfinite(own["median_ms"]):
+            print(f"    solver's own    (reported) {_fmt(own)}")
         if s.get("iterations_median") is not None:
             print(
                 f"    active-set iterations: median {s['iterations_median']:.0f}, "
