@@ -146,8 +146,11 @@ def run_mpc_model_walk(
             log.shadow_cpu_s[name].append(cpu)
             log.shadow_internal_s[name].append(own)
             log.shadow_status[name].append(status)
-        if mod is not None and apply_to_plan(planner, k, mod):
-            log.modifications.append((t, mod.side, mod.k_touchdown, *mod.offset.tolist()))
+        if mod is not None:
+            if apply_to_plan(planner, k, mod):
+                log.modifications.append((t, mod.side, mod.k_touchdown, *mod.offset.tolist()))
+            else:
+                stage.not_applied(mod)
         x = res.state_next
         stance = res.feet[0]
         log.t.append(t)
@@ -236,9 +239,11 @@ def run_mpc_walk(
             stance = "left" if prev is None or prev.support_side is Side.LEFT else "right"
             meas = Measurement(q, obs.imu_orientation, obs.acc, obs.fsr)
             c = mpc.step(out.zmp_ref, FootTimeline.from_plan(out.plan), meas, stance, lw, rw)
-            if adapt_footsteps and c.modification is not None:
-                if apply_to_plan(planner, k, c.modification):
+            if c.modification is not None:
+                if adapt_footsteps and apply_to_plan(planner, k, c.modification):
                     log.modifications.append((t, c.modification.side, *c.modification.offset))
+                else:
+                    mpc.not_applied(c.modification)
             com_target = np.array([*c.state_next[0], out.com_height])
             side = "left" if out.support_side is Side.LEFT else "right"
             res = ik.step(com_target, out.left_foot, out.right_foot, q, hip_yaw_from=side)

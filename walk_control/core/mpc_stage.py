@@ -138,6 +138,14 @@ class MpcStage:
         self._n_past = 0
         self._history.clear()
 
+    def not_applied(self, mod: FootModification) -> None:
+        """The caller could not apply ``mod`` to the plan: forget it (its ``d^F`` box stays
+        centred on the plan as it is)."""
+        key = (mod.side, mod.k_touchdown)
+        if key in self._mods:
+            self._mods[key] = self._mods[key] - mod.offset
+        self.modifications_applied -= 1
+
     @property
     def diagnostics(self) -> dict:
         return {**self.controller.diagnostics, "modifications": self.modifications_applied}
