@@ -177,7 +177,7 @@ def main(argv: list[str]) -> int:
     )
     parser.add_argument(
         "--compare",
-        default="qpoases,daqp,quadprog",
+        default="qpoases,daqp",
         help=f"comma-separated backends on the same QPs (available: {available_solvers()})",
     )
     parser.add_argument(
