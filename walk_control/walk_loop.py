@@ -16,7 +16,8 @@ from dataclasses import dataclass, field
 
 import numpy as np
 
-from walk_control.core.preview_control import load_controller_params
+from walk_control.core.controllers import make_controller
+from walk_control.core.preview_control import design, load_controller_params
 from walk_control.core.rotations import (
     quaternion_matrix,
     quaternion_roll_pitch,
@@ -24,7 +25,6 @@ from walk_control.core.rotations import (
     yaw_of,
 )
 from walk_control.core.stages import (
-    ControllerStage,
     FeedbackParams,
     FootTargets,
     IkStage,
@@ -65,6 +65,7 @@ class WalkLog:
     fell: bool = False
     fall_time: float = math.nan
     compute_s: list[float] = field(default_factory=list)
+    controller_diagnostics: dict = field(default_factory=dict)  # the MPC's QP counters
 
     def arrays(self) -> dict[str, np.ndarray]:
         out = {}
@@ -86,13 +87,16 @@ def run_walk(
     planner_params: WalkParams | None = None,
     initial_joints: dict[str, float] | None = None,
     use_imu_tilt: bool = True,
+    controller: str = "preview",
 ) -> WalkLog:
     """Walk ``profile(t) -> (v_x, v_y, ω)`` for ``duration`` s; returns the log.
 
     As the node graph does by default: the IMU tilt feeds the orientation controller (5.5,
     ``use_imu_tilt``), the shared HipYawPitch follows the stance leg of sample k+1, the
     command passes the ``cmd_limits`` filter. ``modification`` false turns Fig. 5.5 off
-    (as ``swing_leg`` ``step_modification.enabled: false``).
+    (as ``swing_leg`` ``step_modification.enabled: false``). ``controller``: ``preview`` (the
+    ZMP/IP controller with Fig. 5.5) or ``mpc`` (its footstep variables are the modification;
+    ``modification`` false keeps the feet where planned), as ``zmp_controller``'s parameter.
     """
     from dataclasses import replace
 
@@ -101,9 +105,10 @@ def run_walk(
     params = planner_params or load_walk_params()
     if not modification:
         params = replace(params, modification=replace(params.modification, enabled=False))
-    ctrl = ControllerStage(load_controller_params(), feedback or load_feedback_params())
+    fb = feedback or load_feedback_params()
+    ctrl = make_controller(controller, fb)
     pattern = PatternStage(params)
-    swing = SwingLegStage(params, ctrl.design.G_e)
+    swing = SwingLegStage(params, design(load_controller_params()).G_e)
     ik = IkStage(kinematics=ctrl.kin)
     commands = VelocityCommandFilter(VelocityCommandParams.from_file())
     known = ctrl.kin.joint_limits
@@ -124,12 +129,13 @@ def run_walk(
             q = {n: v for n, v in zip(obs.joint_names, obs.q.tolist(), strict=True) if n in known}
             meas = Measurement(q, obs.imu_orientation, obs.acc, obs.fsr)
             feet, _ = ctrl.feet(k, received, targets)
-            c = ctrl.step_sample(ref, feet, meas)
+            c = ctrl.step_sample(ref, feet, meas, received)
             # as the swing_leg node: an unusable orientation gives no tilt compensation
             tilt = None
             if use_imu_tilt:
                 tilt = quaternion_roll_pitch(*obs.imu_orientation.tolist()) or (0.0, 0.0)
-            out = swing.step(k, received, c.error, tilt)
+            footstep = c.footstep if modification else None
+            out = swing.step(k, received, c.error, tilt, footstep, c.adapts_footsteps)
             if out.modification is not None:
                 pattern.apply_modification(*out.modification.target)
                 log.modifications.append((t, out.modification.step, *out.modification.offset))
@@ -167,4 +173,5 @@ def run_walk(
                     break
     finally:
         world.close()
+    log.controller_diagnostics = dict(getattr(ctrl, "diagnostics", {}))
     return log

@@ -54,7 +54,10 @@ from walk_control.nodes.common import (
 )
 from walk_control.nodes.lockstep import Input, LockstepNode, Outputs
 from walk_control.nodes.wire.cdr import path_msg_cdr
-from walk_control.nodes.wire.controller_state import controller_error_from_msg
+from walk_control.nodes.wire.controller_state import (
+    controller_error_from_msg,
+    controller_footstep_from_msg,
+)
 from walk_control.nodes.wire.foot_targets import foot_targets_cdr
 from walk_control.nodes.wire.footsteps import RawFootsteps, TimelineCache
 from walk_control.nodes.wire.sensors import tilt_from_imu
@@ -171,9 +174,11 @@ class SwingLegNode(LockstepNode):
             self.log.warning("footsteps", f"footsteps rejected ({exc}); using the last ones")
         if self._timeline is None:
             return None
-        error = None
+        error, footstep, adapts = None, None, False
         try:
-            error, x_next = controller_error_from_msg(msgs["/walk/controller_state"])
+            state = msgs["/walk/controller_state"]
+            error, x_next = controller_error_from_msg(state)
+            adapts, footstep = controller_footstep_from_msg(state)
             self._com = x_next[0].copy()
         except ValueError as exc:
             self.counters["bad_controller_state"] += 1
@@ -188,7 +193,7 @@ class SwingLegNode(LockstepNode):
                 self.log.warning("imu", "imu orientation unusable: no tilt compensation")
                 tilt = (0.0, 0.0)
         try:
-            out = self.stage.step(k, self._timeline, error, tilt)
+            out = self.stage.step(k, self._timeline, error, tilt, footstep, adapts)
         except ValueError as exc:  # a timeline that does not cover k+1 (stale)
             self.log.warning("step", f"swing-leg step failed: {exc}")
             return None

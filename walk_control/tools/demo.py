@@ -41,6 +41,13 @@ def add_arguments(p: argparse.ArgumentParser) -> None:
     p.add_argument("--seed", type=int, default=0)
     p.add_argument("--no-gif", action="store_true", help="skip the GIF (faster)")
     p.add_argument("--short", action="store_true", help="a 12 s profile (smoke test)")
+    p.add_argument(
+        "--controller",
+        choices=("preview", "mpc"),
+        default="preview",
+        help="preview control + Fig. 5.5 step modification (3.2), or the MPC with footstep "
+        "adaptation (3.1): zmp_controller's controller parameter",
+    )
 
 
 def _progress(k: int, n: int, t0: float, extra: str = "") -> None:
@@ -66,7 +73,13 @@ def run_loop_backend(args: argparse.Namespace, segments: tuple[Segment, ...]) ->
         if k % 20 == 0:
             _progress(k, n, t0)
 
-    log = run_walk(profile_function(segments), duration, seed=args.seed, on_tick=on_tick)
+    log = run_walk(
+        profile_function(segments),
+        duration,
+        seed=args.seed,
+        on_tick=on_tick,
+        controller=args.controller,
+    )
     print()
     data = log.arrays()
     report = build_report(
@@ -78,7 +91,13 @@ def run_loop_backend(args: argparse.Namespace, segments: tuple[Segment, ...]) ->
         **planner_timing(),
         node_compute_s={"loop_total": log.compute_s},
         latency_s=[],
-        extra={"backend": "loop", "seed": args.seed, "modifications": len(log.modifications)},
+        extra={
+            "backend": "loop",
+            "controller": args.controller,
+            "seed": args.seed,
+            "modifications": len(log.modifications),
+            **({"mpc": log.controller_diagnostics} if args.controller == "mpc" else {}),
+        },
     )
     write_report(report, out / "report.json")
     plot_walk(data, out)

@@ -324,8 +324,15 @@ def run_profile_on_graph(
 def run_graph_backend(args: argparse.Namespace, segments: Sequence[Segment]) -> int:
     from walk_control.tools.demo import _print_summary
 
+    params = {"zmp_controller": {"controller": args.controller}}
     run = run_profile_on_graph(
-        segments, args.out, mode=args.mode, seed=args.seed, bag=True, gif=not args.no_gif
+        segments,
+        args.out,
+        mode=args.mode,
+        seed=args.seed,
+        bag=True,
+        gif=not args.no_gif,
+        params=params,
     )
     write_report(run.report, args.out / "report.json")
     plot_walk(run.data, args.out, footsteps=run.collector.landed_footsteps())
