@@ -49,7 +49,7 @@ def missing_browser() -> str | None:
 class Browser:
     """One headless Chromium with a fresh profile; close it with :meth:`quit`."""
 
-    def __init__(self, width: int = 1400, height: int = 900) -> None:
+    def __init__(self, width: int = 1000, height: int = 700) -> None:
         from selenium import webdriver
         from selenium.webdriver.chrome.service import Service
 
@@ -60,7 +60,7 @@ class Browser:
             opts.add_argument(flag)
         opts.add_argument(f"--window-size={width},{height}")
         self.driver = webdriver.Chrome(service=Service(CHROMEDRIVER), options=opts)
-        self.driver.set_script_timeout(30)
+        self.driver.set_script_timeout(120)  # SwiftShader on a loaded 2-core machine
 
     def js(self, script: str, *args: Any) -> Any:
         return self.driver.execute_script(script, *args)
@@ -68,7 +68,7 @@ class Browser:
     def open(self, url: str) -> None:
         self.driver.get(url)
 
-    def wait_for(self, script: str, timeout: float, what: str, step: float = 0.25) -> Any:
+    def wait_for(self, script: str, timeout: float, what: str, step: float = 0.5) -> Any:
         """Poll ``script`` (a JS expression's body returning a value) until truthy."""
         t0 = time.monotonic()
         last: Any = None
@@ -81,6 +81,13 @@ class Browser:
                 return last
             time.sleep(step)
         raise TimeoutError(f"browser: {what} not seen within {timeout} s (last: {last!r})")
+
+    def dismiss_notifications(self) -> None:
+        """Close viser's toasts (e.g. "Software WebGL rendering detected": no GPU here)."""
+        self.js(
+            "document.querySelectorAll('.mantine-Notification-closeButton')"
+            ".forEach(b => b.click());"
+        )
 
     def scene_nodes(self) -> dict[str, dict[str, Any]]:
         """Scene node name -> {type, visible, n_points} as the page holds them."""
@@ -168,6 +175,8 @@ def main(argv: list[str] | None = None) -> int:
             args.wait_node,
         )
         time.sleep(args.settle)
+        b.dismiss_notifications()
+        time.sleep(0.5)
         print(b.screenshot(args.out))
     finally:
         b.quit()

@@ -159,6 +159,8 @@ class Viewer:
         self._plots: dict[int, Any] = {}
         self._plot_labels: dict[int, tuple[str, ...]] = {}
         self._status_text = ""
+        self._drawn_key: tuple[int, int, int] | None = None
+        self._aimed = False  # initial camera aimed at the robot
         self._build_gui()
 
     @property
@@ -184,6 +186,7 @@ class Viewer:
             self.follow = (
                 gui.add_checkbox("Follow live", initial_value=True) if self.source.live else None
             )
+            self.look_button = gui.add_button("Look at the robot")
         self.plot_folder = gui.add_folder("ZMP and CoM")
 
         @self.play_button.on_click
@@ -193,6 +196,10 @@ class Viewer:
                 self.playback.follow = False
                 self.follow.value = False
             self._sync_play_label()
+
+        @self.look_button.on_click
+        def _(_: Any) -> None:
+            self.look_at_robot(all_clients=True)
 
         @self.speed.on_update
         def _(_: Any) -> None:
@@ -217,6 +224,22 @@ class Viewer:
 
         self._sync_play_label()
 
+    def look_at_robot(self, all_clients: bool = False) -> None:
+        """Aim the camera at the torso's ground point from behind-left: the initial camera of
+        new pages, and with ``all_clients`` every open page's."""
+        f = self.frame
+        if f is None or f.torso is None:
+            return
+        x, y = (float(v) for v in f.torso[:2, 3])
+        target = (x, y, 0.15)
+        eye = (x - 0.55, y - 0.85, 0.5)
+        self.server.initial_camera.look_at = target
+        self.server.initial_camera.position = eye
+        if all_clients:
+            for client in self.server.get_clients().values():
+                client.camera.look_at = target
+                client.camera.position = eye
+
     def _sync_play_label(self) -> None:
         running = self.playback.playing or self.playback.follow
         self.play_button.label = "Pause" if running else "Play"
@@ -231,6 +254,10 @@ class Viewer:
         self.playback.set_range(*span)
         t = self.playback.advance(wall_dt)
         p = self.params
+        key = (t, self.recording.generation, self.recording.size())
+        if key == self._drawn_key and not force_plots:
+            return self.frame  # nothing new: the browser has this frame already
+        self._drawn_key = key
         frame = frame_at(
             self.recording,
             self.log,
@@ -242,6 +269,9 @@ class Viewer:
         )
         self.scene.show(frame)
         self.frame = frame
+        if not self._aimed and frame.torso is not None:
+            self._aimed = True
+            self.look_at_robot()
         self.frames_drawn += 1
         slider = self.time_slider
         lo, hi = span[0] * 1e-9, max(span[1] * 1e-9, span[0] * 1e-9 + 0.01)

@@ -188,6 +188,10 @@ class Recording:
             return None
         return min(firsts), max(lasts)
 
+    def size(self) -> int:
+        """Messages held over all topics (grows with every message taken in)."""
+        return sum(len(ch) for ch in self.channels.values())
+
     def counts(self) -> dict[str, dict[str, int]]:
         """Per topic: messages, rejected, duplicates."""
         with self.lock:
