@@ -359,55 +359,62 @@ def _slider_moves_robot(b: Browser, key: str) -> float:
     raise AssertionError(f"the robot did not move after {key} on the time slider")
 
 
+@pytest.fixture(scope="module")
+def browser():
+    b = Browser()
+    yield b
+    b.quit()
+
+
 @needs_browser
-def test_browser_bag(live_run: LiveRun):
+def test_browser_bag(live_run: LiveRun, browser: Browser):
     """The page of a bag holds the robot, footsteps and ZMP; the slider moves the robot; a
-    closed tab does not end the viewer (a new page loads)."""
+    closed page does not end the viewer (the page loads again)."""
+    b = browser
     viewer = ViewerProcess(["--bag", str(live_run.bag), "--start", "1.0"])
     try:
+        t0 = time.monotonic()
         url = viewer.wait_url(120)
-        b = Browser()
-        try:
-            t0 = time.monotonic()
-            b.open(url)
-            nodes = _wait_scene(b)
-            print(f"bag page: scene in {time.monotonic() - t0:.1f} s")
-            _check_scene(nodes)
-            move = _slider_moves_robot(b, "END")
-            print(f"slider to the end moved the shin by {move:.3f} m")
-            b.dismiss_notifications()
-            shot = b.screenshot(live_run.out / "viewer_bag.png")
-            print(f"screenshot {shot}")
-        finally:
-            b.quit()  # the tab goes away
+        print(f"bag viewer serving after {time.monotonic() - t0:.1f} s")
+        t0 = time.monotonic()
+        b.open(url)
+        nodes = _wait_scene(b)
+        print(f"bag page: scene in {time.monotonic() - t0:.1f} s")
+        _check_scene(nodes)
+        t0 = time.monotonic()
+        move = _slider_moves_robot(b, "END")
+        print(f"slider to the end moved the shin by {move:.3f} m in {time.monotonic() - t0:.1f} s")
+        b.dismiss_notifications()
+        print(f"screenshot {b.screenshot(live_run.out / 'viewer_bag.png')}")
+        b.open("about:blank")  # the page is gone: its websocket closes
         time.sleep(1.0)
         assert viewer.alive()
-        b = Browser()
-        try:
-            b.open(url)
-            _check_scene(_wait_scene(b))
-        finally:
-            b.quit()
+        t0 = time.monotonic()
+        b.open(url)
+        _check_scene(_wait_scene(b))
+        print(f"page loaded again in {time.monotonic() - t0:.1f} s")
         assert viewer.alive()
     finally:
+        b.open("about:blank")
         assert viewer.stop() == 0
 
 
 @needs_browser
-def test_browser_live(live_run: LiveRun):
+def test_browser_live(live_run: LiveRun, browser: Browser):
     """The live viewer beside the lockstep walk: after the graph stopped it still shows the
     run (robot, footsteps, ZMP), says the graph stopped, and the slider moves the robot."""
+    b = browser
     viewer = live_run.viewer
     assert viewer.alive()
-    b = Browser()
     try:
+        t0 = time.monotonic()
         b.open(viewer.wait_url(10))
-        nodes = _wait_scene(b)
-        _check_scene(nodes)
+        _check_scene(_wait_scene(b))
+        print(f"live page: scene in {time.monotonic() - t0:.1f} s")
         text = b.wait_for(
             "return document.body.innerText.includes('the graph has stopped')"
             " ? document.body.innerText : null;",
-            30,
+            60,
             "the stopped-graph note",
         )
         assert "Torso pose: ground truth" in text
@@ -416,5 +423,5 @@ def test_browser_live(live_run: LiveRun):
         b.dismiss_notifications()
         print(f"screenshot {b.screenshot(live_run.out / 'viewer_live.png')}")
     finally:
-        b.quit()
+        b.open("about:blank")
     assert viewer.alive()

@@ -191,10 +191,14 @@ class Viewer:
 
         @self.play_button.on_click
         def _(_: Any) -> None:
-            self.playback.set_playing(not self.playback.playing or self.playback.follow)
-            if self.playback.follow and self.follow is not None:
-                self.playback.follow = False
-                self.follow.value = False
+            pb = self.playback
+            if pb.follow:  # live and following: pause at the newest message
+                pb.follow = False
+                pb.set_playing(False)
+                if self.follow is not None:
+                    self.follow.value = False
+            else:
+                pb.set_playing(not pb.playing)
             self._sync_play_label()
 
         @self.look_button.on_click
@@ -255,7 +259,11 @@ class Viewer:
         t = self.playback.advance(wall_dt)
         p = self.params
         key = (t, self.recording.generation, self.recording.size())
+        now = time.monotonic()
         if key == self._drawn_key and not force_plots:
+            if now - self._last_plot >= 1.0 / p.plot_hz:  # the status still ages (live)
+                self._last_plot = now
+                self._update_status(self.frame)
             return self.frame  # nothing new: the browser has this frame already
         self._drawn_key = key
         frame = frame_at(
@@ -280,7 +288,6 @@ class Viewer:
         slider.value = round(min(max(frame.t, lo), hi), 2)
         if self.playback.playing is False and not self.playback.follow:
             self._sync_play_label()
-        now = time.monotonic()
         if force_plots or now - self._last_plot >= 1.0 / p.plot_hz:
             self._last_plot = now
             self._update_plots(frame.t)
