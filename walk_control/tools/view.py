@@ -54,11 +54,11 @@ def run(args: argparse.Namespace) -> int:
         return 2
     live = None
     if args.bag is not None:
-        from walk_control.viewer.bag_source import _bag_topics, load_recording
+        from walk_control.viewer.bag_source import bag_topics, load_recording
 
         try:
             src = load_recording(args.bag, controller.dt)
-            recorded = set(_bag_topics(args.bag))
+            recorded = set(bag_topics(args.bag))
         except BagError as exc:
             print(f"nao-walk view: {exc}", file=sys.stderr)
             return 1

@@ -17,7 +17,7 @@ from walk_control.bag.common import BagError
 from walk_control.viewer.recording import Recording
 from walk_control.viewer.topics import TOPICS, TopicSpec, header_stamp_ns
 
-__all__ = ["BagSource", "load_recording"]
+__all__ = ["BagSource", "bag_topics", "load_recording"]
 
 log = logging.getLogger(__name__)
 
@@ -32,7 +32,7 @@ class BagSource:
     load_s: float = 0.0
 
 
-def _bag_topics(path: Path) -> dict[str, str]:
+def bag_topics(path: Path) -> dict[str, str]:
     """Topic -> message type, from the bag's index (``BagError`` for a damaged bag)."""
     from rosbags.rosbag2 import Reader
 
@@ -56,7 +56,7 @@ def load_recording(
     path = Path(path)
     if not path.exists():
         raise BagError(f"{path}: no such bag (directory or .mcap/.db3 file)")
-    have = _bag_topics(path)
+    have = bag_topics(path)
     notes: dict[str, str] = {}
     wanted = []
     for spec in topics:
