@@ -17,6 +17,7 @@ from typing import Any
 import numpy as np
 
 from walk_control.core.robot_model import BODY_JOINTS
+from walk_control.nodes.wire.stamps import stamp_to_ns
 
 __all__ = [
     "TOPICS",
@@ -59,15 +60,12 @@ def _deserialize(data: bytes, msgtype: str) -> Any:
 def header_stamp_ns(data: bytes, msgtype: str) -> int:
     """``header.stamp`` [ns] of a message that begins with a ``std_msgs/Header`` (or is one);
     read from the bytes for little-endian CDR, else from the deserialized message."""
-    from walk_control.nodes.wire.cdr import is_little_endian, read_stamp
+    from walk_control.nodes.wire.cdr import is_little_endian, read_stamp_ns
 
     if len(data) >= 12 and is_little_endian(data):
-        sec, nsec = read_stamp(data)
-    else:
-        msg = _deserialize(data, msgtype)
-        stamp = msg.stamp if msgtype == "std_msgs/msg/Header" else msg.header.stamp
-        sec, nsec = stamp.sec, stamp.nanosec
-    return int(sec) * 1_000_000_000 + int(nsec)
+        return read_stamp_ns(data)
+    msg = _deserialize(data, msgtype)
+    return stamp_to_ns(msg.stamp if msgtype == "std_msgs/msg/Header" else msg.header.stamp)
 
 
 def _finite(values: np.ndarray, what: str) -> np.ndarray:
@@ -159,8 +157,7 @@ def decode_wrench_force(data: bytes, dt: float) -> float:
 
 def decode_fall(data: bytes, dt: float) -> int:
     """``/sim/fall`` → the time of the fall [ns]."""
-    msg = _deserialize(data, "std_msgs/msg/Header")
-    return int(msg.stamp.sec) * 1_000_000_000 + int(msg.stamp.nanosec)
+    return stamp_to_ns(_deserialize(data, "std_msgs/msg/Header").stamp)
 
 
 TOPICS: tuple[TopicSpec, ...] = (

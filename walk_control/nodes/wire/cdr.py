@@ -169,6 +169,12 @@ def read_stamp(data: bytes) -> tuple[int, int]:
     return _I32.unpack_from(data, 4)
 
 
+def read_stamp_ns(data: bytes) -> int:
+    """:func:`read_stamp` in nanoseconds."""
+    sec, nsec = _I32.unpack_from(data, 4)
+    return sec * 1_000_000_000 + nsec
+
+
 def read_path(data: bytes) -> tuple[int, list[tuple[str, int, Pose7]]]:
     """``nav_msgs/Path`` from little-endian CDR without building its Python message objects
     (~10x cheaper than deserializing ~25 ``PoseStamped``): the header stamp [ns] and per pose
