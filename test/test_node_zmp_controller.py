@@ -445,11 +445,15 @@ def test_controller_republished_tick_and_restart(ros) -> None:
     assert spin_until(executor, lambda: len(drv.state) >= 5, 5.0)
     tick(0)  # the simulation was reset: time goes back
     assert spin_until(executor, lambda: len(drv.state) >= 6, 5.0)
-    got = [list(m.position) for m in drv.state]
+    got = [np.array(m.position) for m in drv.state]
     print("counters:", node.counters, "stage.k after the re-published tick:", k_after)
     assert k_after == 1 and node.counters["republished"] == 3  # one per sensor message
-    assert got[1] == got[0] and got[3] == got[0] and got[4] != got[0]
-    assert node.counters["restarts"] == 1 and got[5] == got[0]
+
+    def same(a: np.ndarray, b: np.ndarray) -> bool:  # NaN: "no footstep change" fields
+        return np.array_equal(a, b, equal_nan=True)
+
+    assert same(got[1], got[0]) and same(got[3], got[0]) and not same(got[4], got[0])
+    assert node.counters["restarts"] == 1 and same(got[5], got[0])
 
 
 SENSOR = ("/joint_states", "/imu", "/fsr/raw")

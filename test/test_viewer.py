@@ -135,7 +135,7 @@ def test_bodies_are_the_simulators_primitives_on_pinocchio_fk():
     import xml.etree.ElementTree as ET
 
     from sim_bridge.model import primitive_urdf_text
-    from walk_control.core.robot_frame import initial_walking_pose
+    from walk_control.core.walking_pose import initial_walking_pose
     from walk_control.core.robot_model import BODY_JOINTS
 
     bodies = RobotBodies()
