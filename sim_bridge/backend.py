@@ -18,7 +18,7 @@ from dataclasses import dataclass
 import numpy as np
 
 from sim_bridge.commands import CommandFilter
-from sim_bridge.params import ObstacleParams, SimParams
+from sim_bridge.params import MAX_PUSH_IMPULSE, ObstacleParams, SimParams
 from walk_control.core.robot_model import BODY_JOINTS
 from walk_control.core.walking_pose import initial_walking_pose
 
@@ -181,6 +181,8 @@ class World(abc.ABC):
         pt = np.asarray(point, dtype=float)
         if not (np.all(np.isfinite(d)) and np.linalg.norm(d) > 1e-9 and np.all(np.isfinite(pt))):
             raise ValueError(f"apply_push: bad direction {direction!r} or point {point!r}")
-        if not (math.isfinite(impulse) and impulse >= 0):
-            raise ValueError(f"apply_push: impulse must be finite and >= 0, got {impulse!r}")
+        if not (math.isfinite(impulse) and 0 <= impulse <= MAX_PUSH_IMPULSE):
+            raise ValueError(
+                f"apply_push: impulse must be in [0, {MAX_PUSH_IMPULSE}] N·s, got {impulse!r}"
+            )
         self._queue_push(impulse, d, pt)

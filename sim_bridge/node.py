@@ -44,19 +44,26 @@ from builtin_interfaces.msg import Time
 from diagnostic_msgs.msg import DiagnosticArray, DiagnosticStatus, KeyValue
 from geometry_msgs.msg import PointStamped, WrenchStamped
 from nav_msgs.msg import Odometry
-from rcl_interfaces.msg import ParameterDescriptor
+from rcl_interfaces.msg import ParameterDescriptor, SetParametersResult
 from rosgraph_msgs.msg import Clock
 from sensor_msgs.msg import Imu, JointState
 from std_msgs.msg import Header, String
 
 from sim_bridge.backend import Observation, World
-from sim_bridge.params import ObstacleParams, SimParams, sim_params_from_mapping
+from sim_bridge.params import (
+    MAX_PUSH_IMPULSE,
+    ObstacleParams,
+    SimParams,
+    sim_param_keys,
+    sim_params_from_mapping,
+)
 from sim_bridge.recorder import GifRecorder
 from sim_bridge.world import NaoWorld
 from walk_control import trace
 from walk_control.core.params import ParameterError
 from walk_control.core.robot_model import FSR_FRAMES, IMU_FRAME, SOLE_FRAMES, TORSO_FRAME
 from walk_control.core.rotations import quaternion_matrix
+from walk_control.core.walking_pose import initial_walking_pose
 from walk_control.nodes.common import (
     LATCHED_QOS,
     LOCKSTEP_QOS,
@@ -66,10 +73,18 @@ from walk_control.nodes.common import (
 )
 from walk_control.nodes.lean import LeanNode
 from walk_control.nodes.wire.cdr import JointStateWriter, clock_cdr
+from walk_control.nodes.wire.epoch import EPOCH_TOPIC, SimEpoch, epoch_msg
 from walk_control.nodes.wire.sensors import imu_cdr
 from walk_control.nodes.wire.stamps import ns_to_time, stamp_to_ns
 
 MODES = ("lockstep", "realtime")
+#: bridge parameters a running bridge applies (validated by :class:`BridgeParams`); every
+#: other parameter (mode, dt, physics, recording) is read-only: it is used once at start-up
+RUNTIME_PARAMS = ("timeout", "step_on_timeout", "max_lag", "latency_skip", "command_hold_timeout")
+#: a /sim/* JSON payload longer than this is rejected before it is parsed
+MAX_JSON_CHARS = 4096
+#: /sim/reset keys that cannot change in a running graph (the walk nodes' period)
+RESET_FIXED_KEYS = ("dt",)
 _FSR_RAW_CDR = JointStateWriter("sole", FSR_FRAMES)
 LATENCY_SAMPLES = 1_000_000  # kept for the whole-run statistics (8 MB at most)
 
@@ -85,6 +100,9 @@ class BridgeParams:
     diagnostics_period: float = 1.0  # [s wall]
     max_lag: int = 50  # realtime: ticks behind wall time before skipping ahead (lag_skips)
     latency_skip: float = 1.0  # [s wall] latency not sampled this long after the first command
+    # realtime: no /joint_commands this long [s wall] -> the bridge commands the walking pose
+    # (feet side by side under the hips, CoM at c_z: the pose the robot spawns in) and says so
+    command_hold_timeout: float = 0.5
     record_gif: str = ""
     record_every: int = 5
     record_width: int = 320
@@ -101,6 +119,18 @@ class BridgeParams:
             raise ParameterError(f"latency_skip must be in [0, 3600) s, got {self.latency_skip!r}")
         if self.max_lag < 1 or self.record_every < 1:
             raise ParameterError("max_lag and record_every must be >= 1")
+        if not (0.0 < self.timeout <= 60.0):
+            raise ParameterError(f"timeout must be in (0, 60] s, got {self.timeout!r}")
+        if not (0.0 < self.diagnostics_period <= 3600.0):
+            raise ParameterError("diagnostics_period must be in (0, 3600] s")
+        if not (0.02 <= self.command_hold_timeout <= 60.0):
+            raise ParameterError(
+                f"command_hold_timeout must be in [0.02, 60] s, got {self.command_hold_timeout!r}"
+            )
+        if self.max_lag > 100_000 or self.record_every > 100_000:
+            raise ParameterError("max_lag and record_every must be <= 100000")
+        if not (16 <= self.record_width <= 4096 and 16 <= self.record_height <= 4096):
+            raise ParameterError("record_width and record_height must be in [16, 4096]")
 
 
 def _flat_defaults(obj: Any, prefix: str = "") -> dict[str, Any]:
@@ -129,12 +159,20 @@ class SimBridgeNode(LeanNode):
         values: dict[str, Any] = {}
         defaults = {**_flat_defaults(SimParams()), **_flat_defaults(BridgeParams())}
         for name, default in defaults.items():
-            desc = ParameterDescriptor(description=f"see config/sim.yaml ({name})")
+            ro = name not in RUNTIME_PARAMS
+            desc = ParameterDescriptor(
+                description=f"see config/sim.yaml ({name})"
+                + (" — read-only: used once at start-up" if ro else ""),
+                read_only=ro,
+            )
             values[name] = self.declare_parameter(name, default, desc).value
         self.sim_params = sim_params_from_mapping(values, source="sim_bridge parameters")
         self.bridge = BridgeParams(
             **{f.name: values[f.name] for f in dataclasses.fields(BridgeParams)}
         )
+        self._pending_bridge: BridgeParams | None = None
+        self.add_on_set_parameters_callback(self._on_set_parameters)
+        self.add_post_set_parameters_callback(self._post_set_parameters)
         factory = world_factory or NaoWorld
         # realtime with an actuation delay: physics runs one period ahead (see _realtime_tick),
         # which is itself one cycle of the delay; the world queues the rest
@@ -161,6 +199,7 @@ class SimBridgeNode(LeanNode):
         self.pub_odom = self.create_publisher(Odometry, "/sim/ground_truth/odom", LOCKSTEP_QOS)
         self.pub_com = self.create_publisher(PointStamped, "/sim/ground_truth/com", LOCKSTEP_QOS)
         self.pub_fall = self.create_publisher(Header, "/sim/fall", LATCHED_QOS)
+        self.pub_epoch = self.create_publisher(Header, EPOCH_TOPIC, LATCHED_QOS)
         self.pub_diag = self.create_publisher(DiagnosticArray, "/sim/diagnostics", RELIABLE_QOS)
         # subscriptions
         self.create_subscription(JointState, "/joint_commands", self._on_command, LOCKSTEP_QOS)
@@ -179,6 +218,10 @@ class SimBridgeNode(LeanNode):
             "pushes": 0,
             "obstacles": 0,
             "resets": 0,
+            "bad_resets": 0,
+            "command_losses": 0,
+            "callback_errors": 0,
+            "param_refusals": 0,
         }
         self.recorder: GifRecorder | None = None
         if self.bridge.record_gif:
@@ -215,6 +258,11 @@ class SimBridgeNode(LeanNode):
         self.obs: Observation = self.world.reset(seed)
         self.started = False
         self._fall_published = False
+        # a new run: its id (wall µs, unique also across bridge restarts) on /sim/epoch
+        self.epoch = SimEpoch(time.time_ns() // 1000, False, self.obs.tick * self.dt_ns)
+        self.pub_epoch.publish(epoch_msg(self.epoch))
+        self._last_cmd_wall: float | None = None  # realtime: wall time of the newest command
+        self._holding = False  # realtime: the bridge holds the walking pose (commands lost)
         self._published_at = time.monotonic()
         self._rt_start: float | None = None
         self._rt_t0: float | None = None  # realtime: wall time of tick 0 (for rate_hz)
@@ -290,6 +338,8 @@ class SimBridgeNode(LeanNode):
             self._fall_published = True
             fall_ns = round(t.fall_time * 1e9)
             self.pub_fall.publish(Header(stamp=ns_to_time(fall_ns), frame_id="fallen"))
+            self.epoch = dataclasses.replace(self.epoch, fallen=True)
+            self.pub_epoch.publish(epoch_msg(self.epoch))
             self.get_logger().warning(f"robot fell at t = {t.fall_time:.2f} s")
         self._published_at = time.monotonic()
         if ns not in self._sent:
@@ -397,6 +447,13 @@ class SimBridgeNode(LeanNode):
         targets = self._targets(msg)
         self._record_latency(ns)
         if self.bridge.mode == "realtime":
+            if ns < 0 or (self.started and ns > self.tick_ns + 2 * self.dt_ns):
+                self.counts["future_commands" if ns > 0 else "stale_commands"] += 1
+                return
+            self._last_cmd_wall = time.monotonic()
+            if self._holding:
+                self._holding = False
+                self.get_logger().info("joint commands back: the walk drives the robot again")
             if targets:
                 self._apply_targets(targets)
             return
@@ -426,8 +483,32 @@ class SimBridgeNode(LeanNode):
             self._step(None)  # the world keeps the last command
         else:
             self.counts["timeouts"] += 1
-            self.log.warning("timeout", f"no command for tick {self.obs.tick}: re-publishing")
+            self.log.warning(
+                "timeout",
+                f"no /joint_commands for tick {self.obs.tick} within {self.bridge.timeout} s "
+                f"({self._command_publishers()}): re-publishing",
+            )
             self._publish_tick()
+
+    def _command_publishers(self) -> str:
+        names = sorted(
+            {i.node_name for i in self.get_publishers_info_by_topic("/joint_commands")}
+            - {self.get_name()}
+        )
+        return f"publishers: {', '.join(names)}" if names else "no publisher"
+
+    def _hold_if_commands_lost(self, now: float) -> None:
+        """Real time: no command for ``command_hold_timeout`` → command the walking pose."""
+        last = self._last_cmd_wall
+        if self._holding or last is None or now - last <= self.bridge.command_hold_timeout:
+            return
+        self._holding = True
+        self.counts["command_losses"] += 1
+        self._apply_targets(initial_walking_pose(self.sim_params.com_height))
+        self.get_logger().warning(
+            f"no /joint_commands for {now - last:.2f} s wall at t = {self.obs.time:.2f} s "
+            f"({self._command_publishers()}): holding the walking pose"
+        )
 
     def _realtime_tick(self) -> None:
         now = time.monotonic()
@@ -440,6 +521,7 @@ class SimBridgeNode(LeanNode):
             if self.pipelined:
                 self._next_obs = self.world.step(None)
             return
+        self._hold_if_commands_lost(now)
         due = int((now - self._rt_start) / self.sim_params.dt) - self._rt_steps
         if due > self.bridge.max_lag:
             self.counts["lag_skips"] += 1
@@ -460,49 +542,103 @@ class SimBridgeNode(LeanNode):
             self._publish_tick()
             self._next_obs = self.world.step(None)
 
+    # ------------------------------------------------------------------ parameters
+    def _on_set_parameters(self, params: list[Any]) -> SetParametersResult:
+        """Run-time changes: :data:`RUNTIME_PARAMS` only (the rest is read-only), validated
+        by :class:`BridgeParams` as at start-up; refused with the reason."""
+        ours = {p.name: p.value for p in params if p.name in RUNTIME_PARAMS}
+        if not ours:
+            return SetParametersResult(successful=True)
+        values = {f.name: getattr(self.bridge, f.name) for f in dataclasses.fields(BridgeParams)}
+        values.update(ours)
+        try:
+            candidate = BridgeParams(**values)
+        except (ParameterError, TypeError, ValueError) as exc:
+            self.counts["param_refusals"] += 1
+            return SetParametersResult(successful=False, reason=str(exc))
+        self._pending_bridge = candidate
+        return SetParametersResult(successful=True)
+
+    def _post_set_parameters(self, params: list[Any]) -> None:
+        if self._pending_bridge is not None:
+            self.bridge, self._pending_bridge = self._pending_bridge, None
+            self.get_logger().info(f"bridge parameters changed: {self.bridge}")
+
     # ------------------------------------------------------------------ disturbances
+    def _reject(self, key: str, text: str) -> None:
+        self.counts["bad_disturbances"] += 1
+        self.log.warning(key, text)
+
     def _on_push(self, msg: WrenchStamped) -> None:
         f = msg.wrench.force
-        vec = np.array([f.x, f.y, f.z])
         t = msg.wrench.torque
-        point = np.array([t.x, t.y, t.z])
-        J = float(np.linalg.norm(vec))
-        if not (np.all(np.isfinite(vec)) and np.all(np.isfinite(point)) and J > 0):
-            self.counts["bad_disturbances"] += 1
-            self.log.warning("push", f"push rejected: impulse {vec}, point {point}")
+        comps = [f.x, f.y, f.z, t.x, t.y, t.z]
+        # components checked before the norm (1e154 would overflow it to inf)
+        if not all(math.isfinite(c) and abs(c) <= MAX_PUSH_IMPULSE for c in comps):
+            self._reject("push", f"push rejected: components {comps} beyond ±{MAX_PUSH_IMPULSE}")
             return
-        self.world.apply_push(J, vec / J, point)
+        vec = np.array(comps[:3])
+        point = np.array(comps[3:])
+        J = float(np.linalg.norm(vec))
+        if not (0 < J <= MAX_PUSH_IMPULSE) or float(np.abs(point).max()) > 1.0:
+            self._reject("push", f"push rejected: impulse {vec} N·s, point {point} m")
+            return
+        try:
+            self.world.apply_push(J, vec / J, point)
+        except ValueError as exc:
+            self._reject("push", f"push rejected: {exc}")
+            return
         self.counts["pushes"] += 1
         self.get_logger().info(f"push {J:.3f} N·s along {np.round(vec / J, 3)} at {point}")
 
     def _on_obstacle(self, msg: String) -> None:
         try:
-            spec = json.loads(msg.data)
+            spec = _json_object(msg.data)
             ob = ObstacleParams(**spec)
             if ob.kind == "none":
                 return
             self.world.add_obstacle(ob)
         except (ValueError, TypeError) as exc:
-            self.counts["bad_disturbances"] += 1
-            self.log.warning("obstacle", f"obstacle rejected ({msg.data!r}): {exc}")
+            self._reject("obstacle", f"obstacle rejected ({msg.data[:200]!r}): {exc}")
             return
         self.counts["obstacles"] += 1
         self.get_logger().info(f"obstacle added: {ob}")
 
     def _on_reset(self, msg: String) -> None:
-        """Re-spawn with changed world parameters (JSON: seed, left_sole_extra, offsets...)."""
+        """Re-spawn with changed world parameters (a JSON object of flat or nested
+        :class:`SimParams` keys, e.g. ``{"seed": 3, "left_sole_extra": 0.01}`` or
+        ``{"actuator": {"delay_cycles": 1}}``), validated as at start-up."""
         try:
-            spec = json.loads(msg.data or "{}")
-            seed = int(spec.pop("seed", self.world.seed))
-            new = dataclasses.replace(self.world.params, **spec)
+            spec = _json_object(msg.data or "{}")
+            flat = _flatten_spec(spec)
+            seed = flat.pop("seed", self.world.seed)
+            keys = set(sim_param_keys())
+            unknown = sorted(k for k in flat if k not in keys or k in RESET_FIXED_KEYS)
+            if unknown:
+                raise ValueError(f"unknown or fixed key(s) {unknown}")
+            values = {**_flat_defaults(self.world.params), **flat, "seed": seed}
+            new = sim_params_from_mapping(values, source="/sim/reset")
         except (ValueError, TypeError) as exc:
-            self.counts["bad_disturbances"] += 1
-            self.log.warning("reset", f"reset rejected ({msg.data!r}): {exc}")
+            self.counts["bad_resets"] += 1
+            self._reject("reset", f"reset rejected ({msg.data[:200]!r}): {exc}")
             return
+        old = self.world.params
         self.world.params = new
+        try:
+            self._reset_world(new.seed)
+        except Exception as exc:  # the world refused (e.g. the engine): keep the old one
+            self.counts["bad_resets"] += 1
+            self.log.warning("reset", f"reset failed ({exc}): back to the previous world")
+            self.world.params = old
+            self._reset_world(old.seed)
+            return
         self.counts["resets"] += 1
-        self._reset_world(seed)
-        self.get_logger().info(f"world reset (seed {seed}): {spec}")
+        self.get_logger().info(f"world reset (seed {new.seed}): {spec}")
+
+    @property
+    def cleanup_budget_s(self) -> float:
+        """[s] extra clean-up time :func:`run_node` grants: writing the GIF."""
+        return self.recorder.save_budget() if self.recorder is not None else 0.0
 
     def destroy_node(self) -> None:
         if self.recorder is not None:
@@ -513,6 +649,37 @@ class SimBridgeNode(LeanNode):
         self.get_logger().info(f"sim_bridge counters: {self.counters()}")
         self.world.close()
         super().destroy_node()
+
+
+def _json_object(text: str) -> dict[str, Any]:
+    """A JSON object from a ``/sim/*`` payload: bounded length (no deep nesting), no NaN or
+    Infinity, keys strings; ``ValueError`` otherwise."""
+    if len(text) > MAX_JSON_CHARS:
+        raise ValueError(f"payload of {len(text)} characters (at most {MAX_JSON_CHARS})")
+
+    def constant(name: str) -> Any:
+        raise ValueError(f"{name} is not a number")
+
+    try:
+        value = json.loads(text, parse_constant=constant)
+    except RecursionError as exc:
+        raise ValueError("nested too deeply") from exc
+    if not isinstance(value, dict):
+        raise ValueError(f"expected a JSON object, got {type(value).__name__}")
+    return value
+
+
+def _flatten_spec(spec: dict[str, Any], prefix: str = "") -> dict[str, Any]:
+    """``{"actuator": {"delay_cycles": 1}}`` → ``{"actuator.delay_cycles": 1}``."""
+    out: dict[str, Any] = {}
+    for key, value in spec.items():
+        if isinstance(value, dict):
+            if prefix:  # SimParams nests one level only
+                raise ValueError(f"{prefix}{key}: nested too deeply")
+            out.update(_flatten_spec(value, f"{key}."))
+        else:
+            out[f"{prefix}{key}"] = value
+    return out
 
 
 NODE_CLASS = SimBridgeNode

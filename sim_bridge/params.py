@@ -15,12 +15,17 @@ from walk_control.core.params import (
     load_file,
     load_section,
     require_finite,
+    require_in_range,
     require_int_at_least,
     require_nonnegative,
     require_positive,
 )
 
 OBSTACLE_KINDS = ("none", "step", "bar")
+#: [s] longest settle before t = 0 (a reset runs it in one callback: bounded so it cannot hang)
+MAX_SETTLE_TIME = 5.0
+#: [N s] largest push: the 5.3 kg Nao thrown at ~10 m/s (Ch. 6 pushes are a few N s)
+MAX_PUSH_IMPULSE = 50.0
 # Keys of the sim_bridge section that belong to the node (sim_bridge.node.BridgeParams).
 NODE_KEYS = (
     "mode",
@@ -34,6 +39,7 @@ NODE_KEYS = (
     "record_every",
     "record_width",
     "record_height",
+    "command_hold_timeout",
     "use_sim_time",
     "sched_priority",  # every node process (walk_control.nodes.sched)
 )
@@ -59,6 +65,15 @@ class ActuatorParams:
         require_int_at_least("actuator.delay_cycles", self.delay_cycles, 0)
         require_nonnegative("actuator.encoder_noise", self.encoder_noise)
         require_nonnegative("actuator.backlash", self.backlash)
+        # physical ranges: PyBullet's gains are fractions; the Nao's motors cannot be more
+        # than a few times stronger or faster than the URDF says; DCM delay of a few cycles
+        require_in_range("actuator.position_gain", self.position_gain, 0.0, 1.0)
+        require_in_range("actuator.velocity_gain", self.velocity_gain, 0.0, 10.0)
+        require_in_range("actuator.effort_scale", self.effort_scale, 0.0, 10.0)
+        require_in_range("actuator.velocity_scale", self.velocity_scale, 0.0, 10.0)
+        require_in_range("actuator.delay_cycles", self.delay_cycles, 0, 10, "cycles")
+        require_in_range("actuator.encoder_noise", self.encoder_noise, 0.0, 0.1, "rad")
+        require_in_range("actuator.backlash", self.backlash, 0.0, 0.1, "rad")
 
 
 @dataclass(frozen=True)
@@ -72,8 +87,9 @@ class ImuParams:
     fsr_noise: float = 0.0  # [N] per FSR, result clipped at 0
 
     def __post_init__(self) -> None:
-        for name in ("gyro_noise", "acc_noise", "gyro_bias", "acc_bias", "fsr_noise"):
-            require_nonnegative(f"imu.{name}", getattr(self, name))
+        for name in ("gyro_noise", "acc_noise", "gyro_bias", "acc_bias"):
+            require_in_range(f"imu.{name}", getattr(self, name), 0.0, 10.0)
+        require_in_range("imu.fsr_noise", self.fsr_noise, 0.0, 50.0, "N")
 
 
 @dataclass(frozen=True)
@@ -96,6 +112,12 @@ class ContactParams:
             require_nonnegative(f"contact.{name}", getattr(self, name))
         require_nonnegative("contact.damping", self.damping)
         require_int_at_least("contact.solver_iterations", self.solver_iterations, 1)
+        for name in ("lateral_friction", "spinning_friction", "rolling_friction"):
+            require_in_range(f"contact.{name}", getattr(self, name), 0.0, 10.0)
+        require_in_range("contact.restitution", self.restitution, 0.0, 1.0)
+        require_in_range("contact.stiffness", self.stiffness, 0.0, 1.0e9, "N/m")
+        require_in_range("contact.damping", self.damping, 0.0, 1.0e7, "N s/m")
+        require_in_range("contact.solver_iterations", self.solver_iterations, 1, 1000)
 
 
 @dataclass(frozen=True)
@@ -121,6 +143,12 @@ class ObstacleParams:
         require_finite("obstacle.y_max", self.y_max)
         if not (self.y_max > self.y_min):
             raise ParameterError("obstacle.y_max must be > obstacle.y_min")
+        # on the 2 m floor patch around the robot, at most a knee high
+        require_in_range("obstacle.x", self.x, -10.0, 10.0, "m")
+        require_in_range("obstacle.height", self.height, 0.0, 0.3, "m")
+        require_in_range("obstacle.length", self.length, 0.0, 10.0, "m")
+        require_in_range("obstacle.y_min", self.y_min, -10.0, 10.0, "m")
+        require_in_range("obstacle.y_max", self.y_max, -10.0, 10.0, "m")
 
 
 @dataclass(frozen=True)
@@ -141,6 +169,9 @@ class PushParams:
         require_finite("push.point", self.point)
         if not (math.hypot(*self.direction) > 1e-9):
             raise ParameterError("push.direction must be a non-zero vector")
+        require_in_range("push.impulse", self.impulse, 0.0, MAX_PUSH_IMPULSE, "N s")
+        for v in self.point:
+            require_in_range("push.point", v, -1.0, 1.0, "m")
 
 
 @dataclass(frozen=True)
@@ -182,6 +213,18 @@ class SimParams:
         require_nonnegative("init_offset_yaw", self.init_offset_yaw)
         require_positive("fall_tilt", self.fall_tilt)
         require_positive("fall_height", self.fall_height)
+        # physical ranges (a reset must not hang the bridge nor break the physics): from the
+        # Moon to twice the Earth's gravity; settling a few seconds; seeds of numpy's PCG64
+        require_in_range("dt", self.dt, 1e-4, 0.1, "s")
+        require_in_range("substeps", self.substeps, 1, 100)
+        require_in_range("gravity", self.gravity, 1.0, 20.0, "m/s^2")
+        require_in_range("seed", self.seed, 0, 2**32 - 1)
+        require_in_range("settle_time", self.settle_time, 0.0, MAX_SETTLE_TIME, "s")
+        require_in_range("left_sole_extra", self.left_sole_extra, 0.0, 0.05, "m")
+        require_in_range("init_offset_xy", self.init_offset_xy, 0.0, 0.5, "m")
+        require_in_range("init_offset_yaw", self.init_offset_yaw, 0.0, math.pi, "rad")
+        require_in_range("fall_tilt", self.fall_tilt, 0.0, math.pi / 2, "rad")
+        require_in_range("fall_height", self.fall_height, 0.0, 0.3, "m")
 
     @property
     def physics_dt(self) -> float:

@@ -39,12 +39,28 @@ class GifRecorder:
         self.frames.append(world.render(self.width, self.height))
         return True
 
+    #: [s] a generous bound of the time :meth:`save` takes per frame (measured ~10 ms for
+    #: 320×240 on an idle core); the bridge asks its process for this much clean-up time
+    SAVE_SECONDS_PER_FRAME = 0.1
+
+    def save_budget(self) -> float:
+        """[s] how long :meth:`save` may take (the clean-up deadline of the process)."""
+        scale = self.width * self.height / (320 * 240)
+        return 5.0 + self.SAVE_SECONDS_PER_FRAME * scale * len(self.frames)
+
     def save(self) -> Path | None:
-        """Write the GIF (real-time playback speed); None if there are no frames."""
+        """Write the GIF (real-time playback speed); None if there are no frames.
+
+        Written to a temporary name and renamed when complete: an interrupted save leaves no
+        partial (or 0-byte) file under :attr:`path`, and an older file there is removed first
+        so that a file at ``path`` is always this run's."""
+        self.path.unlink(missing_ok=True)
         if not self.frames:
             return None
         import imageio.v2 as imageio
 
         self.path.parent.mkdir(parents=True, exist_ok=True)
-        imageio.mimsave(self.path, self.frames, duration=self.every * self.dt, loop=0)
+        tmp = self.path.with_name(self.path.name + ".part.gif")
+        imageio.mimsave(tmp, self.frames, duration=self.every * self.dt, loop=0)
+        tmp.replace(self.path)
         return self.path

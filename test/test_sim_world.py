@@ -327,7 +327,7 @@ def test_world_code_does_not_import_rclpy() -> None:
 
     code = (
         "import sys, importlib\n"
-        "for m in ('model', 'params', 'sensors', 'commands', 'backend', 'walking_pose', "
+        "for m in ('model', 'params', 'sensors', 'commands', 'backend', "
         "'world', 'mock_world', 'recorder', 'metrics'):\n"
         "    importlib.import_module('sim_bridge.' + m)\n"
         "bad = [m for m in sys.modules if m.startswith('rclpy')]\n"

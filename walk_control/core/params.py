@@ -197,6 +197,18 @@ def require_nonnegative(name: str, value: float) -> None:
         raise ParameterError(f"{name} must be a finite number >= 0, got {value!r}")
 
 
+def require_in_range(name: str, value: float, lo: float, hi: float, unit: str = "") -> None:
+    """Raise unless ``value`` is a finite number in ``[lo, hi]`` (a physical range)."""
+    if (
+        isinstance(value, bool)
+        or not isinstance(value, int | float)
+        or not math.isfinite(value)
+        or not (lo <= value <= hi)
+    ):
+        u = f" {unit}" if unit else ""
+        raise ParameterError(f"{name} must be in [{lo}, {hi}]{u}, got {value!r}")
+
+
 def require_int_at_least(name: str, value: int, lo: int) -> None:
     """Raise unless ``value`` is an int >= ``lo``."""
     if isinstance(value, bool) or not isinstance(value, int) or value < lo:

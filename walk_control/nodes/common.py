@@ -421,6 +421,34 @@ def _sched_priority(node: Node) -> int:
     return priority
 
 
+class CallbackGuard:
+    """An exception escaping a callback is counted and logged as one line, never the end of
+    the process: one malformed message (or a negative ``/clock`` inside rclpy's TimeSource)
+    must not stop a walk node. The same error is logged at most once per second."""
+
+    def __init__(self, logger: Any, counters: dict[str, int] | None = None) -> None:
+        self.log = RateLimitedLogger(logger, period=1.0)
+        self.count = 0
+        self.counters = counters  # a node's counters: ``callback_errors`` (on /diagnostics)
+
+    def caught(self, exc: BaseException) -> None:
+        self.count += 1
+        if self.counters is not None:
+            self.counters["callback_errors"] = self.counters.get("callback_errors", 0) + 1
+        where = ""
+        tb = exc.__traceback__
+        while tb is not None and tb.tb_next is not None:
+            tb = tb.tb_next
+        if tb is not None:
+            where = f" at {Path(tb.tb_frame.f_code.co_filename).name}:{tb.tb_lineno}"
+        kind = type(exc).__name__
+        self.log.error(
+            f"cb:{kind}{where}",
+            f"callback error {kind}{where}: {str(exc)[:300]} (input dropped, node keeps "
+            f"running; {self.count} callback errors so far)",
+        )
+
+
 #: [s] a node's clean-up after the spin (executor, node, context) longer than this: the
 #: stacks of all threads go to stderr and the process exits 1 (faulthandler).
 SHUTDOWN_TIMEOUT_S = 3.0
@@ -472,8 +500,17 @@ def run_node(
         sim = node.get_parameter("use_sim_time").value
         node.get_logger().info(f"{READY_MARKER} (use_sim_time={sim})")
         reapply_at = time.monotonic() + 2.0 if priority else math.inf
+        counters = getattr(node, "counters", None)
+        if not isinstance(counters, dict):  # the bridge: counts
+            counters = getattr(node, "counts", None)
+        guard = CallbackGuard(node.get_logger(), counters if isinstance(counters, dict) else None)
         while rclpy.ok() and not stop:
-            executor.spin_once(timeout_sec=0.1)
+            try:
+                executor.spin_once(timeout_sec=0.1)
+            except (KeyboardInterrupt, ExternalShutdownException):
+                raise
+            except Exception as exc:  # a callback (ours or rclpy's own) raised: keep spinning
+                guard.caught(exc)
             if time.monotonic() > reapply_at:  # threads the middleware started since
                 reapply_at = math.inf
                 apply_priority(priority)
@@ -483,12 +520,17 @@ def run_node(
         print(f"[{getattr(node_cls, '__name__', node_cls)}] parameter error: {exc}", flush=True)
         code = 1
     finally:
-        for s, handler in previous.items():  # a second signal now kills as usual
-            signal.signal(s, handler)
+        # A second SIGINT/SIGTERM during clean-up only sets the flag again (our handlers stay
+        # until the end): no KeyboardInterrupt from inside destroy_node, exit code unchanged.
         # Clean-up once hung past the bring-up's 5 s SIGINT grace (seen once in ~30 suite
-        # runs, not reproduced): bound it, and leave every thread's stack in the log (exit 1)
-        faulthandler.dump_traceback_later(SHUTDOWN_TIMEOUT_S, exit=True)
-        executor.shutdown(timeout_sec=1.0)
+        # runs, not reproduced): bound it, and leave every thread's stack in the log (exit 1).
+        # A node with long clean-up work (the bridge's GIF) asks for more time.
+        budget = SHUTDOWN_TIMEOUT_S + float(getattr(node, "cleanup_budget_s", 0.0) or 0.0)
+        faulthandler.dump_traceback_later(budget, exit=True)
+        try:
+            executor.shutdown(timeout_sec=1.0)
+        except Exception as exc:  # pragma: no cover - rclpy's own clean-up
+            print(f"[{getattr(node_cls, '__name__', node_cls)}] executor shutdown: {exc}")
         if node is not None:
             try:
                 node.destroy_node()
@@ -496,4 +538,6 @@ def run_node(
                 print(f"[{getattr(node_cls, '__name__', node_cls)}] destroy_node: {exc}")
         rclpy.try_shutdown()
         faulthandler.cancel_dump_traceback_later()
+        for s, handler in previous.items():
+            signal.signal(s, handler)
     return code

@@ -40,12 +40,14 @@ from typing import Any
 import numpy as np
 from diagnostic_msgs.msg import DiagnosticArray
 from rclpy.clock import Clock, ClockType
+from std_msgs.msg import Header
 
 from walk_control import trace
-from walk_control.nodes.common import LOCKSTEP_QOS, RELIABLE_QOS, RateLimitedLogger
+from walk_control.nodes.common import LATCHED_QOS, LOCKSTEP_QOS, RELIABLE_QOS, RateLimitedLogger
 from walk_control.nodes.lean import LeanNode
 from walk_control.nodes.sync import StampSynchronizer
 from walk_control.nodes.wire.diagnostics import diagnostics_msg
+from walk_control.nodes.wire.epoch import EPOCH_TOPIC, epoch_from_msg
 from walk_control.nodes.wire.stamps import ns_to_time, stamp_to_ns
 
 __all__ = ["CycleTimer", "Input", "LockstepNode", "Outputs"]
@@ -117,6 +119,15 @@ class LockstepNode(LeanNode):
     DIAGNOSTICS_PERIOD_NS = 1_000_000_000
     #: [s wall] period of the check of a waiting tick
     WAIT_CHECK_PERIOD = 0.02
+    #: an input stamped more than this many ticks after the reference (the last computed tick,
+    #: or the node's sim clock if newer) is rejected before it enters the synchroniser
+    #: (``stamp_future``): in lockstep nothing legitimate is more than 2 ticks ahead
+    STAMP_WINDOW_TICKS = 20
+    #: [s wall] an incomplete tick waiting this long for a required input names the missing
+    #: topic and its producer in the log and on ``/diagnostics`` (liveness)
+    LIVENESS_TIMEOUT = 0.4
+    #: [s wall] period of the liveness check (and of ``/diagnostics`` while nothing fires)
+    LIVENESS_PERIOD = 0.1
 
     def __init__(
         self,
@@ -133,7 +144,21 @@ class LockstepNode(LeanNode):
         self.wait_timeout = 1.0  # [s wall] nodes set it from their parameters
         self.wait_for_previous = True
         self.counters: dict[str, int] = dict.fromkeys(
-            ["ticks", "republished", "restarts", "skipped", *counters], 0
+            [
+                "ticks",
+                "republished",
+                "restarts",
+                "skipped",
+                "stamp_future",
+                "stamp_past",
+                "bad_epoch",
+                "compute_errors",
+                "callback_errors",
+                "input_stalls",
+                "falls",
+                *counters,
+            ],
+            0,
         )
         self.timer = CycleTimer()
         self.log = RateLimitedLogger(self.get_logger(), period=1.0)
@@ -150,6 +175,18 @@ class LockstepNode(LeanNode):
         self._waiting: tuple[int, dict[str, Any]] | None = None
         self._waiting_since = 0.0
         self._next_diag_ns = 0
+        # epoch (/sim/epoch): a restart needs a newer one once one was seen
+        self.epoch: int | None = None
+        self.fallen = False
+        self._epoch_start_ns: int | None = None  # the stamp window's reference after a restart
+        # liveness: wall time of the newest message per topic, of the first message per stamp
+        self._rx: dict[str, float] = {}
+        self._first_seen: dict[int, float] = {}
+        self._producers: dict[str, list[str]] = {}
+        self._stalled: dict[str, float] = {}  # topic -> wall time its stall was reported
+        self._last_diag_wall = time.monotonic()
+        self._last_diag_ns = 0
+        self._started_wall = time.monotonic()
 
     def listen(
         self,
@@ -180,6 +217,12 @@ class LockstepNode(LeanNode):
         )  # a fired stamp's messages are handled here (re-publish, ahead), not refired
         for i in inputs:
             self._subscribe(i)
+        self.create_subscription(Header, EPOCH_TOPIC, self._on_epoch, LATCHED_QOS)
+        self.create_timer(
+            self.LIVENESS_PERIOD,
+            self._check_liveness,
+            clock=Clock(clock_type=ClockType.STEADY_TIME),
+        )
         if prev or self.extra_waits:
             self.create_timer(
                 self.WAIT_CHECK_PERIOD,
@@ -209,6 +252,10 @@ class LockstepNode(LeanNode):
     def on_late_previous(self, topic: str, stamp_ns: int, msg: Any) -> None:
         """A previous-tick input that came after the next tick was computed without it."""
 
+    def on_fall(self, stamp_ns: int) -> None:
+        """The robot fell (``/sim/epoch``): hold a safe posture / stop stepping (the base
+        logs it once and sets :attr:`fallen`; a restart clears it)."""
+
     # -- inputs --------------------------------------------------------------------------------
     def _subscribe(self, i: Input) -> None:
         if i.wrap is not None:
@@ -225,8 +272,74 @@ class LockstepNode(LeanNode):
         """The previous-tick input ``topic`` stamped ``stamp_ns``, if it came."""
         return self._previous[topic].get(stamp_ns)
 
+    # -- stamps, epoch, fall ---------------------------------------------------------------
+    def _stamp_reference(self, topic: str) -> int | None:
+        """The newest tick this node knows to be real: the last computed one, else the first
+        of the run after a restart, the node's sim clock if newer (not for ``/clock`` itself,
+        whose own stamp moves that clock)."""
+        ref = self.sync.last_fired
+        if ref is None:
+            ref = self._epoch_start_ns
+        if topic != "/clock" and self._time_source_running():
+            now = self.get_clock().now().nanoseconds
+            if now > 0:
+                ref = now if ref is None else max(ref, now)
+        return ref
+
+    def _time_source_running(self) -> bool:
+        try:
+            return bool(self.get_clock().ros_time_is_active)
+        except AttributeError:  # a steady/system clock
+            return False
+
+    def _stamp_ok(self, topic: str, ns: int) -> bool:
+        """Reject (count, log) a stamp far ahead of the reference or before time zero."""
+        if ns < 0:
+            self.counters["stamp_past"] += 1
+            self.log.warning("stamp_neg", f"{topic}: negative stamp {ns} ns rejected")
+            return False
+        ref = self._stamp_reference(topic)
+        if ref is not None and ns > ref + self.STAMP_WINDOW_TICKS * self.dt_ns:
+            self.counters["stamp_future"] += 1
+            self.log.warning(
+                "stamp_future",
+                f"{topic}: stamp {ns * 1e-9:.3f} s is more than {self.STAMP_WINDOW_TICKS} ticks "
+                f"after the current tick {ref * 1e-9:.3f} s: rejected",
+            )
+            return False
+        return True
+
+    def _on_epoch(self, msg: Header) -> None:
+        try:
+            e = epoch_from_msg(msg)
+        except ValueError as exc:
+            self.counters["bad_epoch"] += 1
+            self.log.warning("epoch", f"{EPOCH_TOPIC} rejected: {exc}")
+            return
+        if e.epoch != self.epoch:
+            known = self.epoch is not None
+            self.epoch = e.epoch
+            if known and (self.sync.last_fired is not None or self._sent):
+                # a /sim/reset (or a new bridge): the walk starts again at the epoch's stamp
+                self._restart(e.stamp_ns, f"new simulation epoch {e.epoch}")
+            else:
+                self._epoch_start_ns = e.stamp_ns
+        if e.fallen and not self.fallen:
+            self.fallen = True
+            self.counters["falls"] += 1
+            last = self.sync.last_fired
+            at = f"{last * 1e-9:.2f} s" if last is not None else "start-up"
+            self.get_logger().warning(
+                f"the robot has fallen (tick {at}): {self.node_name} stops the walk and "
+                "holds its safe output until /sim/reset"
+            )
+            self.on_fall(last or 0)
+
     def _on_input(self, i: Input, msg: Any) -> None:
         ns = stamp_to_ns(i.stamp(msg))
+        if not self._stamp_ok(i.topic, ns):
+            return
+        self._rx[i.topic] = now = time.monotonic()
         if i.previous:  # an input of the next tick, stamped with this one's
             trace.mark(self.node_name + ".previous", ns, i.topic)
             self._on_previous(i, ns, msg)
@@ -234,10 +347,19 @@ class LockstepNode(LeanNode):
         trace.mark(self.node_name + ".in", ns, i.topic)
         last = self.sync.last_fired
         if last is not None and ns < last:
-            if not i.restart:
+            if not i.restart or self.epoch is not None:
                 # late, or the first message after a simulation reset (replayed once the
-                # restart topic shows that time went back)
-                self.sync.counters.dropped_late += 1
+                # restart topic shows that time went back, or the new epoch comes); with an
+                # epoch known, time going back without a new epoch is no reset
+                if i.restart:
+                    self.counters["stamp_past"] += 1
+                    self.log.warning(
+                        "stamp_past",
+                        f"{i.topic}: stamp {ns * 1e-9:.3f} s before the last tick "
+                        f"{last * 1e-9:.3f} s and no new {EPOCH_TOPIC}: no reset, held back",
+                    )
+                else:
+                    self.sync.counters.dropped_late += 1
                 self._past.setdefault(ns, {})[i.topic] = msg
                 while len(self._past) > 10:
                     del self._past[min(self._past)]
@@ -251,6 +373,10 @@ class LockstepNode(LeanNode):
                 if ns == self._ahead and self.ahead_counter:
                     self.counters[self.ahead_counter] += 1
             return
+        if ns not in self._first_seen:
+            self._first_seen[ns] = now
+            if len(self._first_seen) > 64:
+                del self._first_seen[min(self._first_seen)]
         self.sync.add(ns, i.topic, msg)
 
     def _on_previous(self, i: Input, ns: int, msg: Any) -> None:
@@ -272,11 +398,16 @@ class LockstepNode(LeanNode):
             self._ahead = nxt
             self._fire(nxt, {})
 
-    def _restart(self, ns: int) -> None:
+    def _restart(self, ns: int, why: str = "") -> None:
         self.counters["restarts"] += 1
-        self.get_logger().warning(
-            f"stamp {ns} ns before the last tick {self.sync.last_fired} ns: restart"
-        )
+        why = why or f"stamp {ns} ns before the last tick {self.sync.last_fired} ns"
+        self.get_logger().warning(f"{why}: restart at {ns * 1e-9:.3f} s")
+        self._epoch_start_ns = ns
+        if self.fallen:
+            self.get_logger().info("new run after the fall: walking again on command")
+        self.fallen = False
+        self._first_seen.clear()
+        self._stalled.clear()
         self.sync.reset()
         self._sent.clear()
         self._arrived = set()
@@ -350,7 +481,14 @@ class LockstepNode(LeanNode):
                 msgs[topic] = self._previous[topic][last]
         trace.mark(self.node_name + ".fire", stamp_ns)
         tic = time.perf_counter()
-        out = self.compute(stamp_ns, msgs)
+        try:
+            out = self.compute(stamp_ns, msgs)
+        except Exception as exc:  # a bug or an input no check caught: this tick only
+            self.counters["compute_errors"] += 1
+            self.log.error(
+                "compute", f"tick {stamp_ns} ns: compute failed ({type(exc).__name__}: {exc})"
+            )
+            out = None
         self.timer.add(time.perf_counter() - tic)
         trace.mark(self.node_name + ".computed", stamp_ns)
         if out is None:
@@ -363,6 +501,13 @@ class LockstepNode(LeanNode):
         for old in sorted(self._sent)[: -self.KEEP_TICKS]:
             del self._sent[old]
         self.counters["ticks"] += 1
+        for old in [s for s in self._first_seen if s <= stamp_ns]:
+            del self._first_seen[old]
+        if self._stalled:
+            self.get_logger().info(
+                f"tick {stamp_ns * 1e-9:.3f} s computed: {', '.join(self._stalled)} back"
+            )
+            self._stalled.clear()
         if stamp_ns >= self._next_diag_ns:
             self._next_diag_ns = stamp_ns + self.DIAGNOSTICS_PERIOD_NS
             self.publish_diagnostics(stamp_ns)
@@ -374,6 +519,67 @@ class LockstepNode(LeanNode):
         self.counters["republished"] += 1
         for pub, m in out:
             pub.publish(m)
+
+    # -- liveness ------------------------------------------------------------------------------
+    def _publishers_of(self, topic: str) -> list[str]:
+        me = self.get_name()
+        return sorted(
+            {
+                i.node_name
+                for i in self.get_publishers_info_by_topic(topic)
+                if i.node_name != me and not i.node_name.startswith("_")
+            }
+        )
+
+    def waiting_for(self) -> dict[str, float]:
+        """Required topics the oldest incomplete tick has waited for longer than
+        :attr:`LIVENESS_TIMEOUT`: topic → wall seconds since that tick's first message."""
+        pending = self.sync.pending
+        if not pending:
+            return {}
+        stamp, have = next(iter(pending.items()))
+        since = self._first_seen.get(stamp)
+        if since is None:
+            return {}
+        age = time.monotonic() - since
+        if age <= self.LIVENESS_TIMEOUT:
+            return {}
+        return {t: age for t in self.sync.required if t not in have}
+
+    def _check_liveness(self) -> None:
+        now = time.monotonic()
+        missing = self.waiting_for()
+        if self._waiting is not None and now - self._waiting_since > self.LIVENESS_TIMEOUT:
+            stamp = self._waiting[0]
+            for key in self._missing(stamp):
+                topic = next((t for t, i in self.inputs.items() if i.previous == key), key)
+                missing.setdefault(topic, now - self._waiting_since)
+        for topic, age in missing.items():
+            if topic in self._stalled:
+                continue
+            self._stalled[topic] = now
+            self.counters["input_stalls"] += 1
+            pubs = self._publishers_of(topic) if topic.startswith("/") else []
+            known = self._producers.get(topic, [])
+            who = (
+                f"publishers now: {', '.join(pubs)}"
+                if pubs
+                else "no publisher now" + (f" (was: {', '.join(known)})" if known else "")
+            )
+            last = self._rx.get(topic)
+            seen = f"last message {now - last:.2f} s ago" if last is not None else "never seen"
+            self.get_logger().warning(
+                f"{self.node_name} waits for {topic} since {age:.2f} s wall ({who}; {seen})"
+            )
+        # remember who produced each input while it flows (named when it stops)
+        if now - self._started_wall > 1.0 and int(now / self.LIVENESS_PERIOD) % 20 == 0:
+            for topic in self.inputs:
+                if self._rx.get(topic, -math.inf) > now - 1.0:
+                    pubs = self._publishers_of(topic)
+                    if pubs:
+                        self._producers[topic] = pubs
+        if now - self._last_diag_wall > 1.0:  # nothing fired for a second: still report
+            self.publish_diagnostics(self._last_diag_ns)
 
     # -- diagnostics ---------------------------------------------------------------------------
     def diagnostics(self) -> dict[str, Any]:
@@ -389,6 +595,13 @@ class LockstepNode(LeanNode):
         traffic counters in the message text."""
         counters = {**self.counters, **self.extra_diagnostics(), **self.sync.counters.as_dict()}
         text = ", ".join(f"{key} {counters.pop(key)}" for key in self.normal if key in counters)
+        waiting = self.waiting_for()
+        if waiting:
+            text = "waiting for " + ", ".join(waiting) + (f"; {text}" if text else "")
+        if self.fallen:
+            text = "fallen: holding" + (f"; {text}" if text else "")
+        self._last_diag_wall = time.monotonic()
+        self._last_diag_ns = stamp_ns
         self.pub_diag.publish(
             diagnostics_msg(
                 ns_to_time(stamp_ns), self.node_name, counters, self.timer.stats(), text

@@ -313,7 +313,8 @@ def run_profile_on_graph(
             "seed": seed,
             "wall_time_s": time.perf_counter() - t_wall,
             "bag": str(bag_dir) if bag else None,
-            "gif": gif_path or None,
+            # named only if the bridge wrote it (the file appears complete or not at all)
+            "gif": gif_path if gif_path and Path(gif_path).is_file() else None,
         },
     )
     report["node_compute_ms"] = compute

@@ -13,7 +13,19 @@ from std_msgs.msg import Header
 __all__ = ["FAULT_COUNTER_PREFIXES", "diagnostics_msg"]
 
 #: Counters whose non-zero value makes the diagnostics status WARN (others are informative).
-FAULT_COUNTER_PREFIXES = ("bad_", "sync_dropped", "step_errors", "skipped", "unreachable", "held")
+FAULT_COUNTER_PREFIXES = (
+    "bad_",
+    "sync_dropped",
+    "step_errors",
+    "skipped",
+    "unreachable",
+    "held",
+    "stamp_",
+    "compute_errors",
+    "callback_errors",
+    "input_stalls",
+    "falls",
+)
 
 
 def diagnostics_msg(
