@@ -164,7 +164,7 @@ def test_ik_node_bad_input_never_nan(ros) -> None:
     limits = node.stage.kin.joint_limits
     left, right, com, _ = _targets(0)
     far = left.copy()
-    far[:3, 3] = (0.5, 0.3, 0.2)  # far out of reach
+    far[:3, 3] = (0.25, 0.25, 0.1)  # out of reach (within MAX_LEG_SPAN: not a bad message)
     nan_com = np.array([math.nan, 0.0, 0.25])
     q_nan = dict(POSE, LKneePitch=math.nan)
     cases = [

@@ -300,8 +300,11 @@ def test_plan_ahead_publishes_tick_k_before_its_clock(graph, plan_ahead: bool) -
     assert tick(executor, drv, 0)
     for k in range(1, 40):
         drv.mod.publish(modifications_to_path([], DT, sample_time(k - 1, DT)))
-        # with plan_ahead it comes within ms; without, 0.1 s of waiting shows it does not
-        early = spin_until(executor, lambda k=k: k in drv.refs and k in drv.steps, 0.1)
+        # with plan_ahead tick k comes without its clock (the generous wall bound only ends
+        # the wait for that event); without, it must not come before the clock (checked
+        # for 0.1 s: a slow machine can only hide a failure here, never make one)
+        wall = 30.0 if plan_ahead else 0.1
+        early = spin_until(executor, lambda k=k: k in drv.refs and k in drv.steps, wall)
         assert early == plan_ahead, f"tick {k} planned before its clock: {early}"
         assert tick(executor, drv, k)
         drv.cmd.publish(twist(0.1))

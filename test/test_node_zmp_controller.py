@@ -271,8 +271,9 @@ def test_stance_from_footsteps() -> None:
 
 def test_reference_cloud_round_trip_and_refusals() -> None:
     """/walk/zmp_reference as PointCloud2: exact float64 round trip through serialization
-    (odd values: subnormal, -0.0, 1e300), stamp and layout per the contract; bad layouts,
-    sizes and non-finite values are refused with ValueError."""
+    (odd values: subnormal, -0.0), stamp and layout per the contract; bad layouts, sizes,
+    non-finite values, values beyond the physical range (1e300, a 1e30 preview point) and a
+    jump of more than MAX_ZMP_SAMPLE_STEP between samples are refused with ValueError."""
     import array
 
     from rclpy.serialization import deserialize_message, serialize_message
@@ -281,9 +282,18 @@ def test_reference_cloud_round_trip_and_refusals() -> None:
     from walk_control.nodes.wire.zmp_reference import zmp_reference_from_cloud
 
     rng = np.random.default_rng(3)
-    ref = rng.normal(scale=0.1, size=(101, 2))
+    ref = np.cumsum(rng.normal(scale=0.01, size=(101, 2)), axis=0)  # a continuous path
     ref[0] = (5e-324, -0.0)
-    ref[1] = (1e300, -1e-300)
+    ref[1] = (0.1, -1e-300)
+    for far in (1e300, 1e30, 1001.0):  # a finite point beyond the world, in the preview
+        bad = ref.copy()
+        bad[57] = (far, 0.0)
+        with pytest.raises(ValueError, match="beyond"):
+            zmp_reference_from_cloud(reference_path(bad, 0), 101)
+    bad = ref.copy()
+    bad[30:] += 0.5  # a 0.5 m jump between two samples
+    with pytest.raises(ValueError, match="jumps"):
+        zmp_reference_from_cloud(reference_path(bad, 0), 101)
     msg = reference_path(ref, 123 * TICK_NS)
     back = deserialize_message(serialize_message(msg), PointCloud2)
     got = zmp_reference_from_cloud(back, 101)

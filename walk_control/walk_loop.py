@@ -86,6 +86,7 @@ def run_walk(
     planner_params: WalkParams | None = None,
     initial_joints: dict[str, float] | None = None,
     use_imu_tilt: bool = True,
+    command_limits: VelocityCommandParams | None = None,
 ) -> WalkLog:
     """Walk ``profile(t) -> (v_x, v_y, ω)`` for ``duration`` s; returns the log.
 
@@ -105,7 +106,7 @@ def run_walk(
     pattern = PatternStage(params)
     swing = SwingLegStage(params, ctrl.design.G_e)
     ik = IkStage(kinematics=ctrl.kin)
-    commands = VelocityCommandFilter(VelocityCommandParams.from_file())
+    commands = VelocityCommandFilter(command_limits or VelocityCommandParams.from_file())
     known = ctrl.kin.joint_limits
     world = NaoWorld(sim_params)
     log = WalkLog()

@@ -168,11 +168,32 @@ def from_mapping(
                 f"known: {sorted(prefix + n for n in field_names)}"
             )
     try:
-        return cls(**kwargs)
+        obj = cls(**kwargs)
     except ParameterError:
         raise
     except (TypeError, ValueError) as exc:
         raise ParameterError(f"{source}: {exc}") from exc
+    check_ranges(obj, source=source, prefix=prefix)
+    return obj
+
+
+def check_ranges(obj: Any, *, source: str = "parameters", prefix: str = "") -> None:
+    """Every field with ``metadata["range"] = (lo, hi)`` (the physical range the ROS
+    descriptor also carries) holds a value in it — scalars and each entry of a tuple.
+    The same rule at start-up (files, ``-p``) and at run time (``ros2 param set``)."""
+    for f in dataclasses.fields(obj):
+        rng = (f.metadata or {}).get("range")
+        if rng is None:
+            continue
+        lo, hi = rng
+        value = getattr(obj, f.name)
+        for v in value if isinstance(value, tuple) else (value,):
+            if isinstance(v, bool) or not isinstance(v, int | float):
+                continue  # the type is the dataclass's own check
+            if not (lo <= v <= hi):
+                raise ParameterError(
+                    f"{source}: {prefix}{f.name} must be in [{lo}, {hi}], got {value!r}"
+                )
 
 
 def require_positive(name: str, value: float) -> None:

@@ -12,7 +12,7 @@ from __future__ import annotations
 
 import math
 from collections.abc import Mapping
-from dataclasses import dataclass
+from dataclasses import dataclass, field
 from pathlib import Path
 
 import numpy as np
@@ -102,13 +102,29 @@ class ArmSwingParams:
     arm mirrors them (roll and yaw signs flipped).
     """
 
-    gain: float = 2.0  # [rad/m] ShoulderPitch change per metre of opposite-foot x
-    max_swing: float = 0.35  # [rad] bound of the ShoulderPitch offset
-    shoulder_pitch: float = 1.5  # [rad] base pose, ~arm hanging (π/2 = straight down)
-    shoulder_roll: float = 0.15  # [rad] left arm outwards (right: −)
-    elbow_yaw: float = -1.2  # [rad] left (right: −)
-    elbow_roll: float = -0.4  # [rad] left (right: −)
-    wrist_yaw: float = 0.0  # [rad] left (right: −)
+    # ranges: the Nao H25's left-arm joint limits (Aldebaran's joint table, as in the URDF);
+    # the ik node also clips every command to the URDF limits
+    gain: float = field(
+        default=2.0, metadata={"doc": "[rad/m] ShoulderPitch per m of foot x", "range": (0, 10)}
+    )
+    max_swing: float = field(
+        default=0.35, metadata={"doc": "[rad] bound of the ShoulderPitch offset", "range": (0, 1)}
+    )
+    shoulder_pitch: float = field(
+        default=1.5, metadata={"doc": "[rad] base pose (π/2: down)", "range": (-2.0857, 2.0857)}
+    )
+    shoulder_roll: float = field(
+        default=0.15, metadata={"doc": "[rad] left arm outwards", "range": (-0.3142, 1.3265)}
+    )
+    elbow_yaw: float = field(
+        default=-1.2, metadata={"doc": "[rad] left", "range": (-2.0857, 2.0857)}
+    )
+    elbow_roll: float = field(
+        default=-0.4, metadata={"doc": "[rad] left", "range": (-1.5446, -0.0349)}
+    )
+    wrist_yaw: float = field(
+        default=0.0, metadata={"doc": "[rad] left", "range": (-1.8238, 1.8238)}
+    )
 
     def __post_init__(self) -> None:
         require_nonnegative("arm_swing.gain", self.gain)

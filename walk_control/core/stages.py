@@ -441,6 +441,15 @@ class PatternStage:
         for f in plan.footsteps():
             if f.side is side and f.k_land == int(touchdown_k) and f.k_land > plan.k_now:
                 offset = xy - f.xy
+                # Fig. 5.5 keeps |s_i + m_i| <= p_max_m; a step moved by more than twice that
+                # is not the swing leg's (a forged 0.3 m step toppled the robot)
+                total = float(np.hypot(*(np.asarray(f.mod) + offset)))
+                bound = 2.0 * self.params.modification.p_max_m
+                if not total <= bound:
+                    self.modifications_refused += 1
+                    raise ModificationRefusedError(
+                        f"step modified by {total:.3f} m in total (at most {bound:.3f} m)"
+                    )
                 self.pattern.apply_modification(f.index, offset)
                 self.modifications_applied += 1
                 return offset

@@ -46,10 +46,13 @@ class SwingParams:
     """Swing-foot B-spline shape (5.4). ``control_progress`` ∈ [0, 1] along the step line,
     ``control_height`` relative heights (scaled to ``step_height``); same length."""
 
+    # ranges: the Nao's leg lifts a sole a few cm at walking height (Aldebaran's walk allows
+    # 0.005..0.04 m); 1e5 grid points scale the profile to 1e-9 of the peak
     step_height: float = field(
-        default=0.02, metadata={"doc": "[m] peak height of the sole above the ground"}
+        default=0.02,
+        metadata={"doc": "[m] peak height of the sole above the ground", "range": (0.0, 0.04)},
     )
-    degree: int = field(default=3, metadata={"doc": "B-spline degree (5.4)"})
+    degree: int = field(default=3, metadata={"doc": "B-spline degree (5.4)", "range": (1, 9)})
     control_progress: tuple[float, ...] = field(
         default=(0.0, 0.0, 0.0, 0.15, 0.6, 1.0, 1.0, 1.0, 1.0, 1.0),
         metadata={"doc": "control points along the step line, 0 = lift-off, 1 = touchdown"},
@@ -59,7 +62,8 @@ class SwingParams:
         metadata={"doc": "relative control-point heights, scaled so the peak is step_height"},
     )
     samples_for_peak: int = field(
-        default=2001, metadata={"doc": "grid used to scale the height profile"}
+        default=2001,
+        metadata={"doc": "grid used to scale the height profile", "range": (11, 100_000)},
     )
 
     def __post_init__(self) -> None:
@@ -86,6 +90,8 @@ class SwingParams:
         if min(ch) < 0 or not (max(ch) > 0):
             raise ParameterError("control_height must be >= 0 with a positive maximum")
         require_int_at_least("samples_for_peak", self.samples_for_peak, 11)
+        if n > 100:
+            raise ParameterError(f"at most 100 control points, got {n}")
 
 
 #: Phases memoised per :class:`SwingShape` (a few steps' worth of distinct ``s``).

@@ -2,7 +2,11 @@
 
 The pattern generator trusts its input; this filter is where bad commands stop:
 
-- values beyond the per-axis limits are clamped (counted),
+- a command outside the sustainable envelope is scaled back onto it along its own direction
+  (counted): the envelope is the ellipsoid ``(v_x/V_x)² + (v_y/V_y)² + (ω/Ω)² <= 1``
+  (``V_x`` forward or backward by the sign of ``v_x``), measured with
+  :mod:`walk_control.tools.envelope` (docs/operations.md): forward and turning share the
+  swing foot's reach, so their corner (0.25 m/s with −0.5 rad/s) toppled the robot;
 - NaN / inf in any axis rejects the whole command: the previous valid command is kept (counted),
 - no valid command for ``timeout`` seconds gives the zero command, from which the pattern
   generator decelerates and stops with the feet side by side (counted once per timeout).
@@ -38,13 +42,19 @@ PREFIX = "cmd_limits."
 
 @dataclass(frozen=True)
 class VelocityCommandParams:
-    """Per-axis limits of the velocity command and its timeout.
-
-    Limits are symmetric: ``|v_x| <= v_x`` etc. The pattern generator applies its own
-    kinematic clamp (``v_x <= l_f / T_ss``, Ch. 5.1) on top; these are the operator limits.
+    """The sustainable envelope of the velocity command (see the module docstring) and its
+    timeout: each limit is what the gait reaches on that axis alone, and a combination is
+    scaled back along its direction onto the ellipsoid through the three limits. The limits are the
+    achieved speeds, not only the commanded ones: the pattern generator's step limits
+    (``max_step_x`` per half cycle) bound what is reached.
     """
 
-    v_x: float = field(default=0.15, metadata={"range": (0.0, 1.0), "doc": "max |v_x| [m/s]"})
+    v_x: float = field(
+        default=0.15, metadata={"range": (0.0, 1.0), "doc": "max forward v_x [m/s]"}
+    )
+    v_x_backward: float = field(
+        default=0.10, metadata={"range": (0.0, 1.0), "doc": "max backward |v_x| [m/s]"}
+    )
     v_y: float = field(default=0.05, metadata={"range": (0.0, 1.0), "doc": "max |v_y| [m/s]"})
     omega: float = field(
         default=0.5, metadata={"range": (0.0, 5.0), "doc": "max |ω| (yaw rate) [rad/s]"}
@@ -60,6 +70,7 @@ class VelocityCommandParams:
 
     def __post_init__(self) -> None:
         require_nonnegative(PREFIX + "v_x", self.v_x)
+        require_nonnegative(PREFIX + "v_x_backward", self.v_x_backward)
         require_nonnegative(PREFIX + "v_y", self.v_y)
         require_nonnegative(PREFIX + "omega", self.omega)
         require_positive(PREFIX + "timeout", self.timeout)
@@ -88,7 +99,7 @@ class FilteredCommand:
     v_x: float  # [m/s]
     v_y: float  # [m/s]
     omega: float  # [rad/s]
-    clamped: bool  # the latest accepted command was clamped on some axis
+    clamped: bool  # the latest accepted command was scaled back onto the envelope
     rejected: bool  # the latest update was rejected (non-finite); the previous one is held
     timed_out: bool  # no valid command within the timeout: zero command
     age: float  # time since the last valid command [s] (inf before the first one)
@@ -151,26 +162,19 @@ class VelocityCommandFilter:
         if not all(_is_finite_number(v) for v in raw):
             c.rejected += 1
             self._rejected = True
+            kept = self.current(t)  # what the walk gets now (zero once timed out)
             self._warn_limited(
                 "nonfinite",
                 t,
                 f"velocity command rejected (non-finite): v_x={v_x!r} v_y={v_y!r} "
-                f"omega={omega!r}; keeping ({self._cmd[0]:.3f}, {self._cmd[1]:.3f}, "
-                f"{self._cmd[2]:.3f}) [{c.rejected} rejected so far]",
+                f"omega={omega!r}; keeping ({kept.v_x:.3f}, {kept.v_y:.3f}, "
+                f"{kept.omega:.3f}){' (timed out)' if kept.timed_out else ''} "
+                f"[{c.rejected} rejected so far]",
             )
-            return self.current(t)
-        p = self.params
-        out = []
-        clamped_names = []
-        for name, value, lim in zip(
-            ("v_x", "v_y", "omega"), raw, (p.v_x, p.v_y, p.omega), strict=True
-        ):
-            value = float(value)
-            if value > lim or value < -lim:
-                clamped_names.append(name)
-                c.clamped_axes[name] += 1
-                value = min(max(value, -lim), lim)
-            out.append(value + 0.0)  # + 0.0 turns -0.0 into 0.0
+            return kept
+        out, clamped_names = envelope_clamp(self.params, float(v_x), float(v_y), float(omega))
+        for name in clamped_names:
+            c.clamped_axes[name] += 1
         c.accepted += 1
         self._rejected = False
         self._clamped = bool(clamped_names)
@@ -179,7 +183,8 @@ class VelocityCommandFilter:
             self._warn_limited(
                 "clamp",
                 t,
-                f"velocity command clamped on {', '.join(clamped_names)}: "
+                f"velocity command scaled onto the envelope (beyond on "
+                f"{', '.join(clamped_names)}): "
                 f"({v_x:.3f}, {v_y:.3f}, {omega:.3f}) -> ({out[0]:.3f}, {out[1]:.3f}, "
                 f"{out[2]:.3f}) [{c.clamped} clamped so far]",
             )
@@ -213,6 +218,8 @@ class VelocityCommandFilter:
         """Back to the stand-still state (counters are kept)."""
         self._cmd = (0.0, 0.0, 0.0)
         self._t_valid = -math.inf
+        self._t_last = -math.inf  # a reset restarts time: no out-of-order count
+        self._last_warn.clear()
         self._clamped = self._rejected = False
         self._timed_out = self._timeout_counted = True
 
@@ -220,12 +227,39 @@ class VelocityCommandFilter:
     def _warn_limited(self, key: str, t: float, text: str) -> None:
         """At most one warning per ``key`` per ``warn_period`` of command time."""
         last = self._last_warn.get(key)
-        if last is not None and math.isfinite(t) and t - last < self.params.warn_period:
+        # time going back (a simulation reset) starts the period again: never silent for good
+        if last is not None and math.isfinite(t) and 0.0 <= t - last < self.params.warn_period:
             self.counters.warnings_suppressed += 1
             return
         self._last_warn[key] = t if math.isfinite(t) else (last or 0.0)
         self.counters.warnings += 1
         self._warn(text)
+
+
+def envelope_clamp(
+    p: VelocityCommandParams, v_x: float, v_y: float, omega: float
+) -> tuple[tuple[float, float, float], list[str]]:
+    """``(v_x, v_y, ω)`` scaled by one factor onto the envelope if outside (direction kept),
+    and the non-zero axes of a scaled command. An axis with limit 0 is dropped first."""
+    lim_x = p.v_x if v_x >= 0 else p.v_x_backward
+    vals = [v_x, v_y, omega]
+    lims = (lim_x, p.v_y, p.omega)
+    names = [n for n, v in zip(("v_x", "v_y", "omega"), vals, strict=True) if v != 0.0]
+    dropped = False
+    for i, lim in enumerate(lims):
+        if lim <= 0.0 and vals[i] != 0.0:
+            vals[i], dropped = 0.0, True
+    big = max(abs(v) for v in vals)
+    if big == 0.0:
+        return (0.0, 0.0, 0.0), names
+    # normalised by the largest value first: 1e308 must not overflow the norm
+    unit = [v / big for v in vals]
+    n = math.sqrt(sum((u / lim) ** 2 for u, lim in zip(unit, lims, strict=True) if u != 0.0))
+    if big * n <= 1.0 and not dropped:
+        return (v_x + 0.0, v_y + 0.0, omega + 0.0), []  # + 0.0 turns -0.0 into 0.0
+    if big * n <= 1.0:  # only an axis with limit 0 was dropped
+        return (vals[0] + 0.0, vals[1] + 0.0, vals[2] + 0.0), names
+    return (unit[0] / n + 0.0, unit[1] / n + 0.0, unit[2] / n + 0.0), names
 
 
 def _is_finite_number(v: object) -> bool:

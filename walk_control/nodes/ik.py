@@ -45,6 +45,7 @@ from walk_control.nodes.wire.foot_targets import foot_targets_from_msg
 from walk_control.nodes.wire.footsteps import RawFootsteps, TimelineCache
 from walk_control.nodes.wire.joint_commands import joint_command_cdr
 from walk_control.nodes.wire.odometry import odometry_msg
+from walk_control.nodes.wire.ranges import joint_state_problem
 from walk_control.nodes.wire.stamps import ns_to_time, sample_of
 
 NODE_NAME = "ik"
@@ -95,6 +96,8 @@ class IkNode(LockstepNode):
             "bad_joint_states",
             "held",
             "stance_from_targets",
+            "fallen_ticks",
+            "clipped",
         )
         super().__init__(NODE_NAME, counters=counters, **kwargs)
         defaults = config_defaults(NODE_NAME, ["controller.yaml", "kinematics.yaml"])
@@ -122,12 +125,28 @@ class IkNode(LockstepNode):
         # runs then differed); require_footsteps=false for use without a pattern generator
         p = self.node_params.value
         inputs = (
-            Input("/walk/foot_targets", PoseArray),
-            Input("/joint_states", JointState, restart=True),
+            Input("/walk/foot_targets", PoseArray, check=_check_targets, bad="bad_targets"),
+            Input(
+                "/joint_states",
+                JointState,
+                restart=True,
+                check=joint_state_problem,
+                bad="bad_joint_states",
+            ),
             # raw: parsed only when the keyframes change
-            Input("/walk/footsteps", Path, wrap=RawFootsteps, optional=not p.require_footsteps),
+            Input(
+                "/walk/footsteps",
+                Path,
+                wrap=RawFootsteps,
+                optional=not p.require_footsteps,
+                check=self._check_footsteps,
+                bad="bad_footsteps",
+            ),
         )
         self.listen(inputs, dt=p.dt)
+
+    def _check_footsteps(self, msg: RawFootsteps) -> None:
+        self._timelines.get(msg, self.node_params.value.dt)  # ValueError; compute: cached
 
     # ------------------------------------------------------------------ parameters
     def _on_node_params(self, value: IkNodeParams) -> None:
@@ -161,8 +180,15 @@ class IkNode(LockstepNode):
         self.counters["stance_from_targets"] += 1
         return self.stage.hip_yaw_side(0, None, ft)
 
+    def on_fall(self, stamp_ns: int) -> None:
+        self._last_angles = None  # _hold gives the walking pose from now on
+
     def compute(self, stamp_ns: int, msgs: dict[str, Any]) -> Outputs:
+        if self.fallen:  # the safe posture: the walking pose, no IK (docs/operations.md)
+            self.counters["fallen_ticks"] += 1
+            return [(self.pub_cmd, joint_command_cdr(stamp_ns, self._safe_pose()))]
         angles, torso = self._angles(stamp_ns, msgs)
+        angles = self._within_limits(angles)
         stamp = ns_to_time(stamp_ns)
         out: Outputs = [(self.pub_cmd, joint_command_cdr(stamp_ns, angles))]
         if torso is not None:
@@ -216,14 +242,36 @@ class IkNode(LockstepNode):
             return self._hold(), None
         return out.angles, out.torso_world
 
+    def _within_limits(self, angles: dict[str, float]) -> dict[str, float]:
+        """Every command inside the URDF's joint limits (the arms' base pose is a parameter;
+        the leg IK stays inside by itself): clipped and counted, else the dict unchanged."""
+        limits = self.stage.kin.joint_limits
+        out = None
+        for name, v in angles.items():
+            lo, hi = limits.get(name, (-math.inf, math.inf))
+            if not (lo <= v <= hi):
+                out = dict(angles) if out is None else out
+                out[name] = min(max(v, lo), hi)
+        if out is None:
+            return angles
+        self.counters["clipped"] += 1
+        self.log.warning("clipped", "joint command outside the joint limits: clipped")
+        return out
+
     def _hold(self) -> dict[str, float]:
         """The previous command, or the walking pose before the first one (never NaN)."""
         self.counters["held"] += 1
         if self._last_angles is None:
-            cz = self.node_params.value.com_height
-            pose = initial_walking_pose(cz)  # the pose the robot spawns in
-            self._last_angles = dict(pose)
+            self._last_angles = self._safe_pose()
         return self._last_angles
+
+    def _safe_pose(self) -> dict[str, float]:
+        """The walking pose the robot spawns in (feet side by side, CoM at c_z)."""
+        return dict(initial_walking_pose(self.node_params.value.com_height))
+
+
+def _check_targets(msg: PoseArray) -> None:
+    foot_targets_from_msg(msg)  # ValueError
 
 
 NODE_CLASS = IkNode

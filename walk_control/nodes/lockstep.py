@@ -32,6 +32,7 @@ executor.
 from __future__ import annotations
 
 import math
+import struct
 import time
 from collections.abc import Callable, Iterable, Sequence
 from dataclasses import dataclass
@@ -99,7 +100,10 @@ class Input:
     ``wrap``: subscribe raw (CDR bytes) and hand ``wrap(bytes)`` on (it must have the
     stamp ``stamp(wrapped)`` reads). ``restart``: a stamp going back here is a simulation
     reset. ``previous``: the message of the last computed tick is needed (``previous`` is its
-    counter key); ``optional``: joined if it came, not waited for.
+    counter key); ``optional``: joined if it came, not waited for. ``check``: the contract
+    check on arrival (``None`` or the reason; it may raise ``ValueError``): a message that
+    fails it never enters the synchroniser — it is counted under ``bad`` and logged — so a
+    malformed message cannot take the place of the real one of its tick.
     """
 
     topic: str
@@ -109,6 +113,8 @@ class Input:
     previous: str = ""
     optional: bool = False
     stamp: Callable[[Any], Any] = _header_stamp
+    check: Callable[[Any], str | None] | None = None
+    bad: str = ""
 
 
 class LockstepNode(LeanNode):
@@ -128,6 +134,8 @@ class LockstepNode(LeanNode):
     LIVENESS_TIMEOUT = 0.4
     #: [s wall] period of the liveness check (and of ``/diagnostics`` while nothing fires)
     LIVENESS_PERIOD = 0.1
+    #: [s wall] how long a malformed message waits for the real one of its tick
+    BAD_GRACE = 0.1
 
     def __init__(
         self,
@@ -181,6 +189,7 @@ class LockstepNode(LeanNode):
         self._epoch_start_ns: int | None = None  # the stamp window's reference after a restart
         # liveness: wall time of the newest message per topic, of the first message per stamp
         self._rx: dict[str, float] = {}
+        self._held_bad: dict[tuple[int, str], tuple[Any, float, str, Input]] = {}
         self._first_seen: dict[int, float] = {}
         self._producers: dict[str, list[str]] = {}
         self._stalled: dict[str, float] = {}  # topic -> wall time its stall was reported
@@ -200,6 +209,8 @@ class LockstepNode(LeanNode):
         docstring for ``fire_ahead``."""
         self.dt_ns = round(dt * 1e9)
         self.inputs = {i.topic: i for i in inputs}
+        for i in inputs:
+            self.counters.setdefault(self._bad_key(i), 0)
         self.fire_ahead = fire_ahead
         self.ahead_counter = ahead_counter
         if ahead_counter:  # counts the current inputs that came after their tick fired ahead
@@ -257,11 +268,28 @@ class LockstepNode(LeanNode):
         logs it once and sets :attr:`fallen`; a restart clears it)."""
 
     # -- inputs --------------------------------------------------------------------------------
+    @staticmethod
+    def _bad_key(i: Input) -> str:
+        return i.bad or "bad_" + i.topic.strip("/").replace("/", "_")
+
+    def _reject(self, i: Input, reason: str) -> None:
+        key = self._bad_key(i)
+        self.counters[key] = self.counters.get(key, 0) + 1
+        self.log.warning(key, f"{i.topic} rejected: {reason[:200]}")
+
+    def _on_raw(self, i: Input, data: bytes) -> None:
+        assert i.wrap is not None
+        try:
+            msg = i.wrap(data)
+        except (ValueError, TypeError, IndexError, struct.error) as exc:
+            self._reject(i, f"undecodable ({type(exc).__name__}: {exc})")
+            return
+        self._on_input(i, msg)
+
     def _subscribe(self, i: Input) -> None:
         if i.wrap is not None:
-            wrap = i.wrap
             self.create_subscription(
-                i.msg_type, i.topic, lambda m: self._on_input(i, wrap(m)), LOCKSTEP_QOS, raw=True
+                i.msg_type, i.topic, lambda m: self._on_raw(i, m), LOCKSTEP_QOS, raw=True
             )
         else:
             self.create_subscription(
@@ -339,6 +367,53 @@ class LockstepNode(LeanNode):
         ns = stamp_to_ns(i.stamp(msg))
         if not self._stamp_ok(i.topic, ns):
             return
+        if i.check is not None:
+            try:
+                reason = i.check(msg)
+            except (ValueError, TypeError, IndexError) as exc:
+                reason = str(exc) or type(exc).__name__
+            if reason:
+                self._hold_bad(i, ns, msg, reason)
+                return
+            held = self._held_bad.pop((ns, i.topic), None)
+            if held is not None:  # the real message came: the malformed one is rejected
+                self._reject(i, held[2])
+        self._accept(i, ns, msg)
+
+    def _hold_bad(self, i: Input, ns: int, msg: Any, reason: str) -> None:
+        """A message failing its contract check waits :attr:`BAD_GRACE` wall seconds for the
+        real one of its tick (which then replaces it: the bad one is counted as rejected);
+        only if none comes is it passed on, for the node's compute to count and hold."""
+        last = self.sync.last_fired
+        if not i.previous and last is not None and ns <= last:
+            self._reject(i, reason)  # its tick is computed already
+            return
+        key = (ns, i.topic)
+        if key in self._held_bad:
+            self._reject(i, self._held_bad[key][2])  # the older malformed one
+        self._held_bad[key] = (msg, time.monotonic(), reason, i)
+        while len(self._held_bad) > 20:
+            oldest = min(self._held_bad)
+            _, _, why, j = self._held_bad.pop(oldest)
+            self._reject(j, why)
+
+    def _release_bad(self, now: float) -> None:
+        """Held malformed messages whose grace is over go on to compute (see _hold_bad)."""
+        for key in [k for k, v in self._held_bad.items() if now - v[1] > self.BAD_GRACE]:
+            msg, _, reason, i = self._held_bad.pop(key)
+            ns = key[0]
+            last = self.sync.last_fired
+            if not i.previous and last is not None and ns <= last:
+                self._reject(i, reason)  # the tick went on without it
+                continue
+            self.log.warning(
+                "bad_used",
+                f"{i.topic} of {ns * 1e-9:.3f} s malformed ({reason[:120]}), "
+                "no other came: the node holds / measures nothing this tick",
+            )
+            self._accept(i, ns, msg)
+
+    def _accept(self, i: Input, ns: int, msg: Any) -> None:
         self._rx[i.topic] = now = time.monotonic()
         if i.previous:  # an input of the next tick, stamped with this one's
             trace.mark(self.node_name + ".previous", ns, i.topic)
@@ -408,6 +483,7 @@ class LockstepNode(LeanNode):
         self.fallen = False
         self._first_seen.clear()
         self._stalled.clear()
+        self._held_bad.clear()
         self.sync.reset()
         self._sent.clear()
         self._arrived = set()
@@ -548,6 +624,8 @@ class LockstepNode(LeanNode):
 
     def _check_liveness(self) -> None:
         now = time.monotonic()
+        if self._held_bad:
+            self._release_bad(now)
         missing = self.waiting_for()
         if self._waiting is not None and now - self._waiting_since > self.LIVENESS_TIMEOUT:
             stamp = self._waiting[0]

@@ -205,10 +205,19 @@ class PatternGeneratorNode(LockstepNode):
         self._apply_node_params()
         inputs = (
             Input("/clock", ClockMsg, restart=True, stamp=_clock_stamp),
-            Input("/walk/step_modification", Path, previous="modification"),
+            Input(
+                "/walk/step_modification",
+                Path,
+                previous="modification",
+                check=self._check_modification,
+                bad="bad_modification_msgs",
+            ),
         )
         p = self.node_params
         self.listen(inputs, dt=self.dt, fire_ahead=p.plan_ahead, ahead_counter="planned_ahead")
+
+    def _check_modification(self, msg: Path) -> None:
+        modifications_from_path(msg, self.dt)  # ValueError
 
     # ------------------------------------------------------------------ parameters
     def _on_cmd_limits(self, value: VelocityCommandParams) -> None:
@@ -330,8 +339,11 @@ class PatternGeneratorNode(LockstepNode):
         self._apply_scheduled_commands(k)
         cmd = self.filter.current(k * self.dt)
         walk = True if self.node_params.step_in_place and not cmd.timed_out else None
+        v = (cmd.v_x, cmd.v_y, cmd.omega)
+        if self.fallen:  # no more steps: the plan comes to a stand (until /sim/reset)
+            v, walk = (0.0, 0.0, 0.0), None
         try:
-            ref, timeline = self.stage.tick(k, (cmd.v_x, cmd.v_y, cmd.omega), walk)
+            ref, timeline = self.stage.tick(k, v, walk)
         except ValueError as exc:  # the core refuses (e.g. time went backwards): skip the tick
             self.counters["plan_errors"] += 1
             self.log.warning("plan", f"tick {k} not planned: {exc}")

@@ -54,6 +54,7 @@ from walk_control.nodes.wire.cdr import path_msg_cdr
 from walk_control.nodes.wire.controller_state import controller_error_from_msg
 from walk_control.nodes.wire.foot_targets import foot_targets_cdr
 from walk_control.nodes.wire.footsteps import RawFootsteps, TimelineCache
+from walk_control.nodes.wire.ranges import imu_problem
 from walk_control.nodes.wire.sensors import tilt_from_imu
 from walk_control.nodes.wire.stamps import ns_to_time, sample_of
 from walk_control.nodes.wire.step_modification import modifications_to_path
@@ -84,9 +85,21 @@ class SwingLegNode(LockstepNode):
 
     def __init__(self, **kwargs: Any) -> None:
         inputs = (
-            Input("/walk/controller_state", JointState),
-            Input("/walk/footsteps", Path, wrap=RawFootsteps, restart=True),
-            Input("/imu", Imu),
+            Input(
+                "/walk/controller_state",
+                JointState,
+                check=_check_state,
+                bad="bad_controller_state",
+            ),
+            Input(
+                "/walk/footsteps",
+                Path,
+                wrap=RawFootsteps,
+                restart=True,
+                check=self._check_footsteps,
+                bad="bad_footsteps",
+            ),
+            Input("/imu", Imu, check=imu_problem, bad="bad_imu"),
         )
         counters = ("modifications", "bad_footsteps", "bad_controller_state", "bad_imu")
         normal = ("modifications", "sync_received", "sync_fired")
@@ -138,6 +151,9 @@ class SwingLegNode(LockstepNode):
         self.pub_mod = self.create_publisher(Path, "/walk/step_modification", LOCKSTEP_QOS)
         self.pub_targets = self.create_publisher(PoseArray, "/walk/foot_targets", LOCKSTEP_QOS)
         self.listen(inputs, dt=p.dt)
+
+    def _check_footsteps(self, msg: RawFootsteps) -> None:
+        self._timelines.get(msg, self.dt)  # ValueError; compute hits the cache
 
     # ------------------------------------------------------------------ parameters
     def _on_node_params(self, value: SwingNodeParams) -> None:
@@ -202,6 +218,10 @@ class SwingLegNode(LockstepNode):
                 path_msg_cdr(modifications_to_path(mods, self.dt, ns_to_time(stamp_ns))),
             ),
         ]
+
+
+def _check_state(msg: JointState) -> None:
+    controller_error_from_msg(msg)  # ValueError
 
 
 NODE_CLASS = SwingLegNode

@@ -48,6 +48,7 @@ from walk_control.nodes.wire.controller_state import controller_state_cdr
 from walk_control.nodes.wire.foot_targets import foot_targets_from_msg
 from walk_control.nodes.wire.footsteps import RawFootsteps, TimelineCache
 from walk_control.nodes.wire.points import point_msg
+from walk_control.nodes.wire.ranges import fsr_problem, imu_problem, joint_state_problem
 from walk_control.nodes.wire.sensors import measurement_from_msgs
 from walk_control.nodes.wire.stamps import ns_to_time, sample_of, stamp_to_ns
 from walk_control.nodes.wire.zmp_reference import zmp_reference_from_cloud
@@ -61,16 +62,41 @@ class ZmpControllerNode(LockstepNode):
     """See the module docstring. ``stage`` and ``last_output`` are public."""
 
     def __init__(self, **kwargs: Any) -> None:
+        # contract checks on arrival (wire.ranges): a malformed message never takes the
+        # place of its tick's real one in the synchroniser
         inputs = (
-            Input("/joint_states", JointState, restart=True),
-            Input("/imu", Imu),
-            Input("/fsr/raw", JointState),
-            Input("/walk/zmp_reference", PointCloud2),
+            Input(
+                "/joint_states",
+                JointState,
+                restart=True,
+                check=joint_state_problem,
+                bad="bad_joint_states",
+            ),
+            Input("/imu", Imu, check=imu_problem, bad="bad_imu"),
+            Input("/fsr/raw", JointState, check=fsr_problem, bad="bad_fsr"),
+            Input(
+                "/walk/zmp_reference",
+                PointCloud2,
+                check=self._check_reference,
+                bad="bad_reference",
+            ),
             # raw: parsed only when the keyframes change (RawFootsteps, TimelineCache)
-            Input("/walk/footsteps", Path, wrap=RawFootsteps),
+            Input(
+                "/walk/footsteps",
+                Path,
+                wrap=RawFootsteps,
+                check=self._check_footsteps,
+                bad="bad_footsteps",
+            ),
             # the swing sole's planned pose of sample k: the targets of tick k-1 (waited for,
             # else the result depended on arrival order: seen 4 fallbacks in one of two runs)
-            Input("/walk/foot_targets", PoseArray, previous="targets"),
+            Input(
+                "/walk/foot_targets",
+                PoseArray,
+                previous="targets",
+                check=_check_targets,
+                bad="bad_foot_targets",
+            ),
         )
         counters = (
             "bad_joint_states",
@@ -101,6 +127,12 @@ class ZmpControllerNode(LockstepNode):
         self.pub_zmp = self.create_publisher(PointStamped, "/walk/zmp", RELIABLE_QOS)
         self.pub_zmp_meas = self.create_publisher(PointStamped, "/walk/zmp_measured", RELIABLE_QOS)
         self.listen(inputs, dt=self.controller_params.dt)
+
+    def _check_reference(self, msg: PointCloud2) -> None:
+        zmp_reference_from_cloud(msg, self.stage.params.preview_samples + 1)  # ValueError
+
+    def _check_footsteps(self, msg: RawFootsteps) -> None:
+        self._timelines.get(msg, self.stage.params.dt)  # ValueError; compute hits the cache
 
     def _on_feedback(self, value: FeedbackParams) -> None:
         self.stage.feedback = value
@@ -184,6 +216,10 @@ class ZmpControllerNode(LockstepNode):
         if self.pub_zmp_meas.get_subscription_count() and np.all(np.isfinite(out.measured_zmp)):
             msgs.append((self.pub_zmp_meas, point_msg(stamp, *out.measured_zmp, 0.0)))
         return msgs
+
+
+def _check_targets(msg: PoseArray) -> None:
+    foot_targets_from_msg(msg)  # ValueError
 
 
 NODE_CLASS = ZmpControllerNode

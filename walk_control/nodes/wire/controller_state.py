@@ -12,6 +12,7 @@ from sensor_msgs.msg import JointState
 from walk_control.core.stages import ControllerOutput
 from walk_control.nodes.wire.cdr import JointStateWriter
 from walk_control.nodes.wire.frames import ODOM_FRAME
+from walk_control.nodes.wire.ranges import MAX_COM_SPEED, MAX_CONTROL_ERROR, WORLD_EXTENT
 
 __all__ = [
     "CONTROLLER_STATE_NAMES",
@@ -83,4 +84,9 @@ def controller_error_from_msg(msg: JointState) -> tuple[np.ndarray, np.ndarray]:
         if not all(map(math.isfinite, vals)):
             raise ValueError(f"controller_state: non-finite values in {names}")
         out.append(np.array(vals).reshape(3, 2))
-    return out[0], out[1]
+    e, x = out
+    if not (np.abs(e) <= MAX_CONTROL_ERROR).all():
+        raise ValueError(f"controller_state: |e_k| beyond {MAX_CONTROL_ERROR} m")
+    if not (np.abs(x[[0, 2]]) <= WORLD_EXTENT).all() or not (np.abs(x[1]) <= MAX_COM_SPEED).all():
+        raise ValueError("controller_state: x̂_(k+1) outside the physical range")
+    return e, x

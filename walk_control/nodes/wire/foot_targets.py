@@ -16,6 +16,7 @@ from std_msgs.msg import Header
 from walk_control.core.stages import FootTargets, Pose7, pose7_to_matrix
 from walk_control.nodes.wire.cdr import pose_array_cdr
 from walk_control.nodes.wire.frames import ODOM_FRAME
+from walk_control.nodes.wire.ranges import MAX_LEG_SPAN, WORLD_EXTENT
 
 __all__ = [
     "foot_targets_cdr",
@@ -61,8 +62,18 @@ def foot_targets_from_msg(msg: PoseArray) -> FootTargets:
             raise ValueError(f"foot_targets pose {i}: quaternion norm {n} is not 1")
     for name, p in zip(("left", "right", "com"), msg.poses, strict=True):
         t = p.position  # the unit quaternions are finite, so only the positions can be not
-        if not (math.isfinite(t.x) and math.isfinite(t.y) and math.isfinite(t.z)):
-            raise ValueError(f"foot_targets: {name} pose is not finite")
+        if not (
+            abs(t.x) <= WORLD_EXTENT and abs(t.y) <= WORLD_EXTENT and abs(t.z) <= WORLD_EXTENT
+        ):
+            raise ValueError(
+                f"foot_targets: {name} position non-finite or beyond ±{WORLD_EXTENT} m"
+            )
+    c = msg.poses[2].position
+    for name, p in zip(("left", "right"), msg.poses[:2], strict=True):
+        t = p.position
+        span = math.sqrt((t.x - c.x) ** 2 + (t.y - c.y) ** 2 + (t.z - c.z) ** 2)
+        if not (span <= MAX_LEG_SPAN):
+            raise ValueError(f"foot_targets: {name} sole {span:.3f} m from the CoM target")
     left, right, com = (_pose7(p) for p in msg.poses)
     return FootTargets(left, right, com)
 

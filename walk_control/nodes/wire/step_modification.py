@@ -7,7 +7,6 @@ touchdown sample, position its new world target (x, y); no modification → empt
 
 from __future__ import annotations
 
-import math
 from collections.abc import Iterable
 
 from builtin_interfaces.msg import Time
@@ -17,6 +16,7 @@ from std_msgs.msg import Header
 from walk_control.core.gait import Side
 from walk_control.nodes.wire.footsteps import pose_stamped
 from walk_control.nodes.wire.frames import FRAME_OF_SIDE, ODOM_FRAME, SIDE_OF_FRAME
+from walk_control.nodes.wire.ranges import WORLD_EXTENT
 from walk_control.nodes.wire.stamps import dt_ns, sample_of
 
 __all__ = ["modifications_from_path", "modifications_to_path"]
@@ -41,7 +41,7 @@ def modifications_from_path(path: Path, dt: float) -> list[tuple[Side, int, tupl
         if side is None:
             raise ValueError(f"step_modification: unknown frame_id {ps.header.frame_id!r}")
         x, y = ps.pose.position.x, ps.pose.position.y
-        if not (math.isfinite(x) and math.isfinite(y)):
-            raise ValueError("step_modification: non-finite target")
+        if not (abs(x) <= WORLD_EXTENT and abs(y) <= WORLD_EXTENT):  # NaN fails too
+            raise ValueError(f"step_modification: target non-finite or beyond ±{WORLD_EXTENT} m")
         out.append((side, sample_of(ps.header.stamp, dt), (float(x), float(y))))
     return out

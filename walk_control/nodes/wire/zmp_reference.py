@@ -14,6 +14,7 @@ from builtin_interfaces.msg import Time
 from sensor_msgs.msg import PointCloud2, PointField
 
 from walk_control.nodes.wire.frames import ODOM_FRAME
+from walk_control.nodes.wire.ranges import MAX_ZMP_SAMPLE_STEP, WORLD_EXTENT
 
 __all__ = ["ZMP_CLOUD_FIELDS", "zmp_reference_from_cloud", "zmp_reference_to_cloud"]
 
@@ -77,6 +78,8 @@ def zmp_reference_from_cloud(msg: PointCloud2, expected: int) -> np.ndarray:
         raise ValueError(f"zmp_reference: {len(data)} data bytes, expected {24 * expected}")
     pts = np.frombuffer(data, dtype="<f8").reshape(expected, 3)
     ref = pts[:, :2].astype(float)  # a writable native copy
-    if not np.isfinite(ref).all():
-        raise ValueError("zmp_reference contains non-finite values")
+    if not (np.abs(ref) <= WORLD_EXTENT).all():  # NaN fails too
+        raise ValueError(f"zmp_reference: a value non-finite or beyond ±{WORLD_EXTENT} m")
+    if len(ref) > 1 and not (np.abs(np.diff(ref, axis=0)) <= MAX_ZMP_SAMPLE_STEP).all():
+        raise ValueError(f"zmp_reference jumps by more than {MAX_ZMP_SAMPLE_STEP} m per sample")
     return ref
