@@ -28,10 +28,14 @@ pattern_generator:
       support_x_max: 0.070
       support_y_inner: 0.019
       support_y_outer: 0.030
-    cmd_limits:                # velocity-command filter (walk_control.core.velocity_command)
-      v_x: 0.25                # [m/s] max |v_x|
+    cmd_limits:                # velocity-command filter (walk_control.core.velocity_command):
+                               # the ellipsoid through these limits is what the gait sustains
+                               # (python -m walk_control.tools.envelope, docs/operations.md);
+                               # outside it a command is scaled back along its direction
+      v_x: 0.20                # [m/s] forward (0.25 reached 0.213: max_step_x per half cycle)
+      v_x_backward: 0.10       # [m/s] backward |v_x| (-0.10 reached -0.101)
       v_y: 0.05                # [m/s] max |v_y|
-      omega: 0.5               # [rad/s] max |omega|
+      omega: 0.5               # [rad/s] max |omega| (reached 0.534 alone)
       timeout: 0.5             # [s] no valid command this long -> zero command (stop)
       warn_period: 1.0         # [s] rate limit of the filter's warnings
 swing_leg:

@@ -83,6 +83,8 @@ MODES = ("lockstep", "realtime")
 RUNTIME_PARAMS = ("timeout", "step_on_timeout", "max_lag", "latency_skip", "command_hold_timeout")
 #: a /sim/* JSON payload longer than this is rejected before it is parsed
 MAX_JSON_CHARS = 4096
+#: [s wall] lockstep: a malformed command of the current tick waits this long for a good one
+BAD_COMMAND_GRACE = 0.1
 #: /sim/reset keys that cannot change in a running graph (the walk nodes' period)
 RESET_FIXED_KEYS = ("dt",)
 _FSR_RAW_CDR = JointStateWriter("sole", FSR_FRAMES)
@@ -220,6 +222,7 @@ class SimBridgeNode(LeanNode):
             "resets": 0,
             "bad_resets": 0,
             "command_losses": 0,
+            "rejected_commands": 0,
             "callback_errors": 0,
             "param_refusals": 0,
         }
@@ -263,6 +266,7 @@ class SimBridgeNode(LeanNode):
         self.pub_epoch.publish(epoch_msg(self.epoch))
         self._last_cmd_wall: float | None = None  # realtime: wall time of the newest command
         self._holding = False  # realtime: the bridge holds the walking pose (commands lost)
+        self._held_cmd: tuple[int, dict[str, float] | None, float, str] | None = None
         self._published_at = time.monotonic()
         self._rt_start: float | None = None
         self._rt_t0: float | None = None  # realtime: wall time of tick 0 (for rate_hz)
@@ -466,11 +470,49 @@ class SimBridgeNode(LeanNode):
             self.counts["future_commands"] += 1
             self.log.warning("future", f"command stamped {ns} ns ahead of tick {self.tick_ns}")
             return
+        problem = self._command_problem(targets)
+        if problem:
+            # held back: a malformed command with the current stamp must not take the place
+            # of the real one; used (sanitised) only if none comes within BAD_COMMAND_GRACE
+            self._held_cmd = (ns, targets, time.monotonic(), problem)
+            return
+        if self._held_cmd is not None:
+            self.counts["rejected_commands"] += 1
+            self.log.warning("rejected", f"command for tick {self.obs.tick}: {self._held_cmd[3]}")
+            self._held_cmd = None
         if targets:
             self._apply_targets(targets)
         self._step(None)
 
+    def _release_held_command(self) -> None:
+        """The malformed command of this tick, sanitised, after the grace (see _on_command)."""
+        held = self._held_cmd
+        if held is None or time.monotonic() - held[2] <= BAD_COMMAND_GRACE:
+            return
+        self._held_cmd = None
+        ns, targets, _, problem = held
+        if ns != self.tick_ns:
+            return
+        self.log.warning("sanitised", f"command for tick {self.obs.tick} sanitised: {problem}")
+        if targets is not None:  # (a malformed one was counted on arrival)
+            self._apply_targets(targets)
+        self._step(None)
+
+    def _command_problem(self, targets: dict[str, float] | None) -> str:
+        """Lockstep steps only on a command whose every entry is a known joint with a finite
+        value (a malformed one with the current stamp must not advance the robot)."""
+        if targets is None:
+            return "names and positions differ in length"
+        limits = self.world.command_filter.limits
+        for name, value in targets.items():
+            if name not in limits:
+                return f"unknown joint {name[:40]!r}"
+            if not math.isfinite(value):
+                return f"non-finite target for {name}"
+        return ""
+
     def _watchdog(self) -> None:
+        self._release_held_command()
         if not self.started:
             if self._ready():
                 self.started = True

@@ -31,21 +31,48 @@ def test_valid_command_passes_unchanged() -> None:
     assert f.counters.accepted == 1 and f.counters.clamped == 0 and warnings == []
 
 
-def test_clamped_per_axis_and_counted() -> None:
-    """Values beyond the limits are clamped to ±limit on each axis, counted per axis."""
+def _norm(p: VelocityCommandParams, v: tuple[float, float, float]) -> float:
+    lim_x = p.v_x if v[0] >= 0 else p.v_x_backward
+    return math.sqrt((v[0] / lim_x) ** 2 + (v[1] / p.v_y) ** 2 + (v[2] / p.omega) ** 2)
+
+
+def test_clamp_keeps_direction_onto_the_envelope() -> None:
+    """A command outside the ellipsoid through the limits is scaled by one factor onto it
+    (its direction kept, not each axis saturated at its corner); counted per axis."""
     f, warnings = make()
     out = f.update(0.0, 0.3, -0.2, 2.0)
+    got = (out.v_x, out.v_y, out.omega)
     print(out, f.counters.clamped_axes, warnings)
-    assert (out.v_x, out.v_y, out.omega) == (P.v_x, -P.v_y, P.omega)
-    assert out.clamped
-    out = f.update(0.1, -0.5, 0.01, 0.0)
-    assert (out.v_x, out.v_y, out.omega) == (-P.v_x, 0.01, 0.0)
+    assert _norm(P, got) == pytest.approx(1.0, abs=1e-12)
+    assert np.allclose(np.cross(got, (0.3, -0.2, 2.0)), 0.0, atol=1e-15)  # same direction
+    assert got[0] > 0 and got[1] < 0 and got[2] > 0 and out.clamped
+    out = f.update(0.1, -0.5, 0.01, 0.0)  # backward: v_x_backward is the limit
+    assert _norm(P, (out.v_x, out.v_y, out.omega)) == pytest.approx(1.0, abs=1e-12)
+    assert out.v_y / out.v_x == pytest.approx(0.01 / -0.5) and out.omega == 0.0
     assert f.counters.clamped == 2
-    assert f.counters.clamped_axes == {"v_x": 2, "v_y": 1, "omega": 1}
+    assert f.counters.clamped_axes == {"v_x": 2, "v_y": 2, "omega": 1}
     assert len(warnings) == 1  # second clamp within warn_period is suppressed
     assert f.counters.warnings_suppressed == 1
-    out = f.update(0.2, 0.05, 0.0, 0.0)
-    assert not out.clamped
+    out = f.update(0.2, 0.05, 0.0, 0.0)  # inside: unchanged
+    assert not out.clamped and out.v_x == 0.05
+    # 1e308 does not overflow the norm: the limit along that axis
+    out = f.update(0.3, 1e308, 0.0, 0.0)
+    assert (out.v_x, out.v_y, out.omega) == (P.v_x, 0.0, 0.0)
+
+
+def test_shipped_envelope_scales_the_corner_that_toppled_the_robot() -> None:
+    """0.25 m/s with -0.5 rad/s (fell at 3.4 s, tools/envelope.py) is scaled to the point of
+    the shipped envelope in that direction ((0.156, -0.312) walked; docs/operations.md);
+    the demo's commands are inside and pass unchanged."""
+    p = VelocityCommandParams.from_file()
+    f = VelocityCommandFilter(p)
+    out = f.update(0.0, 0.25, 0.0, -0.5)
+    print(p, out)
+    assert out.omega / out.v_x == pytest.approx(-2.0)
+    assert out.v_x == pytest.approx(0.156, abs=1e-3) and out.clamped
+    for cmd in ((0.1, 0.0, 0.0), (0.0, 0.05, 0.0), (0.0, 0.0, 0.3), (0.07, 0.035, 0.0)):
+        out = f.update(1.0, *cmd)
+        assert (out.v_x, out.v_y, out.omega) == cmd and not out.clamped
 
 
 @pytest.mark.parametrize(
@@ -85,8 +112,8 @@ def test_timeout_gives_zero_and_resumes() -> None:
     f, warnings = make()
     out = f.current(0.0)
     assert out.is_zero and out.timed_out  # nothing received yet: stand still
-    f.update(1.0, 0.1, 0.0, 0.1)
-    assert f.current(1.5).v_x == 0.1  # exactly at the timeout still valid
+    f.update(1.0, 0.05, 0.0, 0.1)
+    assert f.current(1.5).v_x == 0.05  # exactly at the timeout still valid
     out = f.current(1.5001)
     print(out, f.counters, warnings)
     assert out.is_zero and out.timed_out
@@ -149,3 +176,23 @@ def test_params_from_shipped_config() -> None:
     p = VelocityCommandParams.from_file()
     print(p)
     assert p.timeout > 0 and p.v_x >= 0 and p.v_y >= 0 and p.omega >= 0
+
+
+def test_warnings_after_time_goes_back_and_kept_command_after_timeout() -> None:
+    """After a simulation reset (time back to 0) the filter warns again (it used to stay
+    silent until sim time caught up); a NaN after a timeout names the zero it keeps."""
+    f, warnings = make()
+    f.update(5.0, 0.05, 0.0, 0.0)
+    f.update(5.1, math.nan, 0.0, 0.0)  # warned
+    f.update(5.2, math.nan, 0.0, 0.0)  # suppressed (within warn_period)
+    assert sum("non-finite" in w for w in warnings) == 1
+    f.update(0.0, math.nan, 0.0, 0.0)  # time went back without reset(): warns again
+    assert sum("non-finite" in w for w in warnings) == 2
+    f.reset()
+    f.update(0.1, math.nan, 0.0, 0.0)
+    assert sum("non-finite" in w for w in warnings) == 3
+    f.update(1.0, 0.05, 0.0, 0.0)
+    f.current(2.0)  # timed out
+    f.update(3.5, math.nan, 0.0, 0.0)
+    print(warnings[-1])
+    assert "keeping (0.000, 0.000, 0.000) (timed out)" in warnings[-1]

@@ -219,6 +219,7 @@ def run_profile_on_graph(
     stop_on_fall: bool = True,
     progress: bool = True,
     stall_timeout: float = 60.0,
+    extra_nodes: Any = None,
 ) -> GraphRun:
     """Start the graph, drive ``segments`` on ``/cmd_vel``, collect, stop; build the report."""
     from walk_control.bag.recorder_node import BagRecorder
@@ -259,6 +260,8 @@ def run_profile_on_graph(
         observer = GraphObserver(graph)
         driver = _make_driver(segments, collector, observer.context)
         observer.add(driver.node)
+        for extra in extra_nodes(observer.context) if extra_nodes is not None else ():
+            observer.add(extra)  # e.g. the fuzz test's publisher of malformed messages
         recorder = BagRecorder(driver.node, bag_dir) if bag else None
         interactive = sys.stdout.isatty()
         end_ns = round(duration * 1e9)
