@@ -11,7 +11,7 @@ export ROS_DOMAIN_ID ?= $(shell echo $$(( $$$$ % 100 + 101 )))
 export AMENT_PREFIX_PATH := $(abspath $(VENV))
 export MPLBACKEND := Agg
 
-.PHONY: setup test lint format demo bench experiments clean
+.PHONY: setup test lint format demo bench experiments clean fuzz-soak
 
 setup: $(STAMP)
 
@@ -35,6 +35,10 @@ test: lint
 
 demo: setup
 	$(BIN)/nao-walk demo --out out/demo
+
+# the fuzz test of test/test_fuzz.py for FUZZ_SOAK_S seconds of walking (default 120)
+fuzz-soak: setup
+	FUZZ_SOAK_S=$${FUZZ_SOAK_S:-120} $(BIN)/python -m pytest -q -s test/test_fuzz.py
 
 bench: setup
 	$(BIN)/nao-walk bench

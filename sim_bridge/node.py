@@ -74,6 +74,7 @@ from walk_control.nodes.common import (
 from walk_control.nodes.lean import LeanNode
 from walk_control.nodes.wire.cdr import JointStateWriter, clock_cdr
 from walk_control.nodes.wire.epoch import EPOCH_TOPIC, SimEpoch, epoch_msg
+from walk_control.nodes.wire.ranges import MAX_JOINT_ANGLE
 from walk_control.nodes.wire.sensors import imu_cdr
 from walk_control.nodes.wire.stamps import ns_to_time, stamp_to_ns
 
@@ -83,8 +84,6 @@ MODES = ("lockstep", "realtime")
 RUNTIME_PARAMS = ("timeout", "step_on_timeout", "max_lag", "latency_skip", "command_hold_timeout")
 #: a /sim/* JSON payload longer than this is rejected before it is parsed
 MAX_JSON_CHARS = 4096
-#: [s wall] lockstep: a malformed command of the current tick waits this long for a good one
-BAD_COMMAND_GRACE = 0.1
 #: /sim/reset keys that cannot change in a running graph (the walk nodes' period)
 RESET_FIXED_KEYS = ("dt",)
 _FSR_RAW_CDR = JointStateWriter("sole", FSR_FRAMES)
@@ -266,7 +265,6 @@ class SimBridgeNode(LeanNode):
         self.pub_epoch.publish(epoch_msg(self.epoch))
         self._last_cmd_wall: float | None = None  # realtime: wall time of the newest command
         self._holding = False  # realtime: the bridge holds the walking pose (commands lost)
-        self._held_cmd: tuple[int, dict[str, float] | None, float, str] | None = None
         self._published_at = time.monotonic()
         self._rt_start: float | None = None
         self._rt_t0: float | None = None  # realtime: wall time of tick 0 (for rate_hz)
@@ -471,48 +469,32 @@ class SimBridgeNode(LeanNode):
             self.log.warning("future", f"command stamped {ns} ns ahead of tick {self.tick_ns}")
             return
         problem = self._command_problem(targets)
-        if problem:
-            # held back: a malformed command with the current stamp must not take the place
-            # of the real one; used (sanitised) only if none comes within BAD_COMMAND_GRACE
-            self._held_cmd = (ns, targets, time.monotonic(), problem)
-            return
-        if self._held_cmd is not None:
+        if problem:  # not stepped on: tick k waits for a usable one (watchdog: re-publish)
             self.counts["rejected_commands"] += 1
-            self.log.warning("rejected", f"command for tick {self.obs.tick}: {self._held_cmd[3]}")
-            self._held_cmd = None
+            self.log.warning("rejected", f"command for tick {self.obs.tick} rejected: {problem}")
+            return
         if targets:
             self._apply_targets(targets)
         self._step(None)
 
-    def _release_held_command(self) -> None:
-        """The malformed command of this tick, sanitised, after the grace (see _on_command)."""
-        held = self._held_cmd
-        if held is None or time.monotonic() - held[2] <= BAD_COMMAND_GRACE:
-            return
-        self._held_cmd = None
-        ns, targets, _, problem = held
-        if ns != self.tick_ns:
-            return
-        self.log.warning("sanitised", f"command for tick {self.obs.tick} sanitised: {problem}")
-        if targets is not None:  # (a malformed one was counted on arrival)
-            self._apply_targets(targets)
-        self._step(None)
-
     def _command_problem(self, targets: dict[str, float] | None) -> str:
-        """Lockstep steps only on a command whose every entry is a known joint with a finite
-        value (a malformed one with the current stamp must not advance the robot)."""
+        """Lockstep steps only on a command whose every entry is a known joint with a value
+        within ±2π (beyond the limits but physical: clamped): a malformed one with the
+        current stamp must neither drive the robot nor advance it (one with a single 1e308
+        among zeros, clamped and applied, toppled it)."""
         if targets is None:
             return "names and positions differ in length"
         limits = self.world.command_filter.limits
         for name, value in targets.items():
             if name not in limits:
+                self.world.command_filter.counters.unknown += 1
                 return f"unknown joint {name[:40]!r}"
-            if not math.isfinite(value):
-                return f"non-finite target for {name}"
+            if not abs(value) <= MAX_JOINT_ANGLE:  # NaN fails too
+                self.world.command_filter.counters.non_finite += 1
+                return f"target {value!r} for {name} non-finite or beyond ±2π rad"
         return ""
 
     def _watchdog(self) -> None:
-        self._release_held_command()
         if not self.started:
             if self._ready():
                 self.started = True

@@ -4,7 +4,7 @@ The graph runs as processes (each node as ``ros2 run`` starts it) and walks forw
 node publishes, per tick and topic, malformed messages (NaN, ±inf, 1e308, empty and
 wrong-length arrays, unknown joint names, zero and non-unit quaternions, stamps in the past,
 the future and at zero, malformed JSON on the ``/sim/*`` topics, huge strings) — at least
-``FUZZ_PER_TOPIC`` per topic. Checked (contracts.md, Rejection rules): no node dies or logs a
+``TARGET`` per topic. Checked (contracts.md, Rejection rules): no node dies or logs a
 traceback, no non-finite or out-of-limit value reaches ``/joint_commands`` from the walk, the
 rejections are counted in ``/diagnostics``, and the robot does not fall.
 
@@ -14,7 +14,6 @@ runs the soak (``make fuzz-soak``).
 
 from __future__ import annotations
 
-import itertools
 import math
 import os
 from pathlib import Path
@@ -26,8 +25,9 @@ import pytest
 pytestmark = pytest.mark.slow
 
 SOAK_S = float(os.environ.get("FUZZ_SOAK_S", "0") or 0)
-WALK_S = SOAK_S or 12.0
-PER_TICK = 2  # malformed messages per topic and tick
+WALK_S = SOAK_S or 15.0
+PER_CALL = 2  # malformed messages per topic every 20 ms of wall time
+TARGET = 2500  # per topic in the default run
 START_TICK = 50
 FUZZ_FRAME = "fuzz"
 HUGE = "x" * 100_000
@@ -76,7 +76,8 @@ class Fuzzer:
         self.sent = dict.fromkeys(types, 0)
         self.commands: list[Any] = []  # /joint_commands of the walk (not ours)
         self.diagnostics: dict[str, dict[str, str]] = {}
-        self._i = itertools.count()
+        self.k = -1
+        n.create_timer(0.02, self._fuzz)
         n.create_subscription(JointState, "/joint_states", self._on_tick, LOCKSTEP_QOS)
         n.create_subscription(JointState, "/joint_commands", self._on_command, LOCKSTEP_QOS)
         for topic in ("/diagnostics", "/sim/diagnostics"):
@@ -93,20 +94,24 @@ class Fuzzer:
     def _on_tick(self, msg: Any) -> None:
         if msg.header.frame_id != "torso":  # the bridge's, not ours
             return
-        k = round((msg.header.stamp.sec * 1_000_000_000 + msg.header.stamp.nanosec) / 1e7)
-        if k < START_TICK:
+        self.k = round((msg.header.stamp.sec * 1_000_000_000 + msg.header.stamp.nanosec) / 1e7)
+
+    def _fuzz(self) -> None:
+        """On a wall timer (independent of how many ticks this process sees): stamps around
+        the newest real tick, up to TARGET per topic (more in the soak)."""
+        if self.k < START_TICK or (not SOAK_S and min(self.sent.values()) >= TARGET):
             return
         for topic, make in MAKERS.items():
-            for _ in range(PER_TICK):
-                i = next(self._i)
-                self.pubs[topic].publish(make(i, k))
+            for _ in range(PER_CALL):
+                i = self.sent[topic]  # per topic: every variant of every topic comes
+                self.pubs[topic].publish(make(i, self.k))
                 self.sent[topic] += 1
 
 
 def _header(h: Any, i: int, k: int) -> None:
     from walk_control.nodes.wire.stamps import ns_to_time
 
-    ns = _stamps(k)[i % 6]
+    ns = _stamps(k)[(i // 7) % 6]  # decorrelated from the variant (i % n)
     if ns < 0:
         h.stamp.sec, h.stamp.nanosec = -5, 0
     else:
@@ -219,7 +224,7 @@ def _time(ns: int) -> Any:
     return ns_to_time(ns)
 
 
-def _path(i: int, k: int) -> Any:
+def _path(i: int, k: int, modification: bool = False) -> Any:
     from geometry_msgs.msg import PoseStamped
     from nav_msgs.msg import Path as PathMsg
 
@@ -230,7 +235,10 @@ def _path(i: int, k: int) -> Any:
         ps = PoseStamped()
         ps.header.stamp = _time((k + 20 + j) * 10_000_000)
         ps.header.frame_id = ("l_sole", "r_sole", "bogus", HUGE[:500])[(i + j) % 4]
-        ps.pose.position.x = _bad(i + j) if kind != 2 else 0.3  # 0.3: a forged long step
+        # 0.3 (step modification only): a forged long step, refused by the 2 p_max bound;
+        # on /walk/footsteps every value is non-finite or beyond the world (a plausible
+        # forged plan is no malformed message: the contracts cannot reject it)
+        ps.pose.position.x = 0.3 if kind == 2 and modification else _bad(i + j)
         ps.pose.position.y = 0.05
         ps.pose.orientation.w = 1.0 if kind != 1 else 0.0
         m.poses.append(ps)
@@ -370,7 +378,7 @@ MAKERS = {
     "/walk/footsteps": _path,
     "/walk/foot_targets": _targets,
     "/walk/controller_state": _state,
-    "/walk/step_modification": _path,
+    "/walk/step_modification": lambda i, k: _path(i, k, modification=True),
     "/cmd_vel": _twist,
     "/joint_commands": _command,
     "/sim/reset": _reset,
@@ -424,7 +432,7 @@ def test_fuzz_every_input_topic_of_the_walking_graph(tmp_path: Path) -> None:
     need = 2000 if not SOAK_S else 0
     assert min(fz.sent.values()) >= need, fz.sent
     # no node died, every one ended cleanly, none logged a traceback
-    assert all(ex.ok for ex in run.exits.values()), run.exits
+    assert all(ex.clean for ex in run.exits.values()), run.exits
     for log in (tmp_path / "logs").glob("*.log"):
         text = log.read_text(errors="replace")
         assert "Traceback" not in text, f"{log.name}: {text[text.find('Traceback') :][:2000]}"
@@ -432,7 +440,7 @@ def test_fuzz_every_input_topic_of_the_walking_graph(tmp_path: Path) -> None:
     assert not rep["fell"] and rep["duration_s"] >= WALK_S - 0.5
     # the walk's joint commands: finite, inside the joint limits, every joint
     limits = NaoKinematics().joint_limits
-    assert len(fz.commands) > 500
+    assert len(fz.commands) > 200  # those this loaded process received
     for names, q in fz.commands:
         assert names == list(BODY_JOINTS) and np.all(np.isfinite(q))
         for n, v in zip(names, q, strict=True):

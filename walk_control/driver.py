@@ -27,6 +27,8 @@ import time
 from collections.abc import Callable, Iterable, Iterator, Sequence
 from typing import Any
 
+from walk_control.nodes.sync import ClockFilter
+
 __all__ = [
     "CMD_LEAD_TICKS",
     "DT_NS",
@@ -115,6 +117,7 @@ class LockstepDriver:
         self.feed = feed
         self.on_tick = on_tick
         self.now_ns = -1
+        self.clock_filter = ClockFilter()
         self.subscription = node.create_subscription(
             Clock, clock_topic, self._on_clock, LOCKSTEP_QOS if qos is None else qos
         )
@@ -123,6 +126,8 @@ class LockstepDriver:
         ns = msg.clock.sec * 1_000_000_000 + msg.clock.nanosec
         if ns == self.now_ns:
             return  # a re-published tick
+        if not self.clock_filter.accept(ns):  # a lone jump or a negative time: not the bridge's
+            return
         self.now_ns = ns
         if self.feed is not None:
             self.feed.send_until(ns)

@@ -374,8 +374,16 @@ class RateLimitedLogger:
         self._last[key] = now
         n = self.suppressed.pop(key, 0)
         suffix = f" [{self.counts[key]} in total, {n} suppressed since last]" if n else ""
-        fn = getattr(self._logger, level, None) or self._logger.warn
-        fn(f"{text}{suffix}")
+        # one call site per severity: rclpy refuses a second severity from the same line
+        # ("Logger severity cannot be changed between calls")
+        if level == "error":
+            self._logger.error(f"{text}{suffix}")
+        elif level == "info":
+            self._logger.info(f"{text}{suffix}")
+        elif hasattr(self._logger, "warning"):
+            self._logger.warning(f"{text}{suffix}")
+        else:
+            self._logger.warn(f"{text}{suffix}")
         return True
 
     def warning(self, key: str, text: str) -> bool:
@@ -510,7 +518,10 @@ def run_node(
             except (KeyboardInterrupt, ExternalShutdownException):
                 raise
             except Exception as exc:  # a callback (ours or rclpy's own) raised: keep spinning
-                guard.caught(exc)
+                try:
+                    guard.caught(exc)
+                except Exception:  # pragma: no cover - the report itself must not end it
+                    guard.count += 1
             if time.monotonic() > reapply_at:  # threads the middleware started since
                 reapply_at = math.inf
                 apply_priority(priority)

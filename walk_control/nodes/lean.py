@@ -21,6 +21,8 @@ from rclpy.event_handler import PublisherEventCallbacks, SubscriptionEventCallba
 from rclpy.node import Node
 from rclpy.qos import QoSCompatibility, qos_check_compatible
 
+from walk_control.nodes.sync import ClockFilter
+
 ENDPOINT_CHECK_PERIOD = 2.0  # [s wall]
 ENDPOINT_CHECKS = 15  # periods after start-up (30 s: discovery is done by then)
 
@@ -30,11 +32,41 @@ def ros_type_name(msg_type: Any) -> str:
     return f"{msg_type.__module__.split('.')[0]}/msg/{msg_type.__name__}"
 
 
+class ClockGuard:
+    """Filters ``/clock`` before rclpy's TimeSource sees it (:class:`ClockFilter`): a
+    negative time (``Time.from_msg`` raised inside the executor: the exception ended all
+    four walk nodes) and a lone jump (a forged ``/clock`` 100 s ahead restarted the pattern
+    generator) are dropped; ``rejected`` counts them."""
+
+    def __init__(self, node: Node) -> None:
+        self.filter = ClockFilter()
+        ts = getattr(node, "_time_source", None)
+        if ts is None or not hasattr(ts, "clock_callback"):
+            return
+        self._inner = ts.clock_callback
+        ts.clock_callback = self  # the subscription is made with this when sim time goes on
+        if getattr(ts, "_clock_sub", None) is not None:  # sim time on at construction
+            node.destroy_subscription(ts._clock_sub)
+            ts._clock_sub = None
+            ts._subscribe_to_clock_topic()
+
+    @property
+    def rejected(self) -> int:
+        return self.filter.rejected
+
+    def __call__(self, msg: Any) -> None:
+        sec, nsec = int(msg.clock.sec), int(msg.clock.nanosec)
+        ns = sec * 1_000_000_000 + nsec if 0 <= nsec < 1_000_000_000 else -1
+        if self.filter.accept(ns):
+            self._inner(msg)
+
+
 class LeanNode(Node):
     """See the module docstring."""
 
     def __init__(self, *args: Any, **kwargs: Any) -> None:
         super().__init__(*args, **kwargs)
+        self.clock_guard = ClockGuard(self)
         self._endpoint_reported: set[str] = set()
         self._endpoint_checks_left = ENDPOINT_CHECKS
         self._endpoint_timer = self.create_timer(

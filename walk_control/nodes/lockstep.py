@@ -136,6 +136,8 @@ class LockstepNode(LeanNode):
     LIVENESS_PERIOD = 0.1
     #: [s wall] how long a malformed message waits for the real one of its tick
     BAD_GRACE = 0.1
+    #: [s wall] computing nothing this long, a node takes the time of its restart topic
+    RESYNC_AFTER = 2.0
 
     def __init__(
         self,
@@ -164,6 +166,7 @@ class LockstepNode(LeanNode):
                 "callback_errors",
                 "input_stalls",
                 "falls",
+                "resyncs",
                 *counters,
             ],
             0,
@@ -196,6 +199,7 @@ class LockstepNode(LeanNode):
         self._last_diag_wall = time.monotonic()
         self._last_diag_ns = 0
         self._started_wall = time.monotonic()
+        self._last_fire_wall = time.monotonic()
 
     def listen(
         self,
@@ -303,16 +307,23 @@ class LockstepNode(LeanNode):
     # -- stamps, epoch, fall ---------------------------------------------------------------
     def _stamp_reference(self, topic: str) -> int | None:
         """The newest tick this node knows to be real: the last computed one, else the first
-        of the run after a restart, the node's sim clock if newer (not for ``/clock`` itself,
-        whose own stamp moves that clock)."""
+        of the run after a restart, else (a node that just started, also while the walk
+        runs) the node's sim clock — never for ``/clock`` itself."""
         ref = self.sync.last_fired
         if ref is None:
             ref = self._epoch_start_ns
-        if topic != "/clock" and self._time_source_running():
+        if ref is None and topic != "/clock" and self._time_source_running():
             now = self.get_clock().now().nanoseconds
             if now > 0:
-                ref = now if ref is None else max(ref, now)
+                ref = now
         return ref
+
+    def _matches_clock(self, ns: int) -> bool:
+        """``ns`` is within 2 ticks of the node's sim clock (the ClockGuard's: a lone forged
+        /clock does not move it)."""
+        if not self._time_source_running():
+            return False
+        return abs(self.get_clock().now().nanoseconds - ns) <= 2 * self.dt_ns
 
     def _time_source_running(self) -> bool:
         try:
@@ -328,6 +339,20 @@ class LockstepNode(LeanNode):
             return False
         ref = self._stamp_reference(topic)
         if ref is not None and ns > ref + self.STAMP_WINDOW_TICKS * self.dt_ns:
+            # a node that computed nothing for RESYNC_AFTER wall seconds while its restart
+            # topic kept coming ahead (real time: a producer was away while the bridge went
+            # on) takes the new time; forged stamps cannot do it while the chain runs
+            now = time.monotonic()
+            i = self.inputs.get(topic)
+            if i is not None and i.restart and self._matches_clock(ns):
+                if now - self._last_fire_wall > self.RESYNC_AFTER:
+                    self.counters["resyncs"] += 1
+                    self.get_logger().warning(
+                        f"nothing computed for {now - self._last_fire_wall:.1f} s wall while "
+                        f"{topic} runs at {ns * 1e-9:.3f} s: taking that time"
+                    )
+                    self._restart(ns, "resync")
+                    return True
             self.counters["stamp_future"] += 1
             self.log.warning(
                 "stamp_future",
@@ -398,14 +423,28 @@ class LockstepNode(LeanNode):
             self._reject(j, why)
 
     def _release_bad(self, now: float) -> None:
-        """Held malformed messages whose grace is over go on to compute (see _hold_bad)."""
+        """Held malformed messages whose grace is over go on to compute (see _hold_bad) —
+        only for a tick that is real (valid messages of its stamp wait in the synchroniser;
+        previous-tick inputs: the tick computed last), never one it would create."""
+        pending = self.sync.pending
+        last = self.sync.last_fired
         for key in [k for k, v in self._held_bad.items() if now - v[1] > self.BAD_GRACE]:
-            msg, _, reason, i = self._held_bad.pop(key)
             ns = key[0]
-            last = self.sync.last_fired
+            msg, _, reason, i = self._held_bad[key]
             if not i.previous and last is not None and ns <= last:
+                del self._held_bad[key]
                 self._reject(i, reason)  # the tick went on without it
                 continue
+            if not i.previous and i.topic in pending.get(ns, {}):
+                del self._held_bad[key]
+                self._reject(i, reason)  # the real one is in (it came first)
+                continue
+            if (i.previous and ns != self._last_sent) or (not i.previous and ns not in pending):
+                if i.previous and self._last_sent is not None and ns < self._last_sent:
+                    del self._held_bad[key]
+                    self._reject(i, reason)
+                continue  # no such tick (yet): it stays held, bounded by _hold_bad
+            del self._held_bad[key]
             self.log.warning(
                 "bad_used",
                 f"{i.topic} of {ns * 1e-9:.3f} s malformed ({reason[:120]}), "
@@ -421,6 +460,11 @@ class LockstepNode(LeanNode):
             return
         trace.mark(self.node_name + ".in", ns, i.topic)
         last = self.sync.last_fired
+        if last is not None and ns < last and i.restart and ns in self._sent:
+            # a tick computed already, again on its restart topic (the bridge re-published it
+            # after this node went ahead, e.g. planned ahead): re-send it for whoever lost it
+            self._resend(ns)
+            return
         if last is not None and ns < last:
             if not i.restart or self.epoch is not None:
                 # late, or the first message after a simulation reset (replayed once the
@@ -577,6 +621,7 @@ class LockstepNode(LeanNode):
         for old in sorted(self._sent)[: -self.KEEP_TICKS]:
             del self._sent[old]
         self.counters["ticks"] += 1
+        self._last_fire_wall = time.monotonic()
         for old in [s for s in self._first_seen if s <= stamp_ns]:
             del self._first_seen[old]
         if self._stalled:

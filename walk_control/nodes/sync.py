@@ -141,3 +141,49 @@ class StampSynchronizer:
         self._pending.clear()
         self._last_fired = None
         self._last_msgs = {}
+
+
+class ClockFilter:
+    """Which ``/clock`` values to believe (pure; used by the nodes' TimeSource guard and the
+    lockstep driver). The bridge moves one tick at a time: a value more than ``max_jump_ns``
+    ahead of the last accepted one, or behind it (a reset), is taken only once it continues
+    a chain of ``confirmations`` earlier rejected values, each a little (at most
+    ``confirm_ns``) after the one before — interleaved with anything else. Single forged
+    values (100 s ahead, 0, repeated) form no chain. Negative: never."""
+
+    MAX_CHAINS = 8
+
+    def __init__(
+        self,
+        max_jump_ns: int = 1_000_000_000,
+        confirm_ns: int = 100_000_000,
+        confirmations: int = 2,
+    ) -> None:
+        self.max_jump_ns = int(max_jump_ns)
+        self.confirm_ns = int(confirm_ns)
+        self.confirmations = int(confirmations)
+        self.last: int | None = None
+        self.rejected = 0
+        self._chains: dict[int, int] = {}  # newest value of a chain -> its length - 1
+
+    def accept(self, ns: int) -> bool:
+        """True if ``ns`` [ns] is the graph's time now (then it is the new ``last``)."""
+        if ns < 0:
+            self.rejected += 1
+            return False
+        last = self.last
+        if last is None or last <= ns <= last + self.max_jump_ns:
+            self.last = ns
+            self._chains.clear()
+            return True
+        head = next((h for h in self._chains if h < ns <= h + self.confirm_ns), None)
+        seen = self._chains.pop(head) + 1 if head is not None else 0
+        if seen >= self.confirmations:
+            self.last = ns
+            self._chains.clear()
+            return True
+        self._chains[ns] = max(seen, self._chains.get(ns, 0))
+        while len(self._chains) > self.MAX_CHAINS:
+            del self._chains[next(iter(self._chains))]
+        self.rejected += 1
+        return False

@@ -101,6 +101,7 @@ def _make_driver(
     from std_msgs.msg import Header
 
     from walk_control.nodes.common import LATCHED_QOS, LOCKSTEP_QOS, RELIABLE_QOS
+    from walk_control.nodes.lean import ClockGuard
     from walk_control.nodes.wire.footsteps import quaternion_msg_yaw as quaternion_yaw
     from walk_control.nodes.wire.stamps import stamp_to_ns
 
@@ -109,6 +110,7 @@ def _make_driver(
         parameter_overrides=[Parameter("use_sim_time", value=True)],
         context=context,
     )
+    ClockGuard(node)  # a negative or forged /clock must not reach its TimeSource
     pub = node.create_publisher(TwistStamped, "/cmd_vel", RELIABLE_QOS)
     c = collector
 

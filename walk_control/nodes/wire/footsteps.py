@@ -23,6 +23,7 @@ from walk_control.core.foot_timeline import FootTimeline, Row, TimelineError
 from walk_control.core.rotations import quaternion_yaw, yaw_quaternion
 from walk_control.nodes.wire.cdr import is_little_endian, read_path, read_stamp
 from walk_control.nodes.wire.frames import FRAME_OF_SIDE, MARK_OF_FRAME, ODOM_FRAME, SIDE_OF_FRAME
+from walk_control.nodes.wire.ranges import WORLD_EXTENT
 from walk_control.nodes.wire.stamps import dt_ns, stamp_to_ns
 
 __all__ = [
@@ -223,7 +224,7 @@ class TimelineCache:
         if isinstance(path, RawFootsteps):
             key: object = path.body
             if key != self._key or self._timeline is None:
-                self._timeline = timeline_from_cdr(path.data, dt)  # raises first
+                self._timeline = _in_range(timeline_from_cdr(path.data, dt))  # raises first
                 self._key = key
                 self.rebuilds += 1
             return self._timeline
@@ -242,7 +243,18 @@ class TimelineCache:
             for ps in path.poses
         )
         if key != self._key or self._timeline is None:
-            self._timeline = timeline_from_path(path, dt)  # raises before the cache changes
+            self._timeline = _in_range(timeline_from_path(path, dt))  # raises first
             self._key = key
             self.rebuilds += 1
         return self._timeline
+
+
+def _in_range(tl: FootTimeline) -> FootTimeline:
+    """``ValueError`` unless every keyframe is a finite pose within the world
+    (:data:`~walk_control.nodes.wire.ranges.WORLD_EXTENT`): a footstep at 1e30 m parsed and
+    made the controller's step non-finite."""
+    for row in tl.rows():
+        x, y, yaw = (float(v) for v in row[2:5])
+        if not (abs(x) <= WORLD_EXTENT and abs(y) <= WORLD_EXTENT and abs(yaw) <= 1e3):
+            raise ValueError(f"footsteps: keyframe ({x}, {y}, {yaw}) outside the world")
+    return tl

@@ -13,7 +13,7 @@ import math
 import numpy as np
 from sensor_msgs.msg import Imu, JointState
 
-from walk_control.core.robot_model import FSR_FRAMES
+from walk_control.core.robot_model import BODY_JOINTS, FSR_FRAMES
 
 __all__ = [
     "MAX_ACC",
@@ -46,6 +46,8 @@ MAX_FSR_FORCE = 1000.0
 MAX_COM_SPEED = 10.0
 #: [m] |e_k| of the controller
 MAX_CONTROL_ERROR = 10.0
+_BODY = frozenset(BODY_JOINTS)
+
 #: |‖q‖ − 1| of an orientation quaternion
 QUATERNION_TOLERANCE = 1e-3
 
@@ -57,6 +59,8 @@ def joint_state_problem(msg: JointState) -> str | None:
         return f"{len(msg.name)} names, {len(msg.position)} positions"
     if not len(msg.position):
         return "no joints"
+    if not _BODY <= set(msg.name):
+        return "joints of the body missing (unknown names)"
     q = np.asarray(msg.position, dtype=float)
     if not (np.abs(q) <= MAX_JOINT_ANGLE).all():  # NaN fails too
         return "joint position non-finite or beyond ±2π rad"
