@@ -1,6 +1,6 @@
 """``sim_bridge``: the simulated Nao as a ROS 2 node (message conversion and scheduling only).
 
-Lockstep (default, contracts.md): the bridge publishes ``/clock`` and the sensors of tick k
+Lockstep (default, docs/contracts.md): the bridge publishes ``/clock`` and the sensors of tick k
 (stamp t_k) and advances physics by one control period only when the ``/joint_commands``
 message stamped t_k arrives — inside the command callback, never a blocking wait, so it also
 runs with every node in one SingleThreadedExecutor. A wall-clock watchdog re-publishes tick k
@@ -188,7 +188,7 @@ class SimBridgeNode(LeanNode):
         self.world: World = factory(world_params)
         self.log = RateLimitedLogger(self.get_logger(), period=1.0)
         self.dt_ns = round(self.sim_params.dt * 1e9)
-        # publishers (contracts.md: sensor topics RELIABLE depth 10)
+        # publishers (docs/interfaces.md: sensor topics RELIABLE depth 10)
         self.pub_clock = self.create_publisher(Clock, "/clock", LOCKSTEP_QOS)
         self.pub_joints = self.create_publisher(JointState, "/joint_states", LOCKSTEP_QOS)
         self.pub_imu = self.create_publisher(Imu, "/imu", LOCKSTEP_QOS)

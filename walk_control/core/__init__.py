@@ -18,6 +18,8 @@ Module map (dissertation Fig. 5.1):
 - ``stages``: the four stages of Fig. 5.1, one per walk node (pattern generator, ZMP/IP
   controller, swing leg, IK), called by the nodes and by ``walk_control.walk_loop`` alike;
   ``walk_planner``: the two planning stages in one object for ROS-free use.
+- ``mpc``, ``mpc_qp``, ``mpc_stage``: the linear MPC with footstep adaptation (§3.1), its QP
+  backends, and the stage that takes the place of the ZMP/IP controller + step modification.
 """
 
 from walk_control.core.observer import Observer

@@ -6,7 +6,7 @@ when it moves*. A :class:`FootTimeline` is that, ROS-free, built from a ``Plan``
 (:meth:`FootTimeline.from_plan`) or from the rows of a message (:meth:`FootTimeline.from_rows`;
 the ``nav_msgs/Path`` conversion is :mod:`walk_control.nodes.wire.footsteps`).
 
-Keyframes per foot (``docs/contracts.md``, "The walk graph's own topics"):
+Keyframes per foot (``docs/interfaces.md``):
 
 - the first keyframe is the foot's current support pose (time ≤ now: its last touchdown, or
   the plan's first sample for a foot that has not moved yet);

@@ -8,7 +8,7 @@ arguments and back. Per cycle ``k`` (``t = k dt``), in the graph's order::
     zmp_ref, timeline = pattern.tick(k, command)                          # pattern_generator
     feet, _ = controller.feet(k, timeline, targets_prev)                  # zmp_controller
     c = controller.step_sample(zmp_ref, feet, measurement)
-    out = swing.step(k, timeline, c.error, c.state_next, tilt)            # swing_leg
+    out = swing.step(k, timeline, c.error, tilt)                          # swing_leg
     if out.modification:                                                  # before tick k+1
         pattern.apply_modification(*out.modification.target)
     targets = out.targets(c.state_next[0])                                # ik
@@ -475,7 +475,10 @@ class PatternStage:
 
 @dataclass(frozen=True)
 class ControllerOutput:
-    """``x̂_{k+1}`` (3,2) whose CoM the robot gets, ``e_k`` and what was measured at ``k``."""
+    """``x̂_{k+1}`` (3,2: rows c, ċ, p) whose CoM the robot gets, ``e_k`` and what was measured
+    at ``k``. A controller with footstep variables (the MPC, ``adapts_footsteps``) also gives
+    the new world target of the next footstep, ``footstep = (side, touchdown sample, (x, y))``
+    (``None``: no change); the swing leg then forwards that instead of deciding Fig. 5.5."""
 
     k: int
     state_next: np.ndarray
@@ -483,6 +486,8 @@ class ControllerOutput:
     measured_com: np.ndarray  # (2,) world, NaN if not measured
     measured_zmp: np.ndarray  # (2,) world, NaN if not measured
     com_imu: np.ndarray  # (2,) CoM from the IMU (Fig. 4.2), NaN if unavailable
+    footstep: tuple[Side, int, tuple[float, float]] | None = None
+    adapts_footsteps: bool = False
 
 
 class ControllerStage:
@@ -580,10 +585,15 @@ class ControllerStage:
         return com, (nan2 if zmp is None else zmp), com_imu
 
     def step_sample(
-        self, zmp_ref: np.ndarray, feet: SampleFeet, measurement: Measurement | None
+        self,
+        zmp_ref: np.ndarray,
+        feet: SampleFeet,
+        measurement: Measurement | None,
+        timeline: FootTimeline | None = None,
     ) -> ControllerOutput:
         """One cycle with the planned feet of its sample (:meth:`feet`); the model starts at
-        rest between the feet at the first cycle after construction or :meth:`reset`."""
+        rest between the feet at the first cycle after construction or :meth:`reset`.
+        (``timeline``: the controller interface's; preview control needs only the window.)"""
         if not self.started:
             self.reset(0.5 * (feet.left[:2, 3] + feet.right[:2, 3]), zmp_ref[0])
         return self.step(zmp_ref, measurement, feet.stance, feet.left, feet.right)
@@ -790,14 +800,37 @@ class SwingLegStage:
         timeline: FootTimeline,
         controller_error: np.ndarray | None,
         torso_tilt: tuple[float, float] | None,
+        footstep: tuple[Side, int, tuple[float, float]] | None = None,
+        controller_adapts: bool = False,
     ) -> SwingLegOutput:
-        """Feet and CoM height for sample ``k+1``, then the modification decided from
-        ``e_k`` (3, 2) (``None``: no decision this tick)."""
+        """Feet and CoM height for sample ``k+1``, then the modification: decided by Fig. 5.5
+        from ``e_k`` (3, 2) (``None``: no decision this tick), or — for a controller with
+        footstep variables (``controller_adapts``, the MPC) — its ``footstep`` forwarded."""
         left, right, com_height = self.feet(k, timeline, torso_tilt)
         mod = None
-        if self.step_modification and controller_error is not None:
+        if controller_adapts:
+            if footstep is not None:
+                mod = self.forward(k, timeline, footstep)
+        elif self.step_modification and controller_error is not None:
             mod = self.decide(k, timeline, np.asarray(controller_error, dtype=float))
         return SwingLegOutput(left, right, com_height, mod)
+
+    def forward(
+        self, k: int, timeline: FootTimeline, footstep: tuple[Side, int, tuple[float, float]]
+    ) -> FootstepModification | None:
+        """The controller's new target of a future footstep as a modification (``None`` if
+        that footstep is not in the plan's future any more)."""
+        side, k_td, xy = footstep
+        for c in self.candidates(k, timeline):
+            if c.side == int(side) and c.footstep_index == k_td:
+                offset = (xy[0] - c.xy[0], xy[1] - c.xy[1])
+                acc = (c.accumulated[0] + offset[0], c.accumulated[1] + offset[1])
+                self._accumulated[(Side(c.side), k_td)] = np.asarray(acc)
+                self.modifications += 1
+                return FootstepModification(
+                    Side(c.side), k_td, (float(xy[0]), float(xy[1])), offset, acc, c.step, c.t0
+                )
+        return None
 
     def decide(
         self, k: int, timeline: FootTimeline, error: np.ndarray

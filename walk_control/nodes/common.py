@@ -1,16 +1,16 @@
 """Shared node infrastructure: QoS profiles, dataclass parameters, sim time, logging, main().
 
-Every walk node is message conversion and scheduling around a core object (DESIGN.md). What
-they all need lives here:
+Every walk node is message conversion and scheduling around a core object
+(docs/architecture.md). What they all need lives here:
 
-- QoS profiles of the README's Interfaces section (:data:`LOCKSTEP_QOS`, :data:`SENSOR_QOS`,
+- QoS profiles of ``docs/interfaces.md`` (:data:`LOCKSTEP_QOS`, :data:`SENSOR_QOS`,
   :data:`RELIABLE_QOS`, :data:`LATCHED_QOS`),
 - :func:`declare_dataclass_parameters`: a frozen core dataclass as ROS parameters, with
   descriptors (doc, ranges, read-only), validation by the dataclass itself on every set;
   :func:`config_defaults` gives a node's sections of the shipped config files as defaults,
 - :func:`default_use_sim_time`: sim time unless the command line says otherwise,
 - :class:`RateLimitedLogger`: one warning per key per period, with a counter,
-- :func:`run_node`: the body of every ``main()`` (init, one SingleThreadedExecutor, clean
+- :func:`run_node`: the body of every ``main()`` (init, one executor of ``lean``, clean
   shutdown on SIGINT/SIGTERM without a traceback),
 - :class:`~walk_control.nodes.sync.StampSynchronizer` (re-exported) for lockstep inputs.
 """
@@ -74,14 +74,14 @@ __all__ = [
 
 T = TypeVar("T")
 
-# -- QoS (README, Interfaces) ----------------------------------------------------------------
+# -- QoS (docs/interfaces.md) ----------------------------------------------------------------
 
 #: "sensor": best effort, volatile, depth 5. For subscribers that may miss a sample (plots,
 #: monitors). Compatible with the RELIABLE publishers below.
 SENSOR_QOS: QoSProfile = qos_profile_sensor_data
 
 #: Sensor streams and commands in lockstep: a lost sample stalls the bridge, so RELIABLE,
-#: volatile, keep last 10 (contracts.md: "Sensor topics are published RELIABLE (depth 10)").
+#: volatile, keep last 10 (docs/contracts.md).
 LOCKSTEP_QOS = QoSProfile(
     history=HistoryPolicy.KEEP_LAST,
     depth=10,
@@ -331,7 +331,7 @@ def sim_time_parameter(enabled: bool = True) -> Parameter:
 def default_use_sim_time(node: Node, default: bool = True) -> bool:
     """Set ``use_sim_time`` to ``default`` unless it was given (``-p``, params file, overrides).
 
-    The walk graph runs on the bridge's ``/clock`` (DESIGN.md, Time). Returns the value in
+    The walk graph runs on the bridge's ``/clock`` (docs/architecture.md). Returns the value in
     force. Uses rclpy's record of the node's parameter overrides.
     """
     overrides = getattr(node, "_parameter_overrides", {})

@@ -13,7 +13,7 @@ limits ``cmd_limits.*``, NaN/inf rejected, no valid command for ``cmd_limits.tim
   two only while they have a subscriber,
 - ``/diagnostics`` (every second of sim time: the counters below).
 
-Lockstep (contracts.md): after publishing tick k−1 it plans tick k only when it has ``/clock``
+Lockstep (docs/contracts.md): after publishing tick k−1 it plans tick k only when it has ``/clock``
 t_k **and** ``/walk/step_modification`` t_{k−1} (applied first: the footstep and all later
 ones move, 4.8–4.10), or after ``modification_timeout`` wall seconds (counted, logged). It
 waits only once the chain runs (a ``/walk/step_modification`` has been received), so the node

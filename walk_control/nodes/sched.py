@@ -6,7 +6,8 @@ the sensor-to-command chain (zmp_controller → swing_leg → ik) waits behind p
 tick, the pattern generator's look-ahead planning and any other load. Real-time ROS 2 control
 stacks give the control threads fixed ``SCHED_FIFO`` priorities (ros2_control's
 ``thread_priority``); so do we, per node, with the parameter ``sched_priority`` (0 = normal
-time sharing, the default; 1..99 = ``SCHED_FIFO`` with that priority). ``config/realtime.yaml``
+time sharing, the default; 1..99 = ``SCHED_FIFO`` with that priority).
+``config/overlays/realtime.yaml``
 ranks the chain above the bridge's physics above the pattern generator, which has a whole tick
 of slack.
 

@@ -6,7 +6,7 @@ the call of :func:`walk_control.walk_loop.run_walk`::
 
     out = ControllerStage.step(zmp_ref, Measurement, stance_k, left_planned_k, right_planned_k)
 
-then publishes ``/walk/controller_state`` (x̂_{k+1}, e_k, measurements; contracts.md) and, for
+then publishes ``/walk/controller_state`` (x̂_{k+1}, e_k, measurements; docs/interfaces.md) and, for
 plots, ``/walk/com``, ``/walk/zmp`` (model, x̂_{k+1}) and ``/walk/zmp_measured``, all stamped
 t_k. Stance side and planned soles of sample k come from the footsteps
 (:class:`~walk_control.core.foot_timeline.FootTimeline`: ``support_side(k)``, ``ground_pose6``);
@@ -21,6 +21,8 @@ changeable at run time, validated). Non-finite sensor values: that measurement i
 
 from __future__ import annotations
 
+import dataclasses
+from dataclasses import dataclass, field
 from typing import Any
 
 import numpy as np
@@ -28,6 +30,11 @@ from geometry_msgs.msg import PointStamped, PoseArray
 from nav_msgs.msg import Path
 from sensor_msgs.msg import Imu, JointState, PointCloud2
 
+from walk_control.core.controllers import CONTROLLERS
+from walk_control.core.mpc import PREFIX as MPC_PREFIX
+from walk_control.core.mpc import MpcParams
+from walk_control.core.mpc_stage import MpcStage
+from walk_control.core.params import ParameterError
 from walk_control.core.preview_control import ControllerParams
 from walk_control.core.stages import (
     ControllerOutput,
@@ -36,6 +43,7 @@ from walk_control.core.stages import (
     FootTargets,
     SampleFeet,
 )
+from walk_control.core.zmp_reference import load_zmp_params
 from walk_control.nodes.common import (
     LOCKSTEP_QOS,
     RELIABLE_QOS,
@@ -54,6 +62,25 @@ from walk_control.nodes.wire.stamps import ns_to_time, sample_of, stamp_to_ns
 from walk_control.nodes.wire.zmp_reference import zmp_reference_from_cloud
 
 NODE_NAME = "zmp_controller"
+
+
+@dataclass(frozen=True)
+class ZmpNodeParams:
+    """The node's own parameters (the controllers' are :class:`ControllerParams`,
+    :class:`MpcParams` with prefix ``mpc.``, and :class:`FeedbackParams`)."""
+
+    controller: str = field(
+        default="preview",
+        metadata={"doc": "preview: ZMP/IP controller + Fig. 5.5 (3.2); mpc: linear MPC (3.1)"},
+    )
+
+    def __post_init__(self) -> None:
+        if self.controller not in CONTROLLERS:
+            raise ParameterError(
+                f"controller must be one of {CONTROLLERS}, got {self.controller!r}"
+            )
+
+
 SENSOR_TOPICS = ("/joint_states", "/imu", "/fsr/raw")
 PLAN_TOPICS = ("/walk/zmp_reference", "/walk/footsteps")
 
@@ -117,7 +144,10 @@ class ZmpControllerNode(LockstepNode):
         self.feedback_binding = declare_dataclass_parameters(
             self, FeedbackParams, defaults=defaults, on_change=self._on_feedback
         )
-        self.stage = ControllerStage(self.controller_params, self.feedback_binding.value)
+        self.node_params = declare_dataclass_parameters(
+            self, ZmpNodeParams, defaults=defaults, read_only=["controller"]
+        ).value
+        self.stage = self._make_stage(defaults)
         self._last_ref: np.ndarray | None = None
         self._last_feet: SampleFeet | None = None
         self._timelines = TimelineCache()
@@ -129,10 +159,33 @@ class ZmpControllerNode(LockstepNode):
         self.listen(inputs, dt=self.controller_params.dt)
 
     def _check_reference(self, msg: PointCloud2) -> None:
-        zmp_reference_from_cloud(msg, self.stage.params.preview_samples + 1)  # ValueError
+        zmp_reference_from_cloud(msg, self.controller_params.preview_samples + 1)  # ValueError
 
     def _check_footsteps(self, msg: RawFootsteps) -> None:
-        self._timelines.get(msg, self.stage.params.dt)  # ValueError; compute hits the cache
+        self._timelines.get(msg, self.controller_params.dt)  # ValueError; compute: cached
+
+    def _make_stage(self, defaults: dict[str, Any]) -> ControllerStage | MpcStage:
+        """Preview control (3.2) or the MPC (3.1), by the read-only ``controller``."""
+        cp, fb = self.controller_params, self.feedback_binding.value
+        if self.node_params.controller == "preview":
+            return ControllerStage(cp, fb)
+        defaults = {**config_defaults(NODE_NAME, ["mpc.yaml"]), **defaults}
+        for key in ("dt", "com_height", "gravity"):  # the shared /** values
+            defaults[MPC_PREFIX + key] = getattr(cp, key)
+        mpc = declare_dataclass_parameters(
+            self,
+            MpcParams,
+            defaults=defaults,
+            prefix=MPC_PREFIX,
+            read_only=[f.name for f in dataclasses.fields(MpcParams)],
+        ).value
+        return MpcStage(mpc, fb, support=load_zmp_params())
+
+    def extra_diagnostics(self) -> dict[str, Any]:
+        """The MPC's QP counters (solves, fallbacks and their causes)."""
+        if isinstance(self.stage, MpcStage):
+            return {"mpc_" + k: v for k, v in self.stage.diagnostics.items()}
+        return {}
 
     def _on_feedback(self, value: FeedbackParams) -> None:
         self.stage.feedback = value
@@ -144,7 +197,8 @@ class ZmpControllerNode(LockstepNode):
     # ------------------------------------------------------------------ the tick
     def _reference(self, msg: PointCloud2) -> np.ndarray | None:
         try:
-            self._last_ref = zmp_reference_from_cloud(msg, self.stage.params.preview_samples + 1)
+            n1 = self.controller_params.preview_samples + 1
+            self._last_ref = zmp_reference_from_cloud(msg, n1)
         except ValueError as exc:
             self.counters["bad_reference"] += 1
             self.log.warning("reference", f"reference rejected: {exc}")
@@ -189,12 +243,12 @@ class ZmpControllerNode(LockstepNode):
             self.counters[key] += 1
             self.log.warning(key, f"non-finite {name} at {stamp_ns} ns: not measured this tick")
         try:
-            out = stage.step_sample(ref, feet, meas)
+            out = stage.step_sample(ref, feet, meas, timeline)
         except ValueError as exc:  # the controller leaves its state unchanged
             self.counters["step_errors"] += 1
             self.log.warning("step", f"controller step failed ({exc}); open loop this tick")
             try:
-                out = stage.step_sample(ref, feet, None)
+                out = stage.step_sample(ref, feet, None, timeline)
             except ValueError:
                 return None
         if not np.all(np.isfinite(out.state_next)):  # pragma: no cover - the core guards this

@@ -1,6 +1,9 @@
 """``/walk/controller_state`` (``sensor_msgs/JointState`` as a named vector): ``x̂_{k+1}``,
 ``e_k`` and the measurements of tick k, names :data:`CONTROLLER_STATE_NAMES` in ``position``
-(NaN where not measured). Written as CDR bytes on the hot path."""
+(NaN where not measured); and, from a controller with footstep variables (the MPC), its new
+target of the next footstep: ``step_side`` +1 left / −1 right / 0 no change, ``step_k`` its
+touchdown sample, ``step_x``, ``step_y`` world [m] (all NaN from preview control, which leaves
+the modification to the swing leg's Fig. 5.5). Written as CDR bytes on the hot path."""
 
 from __future__ import annotations
 
@@ -9,6 +12,7 @@ import math
 import numpy as np
 from sensor_msgs.msg import JointState
 
+from walk_control.core.gait import Side
 from walk_control.core.stages import ControllerOutput
 from walk_control.nodes.wire.cdr import JointStateWriter
 from walk_control.nodes.wire.frames import ODOM_FRAME
@@ -17,11 +21,12 @@ from walk_control.nodes.wire.ranges import MAX_COM_SPEED, MAX_CONTROL_ERROR, WOR
 __all__ = [
     "CONTROLLER_STATE_NAMES",
     "controller_error_from_msg",
+    "controller_footstep_from_msg",
     "controller_state_cdr",
     "controller_state_values",
 ]
 
-#: ``/walk/controller_state`` names, in this order (contracts.md, "The walk graph's own topics").
+#: ``/walk/controller_state`` names, in this order (docs/interfaces.md).
 CONTROLLER_STATE_NAMES: tuple[str, ...] = (
     "com_x",
     "com_y",
@@ -41,6 +46,10 @@ CONTROLLER_STATE_NAMES: tuple[str, ...] = (
     "meas_zmp_y",
     "imu_com_x",
     "imu_com_y",
+    "step_side",
+    "step_k",
+    "step_x",
+    "step_y",
 )
 
 #: Row names of ``e_k`` and ``x̂_{k+1}`` in ``/walk/controller_state`` (rows c, ċ, p).
@@ -61,6 +70,13 @@ def controller_state_values(out: ControllerOutput) -> list[float]:
     x, e = out.state_next, out.error
     vals = [*x[0], *x[1], *x[2], *e[0], *e[1], *e[2]]
     vals += [*out.measured_com, *out.measured_zmp, *out.com_imu]
+    if not out.adapts_footsteps:
+        vals += [math.nan] * 4
+    elif out.footstep is None:
+        vals += [0.0, math.nan, math.nan, math.nan]
+    else:
+        side, k_td, (fx, fy) = out.footstep
+        vals += [float(int(side)), float(k_td), fx, fy]
     return [float(v) for v in vals]
 
 
@@ -90,3 +106,24 @@ def controller_error_from_msg(msg: JointState) -> tuple[np.ndarray, np.ndarray]:
     if not (np.abs(x[[0, 2]]) <= WORLD_EXTENT).all() or not (np.abs(x[1]) <= MAX_COM_SPEED).all():
         raise ValueError("controller_state: x̂_(k+1) outside the physical range")
     return e, x
+
+
+def controller_footstep_from_msg(
+    msg: JointState,
+) -> tuple[bool, tuple[Side, int, tuple[float, float]] | None]:
+    """``(adapts_footsteps, footstep)``: whether the controller has footstep variables, and its
+    new target ``(side, touchdown sample, (x, y))`` of the next footstep (``None``: none).
+    Missing fields (an older sender) or NaN: no footstep variables. ``ValueError`` for a
+    target that is not finite or a side that is not ±1."""
+    d = dict(zip(msg.name, msg.position, strict=False))
+    side = d.get("step_side", math.nan)
+    if not math.isfinite(side):
+        return False, None
+    if side == 0.0:
+        return True, None
+    k_td, x, y = (d.get(n, math.nan) for n in ("step_k", "step_x", "step_y"))
+    if side not in (1.0, -1.0) or not all(map(math.isfinite, (k_td, x, y))):
+        raise ValueError(f"controller_state: bad footstep {side, k_td, x, y}")
+    if not (abs(x) <= WORLD_EXTENT and abs(y) <= WORLD_EXTENT and abs(k_td) < 2**53):
+        raise ValueError(f"controller_state: footstep {side, k_td, x, y} outside the world")
+    return True, (Side(int(side)), round(k_td), (float(x), float(y)))
