@@ -108,6 +108,7 @@ def test_bridge_reset_nested_and_flat_keys_and_epoch(ros) -> None:
     pub.publish(String(data='{"seed": 3, "actuator": {"delay_cycles": 1}}'))
     assert spin_until(executor, lambda: bridge.counts["resets"] == 1)
     assert bridge.world.params.actuator.delay_cycles == 1 and bridge.world.seed == 3
+    assert spin_until(executor, lambda: len(epochs) == 2)  # (latched, depth 1)
     pub.publish(String(data='{"left_sole_extra": 0.01}'))
     assert spin_until(executor, lambda: bridge.counts["resets"] == 2 and len(epochs) == 3)
     assert len({e.epoch for e in epochs}) == 3 and not any(e.fallen for e in epochs)
@@ -194,9 +195,10 @@ def test_epoch_gates_restarts_and_the_stamp_window_protects_the_synchroniser(ech
         tick(k)
         assert spin_until(executor, lambda k=k: len(node.out) == k + 1)
     pubs["/a"].publish(_point(0))  # an odd stamp going back
-    for j in range(60):  # future-stamped messages
+    for j in range(60):  # future-stamped messages (the queue keeps 10: a few at a time)
         pubs["/b"].publish(_point((1000 + j) * TICK_NS))
-    assert spin_until(executor, lambda: node.counters["stamp_future"] == 60)
+        if j % 5 == 4:
+            assert spin_until(executor, lambda j=j: node.counters["stamp_future"] == j + 1)
     tick(5)
     assert spin_until(executor, lambda: node.out[-1] == 5 * TICK_NS)
     assert node.counters["restarts"] == 0 and node.counters["stamp_past"] == 1
@@ -214,10 +216,11 @@ def test_fall_reported_once_and_cleared_by_a_new_epoch(echo) -> None:
     epoch.publish(epoch_msg(SimEpoch(1, False, 0)))
     tick(0)
     assert spin_until(executor, lambda: node.out == [0])
-    for _ in range(3):
+    for _ in range(3):  # (latched, depth 1: one at a time)
         epoch.publish(epoch_msg(SimEpoch(1, True, 0)))
+        assert spin_until(executor, lambda: node.fallen)
     epoch.publish(Header(frame_id="1 sideways"))
-    assert spin_until(executor, lambda: node.fallen and node.counters["bad_epoch"] == 1)
+    assert spin_until(executor, lambda: node.counters["bad_epoch"] == 1)
     assert node.falls == [0] and node.counters["falls"] == 1
     epoch.publish(epoch_msg(SimEpoch(2, False, 0)))
     assert spin_until(executor, lambda: not node.fallen and node.counters["restarts"] == 1)

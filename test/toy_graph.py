@@ -159,14 +159,22 @@ class CrasherNode(Node):
 
 
 class LateCrasherNode(Node):
-    """Starts fine, then a timer callback raises after ``delay`` seconds (a node dying later)."""
+    """Starts fine, then dies after ``delay`` seconds (a fatal error in a timer callback:
+    ``SystemExit``; an ordinary exception is caught, counted and survived by run_node)."""
 
     def __init__(self, **kwargs: Any) -> None:
         super().__init__("late_crasher", **kwargs)
         delay = self.declare_parameter("delay", 0.5).value
         self.timer = self.create_timer(delay, self._boom)
 
+    #: as its own process (late_crasher_main): run_node survives ordinary exceptions, so
+    #: the process ends by SystemExit; composed, the graph's executor reports any exception
+    as_process = False
+
     def _boom(self) -> None:
+        print("late_crasher: simulated failure while running", flush=True)
+        if LateCrasherNode.as_process:
+            raise SystemExit(1)
         raise RuntimeError("late_crasher: simulated failure while running")
 
 
@@ -214,6 +222,7 @@ def crasher_main(args: list[str] | None = None) -> int:
 
 
 def late_crasher_main(args: list[str] | None = None) -> int:
+    LateCrasherNode.as_process = True
     return run_node(LateCrasherNode, args, use_sim_time=False)
 
 

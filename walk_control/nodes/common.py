@@ -550,5 +550,9 @@ def run_node(
         rclpy.try_shutdown()
         faulthandler.cancel_dump_traceback_later()
         for s, handler in previous.items():
-            signal.signal(s, handler)
+            # a node process ends now: a late signal during the interpreter's own teardown
+            # must not turn exit 0 into a KeyboardInterrupt (-2); in-process callers (tests)
+            # get their handlers back
+            default = handler in (signal.default_int_handler, signal.SIG_DFL)
+            signal.signal(s, signal.SIG_IGN if default and args is None else handler)
     return code
