@@ -101,6 +101,7 @@ def _make_driver(
     from std_msgs.msg import Header
 
     from walk_control.nodes.common import LATCHED_QOS, LOCKSTEP_QOS, RELIABLE_QOS
+    from walk_control.nodes.lean import ClockGuard
     from walk_control.nodes.wire.footsteps import quaternion_msg_yaw as quaternion_yaw
     from walk_control.nodes.wire.stamps import stamp_to_ns
 
@@ -109,6 +110,7 @@ def _make_driver(
         parameter_overrides=[Parameter("use_sim_time", value=True)],
         context=context,
     )
+    ClockGuard(node)  # a negative or forged /clock must not reach its TimeSource
     pub = node.create_publisher(TwistStamped, "/cmd_vel", RELIABLE_QOS)
     c = collector
 
@@ -219,6 +221,7 @@ def run_profile_on_graph(
     stop_on_fall: bool = True,
     progress: bool = True,
     stall_timeout: float = 60.0,
+    extra_nodes: Any = None,
 ) -> GraphRun:
     """Start the graph, drive ``segments`` on ``/cmd_vel``, collect, stop; build the report."""
     from walk_control.bag.recorder_node import BagRecorder
@@ -259,6 +262,8 @@ def run_profile_on_graph(
         observer = GraphObserver(graph)
         driver = _make_driver(segments, collector, observer.context)
         observer.add(driver.node)
+        for extra in extra_nodes(observer.context) if extra_nodes is not None else ():
+            observer.add(extra)  # e.g. the fuzz test's publisher of malformed messages
         recorder = BagRecorder(driver.node, bag_dir) if bag else None
         interactive = sys.stdout.isatty()
         end_ns = round(duration * 1e9)
@@ -313,7 +318,8 @@ def run_profile_on_graph(
             "seed": seed,
             "wall_time_s": time.perf_counter() - t_wall,
             "bag": str(bag_dir) if bag else None,
-            "gif": gif_path or None,
+            # named only if the bridge wrote it (the file appears complete or not at all)
+            "gif": gif_path if gif_path and Path(gif_path).is_file() else None,
         },
     )
     report["node_compute_ms"] = compute

@@ -16,6 +16,7 @@ from walk_control.core.gait import Side
 from walk_control.core.stages import ControllerOutput
 from walk_control.nodes.wire.cdr import JointStateWriter
 from walk_control.nodes.wire.frames import ODOM_FRAME
+from walk_control.nodes.wire.ranges import MAX_COM_SPEED, MAX_CONTROL_ERROR, WORLD_EXTENT
 
 __all__ = [
     "CONTROLLER_STATE_NAMES",
@@ -99,7 +100,12 @@ def controller_error_from_msg(msg: JointState) -> tuple[np.ndarray, np.ndarray]:
         if not all(map(math.isfinite, vals)):
             raise ValueError(f"controller_state: non-finite values in {names}")
         out.append(np.array(vals).reshape(3, 2))
-    return out[0], out[1]
+    e, x = out
+    if not (np.abs(e) <= MAX_CONTROL_ERROR).all():
+        raise ValueError(f"controller_state: |e_k| beyond {MAX_CONTROL_ERROR} m")
+    if not (np.abs(x[[0, 2]]) <= WORLD_EXTENT).all() or not (np.abs(x[1]) <= MAX_COM_SPEED).all():
+        raise ValueError("controller_state: x̂_(k+1) outside the physical range")
+    return e, x
 
 
 def controller_footstep_from_msg(
@@ -118,4 +124,6 @@ def controller_footstep_from_msg(
     k_td, x, y = (d.get(n, math.nan) for n in ("step_k", "step_x", "step_y"))
     if side not in (1.0, -1.0) or not all(map(math.isfinite, (k_td, x, y))):
         raise ValueError(f"controller_state: bad footstep {side, k_td, x, y}")
+    if not (abs(x) <= WORLD_EXTENT and abs(y) <= WORLD_EXTENT and abs(k_td) < 2**53):
+        raise ValueError(f"controller_state: footstep {side, k_td, x, y} outside the world")
     return True, (Side(int(side)), round(k_td), (float(x), float(y)))
