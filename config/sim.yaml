@@ -10,6 +10,7 @@ sim_bridge:
     com_height: 0.26          # initial walking pose: CoM above the ground [m] (c_z)
     settle_time: 0.5          # physics run at reset before t = 0, holding the pose [s]
     left_sole_extra: 0.0      # model error of §6.4: simulated left sole thicker [m] (0.01)
+    right_sole_extra: 0.0     # the same under the right sole [m]
     init_offset_xy: 0.0       # random initial offset, uniform in +-[m]
     init_offset_yaw: 0.0      # random initial yaw, uniform in +-[rad]
     fall_tilt: 0.8            # torso tilt that counts as a fall [rad]

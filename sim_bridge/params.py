@@ -154,6 +154,7 @@ class SimParams:
     com_height: float = 0.26  # initial pose: CoM above the ground [m] (controller's c_z)
     settle_time: float = 0.5  # physics run at reset, before t = 0, holding the pose [s]
     left_sole_extra: float = 0.0  # §6.4 model error: simulated left sole thicker by [m]
+    right_sole_extra: float = 0.0  # the same model error under the right sole [m]
     init_offset_xy: float = 0.0  # random initial offset, uniform in ±[m] (x and y)
     init_offset_yaw: float = 0.0  # random initial yaw, uniform in ±[rad]
     fall_tilt: float = 0.8  # torso tilt beyond which the robot has fallen [rad]
@@ -178,6 +179,7 @@ class SimParams:
             raise ParameterError(f"com_height must be in [0.15, 0.32] m, got {self.com_height!r}")
         require_nonnegative("settle_time", self.settle_time)
         require_nonnegative("left_sole_extra", self.left_sole_extra)
+        require_nonnegative("right_sole_extra", self.right_sole_extra)
         require_nonnegative("init_offset_xy", self.init_offset_xy)
         require_nonnegative("init_offset_yaw", self.init_offset_yaw)
         require_positive("fall_tilt", self.fall_tilt)

@@ -114,8 +114,10 @@ def _quiet_stdout() -> Iterator[None]:
 _LOAD_FLAGS = p.URDF_USE_INERTIA_FROM_FILE
 
 
-def _load_robot(client: int, extra: float = 0.0, fixed: bool = False) -> int:
-    path = primitive_urdf_path(left_sole_extra=extra)
+def _load_robot(
+    client: int, extra: float = 0.0, fixed: bool = False, right_extra: float = 0.0
+) -> int:
+    path = primitive_urdf_path(left_sole_extra=extra, right_sole_extra=right_extra)
     with _quiet_stdout():
         return p.loadURDF(str(path), useFixedBase=fixed, flags=_LOAD_FLAGS, physicsClientId=client)
 
@@ -297,7 +299,7 @@ class NaoWorld:
         )
         plane_col = p.createCollisionShape(p.GEOM_PLANE, physicsClientId=c)
         self.plane = p.createMultiBody(0, plane_col, physicsClientId=c)
-        self.robot = _load_robot(c, extra=prm.left_sole_extra)
+        self.robot = _load_robot(c, extra=prm.left_sole_extra, right_extra=prm.right_sole_extra)
         kin = self.kin = _Kin(self.robot, c)
         self._foot_links = [kin.link_index["l_ankle"], kin.link_index["r_ankle"]]
         self._all_links = list(range(kin.n_links))
@@ -349,7 +351,11 @@ class NaoWorld:
         torso_pos, _ = _link_frame_pose(self.robot, -1, c, kin)
         mid = 0.5 * (soles[0] + soles[1])
         mid[2] = min(soles[0][2], soles[1][2])  # the lower sole rests on the ground
-        lift = max(-sole_box("left", prm.left_sole_extra).bottom_z_in_sole, 0.0)
+        lift = max(
+            -sole_box("left", prm.left_sole_extra).bottom_z_in_sole,
+            -sole_box("right", prm.right_sole_extra).bottom_z_in_sole,
+            0.0,
+        )
         offset = np.zeros(3)
         yaw = 0.0
         if prm.init_offset_xy > 0:

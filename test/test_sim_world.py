@@ -205,6 +205,18 @@ def test_left_sole_model_error_tilts(pose: dict[str, float]) -> None:
     assert roll > 0  # left side higher: positive roll about x (torso leans right)
 
 
+def test_right_sole_model_error_tilts(pose: dict[str, float]) -> None:
+    """The same model error under the right sole tilts the other way (mirror of the above)."""
+    w = NaoWorld(dataclasses.replace(load_sim_params(), right_sole_extra=0.01))
+    o = w.reset()
+    for _ in range(100):
+        o = w.step(pose)
+    roll, _ = torso_roll_pitch(o)
+    w.close()
+    assert not o.truth.fallen
+    assert np.degrees(roll) < -2.0
+
+
 def test_same_seed_bit_identical(pose: dict[str, float]) -> None:
     """Two runs with the same seed (noise, bias, random offset on) give identical streams."""
     prm = dataclasses.replace(
