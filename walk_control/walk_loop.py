@@ -15,8 +15,11 @@ from dataclasses import dataclass, field
 import numpy as np
 
 from sim_bridge.sensors import quat_to_matrix, tilt_angle
+from walk_control.core.leg_ik import LegIKParams
 from walk_control.core.orientation import pose_to_matrix, quaternion_roll_pitch
 from walk_control.core.pattern_generator import Side
+from walk_control.core.preview_control import ControllerParams
+from walk_control.core.robot_frame import ArmSwingParams
 from walk_control.core.walk_planner import (
     WalkPlanner,
     WalkPlannerParams,
@@ -78,17 +81,24 @@ def run_walk(
     planner_params: WalkPlannerParams | None = None,
     initial_joints: dict[str, float] | None = None,
     use_imu_tilt: bool = True,
+    controller_params: ControllerParams | None = None,
+    ik_params: LegIKParams | None = None,
+    arm_params: ArmSwingParams | None = None,
+    step_in_place: bool = False,
 ) -> WalkLog:
     """Walk ``profile(t) -> (v_x, v_y, ω)`` for ``duration`` s; returns the log.
 
     As the node graph does by default: the IMU tilt feeds the orientation controller (5.5,
     ``use_imu_tilt``) and the shared HipYawPitch follows the stance leg of sample k+1.
+    ``step_in_place``: a zero command keeps stepping (the pattern generator node's
+    ``step_in_place``, 6.5). Parameters left ``None`` come from the shipped config files.
     """
     from sim_bridge.world import NaoWorld
 
     planner = WalkPlanner(planner_params or load_walk_planner_params())
-    ctrl = ZmpIpStage(feedback=feedback or load_feedback_params())
-    ik = IkStage(kinematics=ctrl.kin)
+    ctrl = ZmpIpStage(params=controller_params, feedback=feedback or load_feedback_params())
+    ik = IkStage(kinematics=ctrl.kin, arms=arm_params, ik_params=ik_params)
+    walk = True if step_in_place else None
     world = NaoWorld(sim_params)
     log = WalkLog()
     try:
@@ -110,7 +120,7 @@ def run_walk(
                 if use_imu_tilt
                 else None
             )
-            out = planner.tick(k, cmd, torso_tilt=tilt)
+            out = planner.tick(k, cmd, torso_tilt=tilt, walk=walk)
             if prev is None:
                 lw = pose_to_matrix(out.left_foot_planned)
                 rw = pose_to_matrix(out.right_foot_planned)
