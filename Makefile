@@ -39,5 +39,8 @@ demo: setup
 bench: setup
 	$(BIN)/nao-walk bench
 
+experiments: setup
+	$(BIN)/nao-walk experiment all
+
 clean:
 	rm -rf build install log out *.egg-info

@@ -20,6 +20,7 @@ COMMANDS: dict[str, tuple[str, str]] = {
     "up": ("walk_control.tools.up", "start the bridge and the four nodes (processes/composed)"),
     "bag": ("walk_control.tools.bag", "record, play, inspect rosbag2 bags of the walk graph"),
     "trace": ("walk_control.tools.trace_report", "split a WALK_TRACE run's chain latency"),
+    "experiment": ("walk_control.tools.experiment", "the Chapter 6 experiments, both arms"),
 }
 
 

@@ -19,8 +19,12 @@ import numpy as np
 
 from walk_control.experiments.overrides import LoopConfig, Overrides
 
-#: tilt reversal [rad] below which a fall still counts as immediate (gait sway is ~1°)
-REVERSAL_TOLERANCE = 0.02
+#: tilt reversal [rad] below which a fall still counts as immediate: twice the peak-to-peak
+#: torso sway of steady walking at 0.1 m/s (measured 1.0° roll and pitch)
+REVERSAL_TOLERANCE = 0.035
+#: moving average over this many ticks before looking for a reversal: a foot's touchdown
+#: jolts the torso for a tick or two (measured 1.8° raw, 0.8° averaged over 50 ms)
+SMOOTH_TICKS = 5
 #: trace kept for the plots: this long before / after the push, else the last seconds
 TRACE_BEFORE = 1.0
 TRACE_AFTER = 4.0
@@ -74,10 +78,11 @@ def classify_fall(
     """Immediate fall (6.5, footnote 2): the torso rotation about x or y that started with the
     disturbance ends on the ground without first changing direction.
 
-    The tilt (roll, pitch) relative to the moment of the push is projected on the direction
-    it has when the robot falls; the fall is immediate if that angle never fell back by more
-    than ``tolerance`` [rad] below its running maximum. Returns (immediate, largest reversal
-    [rad]); ``None`` when there is no push or the robot fell before it.
+    The tilt (roll, pitch) relative to the moment of the push, averaged over
+    :data:`SMOOTH_TICKS`, is projected on the direction it has when the robot falls; the fall
+    is immediate if that angle never fell back by more than ``tolerance`` [rad] below its
+    running maximum. Returns (immediate, largest reversal [rad]); ``None`` when there is no
+    push or the robot fell before it.
     """
     if not math.isfinite(fall_time) or t_event is None or fall_time < t_event:
         return None, math.nan
@@ -86,6 +91,9 @@ def classify_fall(
         return True, 0.0  # fell within a tick of the push
     v = np.column_stack([roll[sel], pitch[sel]])
     v = v - v[0]
+    if len(v) > SMOOTH_TICKS:
+        kernel = np.ones(SMOOTH_TICKS) / SMOOTH_TICKS
+        v = np.column_stack([np.convolve(v[:, i], kernel, "valid") for i in range(2)])
     end = v[-1]
     norm = float(np.hypot(*end))
     if norm < 1e-9:
@@ -166,10 +174,11 @@ def _window(trace: dict[str, np.ndarray], spec: RunSpec, end: float) -> dict[str
     return {k: v[sel] for k, v in trace.items()}
 
 
-def run_trial(spec: RunSpec, cfg: LoopConfig) -> dict[str, Any]:
+def run_trial(spec: RunSpec, cfg: LoopConfig, full_trace: bool = False) -> dict[str, Any]:
     """Run ``spec`` on the ROS-free loop; returns ``{"record": ..., "trace": ...}``.
 
-    An exception inside the run becomes a record with ``error`` set (and ``fell`` None): a
+    The trace covers the push (or the last seconds), every tick with ``full_trace``. An
+    exception inside the run becomes a record with ``error`` set (and ``fell`` None): a
     batch never dies of one bad run."""
     from walk_control.core.velocity_command import VelocityCommandFilter
     from walk_control.walk_loop import run_walk
@@ -245,7 +254,7 @@ def run_trial(spec: RunSpec, cfg: LoopConfig) -> dict[str, Any]:
         "wall_s": round(time.perf_counter() - tic, 3),
         "error": None,
     }
-    window = _window(trace, spec, walked)
+    window = trace if full_trace else _window(trace, spec, walked)
     window["modifications"] = mods
     return {"record": record, "trace": window}
 

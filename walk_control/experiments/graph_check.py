@@ -1,0 +1,262 @@
+"""One run of an experiment again through the node graph: processes, lockstep, disturbances
+on the ``/sim/...`` topics; does it give the ROS-free loop's outcome?
+
+The graph is :class:`walk_control.bringup.Graph` with the run's overrides as node
+parameters, except the disturbances, which a driver node sends as a user would: the model
+error (sole thickness) and the seed as ``/sim/reset`` before the first command, the obstacle
+on ``/sim/obstacle``, the push on ``/sim/push`` when ``/clock`` reaches the push time (the
+bridge applies it in the next physics step, as the scheduled push of the loop). Commands are
+stamped ``/cmd_vel`` a few ticks ahead (``cmd_vel_stamped``, ``wait_for_commands``: the
+lockstep run is repeatable). Agreement: the same fall / no fall within the compared horizon
+and fall times within :data:`FALL_TIME_TOLERANCE`.
+"""
+
+from __future__ import annotations
+
+import dataclasses
+import json
+import math
+import os
+import time
+from pathlib import Path
+from typing import Any
+
+from walk_control.experiments.overrides import Overrides, build_loop_config, merge
+from walk_control.experiments.trial import RunSpec
+
+FALL_TIME_TOLERANCE = 0.1  # [s]
+#: the node graph's horizon when the loop's run did not fall (the graph runs ~1x real time)
+DEFAULT_HORIZON = 20.0
+RESET_KEYS = ("left_sole_extra", "right_sole_extra")
+
+
+def split_disturbances(overrides: Overrides) -> tuple[Overrides, dict[str, Any]]:
+    """Node parameters without the disturbances, and the disturbances for the topics."""
+    sim = dict(overrides.get("sim_bridge", {}))
+    reset = {k: sim.pop(k) for k in RESET_KEYS if k in sim}
+    push = {k: sim.pop(k) for k in list(sim) if k.startswith("push.")}
+    obstacle = {k: sim.pop(k) for k in list(sim) if k.startswith("obstacle.")}
+    params = {n: dict(p) for n, p in overrides.items() if n != "sim_bridge"}
+    if sim:
+        params["sim_bridge"] = sim
+    return params, {"reset": reset, "push": push, "obstacle": obstacle}
+
+
+def compare_paths(
+    loop_trace: dict[str, Any], graph_com: dict[int, tuple[float, float]], dt_ns: int
+) -> dict[str, Any]:
+    """Largest distance between the true CoM paths of loop and graph (same ticks), and the
+    first times it exceeds 1 nm (the runs are no longer bit-identical) and 1 mm."""
+    import numpy as np
+
+    t = np.asarray(loop_trace["t"])
+    xy = np.column_stack([loop_trace["com_x"], loop_trace["com_y"]])
+    d = []
+    for ti, p in zip(t, xy, strict=True):
+        g = graph_com.get(round(ti * 1e9 / dt_ns) * dt_ns)
+        if g is not None:
+            d.append((ti, float(np.hypot(p[0] - g[0], p[1] - g[1]))))
+    if not d:
+        return {"ticks": 0}
+    first = next((ti for ti, e in d if e > 1e-3), None)
+    differs = next((ti for ti, e in d if e > 1e-9), None)
+    return {
+        "ticks": len(d),
+        "max_m": round(max(e for _, e in d), 6),
+        "first_above_1mm_s": None if first is None else round(float(first), 3),
+        "first_above_1nm_s": None if differs is None else round(float(differs), 3),
+    }
+
+
+def choose_run(specs: list[RunSpec], records: dict[str, dict[str, Any]], digest: str) -> RunSpec:
+    """The first run (arm order, then index) that fell, else the first run."""
+    fell = [s for s in specs if (records.get(s.key(digest)) or {}).get("fell")]
+    return (fell or specs)[0]
+
+
+def run_on_graph(
+    spec: RunSpec,
+    loop_record: dict[str, Any],
+    out_dir: Path,
+    *,
+    loop_trace: dict[str, Any] | None = None,
+    horizon_cap: float = DEFAULT_HORIZON,
+    domain_id: int | None = None,
+    stall_timeout: float = 60.0,
+) -> dict[str, Any]:
+    """Run ``spec`` on the node graph and compare it with the loop's ``loop_record``."""
+    import rclpy
+    from diagnostic_msgs.msg import DiagnosticArray
+    from geometry_msgs.msg import PointStamped, TwistStamped, WrenchStamped
+    from rclpy.executors import SingleThreadedExecutor
+    from rclpy.node import Node
+    from rclpy.parameter import Parameter
+    from rosgraph_msgs.msg import Clock
+    from std_msgs.msg import Header, String
+
+    from walk_control.bringup import Graph, default_domain_id
+    from walk_control.nodes.common import LATCHED_QOS, LOCKSTEP_QOS, RELIABLE_QOS
+    from walk_control.tools.demo_graph import CMD_LEAD_TICKS
+
+    loop_fell = bool(loop_record.get("fell"))
+    loop_t = loop_record.get("fall_time")
+    horizon = spec.duration
+    if loop_fell and loop_t is not None:
+        horizon = min(horizon, loop_t + 1.0)
+    else:
+        horizon = min(horizon, horizon_cap)
+    sim = build_loop_config(spec.overrides).sim
+    params, dist = split_disturbances(spec.overrides)
+    params = merge(
+        params,
+        {
+            "sim_bridge": {"seed": spec.seed, "diagnostics_period": 0.1},
+            "pattern_generator": {"cmd_vel_stamped": True, "wait_for_commands": True},
+        },
+    )
+    push = sim.push if dist["push"] and sim.push.time >= 0 else None
+    reset = {"seed": spec.seed, **dist["reset"]} if dist["reset"] else None
+    obstacle = dataclasses.asdict(sim.obstacle) if sim.obstacle.kind != "none" else None
+    domain = int(domain_id if domain_id is not None else default_domain_id())
+    dt_ns = round(sim.dt * 1e9)
+    state: dict[str, Any] = {
+        "clock": -1,
+        "sent": -1,
+        "phase": "wait_clock",
+        "diag": {},
+        "fell": False,
+        "fall_time": math.nan,
+        "pushed": False,
+    }
+    com: dict[int, tuple[float, float]] = {}
+    t_wall = time.perf_counter()
+    graph = Graph(mode="processes", domain_id=domain, out_dir=out_dir / "logs", params=params)
+    with graph:
+        os.environ["ROS_AUTOMATIC_DISCOVERY_RANGE"] = "LOCALHOST"
+        ctx = rclpy.Context()
+        rclpy.init(context=ctx, domain_id=domain)
+        node = Node(
+            "experiment_driver",
+            context=ctx,
+            parameter_overrides=[Parameter("use_sim_time", value=True)],
+        )
+        pub_cmd = node.create_publisher(TwistStamped, "/cmd_vel", RELIABLE_QOS)
+        pub_push = node.create_publisher(WrenchStamped, "/sim/push", RELIABLE_QOS)
+        pub_obst = node.create_publisher(String, "/sim/obstacle", RELIABLE_QOS)
+        pub_reset = node.create_publisher(String, "/sim/reset", RELIABLE_QOS)
+
+        def send_commands(up_to_ns: int) -> None:
+            while state["sent"] < up_to_ns:
+                state["sent"] += dt_ns
+                tw = TwistStamped()
+                tw.header.stamp.sec, tw.header.stamp.nanosec = divmod(state["sent"], 10**9)
+                tw.twist.linear.x, tw.twist.linear.y, tw.twist.angular.z = (
+                    float(v) for v in spec.speed
+                )
+                pub_cmd.publish(tw)
+
+        def on_clock(msg: Clock) -> None:
+            ns = msg.clock.sec * 10**9 + msg.clock.nanosec
+            if ns == state["clock"]:
+                return
+            state["clock"] = ns
+            if state["phase"] != "run":
+                return
+            if push is not None and not state["pushed"] and ns * 1e-9 + 1e-9 >= push.time:
+                state["pushed"] = True
+                w = WrenchStamped()
+                d = [float(v) for v in push.direction]
+                norm = math.sqrt(sum(v * v for v in d))
+                f = [push.impulse * v / norm for v in d]
+                w.wrench.force.x, w.wrench.force.y, w.wrench.force.z = f
+                w.wrench.torque.x, w.wrench.torque.y, w.wrench.torque.z = (
+                    float(v) for v in push.point
+                )
+                pub_push.publish(w)
+            send_commands(ns + CMD_LEAD_TICKS * dt_ns)
+
+        def on_com(msg: PointStamped) -> None:
+            ns = msg.header.stamp.sec * 10**9 + msg.header.stamp.nanosec
+            com[ns] = (msg.point.x, msg.point.y)
+
+        def on_fall(msg: Header) -> None:
+            state["fell"] = True
+            state["fall_time"] = msg.stamp.sec + msg.stamp.nanosec * 1e-9
+
+        def on_diag(msg: DiagnosticArray) -> None:
+            for st in msg.status:
+                if st.name == "sim_bridge":
+                    state["diag"] = {kv.key: kv.value for kv in st.values}
+
+        node.create_subscription(Clock, "/clock", on_clock, LOCKSTEP_QOS)
+        node.create_subscription(Header, "/sim/fall", on_fall, LATCHED_QOS)
+        node.create_subscription(PointStamped, "/sim/ground_truth/com", on_com, LOCKSTEP_QOS)
+        node.create_subscription(DiagnosticArray, "/sim/diagnostics", on_diag, RELIABLE_QOS)
+        executor = SingleThreadedExecutor(context=ctx)
+        executor.add_node(node)
+
+        def count(name: str) -> int:
+            return int(state["diag"].get(name, "0"))
+
+        end_ns = round(horizon * 1e9)
+        last, since = -2, time.perf_counter()
+        try:
+            while True:
+                executor.spin_once(timeout_sec=0.01)
+                graph.check()
+                ph = state["phase"]
+                if ph == "wait_clock" and state["clock"] >= 0:
+                    state["phase"] = ph = "reset"
+                    if reset is not None:
+                        pub_reset.publish(String(data=json.dumps(reset)))
+                if ph == "reset" and (reset is None or count("resets") >= 1):
+                    state["phase"] = ph = "obstacle"
+                    if obstacle is not None:
+                        pub_obst.publish(String(data=json.dumps(obstacle)))
+                if ph == "obstacle" and (obstacle is None or count("obstacles") >= 1):
+                    state["phase"] = "run"
+                    state["sent"] = -dt_ns
+                    send_commands(CMD_LEAD_TICKS * dt_ns)
+                if state["fell"] or state["clock"] >= end_ns:
+                    break
+                now = time.perf_counter()
+                if state["clock"] != last:
+                    last, since = state["clock"], now
+                elif now - since > stall_timeout:
+                    raise RuntimeError(
+                        f"graph stalled at {last * 1e-9:.2f} s ({state['phase']}); "
+                        f"logs in {out_dir / 'logs'}"
+                    )
+        finally:
+            executor.shutdown()
+            node.destroy_node()
+            rclpy.try_shutdown(context=ctx)
+    graph_t = state["fall_time"] if state["fell"] else None
+    deviation = compare_paths(loop_trace, com, dt_ns) if loop_trace is not None else None
+    loop_fell_h = loop_fell and loop_t is not None and loop_t <= horizon + 1e-9
+    agree = state["fell"] == loop_fell_h
+    diff = None
+    if state["fell"] and loop_fell_h:
+        diff = round(abs(graph_t - loop_t), 4)
+        agree = agree and diff <= FALL_TIME_TOLERANCE
+    return {
+        "run": f"{spec.arm} #{spec.index} (seed {spec.seed})",
+        "key": None,
+        "horizon_s": round(horizon, 3),
+        "loop": {"fell": loop_fell_h, "fall_time": loop_t if loop_fell_h else None},
+        "graph": {
+            "fell": state["fell"],
+            "fall_time": graph_t,
+            "reached_s": round(max(state["clock"], 0) * 1e-9, 3),
+            "wall_s": round(time.perf_counter() - t_wall, 1),
+            "pushes": count("pushes"),
+            "obstacles": count("obstacles"),
+            "resets": count("resets"),
+            "timeouts": count("timeouts"),
+        },
+        "fall_time_diff_s": diff,
+        "com_deviation": deviation,
+        "tolerance_s": FALL_TIME_TOLERANCE,
+        "agree": bool(agree),
+        "disturbances_on_topics": {k: bool(v) for k, v in dist.items()},
+    }

@@ -1,0 +1,226 @@
+"""``nao-walk experiment NAME``: the Chapter 6 experiments (6.3-6.5) with both arms.
+
+NAME: model-error, obstacle, push, push-grid, pendulum, or all. Runs go to a process pool
+(``--jobs``) or a Ray cluster (``--executor ray [--address ADDR]``) on the ROS-free loop;
+one run per experiment is repeated through the node graph (``--no-graph-check`` to skip).
+Output in ``--out/NAME/``: ``runs.jsonl`` (resumable), ``report.json``, ``table.md``, plots.
+Any parameter of any node: ``--set NODE.PARAM=VALUE`` (as in the ROS parameter files).
+"""
+
+from __future__ import annotations
+
+import argparse
+import json
+import os
+import shutil
+import sys
+import time
+from pathlib import Path
+from typing import Any
+
+from walk_control.core.params import ParameterError
+
+ALL = ("model-error", "obstacle", "push", "push-grid", "pendulum")
+
+
+def _vec3(text: str) -> tuple[float, float, float]:
+    parts = [p for p in text.replace(",", " ").split() if p]
+    if len(parts) != 3:
+        raise argparse.ArgumentTypeError(f"expected three numbers 'X,Y,Z', got {text!r}")
+    try:
+        return (float(parts[0]), float(parts[1]), float(parts[2]))
+    except ValueError as exc:
+        raise argparse.ArgumentTypeError(f"not numbers: {text!r}") from exc
+
+
+def add_arguments(p: argparse.ArgumentParser) -> None:
+    p.add_argument("name", choices=(*ALL, "all"), help="which experiment")
+    p.add_argument("--out", type=Path, default=Path("out/experiments"), help="output root")
+    p.add_argument("--quick", action="store_true", help="a few short runs per arm (CI)")
+    p.add_argument("--runs", type=int, help="runs per arm (push-grid: push times per cycle)")
+    p.add_argument("--duration", type=float, help="[s] length of every run")
+    p.add_argument("--speed", type=float, help="[m/s] forward speed (walking arms)")
+    p.add_argument("--seed", type=int, default=0, help="seed of the first run")
+    g = p.add_argument_group("push")
+    g.add_argument("--impulse", type=float, help="[N·s] (pendulum: skip the search)")
+    g.add_argument("--push-direction", type=_vec3, help="world direction 'X,Y,Z'")
+    g.add_argument("--push-time", type=float, help="[s] centre of the push times")
+    g.add_argument("--push-point", type=_vec3, help="torso-frame point 'X,Y,Z' [m]")
+    g.add_argument("--after", type=float, help="[s] observed after the last push time")
+    g.add_argument("--directions", type=int, help="push-grid: number of directions")
+    g.add_argument("--max-impulse", type=float, help="[N·s] upper bound of the searches")
+    g.add_argument("--resolution", type=float, help="[N·s] resolution of the searches")
+    g = p.add_argument_group("obstacle / model error")
+    g.add_argument("--obstacle-kind", choices=("step", "bar"))
+    g.add_argument("--obstacle-height", type=float, help="[m]")
+    g.add_argument("--obstacle-x", type=float, help="[m] nominal edge position")
+    g.add_argument("--obstacle-spread", type=float, help="[m] ± random edge position")
+    g.add_argument("--sole", choices=("left", "right"), default="left", help="model error side")
+    g.add_argument("--sole-extra", type=float, help="[m] extra sole thickness (model error)")
+    g.add_argument("--gait", choices=("walk", "in-place", "both"), default="both")
+    p.add_argument(
+        "--set",
+        action="append",
+        default=[],
+        metavar="NODE.PARAM=VALUE",
+        help="parameter override for every arm, e.g. zmp_controller.observer_gain_scale=0.3",
+    )
+    g = p.add_argument_group("execution")
+    g.add_argument("--jobs", type=int, default=os.cpu_count() or 1, help="worker processes")
+    g.add_argument("--executor", choices=("processes", "ray"), default="processes")
+    g.add_argument("--address", help="Ray cluster address (default: a local instance)")
+    g.add_argument(
+        "--graph-check",
+        action=argparse.BooleanOptionalAction,
+        default=True,
+        help="repeat one run per experiment through the node graph",
+    )
+    g.add_argument("--graph-horizon", type=float, default=20.0, help="[s] graph run cap")
+    g.add_argument("--fresh", action="store_true", help="discard earlier runs (no resume)")
+    g.add_argument("--no-progress", action="store_true", help="no progress bar")
+
+
+def _options(args: argparse.Namespace, overrides: dict[str, Any]) -> Any:
+    from walk_control.experiments.setups import Options
+
+    return Options(
+        runs=args.runs,
+        duration=args.duration,
+        speed=args.speed,
+        impulse=args.impulse,
+        push_direction=args.push_direction,
+        push_time=args.push_time,
+        push_point=args.push_point,
+        after=args.after,
+        obstacle_kind=args.obstacle_kind,
+        obstacle_height=args.obstacle_height,
+        obstacle_x=args.obstacle_x,
+        obstacle_spread=args.obstacle_spread,
+        sole=args.sole,
+        sole_extra=args.sole_extra,
+        gait=args.gait,
+        directions=args.directions,
+        max_impulse=args.max_impulse,
+        resolution=args.resolution,
+        seed=args.seed,
+        overrides=overrides,
+        quick=args.quick,
+    )
+
+
+def run_experiment(
+    name: str,
+    options: Any,
+    out_root: Path,
+    executor: Any,
+    *,
+    graph_check: bool = True,
+    graph_horizon: float = 20.0,
+    progress: bool = True,
+    fresh: bool = False,
+) -> dict[str, Any]:
+    """Build, run, graph-check and report one experiment; returns its report."""
+    from walk_control.experiments.graph_check import choose_run, run_on_graph
+    from walk_control.experiments.report import build_report, write_outputs
+    from walk_control.experiments.runner import RunStore, run_tasks
+    from walk_control.experiments.setups import build
+
+    out = out_root / name
+    if fresh and out.exists():
+        shutil.rmtree(out)
+    t0 = time.perf_counter()
+    exp = build(name, options)
+    store = RunStore(out)
+    run = run_tasks(exp.tasks, store, executor, name=name, progress=progress)
+    graph = None
+    if graph_check:
+        specs = [s for s in run["specs"].values() if s.arm in {a.name for a in exp.arms}]
+        order = {a.name: i for i, a in enumerate(exp.arms)}
+        specs.sort(key=lambda s: (order[s.arm], s.index, json.dumps(s.varying, sort_keys=True)))
+        spec = choose_run(specs, run["results"], run["digest"])
+        rec = run["results"][spec.key(run["digest"])]
+        print(f"[{name}] graph check: {spec.arm} #{spec.index} through the node graph ...")
+        try:
+            graph = run_on_graph(spec, rec, out / "graph", horizon_cap=graph_horizon)
+            graph["key"] = spec.key(run["digest"])
+        except Exception as exc:  # reported, not fatal: the loop's results stand
+            graph = {"run": f"{spec.arm} #{spec.index}", "error": f"{type(exc).__name__}: {exc}"}
+    report = build_report(exp, run, graph)
+    report["wall_s"] = round(time.perf_counter() - t0, 1)
+    write_outputs(exp, report, store, out, run["results"])
+    (out / "report.json").write_text(json.dumps(report, indent=2, default=str) + "\n")
+    return report
+
+
+def _print_summary(report: dict[str, Any]) -> None:
+    name = report["experiment"]
+    for arm in report["arms"].values():
+        print(
+            f"[{name}] {arm['label']:40s} falls {arm['falls']}/{arm['runs']} "
+            f"(immediate {arm['immediate_falls']}, later {arm['later_falls']}, "
+            f"errors {arm['errors']})"
+        )
+    for arm, dirs in report.get("grid", {}).items():
+        vals = ", ".join(
+            f"{d}°: {'≥' if s['at_least'] else ''}{s['max_impulse']:.1f}" for d, s in dirs.items()
+        )
+        print(f"[{name}] {arm}: {vals} N·s")
+    if "search" in report:
+        print(f"[{name}] impulse: {report['search']['impulse']} N·s")
+    g = report.get("graph_check")
+    if g:
+        print(f"[{name}] graph check: {'agree' if g.get('agree') else 'DISAGREE'} {g}")
+    print(f"[{name}] {report['wall_s']} s wall")
+
+
+def run(args: argparse.Namespace) -> int:
+    from walk_control.experiments.overrides import parse_set, validate
+    from walk_control.experiments.runner import make_executor
+
+    try:
+        overrides = validate(parse_set(args.set))
+        options = _options(args, overrides)
+        names = list(ALL) if args.name == "all" else [args.name]
+        if args.jobs < 1:
+            raise ParameterError(f"--jobs must be >= 1, got {args.jobs}")
+    except (ParameterError, ValueError) as exc:
+        print(f"nao-walk experiment: {exc}", file=sys.stderr)
+        return 2
+    t0 = time.perf_counter()
+    executor = make_executor(args.executor, args.jobs, args.address)
+    reports = {}
+    try:
+        for name in names:
+            try:
+                reports[name] = run_experiment(
+                    name,
+                    options,
+                    args.out,
+                    executor,
+                    graph_check=args.graph_check,
+                    graph_horizon=args.graph_horizon,
+                    progress=not args.no_progress,
+                    fresh=args.fresh,
+                )
+            except (ParameterError, ValueError) as exc:
+                print(f"nao-walk experiment {name}: {exc}", file=sys.stderr)
+                return 2
+            _print_summary(reports[name])
+    except KeyboardInterrupt:
+        print("\ninterrupted: finished runs are in runs.jsonl; start again to resume")
+        return 130
+    finally:
+        executor.close()
+    total = round(time.perf_counter() - t0, 1)
+    if len(names) > 1:
+        summary = {
+            "total_wall_s": total,
+            "executor": args.executor,
+            "jobs": args.jobs,
+            "quick": args.quick,
+            "experiments": {n: r["wall_s"] for n, r in reports.items()},
+        }
+        args.out.mkdir(parents=True, exist_ok=True)
+        (args.out / "summary.json").write_text(json.dumps(summary, indent=2) + "\n")
+        print(f"[all] {total} s wall: {summary['experiments']}")
+    return 0
