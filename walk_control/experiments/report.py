@@ -157,17 +157,31 @@ def table_md(exp: Experiment, report: dict[str, Any]) -> str:
     if g:
         lines += ["## Node graph vs ROS-free loop (one run, processes, lockstep)", ""]
         lines += [
-            "| run | horizon | loop: fell, time | graph: fell, time | agree | graph wall |",
-            "|---|---|---|---|---|---|",
+            "| run | horizon | loop: fell, time | graph: fell, time | agree | CoM paths | "
+            "graph wall |",
+            "|---|---|---|---|---|---|---|",
         ]
         if g.get("error"):
-            lines.append(f"| {g.get('run', '?')} | – | – | error: {g['error']} | no | – |")
+            lines.append(f"| {g.get('run', '?')} | – | – | error: {g['error']} | no | – | – |")
         else:
+            dev = g.get("com_deviation") or {}
+            paths = (
+                f"max {1000 * dev['max_m']:.3f} mm, apart (> 1 nm) from "
+                f"{_t(dev.get('first_above_1nm_s'))}"
+                if dev.get("ticks")
+                else "–"
+            )
             lines.append(
                 f"| {g['run']} | {g['horizon_s']:.2f} s | {g['loop']['fell']}, "
                 f"{_t(g['loop']['fall_time'])} | {g['graph']['fell']}, "
-                f"{_t(g['graph']['fall_time'])} | {'yes' if g['agree'] else 'NO'} | "
+                f"{_t(g['graph']['fall_time'])} | {'yes' if g['agree'] else 'NO'} | {paths} | "
                 f"{g['graph']['wall_s']:.1f} s |"
+            )
+            lines.append("")
+            lines.append(
+                f"Same seed, same loop result when run again: {g.get('loop_repeat_same')}. "
+                "Disturbances sent on the /sim topics: "
+                + ", ".join(k for k, v in g.get("disturbances_on_topics", {}).items() if v)
             )
         lines.append("")
     r = report["run"]

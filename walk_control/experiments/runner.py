@@ -164,6 +164,9 @@ class RunStore:
                 if rec.get("error") is None and "key" in rec:
                     self.records[rec["key"]] = rec
         self.resumed = len(self.records)
+        if self.path.exists() and not self.path.read_bytes().endswith(b"\n"):
+            with self.path.open("a") as fh:  # a line cut by an interrupt: end it
+                fh.write("\n")
 
     def get(self, key: str) -> dict[str, Any] | None:
         return self.records.get(key)
@@ -263,7 +266,7 @@ def run_tasks(
         return cfg_cache[k]
 
     specs: dict[str, RunSpec] = {}
-    fed: dict[int, set[str]] = {id(t): set() for t in tasks}
+    fed: dict[int, set[tuple[str, str, int]]] = {id(t): set() for t in tasks}
     results: dict[str, dict[str, Any]] = {}
     inflight: dict[str, Any] = {}
     bar = Progress(name, progress)
@@ -289,8 +292,10 @@ def run_tasks(
                         rec = results[key] = old
                         bar.update(old, resumed=True)
                     if rec is not None:
-                        if key not in fed[id(task)]:
-                            fed[id(task)].add(key)
+                        # two arms may share a run (same parameters): feed each of them
+                        tag = (key, spec.arm, spec.index)
+                        if tag not in fed[id(task)]:
+                            fed[id(task)].add(tag)
                             task.feed(spec, rec)
                             changed = True
                     else:

@@ -76,6 +76,7 @@ class Probe:
 
     impulse: float
     outcome: dict[int, bool] = field(default_factory=dict)
+    records: dict[int, dict[str, Any]] = field(default_factory=dict)
     decision: str | None = None  # "survived" / "fell" (bisection), "high" / "low" (quantile)
 
     def as_dict(self) -> dict[str, Any]:
@@ -149,8 +150,7 @@ class ImpulseBisection(Task):
                 p.outcome[i] = survived(record)
         if any(not ok for ok in p.outcome.values()):
             p.decision = "fell"
-            if p.impulse == self.hi:
-                self.hi_verified = True
+            self.hi_verified = True  # the upper bound is now a tried impulse that fell
             self.hi = p.impulse
             self._advance()
         elif len(p.outcome) == self.n:
@@ -243,6 +243,9 @@ class FallQuantileSearch(Task):
             self.current = None
             self.final = self.hi
             self.found = True
+            for q in self.probes:  # its runs so far are the search arm's final runs
+                if q.impulse == self.final:
+                    self.final_results[self.search_arm].update(q.records)
             return
         else:
             nxt = _r(round(((self.lo or 0.0) + self.hi) / 2 / 0.01) * 0.01)
@@ -272,6 +275,7 @@ class FallQuantileSearch(Task):
             for i in range(self.n):
                 if i not in p.outcome and self.make(self.search_arm, p.impulse, i) == spec:
                     p.outcome[i] = survived(record)
+                    p.records[i] = record
             falls = sum(1 for ok in p.outcome.values() if not ok)
             ok = len(p.outcome) - falls
             if falls >= self.target:
@@ -282,8 +286,6 @@ class FallQuantileSearch(Task):
                 p.decision = "low"
                 self.lo = p.impulse
                 self._next()
-            # the final impulse's probe runs are the search arm's final runs too (same keys:
-            # the runner feeds them back from its store)
             return
         if self.final is None:
             return

@@ -121,9 +121,11 @@ def run_experiment(
 ) -> dict[str, Any]:
     """Build, run, graph-check and report one experiment; returns its report."""
     from walk_control.experiments.graph_check import choose_run, run_on_graph
+    from walk_control.experiments.overrides import build_loop_config
     from walk_control.experiments.report import build_report, write_outputs
     from walk_control.experiments.runner import RunStore, run_tasks
     from walk_control.experiments.setups import build
+    from walk_control.experiments.trial import run_trial
 
     out = out_root / name
     if fresh and out.exists():
@@ -141,8 +143,16 @@ def run_experiment(
         rec = run["results"][spec.key(run["digest"])]
         print(f"[{name}] graph check: {spec.arm} #{spec.index} through the node graph ...")
         try:
-            graph = run_on_graph(spec, rec, out / "graph", horizon_cap=graph_horizon)
+            # the loop once more, every tick kept: the same seed must give the same record,
+            # and the graph's CoM path is compared with this one
+            again = run_trial(spec, build_loop_config(spec.overrides), full_trace=True)
+            graph = run_on_graph(
+                spec, rec, out / "graph", horizon_cap=graph_horizon, loop_trace=again["trace"]
+            )
             graph["key"] = spec.key(run["digest"])
+            graph["loop_repeat_same"] = all(
+                again["record"].get(k) == rec.get(k) for k in ("fell", "fall_time", "max_tilt_deg")
+            )
         except Exception as exc:  # reported, not fatal: the loop's results stand
             graph = {"run": f"{spec.arm} #{spec.index}", "error": f"{type(exc).__name__}: {exc}"}
     report = build_report(exp, run, graph)

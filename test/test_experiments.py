@@ -1,0 +1,336 @@
+"""The Chapter 6 experiment runner: overrides, determinism, resume, searches, Ray, outputs."""
+
+from __future__ import annotations
+
+import dataclasses
+import json
+import math
+from pathlib import Path
+from typing import Any
+
+import numpy as np
+import pytest
+
+from walk_control.core.params import ParameterError
+from walk_control.experiments.overrides import build_loop_config, parse_set, validate
+from walk_control.experiments.runner import RunStore, run_tasks
+from walk_control.experiments.search import (
+    FallQuantileSearch,
+    FixedRuns,
+    ImpulseBisection,
+)
+from walk_control.experiments.trial import RunSpec, classify_fall, run_trial
+
+# -- overrides ---------------------------------------------------------------------------------
+
+
+def test_overrides_parse_validate_and_reach_the_loop() -> None:
+    """The brief's three examples parse, validate and land in the loop's parameters."""
+    ov = validate(
+        parse_set(
+            [
+                "zmp_controller.observer_gain_scale=0.3",
+                "sim_bridge.actuator.delay_cycles=1",
+                "swing_leg.step_adjustment.min_norm=0.005",
+                "swing_leg.step_modification=false",
+                "sim_bridge.push.direction=[0, 1, 0]",  # YAML ints → floats (ROS DOUBLE_ARRAY)
+                "pattern_generator.step_in_place=true",
+            ]
+        )
+    )
+    assert ov["sim_bridge"]["push.direction"] == [0.0, 1.0, 0.0]
+    cfg = build_loop_config(ov)
+    assert cfg.feedback.observer_gain_scale == 0.3
+    assert cfg.sim.actuator.delay_cycles == 1
+    assert cfg.planner.adjustment.min_norm == 0.005
+    assert cfg.sim.push.direction == (0.0, 1.0, 0.0)
+    assert cfg.modification is False and cfg.step_in_place is True
+    # no overrides: exactly what the loop loads by default
+    from sim_bridge.params import load_sim_params
+    from walk_control.core.preview_control import load_controller_params
+    from walk_control.core.walk_planner import load_walk_planner_params
+    from walk_control.core.walk_stages import load_feedback_params
+
+    base = build_loop_config({})
+    assert base.sim == load_sim_params()
+    assert base.planner == load_walk_planner_params()
+    assert base.feedback == load_feedback_params()
+    assert base.controller == load_controller_params()
+    assert base.modification is True
+
+
+@pytest.mark.parametrize(
+    ("item", "named"),
+    [
+        ("zmp_controller.observer_gain_scal=0.3", "zmp_controller.observer_gain_scal"),
+        ("zmp_controller.observer_gain_scale=30", "zmp_controller.observer_gain_scale"),
+        ("sim_bridge.actuator.delay_cycles=1.5", "sim_bridge.actuator.delay_cycles"),
+        ("swing_leg.step_adjustment.min_norm=-1", "swing_leg.step_adjustment.min_norm"),
+        ("zmp_controller.zmp_source=fsrr", "zmp_controller.zmp_source"),
+        ("walk_node.q_e=1", "walk_node"),
+        ("swing_leg.dt=0.02", "swing_leg.dt"),
+        ("sim_bridge.push.direction=[0, 0, 0]", "sim_bridge.push.direction"),
+        ("q_e", "q_e"),
+    ],
+)
+def test_bad_override_is_a_clear_error(item: str, named: str) -> None:
+    with pytest.raises(ParameterError) as exc:
+        validate(parse_set([item]))
+    assert named in str(exc.value)
+
+
+def test_cli_refuses_a_bad_override(capsys: pytest.CaptureFixture[str], tmp_path: Path) -> None:
+    from walk_control.cli import main
+
+    code = main(["experiment", "push", "--set", "swing_leg.nope=1", "--out", str(tmp_path)])
+    assert code == 2
+    assert "swing_leg.nope" in capsys.readouterr().err
+    assert not (tmp_path / "push").exists()
+
+
+# -- fall classification -------------------------------------------------------------------------
+
+
+def test_classify_fall() -> None:
+    t = np.arange(0.0, 2.0, 0.01)
+    push = 0.5
+    straight = np.where(t < push, 0.0, -((t - push) ** 2))  # pitches back ever faster
+    imm, rev = classify_fall(t, np.zeros_like(t), straight, push, 1.5)
+    assert imm is True and rev == pytest.approx(0.0, abs=1e-12)
+    # tips back 0.2 rad, is caught (back to 0.05), then falls: changed direction first
+    caught = np.interp(t, [0, push, 0.8, 1.1, 1.5], [0, 0, -0.2, -0.05, -0.8])
+    imm, rev = classify_fall(t, np.zeros_like(t), caught, push, 1.5)
+    assert imm is False and rev == pytest.approx(0.15, abs=0.02)  # 50 ms average: 0.133
+    assert classify_fall(t, t, t, None, 1.5) == (None, pytest.approx(math.nan, nan_ok=True))
+    assert classify_fall(t, t, t, 1.8, 1.5)[0] is None  # fell before the push
+
+
+# -- one run: same seed, same result -------------------------------------------------------------
+
+
+def _spec(seed: int, duration: float = 1.2, **sim: Any) -> RunSpec:
+    ov = validate({"sim_bridge": {"init_offset_xy": 0.005, "init_offset_yaw": 0.01, **sim}})
+    return RunSpec("test", "arm", 1, seed, ov, (0.1, 0.0, 0.0), duration)
+
+
+def test_same_seed_same_result() -> None:
+    spec = _spec(3, **{"imu.acc_noise": 0.05})
+    cfg = build_loop_config(spec.overrides)
+    a, b = run_trial(spec, cfg, full_trace=True), run_trial(spec, cfg, full_trace=True)
+    strip = {"wall_s"}
+    assert {k: v for k, v in a["record"].items() if k not in strip} == {
+        k: v for k, v in b["record"].items() if k not in strip
+    }
+    for k in a["trace"]:
+        np.testing.assert_array_equal(a["trace"][k], b["trace"][k])
+    c = run_trial(dataclasses.replace(spec, seed=4), cfg, full_trace=True)
+    assert not np.array_equal(a["trace"]["com_x"], c["trace"]["com_x"])  # the seed matters
+    assert a["record"]["error"] is None and len(a["trace"]["t"]) == 120
+
+
+# -- the runner with a fake executor (pure, fast) ---------------------------------------------
+
+
+class FakeExecutor:
+    """In-process stand-in: a run "falls" if its impulse exceeds ``threshold(spec)``."""
+
+    def __init__(self, threshold: Any = lambda s: math.inf, capacity: int = 3) -> None:
+        self.threshold = threshold
+        self.capacity = capacity
+        self.ran: list[RunSpec] = []
+        self.pending: list[tuple[RunSpec, dict[str, Any]]] = []
+
+    def submit(self, spec: RunSpec, cfg: Any) -> Any:
+        impulse = spec.overrides.get("sim_bridge", {}).get("push.impulse", 0.0)
+        fell = impulse > self.threshold(spec)
+        handle = [spec, {"record": _record(spec, fell), "trace": {}}, False]
+        self.pending.append(handle)
+        return handle
+
+    def wait(self, handles: Any, timeout: float) -> list[Any]:
+        h = handles[0]  # one at a time, in submission order
+        self.pending.remove(h)
+        self.ran.append(h[0])
+        return [h]
+
+    def result(self, handle: Any) -> dict[str, Any]:
+        return handle[1]
+
+    def cancel(self, handle: Any) -> bool:
+        if handle in self.pending:
+            self.pending.remove(handle)
+            return True
+        return False
+
+    def close(self) -> None:
+        pass
+
+
+def _no_config(spec: RunSpec) -> None:
+    """The fake executor needs no loop parameters."""
+    return None
+
+
+def _record(spec: RunSpec, fell: bool) -> dict[str, Any]:
+    return {
+        "experiment": spec.experiment,
+        "arm": spec.arm,
+        "index": spec.index,
+        "seed": spec.seed,
+        "fell": fell,
+        "fall_time": 1.0 if fell else None,
+        "walked_s": spec.duration,
+        "error": None,
+    }
+
+
+def _push_spec(impulse: float, j: int, arm: str = "a") -> RunSpec:
+    ov = {
+        "sim_bridge": {"push.impulse": impulse, "push.time": 1.0 + 0.1 * j},
+        "swing_leg": {"step_modification": arm != "nomod"},  # arms differ by parameters
+    }
+    return RunSpec("grid", arm, j + 1, j, ov, (0.1, 0.0, 0.0), 2.0, event_time=1.0 + 0.1 * j)
+
+
+def test_resume_skips_done_runs(tmp_path: Path) -> None:
+    specs = [_push_spec(0.0, j) for j in range(4)]
+    ex = FakeExecutor()
+    first = run_tasks(
+        [FixedRuns("a", specs)], RunStore(tmp_path), ex, progress=False, config=_no_config
+    )
+    assert first["ran"] == 4 and len(ex.ran) == 4
+    lines = (tmp_path / "runs.jsonl").read_text().splitlines()
+    assert len(lines) == 4 and all(json.loads(line)["key"] for line in lines)
+    # interrupted half way: the store has two runs; started again, only two more are run
+    (tmp_path / "runs.jsonl").write_text("\n".join(lines[:2]) + "\n" + lines[2][:20])
+    ex2 = FakeExecutor()
+    task = FixedRuns("a", specs)
+    again = run_tasks([task], RunStore(tmp_path), ex2, progress=False, config=_no_config)
+    assert again["resumed"] == 2 and again["ran"] == 2 and ex2.ran == specs[2:]
+    assert task.done and len(task.results) == 4
+    # a changed parameter is a different run
+    other = [dataclasses.replace(specs[0], duration=3.0)]
+    third = run_tasks(
+        [FixedRuns("b", other)],
+        RunStore(tmp_path),
+        FakeExecutor(),
+        progress=False,
+        config=_no_config,
+    )
+    assert third["ran"] == 1 and third["resumed"] == 0
+
+
+def test_bisection_finds_the_weakest_push_time() -> None:
+    """Every push time must survive: the answer is the grid value below the smallest
+    threshold; one fall decides a probe and its other runs are cancelled."""
+    thresholds = [1.93, 1.37, 2.6, 1.55]  # per push time [N·s]
+    task = ImpulseBisection("a/0", _push_spec, 4, hi=3.2, resolution=0.1)
+    ex = FakeExecutor(lambda s: thresholds[s.index - 1], capacity=8)
+    out = run_tasks([task], fresh_store(), ex, progress=False, config=_no_config)
+    assert task.done and task.value == pytest.approx(1.3) and not task.at_least
+    assert task.summary()["first_fall_impulse"] == pytest.approx(1.4)
+    assert [p.impulse for p in task.probes] == pytest.approx([1.6, 0.8, 1.2, 1.4, 1.3])
+    # probes 1.6 and 1.4 fell at push time 2: the runs behind it were cancelled, not run
+    assert out["cancelled"] >= 2 and len(ex.ran) < 4 * len(task.probes)
+
+
+def test_bisection_reports_at_least_the_upper_bound() -> None:
+    task = ImpulseBisection("a/0", _push_spec, 2, hi=0.8, resolution=0.1)
+    while not task.done:  # fed by hand: nothing ever falls
+        for spec in task.wanted():
+            task.feed(spec, _record(spec, False))
+    assert task.value == pytest.approx(0.8) and task.at_least
+    assert task.probes[-1].impulse == pytest.approx(0.8)  # the bound itself was tried
+
+
+def test_fall_quantile_search_then_both_arms() -> None:
+    """The smallest impulse (to the resolution) at which a third of the runs fall, then both
+    arms at that impulse; the search arm's final runs are its last probe's runs."""
+    thr = [0.9, 1.2, 1.5, 1.8, 2.1, 2.4]  # run i falls above thr[i]; 2 of 6 fall above 1.2
+
+    def make(arm: str, impulse: float, i: int) -> RunSpec:
+        return _push_spec(impulse, i, arm)
+
+    task = FallQuantileSearch(
+        "p", make, ["mod", "nomod"], "nomod", n=6, target=2, start=1.13, resolution=0.05
+    )
+    # the "mod" arm survives everything up to 2x the threshold
+    ex = FakeExecutor(lambda s: thr[s.index - 1] * (2 if s.arm == "mod" else 1), capacity=4)
+    run_tasks([task], fresh_store(), ex, progress=False, config=_no_config)
+    s = task.summary()
+    assert s["found"] and 1.2 < s["impulse"] <= 1.25 and s["below"] <= 1.2
+    falls = {a: sum(r["fell"] for r in res.values()) for a, res in task.final_results.items()}
+    assert falls == {"nomod": 2, "mod": 0}
+    assert all(len(res) == 6 for res in task.final_results.values())
+
+
+def fresh_store() -> RunStore:
+    import tempfile
+
+    return RunStore(Path(tempfile.mkdtemp(prefix="exp-test-")))
+
+
+# -- Ray (a local instance) ---------------------------------------------------------------------
+
+
+def test_local_ray_runs_a_tiny_experiment(tmp_path: Path) -> None:
+    pytest.importorskip("ray")
+    import ray
+
+    from walk_control.experiments.runner import RayExecutor
+
+    specs = [_spec(s, duration=0.3) for s in (1, 2)]
+    ex = RayExecutor(jobs=1)
+    try:
+        assert ray.is_initialized() and ex.cpus == 1
+        task = FixedRuns("arm", specs)
+        out = run_tasks([task], RunStore(tmp_path), ex, progress=False)
+    finally:
+        ex.close()
+    assert out["ran"] == 2 and out["errors"] == 0 and task.done
+    assert [r["walked_s"] for r in task.results.values()] == [0.3, 0.3]
+    assert len(list((tmp_path / "traces").glob("*.npz"))) == 2
+
+
+# -- the command line: --quick outputs -----------------------------------------------------------
+
+RUN_KEYS = {
+    "key",
+    "arm",
+    "seed",
+    "push.time",
+    "fell",
+    "fall_time",
+    "immediate",
+    "n_modifications",
+    "max_modification_m",
+    "max_tilt_deg",
+    "distance_m",
+}
+
+
+def test_quick_push_writes_its_outputs(tmp_path: Path) -> None:
+    from walk_control.cli import main
+
+    args = ["experiment", "push", "--quick", "--runs", "1", "--no-graph-check", "--jobs", "1"]
+    args += ["--push-time", "2.6", "--after", "1.0"]  # short runs
+    assert main([*args, "--out", str(tmp_path), "--no-progress"]) == 0
+    out = tmp_path / "push"
+    lines = [json.loads(x) for x in (out / "runs.jsonl").read_text().splitlines()]
+    assert len(lines) == 2 and {r["arm"] for r in lines} == {"modification", "no-modification"}
+    for r in lines:
+        assert RUN_KEYS <= set(r), RUN_KEYS - set(r)
+        assert r["error"] is None and isinstance(r["fell"], bool)
+    report = json.loads((out / "report.json").read_text())
+    assert set(report["arms"]) == {"modification", "no-modification"}
+    for arm in report["arms"].values():
+        assert {"falls", "runs", "immediate_falls", "later_falls", "overrides"} <= set(arm)
+        assert arm["runs"] == 1
+    table = (out / "table.md").read_text()
+    assert "Table 6.1 format" in table and "Table 6.2 format" in table
+    assert (out / "falls.png").stat().st_size > 0
+    assert any(out.glob("run_*.png"))
+    # started again: everything comes from runs.jsonl
+    assert main([*args, "--out", str(tmp_path), "--no-progress"]) == 0
+    again = json.loads((out / "report.json").read_text())
+    assert again["run"]["ran"] == 0 and again["run"]["resumed"] == 2
