@@ -70,6 +70,7 @@ from walk_control.nodes.lean import LeanNode
 MODES = ("lockstep", "realtime")
 _FSR_RAW_CDR = JointStateWriter("sole", FSR_FRAMES)
 LATENCY_SAMPLES = 1_000_000  # kept for the whole-run statistics (8 MB at most)
+MAX_SCHEDULED_PUSHES = 100  # /sim/push stamped ahead of the simulation, waiting
 
 
 @dataclasses.dataclass(frozen=True)
@@ -111,6 +112,17 @@ def _flat_defaults(obj: Any, prefix: str = "") -> dict[str, Any]:
             out[prefix + f.name] = [float(v) for v in value]
         else:
             out[prefix + f.name] = value
+    return out
+
+
+def _flat_mapping(d: dict[str, Any], prefix: str = "") -> dict[str, Any]:
+    """Nested JSON objects as dotted parameter names (``{"push": {"time": 1}}`` → push.time)."""
+    out: dict[str, Any] = {}
+    for key, value in d.items():
+        if isinstance(value, dict):
+            out.update(_flat_mapping(value, f"{prefix}{key}."))
+        else:
+            out[f"{prefix}{key}"] = value
     return out
 
 
@@ -225,6 +237,7 @@ class SimBridgeNode(LeanNode):
         self._joints_cdr: JointStateWriter | None = None
         self._next_obs: Observation | None = None  # pipelined realtime: tick k+1, not yet out
         self._cmd_ns = -1  # newest /joint_commands stamp received (time restarts at a reset)
+        self._pushes: list[tuple[int, float, np.ndarray, np.ndarray]] = []  # stamped, pending
         self._first_cmd: float | None = None  # wall time of the first command since the reset
 
     @property
@@ -336,8 +349,16 @@ class SimBridgeNode(LeanNode):
         self.pub_diag.publish(msg)
 
     # ------------------------------------------------------------------ stepping
+    def _world_step(self, targets: dict[str, float] | None) -> Observation:
+        """One physics period; pushes stamped at or before its start are applied in it."""
+        now_ns = round(float(getattr(self.world, "time", self.obs.time)) * 1e9)
+        while self._pushes and self._pushes[0][0] <= now_ns + 1000:
+            _, J, direction, point = self._pushes.pop(0)
+            self.world.apply_push(J, direction, point)
+        return self.world.step(targets)
+
     def _step(self, targets: dict[str, float] | None) -> None:
-        self.obs = self.world.step(targets)
+        self.obs = self._world_step(targets)
         self.counts["ticks"] += 1
         self._publish_tick()
 
@@ -440,7 +461,7 @@ class SimBridgeNode(LeanNode):
             self._rt_start = self._rt_t0 = now
             self._publish_tick()
             if self.pipelined:
-                self._next_obs = self.world.step(None)
+                self._next_obs = self._world_step(None)
             return
         due = int((now - self._rt_start) / self.sim_params.dt) - self._rt_steps
         if due > self.bridge.max_lag:
@@ -460,7 +481,7 @@ class SimBridgeNode(LeanNode):
             self.obs = self._next_obs
             self.counts["ticks"] += 1
             self._publish_tick()
-            self._next_obs = self.world.step(None)
+            self._next_obs = self._world_step(None)
 
     # ------------------------------------------------------------------ disturbances
     def _on_push(self, msg: WrenchStamped) -> None:
@@ -473,9 +494,20 @@ class SimBridgeNode(LeanNode):
             self.counts["bad_disturbances"] += 1
             self.log.warning("push", f"push rejected: impulse {vec}, point {point}")
             return
-        self.world.apply_push(J, vec / J, point)
+        ns = stamp_to_ns(msg.header.stamp)
+        if ns > self.tick_ns:  # stamped ahead: applied in the physics step from that time on
+            if len(self._pushes) >= MAX_SCHEDULED_PUSHES:
+                self.counts["bad_disturbances"] += 1
+                self.log.warning("push", f"push rejected: {len(self._pushes)} already scheduled")
+                return
+            self._pushes.append((ns, J, vec / J, point))
+            self._pushes.sort(key=lambda p: p[0])
+        else:  # unstamped (0) or due: in the next step
+            self.world.apply_push(J, vec / J, point)
         self.counts["pushes"] += 1
-        self.get_logger().info(f"push {J:.3f} N·s along {np.round(vec / J, 3)} at {point}")
+        self.get_logger().info(
+            f"push {J:.3f} N·s along {np.round(vec / J, 3)} at {point}, t = {ns * 1e-9:.3f} s"
+        )
 
     def _on_obstacle(self, msg: String) -> None:
         try:
@@ -492,11 +524,21 @@ class SimBridgeNode(LeanNode):
         self.get_logger().info(f"obstacle added: {ob}")
 
     def _on_reset(self, msg: String) -> None:
-        """Re-spawn with changed world parameters (JSON: seed, left_sole_extra, offsets...)."""
+        """Re-spawn with changed world parameters: JSON with ``seed`` and any key of
+        config/sim.yaml's world part, flat (``"obstacle.kind"``) or nested (``"obstacle":
+        {...}``), validated as at start-up (e.g. ``{"seed": 1, "left_sole_extra": 0.01}``)."""
         try:
             spec = json.loads(msg.data or "{}")
+            if not isinstance(spec, dict):
+                raise ValueError("expected a JSON object")
             seed = int(spec.pop("seed", self.world.seed))
-            new = dataclasses.replace(self.world.params, **spec)
+            values = _flat_defaults(self.world.params)
+            changes = _flat_mapping(spec)
+            unknown = sorted(set(changes) - set(values))
+            if unknown:
+                raise ValueError(f"unknown world parameter(s) {unknown}")
+            values.update(changes)
+            new = sim_params_from_mapping(values, source="/sim/reset")
         except (ValueError, TypeError) as exc:
             self.counts["bad_disturbances"] += 1
             self.log.warning("reset", f"reset rejected ({msg.data!r}): {exc}")

@@ -309,6 +309,38 @@ def test_node_disturbance_topics(ros) -> None:
     del commander
 
 
+def test_node_stamped_push_and_nested_reset(ros) -> None:
+    """A /sim/push stamped ahead is applied in the physics step from its time on (lockstep:
+    repeatable, whatever the arrival order); /sim/reset takes nested world keys, validated."""
+    executor, add = ros
+    bridge = add(_bridge({}, NaoWorld))
+    commander = add(Commander())
+    trig = add(Node("test_trigger"))
+    push = trig.create_publisher(WrenchStamped, "/sim/push", RELIABLE_QOS)
+    reset = trig.create_publisher(String, "/sim/reset", RELIABLE_QOS)
+    applied: list[float] = []
+    apply = bridge.world.apply_push
+    bridge.world.apply_push = lambda *a: (applied.append(bridge.world.time), apply(*a))[1]
+    _spin_until(executor, lambda: bridge.obs.tick >= 5, 20.0)
+    _spin_until(executor, lambda: push.get_subscription_count() > 0, 5.0)
+    w = WrenchStamped()
+    w.header.stamp.sec, w.header.stamp.nanosec = 0, 500_000_000  # t = 0.5 s
+    w.wrench.force.x = -0.2
+    push.publish(w)
+    _spin_until(executor, lambda: bridge.obs.tick >= 60, 20.0)
+    print(f"stamped push applied in the step from t = {applied} s")
+    assert applied == [pytest.approx(0.5)] and bridge.world.pushes_applied == 1
+    spec = {"seed": 2, "obstacle": {"kind": "bar", "x": 0.3, "height": 0.005}}
+    for data in ('{"obstacle": {"kind": "wall"}}', '{"nope": 1}', "[1]", json.dumps(spec)):
+        reset.publish(String(data=data))
+    _spin_until(executor, lambda: bridge.counts["resets"] == 1, 10.0)
+    c = bridge.counters()
+    print(f"after resets: {c}, obstacle {bridge.world.params.obstacle}")
+    assert c["resets"] == 1 and c["bad_disturbances"] == 3
+    assert bridge.world.params.obstacle.kind == "bar" and bridge.world.seed == 2
+    del commander
+
+
 def test_node_records_gif_on_shutdown(ros, tmp_path) -> None:
     """record_gif: one frame every record_every ticks, written when the node is destroyed."""
     executor, add = ros

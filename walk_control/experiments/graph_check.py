@@ -2,18 +2,20 @@
 on the ``/sim/...`` topics; does it give the ROS-free loop's outcome?
 
 The graph is :class:`walk_control.bringup.Graph` with the run's overrides as node
-parameters, except the disturbances, which a driver node sends as a user would: the model
-error (sole thickness) and the seed as ``/sim/reset`` before the first command, the obstacle
-on ``/sim/obstacle``, the push on ``/sim/push`` when ``/clock`` reaches the push time (the
-bridge applies it in the next physics step, as the scheduled push of the loop). Commands are
-stamped ``/cmd_vel`` a few ticks ahead (``cmd_vel_stamped``, ``wait_for_commands``: the
-lockstep run is repeatable). Agreement: the same fall / no fall within the compared horizon
-and fall times within :data:`FALL_TIME_TOLERANCE`.
+parameters, except the disturbances, which a driver node sends as a user would, before the
+first command: the model error (sole thickness), the obstacle and the seed as one
+``/sim/reset`` (the world is spawned with them, as the loop's; an obstacle dropped in later
+with ``/sim/obstacle`` changes PyBullet's contact bookkeeping and the runs part at 1e-9 m
+from the first ticks on), the push as a ``/sim/push`` stamped with its time (the bridge
+applies it in the physics step from that time, as the loop's scheduled push; an unstamped
+push sent at that tick races the command chain and lands a tick late now and then).
+Commands are stamped ``/cmd_vel`` a few ticks ahead (``cmd_vel_stamped``,
+``wait_for_commands``: the lockstep run is repeatable). Agreement: the same fall / no fall
+within the compared horizon and fall times within :data:`FALL_TIME_TOLERANCE`.
 """
 
 from __future__ import annotations
 
-import dataclasses
 import json
 import math
 import os
@@ -115,8 +117,9 @@ def run_on_graph(
         },
     )
     push = sim.push if dist["push"] and sim.push.time >= 0 else None
-    reset = {"seed": spec.seed, **dist["reset"]} if dist["reset"] else None
-    obstacle = dataclasses.asdict(sim.obstacle) if sim.obstacle.kind != "none" else None
+    reset = None
+    if dist["reset"] or dist["obstacle"]:
+        reset = {"seed": spec.seed, **dist["reset"], **dist["obstacle"]}
     domain = int(domain_id if domain_id is not None else default_domain_id())
     dt_ns = round(sim.dt * 1e9)
     state: dict[str, Any] = {
@@ -126,7 +129,6 @@ def run_on_graph(
         "diag": {},
         "fell": False,
         "fall_time": math.nan,
-        "pushed": False,
     }
     com: dict[int, tuple[float, float]] = {}
     t_wall = time.perf_counter()
@@ -142,7 +144,6 @@ def run_on_graph(
         )
         pub_cmd = node.create_publisher(TwistStamped, "/cmd_vel", RELIABLE_QOS)
         pub_push = node.create_publisher(WrenchStamped, "/sim/push", RELIABLE_QOS)
-        pub_obst = node.create_publisher(String, "/sim/obstacle", RELIABLE_QOS)
         pub_reset = node.create_publisher(String, "/sim/reset", RELIABLE_QOS)
 
         def send_commands(up_to_ns: int) -> None:
@@ -162,18 +163,17 @@ def run_on_graph(
             state["clock"] = ns
             if state["phase"] != "run":
                 return
-            if push is not None and not state["pushed"] and ns * 1e-9 + 1e-9 >= push.time:
-                state["pushed"] = True
-                w = WrenchStamped()
-                d = [float(v) for v in push.direction]
-                norm = math.sqrt(sum(v * v for v in d))
-                f = [push.impulse * v / norm for v in d]
-                w.wrench.force.x, w.wrench.force.y, w.wrench.force.z = f
-                w.wrench.torque.x, w.wrench.torque.y, w.wrench.torque.z = (
-                    float(v) for v in push.point
-                )
-                pub_push.publish(w)
             send_commands(ns + CMD_LEAD_TICKS * dt_ns)
+
+        def push_msg(p: Any) -> WrenchStamped:
+            w = WrenchStamped()
+            w.header.stamp.sec, w.header.stamp.nanosec = divmod(round(p.time * 1e9), 10**9)
+            d = [float(v) for v in p.direction]
+            norm = math.sqrt(sum(v * v for v in d))
+            f = [p.impulse * v / norm for v in d]
+            w.wrench.force.x, w.wrench.force.y, w.wrench.force.z = f
+            w.wrench.torque.x, w.wrench.torque.y, w.wrench.torque.z = (float(v) for v in p.point)
+            return w
 
         def on_com(msg: PointStamped) -> None:
             ns = msg.header.stamp.sec * 10**9 + msg.header.stamp.nanosec
@@ -210,10 +210,10 @@ def run_on_graph(
                     if reset is not None:
                         pub_reset.publish(String(data=json.dumps(reset)))
                 if ph == "reset" and (reset is None or count("resets") >= 1):
-                    state["phase"] = ph = "obstacle"
-                    if obstacle is not None:
-                        pub_obst.publish(String(data=json.dumps(obstacle)))
-                if ph == "obstacle" and (obstacle is None or count("obstacles") >= 1):
+                    state["phase"] = ph = "push"
+                    if push is not None:
+                        pub_push.publish(push_msg(push))
+                if ph == "push" and (push is None or count("pushes") >= 1):
                     state["phase"] = "run"
                     state["sent"] = -dt_ns
                     send_commands(CMD_LEAD_TICKS * dt_ns)
@@ -250,7 +250,6 @@ def run_on_graph(
             "reached_s": round(max(state["clock"], 0) * 1e-9, 3),
             "wall_s": round(time.perf_counter() - t_wall, 1),
             "pushes": count("pushes"),
-            "obstacles": count("obstacles"),
             "resets": count("resets"),
             "timeouts": count("timeouts"),
         },
@@ -258,5 +257,8 @@ def run_on_graph(
         "com_deviation": deviation,
         "tolerance_s": FALL_TIME_TOLERANCE,
         "agree": bool(agree),
-        "disturbances_on_topics": {k: bool(v) for k, v in dist.items()},
+        "disturbances_on_topics": {
+            "/sim/reset": sorted(reset or {}),
+            "/sim/push": push is not None,
+        },
     }
