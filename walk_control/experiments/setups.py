@@ -179,7 +179,7 @@ def model_error(o: Options) -> Experiment:
     """6.4: one sole thicker in the simulated robot only; with vs without sensor feedback,
     walking at 0.1 m/s and walking in place (Table 6.2)."""
     runs = _pick(o.runs, 10, 2, o.quick)
-    duration = _pick(o.duration, 300.0, 12.0, o.quick)
+    duration = _pick(o.duration, 300.0, 8.0, o.quick)
     extra = _pick(o.sole_extra, 0.01, 0.01, o.quick)
     if o.sole not in ("left", "right"):
         raise ValueError(f"--sole must be left or right, got {o.sole!r}")
@@ -251,7 +251,7 @@ def obstacle(o: Options) -> Experiment:
     """6.3 (simulation): a 1 cm step at 20 mm/s, accelerometer ZMP, CoM assumed to follow the
     model, no step modification; observer on vs off (Table 6.1)."""
     runs = _pick(o.runs, 50, 2, o.quick)
-    duration = _pick(o.duration, 18.0, 12.0, o.quick)
+    duration = _pick(o.duration, 18.0, 10.0, o.quick)
     v = _pick(o.speed, 0.02, 0.02, o.quick)
     kind = o.obstacle_kind or "step"
     height = _pick(o.obstacle_height, 0.01, 0.01, o.quick)
@@ -319,8 +319,8 @@ def push(o: Options) -> Experiment:
     v = _pick(o.speed, 0.1, 0.1, o.quick)
     impulse = _pick(o.impulse, 2.0, 2.0, o.quick)
     direction = o.push_direction or (-1.0, 0.0, 0.0)
-    center = _pick(o.push_time, 6.5, 3.5, o.quick)
-    after = _pick(o.after, 5.0, 2.0, o.quick)
+    center = _pick(o.push_time, 6.5, 3.0, o.quick)
+    after = _pick(o.after, 5.0, 1.5, o.quick)
     base = merge(PUSH_SENSORS, o.overrides)
     cycle = _gait_cycle(validate(base))
     times = _spread(center, cycle, runs)
@@ -384,12 +384,12 @@ def push_grid(o: Options) -> Experiment:
     """The largest impulse survived in each of 8 horizontal directions, with and without step
     modification (bisection to 0.1 N·s; every push time over one gait cycle must survive)."""
     n_dir = _pick(o.directions, 8, 2, o.quick)
-    n_t = _pick(o.runs, 8, 2, o.quick)
+    n_t = _pick(o.runs, 8, 1, o.quick)
     v = _pick(o.speed, 0.1, 0.1, o.quick)
-    center = _pick(o.push_time, 4.0, 3.5, o.quick)
-    after = _pick(o.after, 3.0, 2.0, o.quick)
+    center = _pick(o.push_time, 4.0, 2.5, o.quick)
+    after = _pick(o.after, 3.0, 1.5, o.quick)
     hi = _pick(o.max_impulse, 3.2, 3.2, o.quick)
-    res = _pick(o.resolution, 0.1, 0.4, o.quick)
+    res = _pick(o.resolution, 0.1, 0.8, o.quick)
     base = merge(PUSH_SENSORS, o.overrides)
     cycle = _gait_cycle(validate(base))
     times = _spread(center, cycle, n_t)
@@ -462,9 +462,9 @@ def pendulum(o: Options) -> Experiment:
     random phase; the impulse where about a third of the runs without modification fall,
     then both arms there (30 runs each)."""
     runs = _pick(o.runs, 30, 3, o.quick)
-    t0 = _pick(o.push_time, 4.0, 3.0, o.quick)
-    after = _pick(o.after, 5.0, 2.0, o.quick)
-    res = _pick(o.resolution, 0.05, 0.2, o.quick)
+    t0 = _pick(o.push_time, 4.0, 2.5, o.quick)
+    after = _pick(o.after, 5.0, 1.5, o.quick)
+    res = _pick(o.resolution, 0.05, 0.4, o.quick)
     direction = o.push_direction or (-1.0, 0.0, 0.0)
     base = merge(PUSH_SENSORS, IN_PLACE, o.overrides)
     cycle = _gait_cycle(validate(base))

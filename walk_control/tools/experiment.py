@@ -10,6 +10,7 @@ Any parameter of any node: ``--set NODE.PARAM=VALUE`` (as in the ROS parameter f
 from __future__ import annotations
 
 import argparse
+import dataclasses
 import json
 import os
 import shutil
@@ -21,6 +22,9 @@ from typing import Any
 from walk_control.core.params import ParameterError
 
 ALL = ("model-error", "obstacle", "push", "push-grid", "pendulum")
+#: ``all`` runs model-error for the dissertation's 60 s (Table 6.2: "> 60 s") instead of 300 s:
+#: 40 runs x 300 s alone would take ~45 min on 2 cores if the sensor arms never fall
+ALL_MODEL_ERROR_DURATION = 60.0
 
 
 def _vec3(text: str) -> tuple[float, float, float]:
@@ -72,8 +76,9 @@ def add_arguments(p: argparse.ArgumentParser) -> None:
     g.add_argument(
         "--graph-check",
         action=argparse.BooleanOptionalAction,
-        default=True,
-        help="repeat one run per experiment through the node graph",
+        default=None,
+        help="repeat one run per experiment through the node graph (default: on, off with "
+        "--quick)",
     )
     g.add_argument("--graph-horizon", type=float, default=20.0, help="[s] graph run cap")
     g.add_argument("--fresh", action="store_true", help="discard earlier runs (no resume)")
@@ -201,13 +206,21 @@ def run(args: argparse.Namespace) -> int:
     reports = {}
     try:
         for name in names:
+            opts = options
+            if args.name == "all" and name == "model-error" and not args.quick:
+                if args.duration is None:
+                    opts = dataclasses.replace(options, duration=ALL_MODEL_ERROR_DURATION)
+                    print(
+                        f"[all] model-error runs last {ALL_MODEL_ERROR_DURATION:.0f} s (the "
+                        "dissertation's); `nao-walk experiment model-error` runs 300 s"
+                    )
             try:
                 reports[name] = run_experiment(
                     name,
-                    options,
+                    opts,
                     args.out,
                     executor,
-                    graph_check=args.graph_check,
+                    graph_check=not args.quick if args.graph_check is None else args.graph_check,
                     graph_horizon=args.graph_horizon,
                     progress=not args.no_progress,
                     fresh=args.fresh,
