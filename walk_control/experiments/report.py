@@ -129,8 +129,9 @@ def table_md(exp: Experiment, report: dict[str, Any]) -> str:
     arms = report["arms"]
     lines = [f"# {exp.title}", ""]
     setup = {k: v for k, v in exp.setup.items() if k != "overrides"}
-    lines += [f"- {k}: `{json.dumps(v)}`" for k, v in setup.items()]
-    lines += [f"- setup overrides: `{json.dumps(exp.setup.get('overrides', {}))}`", ""]
+    lines += [f"- {k}: `{json.dumps(v, ensure_ascii=False)}`" for k, v in setup.items()]
+    ov = json.dumps(exp.setup.get("overrides", {}), ensure_ascii=False)
+    lines += [f"- setup overrides (every arm): `{ov}`", ""]
     lines += ["Dissertation: " + "; ".join(f"{k}: {v}" for k, v in exp.reference.items()), ""]
     if exp.kind in ("table61", "table62", "pendulum"):
         if exp.kind == "pendulum":
@@ -142,12 +143,16 @@ def table_md(exp: Experiment, report: dict[str, Any]) -> str:
             "| arm | overrides | falls / runs | immediate | later | errors | median max tilt |",
             "|---|---|---|---|---|---|---|",
         ]
+        pushed = exp.kind == "pendulum" or exp.name == "push"
         for a in arms.values():
+            imm, later = (a["immediate_falls"], a["later_falls"]) if pushed else ("–", "–")
             lines.append(
-                f"| {a['label']} | `{json.dumps(a['overrides'])}` | {a['falls']}/{a['runs']} | "
-                f"{a['immediate_falls']} | {a['later_falls']} | {a['errors']} | "
+                f"| {a['label']} | `{json.dumps(a['overrides'], ensure_ascii=False)}` | "
+                f"{a['falls']}/{a['runs']} | {imm} | {later} | {a['errors']} | "
                 f"{_t(a['max_tilt_deg_median'], '°')} |"
             )
+        if not pushed:
+            lines += ["", "(immediate / later: defined for a push only, 6.5)"]
         lines.append("")
     if exp.kind == "table62" or exp.kind == "table61":
         lines += _per_run_md(exp, report)
