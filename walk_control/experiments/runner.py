@@ -321,7 +321,10 @@ def run_tasks(
             if not inflight:
                 raise RuntimeError(f"{name}: tasks want runs but none could be submitted")
             by_handle = {id(h): k for k, h in inflight.items()}
-            for handle in executor.wait(list(inflight.values()), poll):
+            done: list[Any] = []
+            while not done:  # the tasks only change when a result comes in
+                done = executor.wait(list(inflight.values()), poll)
+            for handle in done:
                 key = by_handle[id(handle)]
                 del inflight[key]
                 try:
