@@ -43,5 +43,8 @@ fuzz-soak: setup
 bench: setup
 	$(BIN)/nao-walk bench
 
+experiments: setup
+	$(BIN)/nao-walk experiment all
+
 clean:
 	rm -rf build install log out *.egg-info

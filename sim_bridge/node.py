@@ -88,6 +88,7 @@ MAX_JSON_CHARS = 4096
 RESET_FIXED_KEYS = ("dt",)
 _FSR_RAW_CDR = JointStateWriter("sole", FSR_FRAMES)
 LATENCY_SAMPLES = 1_000_000  # kept for the whole-run statistics (8 MB at most)
+MAX_SCHEDULED_PUSHES = 100  # /sim/push stamped ahead of the simulation, waiting
 
 
 @dataclasses.dataclass(frozen=True)
@@ -273,6 +274,7 @@ class SimBridgeNode(LeanNode):
         self._joints_cdr: JointStateWriter | None = None
         self._next_obs: Observation | None = None  # pipelined realtime: tick k+1, not yet out
         self._cmd_ns = -1  # newest /joint_commands stamp received (time restarts at a reset)
+        self._pushes: list[tuple[int, float, np.ndarray, np.ndarray]] = []  # stamped, pending
         self._first_cmd: float | None = None  # wall time of the first command since the reset
 
     @property
@@ -386,8 +388,16 @@ class SimBridgeNode(LeanNode):
         self.pub_diag.publish(msg)
 
     # ------------------------------------------------------------------ stepping
+    def _world_step(self, targets: dict[str, float] | None) -> Observation:
+        """One physics period; pushes stamped at or before its start are applied in it."""
+        now_ns = round(float(getattr(self.world, "time", self.obs.time)) * 1e9)
+        while self._pushes and self._pushes[0][0] <= now_ns + 1000:
+            _, J, direction, point = self._pushes.pop(0)
+            self.world.apply_push(J, direction, point)
+        return self.world.step(targets)
+
     def _step(self, targets: dict[str, float] | None) -> None:
-        self.obs = self.world.step(targets)
+        self.obs = self._world_step(targets)
         self.counts["ticks"] += 1
         self._publish_tick()
 
@@ -543,7 +553,7 @@ class SimBridgeNode(LeanNode):
             self._rt_start = self._rt_t0 = now
             self._publish_tick()
             if self.pipelined:
-                self._next_obs = self.world.step(None)
+                self._next_obs = self._world_step(None)
             return
         self._hold_if_commands_lost(now)
         due = int((now - self._rt_start) / self.sim_params.dt) - self._rt_steps
@@ -564,7 +574,7 @@ class SimBridgeNode(LeanNode):
             self.obs = self._next_obs
             self.counts["ticks"] += 1
             self._publish_tick()
-            self._next_obs = self.world.step(None)
+            self._next_obs = self._world_step(None)
 
     # ------------------------------------------------------------------ parameters
     def _on_set_parameters(self, params: list[Any]) -> SetParametersResult:
@@ -607,13 +617,23 @@ class SimBridgeNode(LeanNode):
         if not (0 < J <= MAX_PUSH_IMPULSE) or float(np.abs(point).max()) > 1.0:
             self._reject("push", f"push rejected: impulse {vec} N·s, point {point} m")
             return
-        try:
-            self.world.apply_push(J, vec / J, point)
-        except ValueError as exc:
-            self._reject("push", f"push rejected: {exc}")
-            return
+        ns = stamp_to_ns(msg.header.stamp)
+        if ns > self.tick_ns:  # stamped ahead: applied in the physics step from that time on
+            if len(self._pushes) >= MAX_SCHEDULED_PUSHES:
+                self._reject("push", f"push rejected: {len(self._pushes)} already scheduled")
+                return
+            self._pushes.append((ns, J, vec / J, point))
+            self._pushes.sort(key=lambda p: p[0])
+        else:  # unstamped (0) or due: in the next step
+            try:
+                self.world.apply_push(J, vec / J, point)
+            except ValueError as exc:
+                self._reject("push", f"push rejected: {exc}")
+                return
         self.counts["pushes"] += 1
-        self.get_logger().info(f"push {J:.3f} N·s along {np.round(vec / J, 3)} at {point}")
+        self.get_logger().info(
+            f"push {J:.3f} N·s along {np.round(vec / J, 3)} at {point}, t = {ns * 1e-9:.3f} s"
+        )
 
     def _on_obstacle(self, msg: String) -> None:
         try:

@@ -21,6 +21,7 @@ COMMANDS: dict[str, tuple[str, str]] = {
     "bag": ("walk_control.tools.bag", "record, play, inspect rosbag2 bags of the walk graph"),
     "trace": ("walk_control.tools.trace_report", "split a WALK_TRACE run's chain latency"),
     "view": ("walk_control.tools.view", "browser viewer of the running graph or of a bag"),
+    "experiment": ("walk_control.tools.experiment", "the Chapter 6 experiments, both arms"),
 }
 
 

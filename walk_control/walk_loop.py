@@ -17,7 +17,10 @@ from dataclasses import dataclass, field
 import numpy as np
 
 from walk_control.core.controllers import make_controller
-from walk_control.core.preview_control import design, load_controller_params
+from walk_control.core.leg_ik import LegIKParams
+from walk_control.core.mpc import MpcParams
+from walk_control.core.preview_control import ControllerParams, design, load_controller_params
+from walk_control.core.robot_frame import ArmSwingParams
 from walk_control.core.rotations import (
     quaternion_matrix,
     quaternion_roll_pitch,
@@ -89,6 +92,11 @@ def run_walk(
     use_imu_tilt: bool = True,
     command_limits: VelocityCommandParams | None = None,
     controller: str = "preview",
+    controller_params: ControllerParams | None = None,
+    mpc_params: MpcParams | None = None,
+    ik_params: LegIKParams | None = None,
+    arm_params: ArmSwingParams | None = None,
+    step_in_place: bool = False,
 ) -> WalkLog:
     """Walk ``profile(t) -> (v_x, v_y, ω)`` for ``duration`` s; returns the log.
 
@@ -98,6 +106,9 @@ def run_walk(
     (as ``swing_leg`` ``step_modification.enabled: false``). ``controller``: ``preview`` (the
     ZMP/IP controller with Fig. 5.5) or ``mpc`` (its footstep variables are the modification;
     ``modification`` false keeps the feet where planned), as ``zmp_controller``'s parameter.
+    ``step_in_place``: a zero command keeps stepping (the pattern generator node's
+    ``step_in_place``, 6.5). Parameters left ``None`` come from the shipped config files
+    (``controller_params`` is the preview controller's; it also gives G_e of Fig. 5.5).
     """
     from dataclasses import replace
 
@@ -107,10 +118,12 @@ def run_walk(
     if not modification:
         params = replace(params, modification=replace(params.modification, enabled=False))
     fb = feedback or load_feedback_params()
-    ctrl = make_controller(controller, fb)
+    cparams = controller_params or load_controller_params()
+    ctrl = make_controller(controller, fb, controller_params=cparams, mpc_params=mpc_params)
     pattern = PatternStage(params)
-    swing = SwingLegStage(params, design(load_controller_params()).G_e)
-    ik = IkStage(kinematics=ctrl.kin)
+    swing = SwingLegStage(params, design(cparams).G_e)
+    ik = IkStage(kinematics=ctrl.kin, arms=arm_params, ik_params=ik_params)
+    walk = True if step_in_place else None
     commands = VelocityCommandFilter(command_limits or VelocityCommandParams.from_file())
     known = ctrl.kin.joint_limits
     world = NaoWorld(sim_params)
@@ -125,7 +138,7 @@ def run_walk(
             t = k * dt
             tic = time.perf_counter()
             cmd = commands.update(t, *profile(t))
-            ref, timeline = pattern.tick(k, (cmd.v_x, cmd.v_y, cmd.omega))
+            ref, timeline = pattern.tick(k, (cmd.v_x, cmd.v_y, cmd.omega), walk=walk)
             received = timeline.transported()  # /walk/footsteps as the other nodes read it
             q = {n: v for n, v in zip(obs.joint_names, obs.q.tolist(), strict=True) if n in known}
             meas = Measurement(q, obs.imu_orientation, obs.acc, obs.fsr)
