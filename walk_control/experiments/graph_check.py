@@ -16,9 +16,9 @@ within the compared horizon and fall times within :data:`FALL_TIME_TOLERANCE`.
 
 from __future__ import annotations
 
+import itertools
 import json
 import math
-import os
 import time
 from pathlib import Path
 from typing import Any
@@ -86,19 +86,21 @@ def run_on_graph(
     domain_id: int | None = None,
     stall_timeout: float = 60.0,
 ) -> dict[str, Any]:
-    """Run ``spec`` on the node graph and compare it with the loop's ``loop_record``."""
-    import rclpy
+    """Run ``spec`` on the node graph and compare it with the loop's ``loop_record``.
+
+    Driven as the demo is (:mod:`walk_control.driver`): the commands are a
+    :class:`~walk_control.driver.CommandFeed` of the run's constant command, started once the
+    bridge has counted the reset and the push."""
     from diagnostic_msgs.msg import DiagnosticArray
     from geometry_msgs.msg import PointStamped, TwistStamped, WrenchStamped
-    from rclpy.executors import SingleThreadedExecutor
     from rclpy.node import Node
     from rclpy.parameter import Parameter
-    from rosgraph_msgs.msg import Clock
     from std_msgs.msg import Header, String
 
     from walk_control.bringup import Graph, default_domain_id
+    from walk_control.driver import CommandFeed, GraphObserver, LockstepDriver, drive
     from walk_control.nodes.common import LATCHED_QOS, LOCKSTEP_QOS, RELIABLE_QOS
-    from walk_control.tools.demo_graph import CMD_LEAD_TICKS
+    from walk_control.nodes.wire.stamps import stamp_to_ns
 
     loop_fell = bool(loop_record.get("fell"))
     loop_t = loop_record.get("fall_time")
@@ -122,115 +124,102 @@ def run_on_graph(
         reset = {"seed": spec.seed, **dist["reset"], **dist["obstacle"]}
     domain = int(domain_id if domain_id is not None else default_domain_id())
     dt_ns = round(sim.dt * 1e9)
-    state: dict[str, Any] = {
-        "clock": -1,
-        "sent": -1,
-        "phase": "wait_clock",
-        "diag": {},
-        "fell": False,
-        "fall_time": math.nan,
-    }
+    state: dict[str, Any] = {"phase": "reset", "diag": {}, "fell": False, "fall_time": math.nan}
     com: dict[int, tuple[float, float]] = {}
+
+    def commands() -> Any:  # the run's constant command, stamped for every tick from 0
+        for k in itertools.count():
+            tw = TwistStamped()
+            tw.header.stamp.sec, tw.header.stamp.nanosec = divmod(k * dt_ns, 10**9)
+            tw.twist.linear.x, tw.twist.linear.y, tw.twist.angular.z = (
+                float(v) for v in spec.speed
+            )
+            yield k * dt_ns, tw
+
+    def push_msg(p: Any) -> WrenchStamped:
+        w = WrenchStamped()
+        w.header.stamp.sec, w.header.stamp.nanosec = divmod(round(p.time * 1e9), 10**9)
+        d = [float(v) for v in p.direction]
+        norm = math.sqrt(sum(v * v for v in d))
+        f = [p.impulse * v / norm for v in d]
+        w.wrench.force.x, w.wrench.force.y, w.wrench.force.z = f
+        w.wrench.torque.x, w.wrench.torque.y, w.wrench.torque.z = (float(v) for v in p.point)
+        return w
+
+    def count(name: str) -> int:
+        return int(state["diag"].get(name, "0"))
+
     t_wall = time.perf_counter()
     graph = Graph(mode="processes", domain_id=domain, out_dir=out_dir / "logs", params=params)
     with graph:
-        os.environ["ROS_AUTOMATIC_DISCOVERY_RANGE"] = "LOCALHOST"
-        ctx = rclpy.Context()
-        rclpy.init(context=ctx, domain_id=domain)
+        observer = GraphObserver(graph)
         node = Node(
             "experiment_driver",
-            context=ctx,
+            context=observer.context,
             parameter_overrides=[Parameter("use_sim_time", value=True)],
         )
+        observer.add(node)
         pub_cmd = node.create_publisher(TwistStamped, "/cmd_vel", RELIABLE_QOS)
         pub_push = node.create_publisher(WrenchStamped, "/sim/push", RELIABLE_QOS)
         pub_reset = node.create_publisher(String, "/sim/reset", RELIABLE_QOS)
-
-        def send_commands(up_to_ns: int) -> None:
-            while state["sent"] < up_to_ns:
-                state["sent"] += dt_ns
-                tw = TwistStamped()
-                tw.header.stamp.sec, tw.header.stamp.nanosec = divmod(state["sent"], 10**9)
-                tw.twist.linear.x, tw.twist.linear.y, tw.twist.angular.z = (
-                    float(v) for v in spec.speed
-                )
-                pub_cmd.publish(tw)
-
-        def on_clock(msg: Clock) -> None:
-            ns = msg.clock.sec * 10**9 + msg.clock.nanosec
-            if ns == state["clock"]:
-                return
-            state["clock"] = ns
-            if state["phase"] != "run":
-                return
-            send_commands(ns + CMD_LEAD_TICKS * dt_ns)
-
-        def push_msg(p: Any) -> WrenchStamped:
-            w = WrenchStamped()
-            w.header.stamp.sec, w.header.stamp.nanosec = divmod(round(p.time * 1e9), 10**9)
-            d = [float(v) for v in p.direction]
-            norm = math.sqrt(sum(v * v for v in d))
-            f = [p.impulse * v / norm for v in d]
-            w.wrench.force.x, w.wrench.force.y, w.wrench.force.z = f
-            w.wrench.torque.x, w.wrench.torque.y, w.wrench.torque.z = (float(v) for v in p.point)
-            return w
+        driver = LockstepDriver(node)  # its feed is set once the disturbances are in place
+        feed = CommandFeed(commands(), lambda _ns, msg: pub_cmd.publish(msg))
 
         def on_com(msg: PointStamped) -> None:
-            ns = msg.header.stamp.sec * 10**9 + msg.header.stamp.nanosec
-            com[ns] = (msg.point.x, msg.point.y)
+            com[stamp_to_ns(msg.header.stamp)] = (msg.point.x, msg.point.y)
 
         def on_fall(msg: Header) -> None:
             state["fell"] = True
-            state["fall_time"] = msg.stamp.sec + msg.stamp.nanosec * 1e-9
+            state["fall_time"] = stamp_to_ns(msg.stamp) * 1e-9
 
         def on_diag(msg: DiagnosticArray) -> None:
             for st in msg.status:
                 if st.name == "sim_bridge":
                     state["diag"] = {kv.key: kv.value for kv in st.values}
 
-        node.create_subscription(Clock, "/clock", on_clock, LOCKSTEP_QOS)
         node.create_subscription(Header, "/sim/fall", on_fall, LATCHED_QOS)
         node.create_subscription(PointStamped, "/sim/ground_truth/com", on_com, LOCKSTEP_QOS)
         node.create_subscription(DiagnosticArray, "/sim/diagnostics", on_diag, RELIABLE_QOS)
-        executor = SingleThreadedExecutor(context=ctx)
-        executor.add_node(node)
 
-        def count(name: str) -> int:
-            return int(state["diag"].get(name, "0"))
+        def every(_now: float) -> None:
+            """Before the first command: the reset, then the push, each once the bridge runs
+            (and counted the one before); then the commands."""
+            ph = state["phase"]
+            if ph == "reset" and driver.now_ns >= 0:
+                if reset is not None:
+                    pub_reset.publish(String(data=json.dumps(reset)))
+                state["phase"] = ph = "wait_reset"
+            if ph == "wait_reset" and (reset is None or count("resets") >= 1):
+                if push is not None:
+                    pub_push.publish(push_msg(push))
+                state["phase"] = ph = "wait_push"
+            if ph == "wait_push" and (push is None or count("pushes") >= 1):
+                state["phase"] = "run"
+                driver.feed = feed
+                feed.send_until(0)  # the clock waits at 0 for the first command
 
         end_ns = round(horizon * 1e9)
-        last, since = -2, time.perf_counter()
         try:
-            while True:
-                executor.spin_once(timeout_sec=0.01)
-                graph.check()
-                ph = state["phase"]
-                if ph == "wait_clock" and state["clock"] >= 0:
-                    state["phase"] = ph = "reset"
-                    if reset is not None:
-                        pub_reset.publish(String(data=json.dumps(reset)))
-                if ph == "reset" and (reset is None or count("resets") >= 1):
-                    state["phase"] = ph = "push"
-                    if push is not None:
-                        pub_push.publish(push_msg(push))
-                if ph == "push" and (push is None or count("pushes") >= 1):
-                    state["phase"] = "run"
-                    state["sent"] = -dt_ns
-                    send_commands(CMD_LEAD_TICKS * dt_ns)
-                if state["fell"] or state["clock"] >= end_ns:
-                    break
-                now = time.perf_counter()
-                if state["clock"] != last:
-                    last, since = state["clock"], now
-                elif now - since > stall_timeout:
-                    raise RuntimeError(
-                        f"graph stalled at {last * 1e-9:.2f} s ({state['phase']}); "
-                        f"logs in {out_dir / 'logs'}"
-                    )
+            drive(
+                observer.spin,
+                lambda: driver.now_ns,
+                lambda: state["fell"] or driver.now_ns >= end_ns,
+                stall_timeout=stall_timeout,
+                where=f"node logs in {out_dir / 'logs'}",
+                every=every,
+            )
+            # another graph in the same ROS domain (another user's) would have fed this run
+            # its ticks: the comparison would be meaningless
+            clocks = node.count_publishers("/clock")
+            if clocks != 1:
+                raise RuntimeError(
+                    f"{clocks} publishers of /clock in ROS domain {domain}: another graph runs "
+                    "in this domain; set ROS_DOMAIN_ID to a free one"
+                )
         finally:
-            executor.shutdown()
-            node.destroy_node()
-            rclpy.try_shutdown(context=ctx)
+            reached_ns = driver.now_ns
+            driver.close()
+            observer.close()
     graph_t = state["fall_time"] if state["fell"] else None
     deviation = compare_paths(loop_trace, com, dt_ns) if loop_trace is not None else None
     loop_fell_h = loop_fell and loop_t is not None and loop_t <= horizon + 1e-9
@@ -247,7 +236,7 @@ def run_on_graph(
         "graph": {
             "fell": state["fell"],
             "fall_time": graph_t,
-            "reached_s": round(max(state["clock"], 0) * 1e-9, 3),
+            "reached_s": round(max(reached_ns, 0) * 1e-9, 3),
             "wall_s": round(time.perf_counter() - t_wall, 1),
             "pushes": count("pushes"),
             "resets": count("resets"),
