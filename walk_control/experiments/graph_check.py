@@ -27,6 +27,11 @@ from walk_control.experiments.overrides import Overrides, build_loop_config, mer
 from walk_control.experiments.trial import RunSpec
 
 FALL_TIME_TOLERANCE = 0.1  # [s]
+#: [s wall] the bridge's lockstep ``timeout`` in the check (shipped 0.5 s): on a loaded machine
+#: a node that answers a tick later than 0.5 s gets the tick re-published, and the run is then
+#: no longer the loop's (measured, push --quick, preview, load average 8: 7 re-publications,
+#: CoM paths apart from 0.06 s, up to 66 mm, fall 3.85 vs 3.77 s; with 5 s: 1, bit-identical)
+LOCKSTEP_TIMEOUT = 5.0
 #: the node graph's horizon when the loop's run did not fall (the graph runs ~1x real time)
 DEFAULT_HORIZON = 20.0
 RESET_KEYS = ("left_sole_extra", "right_sole_extra")
@@ -112,6 +117,7 @@ def run_on_graph(
     sim = build_loop_config(spec.overrides).sim
     params, dist = split_disturbances(spec.overrides)
     params = merge(
+        {"sim_bridge": {"timeout": LOCKSTEP_TIMEOUT}},  # unless the run sets its own
         params,
         {
             "sim_bridge": {"seed": spec.seed, "diagnostics_period": 0.1},

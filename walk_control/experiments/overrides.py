@@ -371,6 +371,12 @@ def _node_flag(node: str, key: str, overrides: Overrides, config_dir: str | Path
     raise ParameterError(f"{node} declares no {key!r}")  # pragma: no cover - table is fixed
 
 
+@functools.cache
+def default_controller(config_dir: str | Path = CONFIG_DIR) -> str:
+    """``zmp_controller``'s ``controller`` when no override sets it (config, else default)."""
+    return str(_node_flag("zmp_controller", "controller", {}, config_dir))
+
+
 def build_loop_config(
     overrides: Mapping[str, Mapping[str, Any]] | None = None,
     config_dir: str | Path = CONFIG_DIR,

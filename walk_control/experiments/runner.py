@@ -336,6 +336,7 @@ def run_tasks(
                         "record": {
                             "experiment": specs[key].experiment,
                             "arm": specs[key].arm,
+                            "controller": specs[key].controller,
                             "index": specs[key].index,
                             "seed": specs[key].seed,
                             "fell": None,

@@ -26,6 +26,7 @@ What varies between the runs of one arm (the seed decides it):
 
 from __future__ import annotations
 
+import dataclasses
 import math
 from collections.abc import Sequence
 from dataclasses import dataclass, field
@@ -79,7 +80,8 @@ REFERENCE: dict[str, dict[str, Any]] = {
 @dataclass(frozen=True)
 class Arm:
     """One arm: a name, a table label, its overrides; ``group`` (the gait of model-error)
-    pairs arms for the tables; ``role``: "with" / "without" the feature under test."""
+    pairs arms for the tables; ``role``: "with" / "without" the feature under test;
+    ``controller``: the zmp_controller's ``controller`` the arm runs (:func:`for_controllers`)."""
 
     name: str
     label: str
@@ -87,6 +89,38 @@ class Arm:
     role: str
     group: str = ""
     speed: tuple[float, float, float] = (0.0, 0.0, 0.0)
+    controller: str = "preview"
+
+    @property
+    def key(self) -> str:
+        """Unique within an experiment: ``controller/name``."""
+        return f"{self.controller}/{self.name}"
+
+
+#: the MPC's own name for the feature of the push arms: its footstep variables are the
+#: modification (3.1), switched by the same ``swing_leg.step_modification.enabled``
+MPC_LABELS = {
+    "modification": "with footstep adaptation",
+    "no-modification": "without footstep adaptation",
+}
+
+
+def for_controllers(arms: Sequence[Arm], controllers: Sequence[str]) -> list[Arm]:
+    """Every arm once per controller (controller-major order), the controller set explicitly
+    (``zmp_controller.controller``), so it is part of every run's parameters and resume key."""
+    from walk_control.core.controllers import CONTROLLERS
+
+    if not controllers:
+        raise ValueError("at least one controller is needed")
+    out = []
+    for c in controllers:
+        if c not in CONTROLLERS:
+            raise ValueError(f"controller must be one of {CONTROLLERS}, got {c!r}")
+        for a in arms:
+            label = MPC_LABELS.get(a.name, a.label) if c == "mpc" else a.label
+            ov = merge(a.overrides, {"zmp_controller": {"controller": c}})
+            out.append(dataclasses.replace(a, label=label, overrides=ov, controller=c))
+    return out
 
 
 @dataclass(frozen=True)
@@ -114,6 +148,8 @@ class Options:
     seed: int = 0
     overrides: Overrides = field(default_factory=dict)
     quick: bool = False
+    #: ``None``: the ``zmp_controller.controller`` of ``overrides`` if set, else preview
+    controllers: tuple[str, ...] | None = None
 
 
 @dataclass
@@ -128,8 +164,13 @@ class Experiment:
     setup: dict[str, Any]
     reference: dict[str, Any]
 
-    def arm(self, name: str) -> Arm:
-        return next(a for a in self.arms if a.name == name)
+    def arm(self, key: str) -> Arm:
+        """The arm ``controller/name``."""
+        return next(a for a in self.arms if a.key == key)
+
+    @property
+    def controllers(self) -> list[str]:
+        return list(dict.fromkeys(a.controller for a in self.arms))
 
 
 def _pick(value: Any, default: Any, quick: Any, is_quick: bool) -> Any:
@@ -212,6 +253,7 @@ def model_error(o: Options) -> Experiment:
                 speed,
             )
         )
+    arms = for_controllers(arms, o.controllers or ("preview",))
     tasks = []
     for arm in arms:
         ov = validate(merge(setup, o.overrides, arm.overrides))
@@ -228,7 +270,7 @@ def model_error(o: Options) -> Experiment:
             )
             for i in range(runs)
         ]
-        tasks.append(FixedRuns(arm.name, specs))
+        tasks.append(FixedRuns(arm.key, specs))
     return Experiment(
         "model-error",
         f"Model error (6.4): {o.sole} sole +{extra * 100:.1f} cm in the simulated robot only",
@@ -272,6 +314,7 @@ def obstacle(o: Options) -> Experiment:
         ),
         Arm("no-observer", "without observer", SENSORS_OFF, "without", speed=(v, 0.0, 0.0)),
     ]
+    arms = for_controllers(arms, o.controllers or ("preview",))
     tasks = []
     for arm in arms:
         specs = []
@@ -293,7 +336,7 @@ def obstacle(o: Options) -> Experiment:
                     varying={"seed": seed, "obstacle.x": x},
                 )
             )
-        tasks.append(FixedRuns(arm.name, specs))
+        tasks.append(FixedRuns(arm.key, specs))
     return Experiment(
         "obstacle",
         f"Obstacle (6.3): {height * 100:.1f} cm {kind}, {v * 1000:.0f} mm/s",
@@ -335,6 +378,7 @@ def push(o: Options) -> Experiment:
             speed=(v, 0, 0),
         ),
     ]
+    arms = for_controllers(arms, o.controllers or ("preview",))
     tasks = []
     for arm in arms:
         specs = []
@@ -353,7 +397,7 @@ def push(o: Options) -> Experiment:
                     varying={"seed": o.seed + i, "push.time": t},
                 )
             )
-        tasks.append(FixedRuns(arm.name, specs))
+        tasks.append(FixedRuns(arm.key, specs))
     return Experiment(
         "push",
         f"Push (6.5): {impulse} N·s towards {_direction_deg(direction):.0f}° at ≈ {center} s, "
@@ -405,6 +449,7 @@ def push_grid(o: Options) -> Experiment:
             speed=(v, 0, 0),
         ),
     ]
+    arms = for_controllers(arms, o.controllers or ("preview",))
     for arm in arms:  # fail early on a bad override
         validate(merge(base, arm.overrides, _push(times[0], hi, (1.0, 0.0, 0.0), o.push_point)))
     tasks: list[Task] = []
@@ -434,7 +479,7 @@ def push_grid(o: Options) -> Experiment:
                     tags={"direction_deg": ang},
                 )
 
-            tasks.append(ImpulseBisection(f"{arm.name}/{ang:g}", make, n_t, hi, res))
+            tasks.append(ImpulseBisection(f"{arm.key}/{ang:g}", make, n_t, hi, res))
     return Experiment(
         "push-grid",
         f"Push grid: largest impulse survived per direction ({n_dir} directions, "
@@ -472,7 +517,8 @@ def pendulum(o: Options) -> Experiment:
         Arm("modification", "with step modification", WITH_MODIFICATION, "with"),
         Arm("no-modification", "without step modification", WITHOUT_MODIFICATION, "without"),
     ]
-    by_name = {a.name: a for a in arms}
+    arms = for_controllers(arms, o.controllers or ("preview",))
+    by_key = {a.key: a for a in arms}
     times = [
         round(t0 + float(np.random.default_rng(o.seed + i).uniform(0.0, cycle)), 2)
         for i in range(runs)
@@ -481,8 +527,8 @@ def pendulum(o: Options) -> Experiment:
     for arm in arms:
         validate(merge(base, arm.overrides, _push(times[0], 1.0, direction, o.push_point)))
 
-    def make(arm_name: str, impulse: float, i: int) -> RunSpec:
-        arm = by_name[arm_name]
+    def make(arm_key: str, impulse: float, i: int) -> RunSpec:
+        arm = by_key[arm_key]
         return RunSpec(
             "pendulum",
             arm.name,
@@ -499,8 +545,8 @@ def pendulum(o: Options) -> Experiment:
     task = FallQuantileSearch(
         "pendulum",
         make,
-        [a.name for a in arms],
-        "no-modification",
+        [a.key for a in arms],
+        f"{arms[0].controller}/no-modification",  # one impulse for every controller
         runs,
         target,
         start=1.13,
@@ -541,7 +587,26 @@ BUILDERS = {
 }
 
 
+def resolve_controllers(options: Options) -> Options:
+    """The controllers to run: ``--controllers``, else a ``--set zmp_controller.controller``
+    (taken out of the overrides: the arms set it), else preview; both given must agree."""
+    ov = {n: dict(p) for n, p in options.overrides.items()}
+    chosen = ov.get("zmp_controller", {}).pop("controller", None)
+    controllers = options.controllers
+    if controllers is None:
+        controllers = (str(chosen),) if chosen is not None else ("preview",)
+    elif chosen is not None and tuple(controllers) != (chosen,):
+        raise ValueError(
+            f"--set zmp_controller.controller={chosen} contradicts --controllers "
+            f"{','.join(controllers)}: give one of them"
+        )
+    controllers = tuple(dict.fromkeys(controllers))
+    return dataclasses.replace(
+        options, controllers=controllers, overrides={n: p for n, p in ov.items() if p}
+    )
+
+
 def build(name: str, options: Options) -> Experiment:
     if name not in BUILDERS:
         raise ValueError(f"unknown experiment {name!r}; known: {[*NAMES, 'all']}")
-    return BUILDERS[name](options)
+    return BUILDERS[name](resolve_controllers(options))

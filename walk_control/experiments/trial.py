@@ -17,7 +17,7 @@ from typing import Any
 
 import numpy as np
 
-from walk_control.experiments.overrides import LoopConfig, Overrides
+from walk_control.experiments.overrides import LoopConfig, Overrides, default_controller
 
 #: tilt reversal [rad] below which a fall still counts as immediate: twice the peak-to-peak
 #: torso sway of steady walking at 0.1 m/s (measured 1.0° roll and pitch)
@@ -52,9 +52,22 @@ class RunSpec:
     varying: dict[str, Any] = field(default_factory=dict)
     tags: dict[str, Any] = field(default_factory=dict)
 
+    @property
+    def controller(self) -> str:
+        """The controller the run uses (``zmp_controller.controller``: preview | mpc)."""
+        chosen = self.overrides.get("zmp_controller", {}).get("controller")
+        return str(chosen) if chosen is not None else default_controller()
+
+    @property
+    def arm_key(self) -> str:
+        """``controller/arm``: the arm's key in an experiment (:attr:`Arm.key`)."""
+        return f"{self.controller}/{self.arm}"
+
     def identity(self) -> dict[str, Any]:
-        """The full parameter set of the run (with the config files' digest: the resume key)."""
+        """The full parameter set of the run (with the config files' digest: the resume key);
+        the controller kind always, also when it is the config's."""
         return {
+            "controller": self.controller,
             "overrides": {n: dict(sorted(p.items())) for n, p in sorted(self.overrides.items())},
             "speed": [float(v) for v in self.speed],
             "duration": float(self.duration),
@@ -186,6 +199,7 @@ def run_trial(spec: RunSpec, cfg: LoopConfig, full_trace: bool = False) -> dict[
     base: dict[str, Any] = {
         "experiment": spec.experiment,
         "arm": spec.arm,
+        "controller": cfg.controller_kind,
         "index": spec.index,
         "seed": spec.seed,
         **{k: v for k, v in spec.varying.items()},

@@ -37,6 +37,18 @@ def _vec3(text: str) -> tuple[float, float, float]:
         raise argparse.ArgumentTypeError(f"not numbers: {text!r}") from exc
 
 
+def _controllers(text: str) -> tuple[str, ...]:
+    from walk_control.core.controllers import CONTROLLERS
+
+    names = tuple(dict.fromkeys(n.strip() for n in text.split(",") if n.strip()))
+    bad = [n for n in names if n not in CONTROLLERS]
+    if not names or bad:
+        raise argparse.ArgumentTypeError(
+            f"expected a comma-separated list of {', '.join(CONTROLLERS)}, got {text!r}"
+        )
+    return names
+
+
 def add_arguments(p: argparse.ArgumentParser) -> None:
     p.add_argument("name", choices=(*ALL, "all"), help="which experiment")
     p.add_argument("--out", type=Path, default=Path("out/experiments"), help="output root")
@@ -45,6 +57,13 @@ def add_arguments(p: argparse.ArgumentParser) -> None:
     p.add_argument("--duration", type=float, help="[s] length of every run")
     p.add_argument("--speed", type=float, help="[m/s] forward speed (walking arms)")
     p.add_argument("--seed", type=int, default=0, help="seed of the first run")
+    p.add_argument(
+        "--controllers",
+        type=_controllers,
+        metavar="preview,mpc",
+        help="run every arm once per controller (zmp_controller.controller; the MPC's "
+        "'without' arm: footstep adaptation off); default: preview",
+    )
     g = p.add_argument_group("push")
     g.add_argument("--impulse", type=float, help="[N·s] (pendulum: skip the search)")
     g.add_argument("--push-direction", type=_vec3, help="world direction 'X,Y,Z'")
@@ -110,6 +129,7 @@ def _options(args: argparse.Namespace, overrides: dict[str, Any]) -> Any:
         seed=args.seed,
         overrides=overrides,
         quick=args.quick,
+        controllers=args.controllers,
     )
 
 
@@ -125,12 +145,9 @@ def run_experiment(
     fresh: bool = False,
 ) -> dict[str, Any]:
     """Build, run, graph-check and report one experiment; returns its report."""
-    from walk_control.experiments.graph_check import choose_run, run_on_graph
-    from walk_control.experiments.overrides import build_loop_config
     from walk_control.experiments.report import build_report, write_outputs
     from walk_control.experiments.runner import RunStore, run_tasks
     from walk_control.experiments.setups import build
-    from walk_control.experiments.trial import run_trial
 
     out = out_root / name
     if fresh and out.exists():
@@ -139,27 +156,22 @@ def run_experiment(
     exp = build(name, options)
     store = RunStore(out)
     run = run_tasks(exp.tasks, store, executor, name=name, progress=progress)
-    graph = None
+    graph: dict[str, dict[str, Any]] | None = None
     if graph_check:
-        specs = [s for s in run["specs"].values() if s.arm in {a.name for a in exp.arms}]
-        order = {a.name: i for i, a in enumerate(exp.arms)}
-        specs.sort(key=lambda s: (order[s.arm], s.index, json.dumps(s.varying, sort_keys=True)))
-        spec = choose_run(specs, run["results"], run["digest"])
-        rec = run["results"][spec.key(run["digest"])]
-        print(f"[{name}] graph check: {spec.arm} #{spec.index} through the node graph ...")
-        try:
-            # the loop once more, every tick kept: the same seed must give the same record,
-            # and the graph's CoM path is compared with this one
-            again = run_trial(spec, build_loop_config(spec.overrides), full_trace=True)
-            graph = run_on_graph(
-                spec, rec, out / "graph", horizon_cap=graph_horizon, loop_trace=again["trace"]
+        graph = {}
+        order = {a.key: i for i, a in enumerate(exp.arms)}
+        for controller in exp.controllers:  # one run per controller through the graph
+            specs = [
+                s
+                for s in run["specs"].values()
+                if s.arm_key in order and s.controller == controller
+            ]
+            specs.sort(
+                key=lambda s: (order[s.arm_key], s.index, json.dumps(s.varying, sort_keys=True))
             )
-            graph["key"] = spec.key(run["digest"])
-            graph["loop_repeat_same"] = all(
-                again["record"].get(k) == rec.get(k) for k in ("fell", "fall_time", "max_tilt_deg")
+            graph[controller] = _graph_check(
+                name, specs, run, out / "graph" / controller, graph_horizon
             )
-        except Exception as exc:  # reported, not fatal: the loop's results stand
-            graph = {"run": f"{spec.arm} #{spec.index}", "error": f"{type(exc).__name__}: {exc}"}
     report = build_report(exp, run, graph)
     report["wall_s"] = round(time.perf_counter() - t0, 1)
     write_outputs(exp, report, store, out, run["results"])
@@ -167,24 +179,56 @@ def run_experiment(
     return report
 
 
+def _graph_check(
+    name: str, specs: list[Any], run: dict[str, Any], out: Path, horizon: float
+) -> dict[str, Any]:
+    """The chosen run of ``specs`` (one controller's) again on the loop and on the graph."""
+    from walk_control.experiments.graph_check import choose_run, run_on_graph
+    from walk_control.experiments.overrides import build_loop_config
+    from walk_control.experiments.trial import run_trial
+
+    spec = choose_run(specs, run["results"], run["digest"])
+    rec = run["results"][spec.key(run["digest"])]
+    print(
+        f"[{name}] graph check: {spec.controller} {spec.arm} #{spec.index} through the node "
+        "graph ..."
+    )
+    try:
+        # the loop once more, every tick kept: the same seed must give the same record,
+        # and the graph's CoM path is compared with this one
+        again = run_trial(spec, build_loop_config(spec.overrides), full_trace=True)
+        graph = run_on_graph(spec, rec, out, horizon_cap=horizon, loop_trace=again["trace"])
+        graph["key"] = spec.key(run["digest"])
+        graph["loop_repeat_same"] = all(
+            again["record"].get(k) == rec.get(k) for k in ("fell", "fall_time", "max_tilt_deg")
+        )
+    except Exception as exc:  # reported, not fatal: the loop's results stand
+        graph = {"run": f"{spec.arm} #{spec.index}", "error": f"{type(exc).__name__}: {exc}"}
+    return graph
+
+
 def _print_summary(report: dict[str, Any]) -> None:
     name = report["experiment"]
-    for arm in report["arms"].values():
-        print(
-            f"[{name}] {arm['label']:40s} falls {arm['falls']}/{arm['runs']} "
-            f"(immediate {arm['immediate_falls']}, later {arm['later_falls']}, "
-            f"errors {arm['errors']})"
-        )
-    for arm, dirs in report.get("grid", {}).items():
-        vals = ", ".join(
-            f"{d}°: {'≥' if s['at_least'] else ''}{s['max_impulse']:.1f}" for d, s in dirs.items()
-        )
-        print(f"[{name}] {arm}: {vals} N·s")
+    for controller, arms in report["arms"].items():
+        for arm in arms.values():
+            print(
+                f"[{name}] {controller:7s} {arm['label']:40s} falls {arm['falls']}/{arm['runs']} "
+                f"(immediate {arm['immediate_falls']}, later {arm['later_falls']}, "
+                f"errors {arm['errors']})"
+            )
+    for controller, arms in report.get("grid", {}).items():
+        for arm, dirs in arms.items():
+            vals = ", ".join(
+                f"{d}°: {'≥' if s['at_least'] else ''}{s['max_impulse']:.1f}"
+                for d, s in dirs.items()
+            )
+            print(f"[{name}] {controller} {arm}: {vals} N·s")
     if "search" in report:
         print(f"[{name}] impulse: {report['search']['impulse']} N·s")
-    g = report.get("graph_check")
-    if g:
-        print(f"[{name}] graph check: {'agree' if g.get('agree') else 'DISAGREE'} {g}")
+    for controller, g in (report.get("graph_check") or {}).items():
+        print(
+            f"[{name}] graph check ({controller}): {'agree' if g.get('agree') else 'DISAGREE'} {g}"
+        )
     print(f"[{name}] {report['wall_s']} s wall")
 
 
