@@ -311,27 +311,175 @@ RUN_KEYS = {
 
 
 def test_quick_push_writes_its_outputs(tmp_path: Path) -> None:
+    """Both controllers, both arms, one short run each: records, report, table, plots."""
     from walk_control.cli import main
 
     args = ["experiment", "push", "--quick", "--runs", "1", "--no-graph-check", "--jobs", "1"]
     args += ["--push-time", "2.6", "--after", "1.0"]  # short runs
-    assert main([*args, "--out", str(tmp_path), "--no-progress"]) == 0
+    both = [*args, "--controllers", "preview,mpc", "--out", str(tmp_path), "--no-progress"]
+    assert main(both) == 0
     out = tmp_path / "push"
     lines = [json.loads(x) for x in (out / "runs.jsonl").read_text().splitlines()]
-    assert len(lines) == 2 and {r["arm"] for r in lines} == {"modification", "no-modification"}
+    arms = {"modification", "no-modification"}
+    assert sorted((r["controller"], r["arm"]) for r in lines) == [
+        (c, a) for c in ("mpc", "preview") for a in sorted(arms)
+    ]
     for r in lines:
         assert RUN_KEYS <= set(r), RUN_KEYS - set(r)
         assert r["error"] is None and isinstance(r["fell"], bool)
+        assert r["overrides"]["zmp_controller.controller"] == r["controller"]
+        assert r["overrides"]["swing_leg.step_modification.enabled"] is (
+            r["arm"] == "modification"
+        )
     report = json.loads((out / "report.json").read_text())
-    assert set(report["arms"]) == {"modification", "no-modification"}
-    for arm in report["arms"].values():
-        assert {"falls", "runs", "immediate_falls", "later_falls", "overrides"} <= set(arm)
-        assert arm["runs"] == 1
+    assert report["controllers"] == ["preview", "mpc"]
+    assert set(report["arms"]) == {"preview", "mpc"}
+    for controller, by_arm in report["arms"].items():
+        assert set(by_arm) == arms
+        for arm in by_arm.values():
+            assert {"falls", "runs", "immediate_falls", "later_falls", "overrides"} <= set(arm)
+            assert arm["runs"] == 1 and arm["controller"] == controller
+    assert report["arms"]["mpc"]["modification"]["label"] == "with footstep adaptation"
     table = (out / "table.md").read_text()
     assert "Table 6.1 format" in table and "Table 6.2 format" in table
+    # one table, the controllers side by side: every arm row has both controllers' counts
+    head = next(line for line in table.splitlines() if line.startswith("| arm | overrides"))
+    assert "preview: falls / runs" in head and "mpc: falls / runs" in head
+    rows = [line for line in table.splitlines() if line.startswith("| with")]
+    assert len(rows) == 2 and all(row.count("/1 |") == 2 for row in rows)
     assert (out / "falls.png").stat().st_size > 0
-    assert any(out.glob("run_*.png"))
-    # started again: everything comes from runs.jsonl
+    assert {p.name for p in out.glob("run_*.png")} == {
+        f"run_{c}_{a}.png" for c in ("preview", "mpc") for a in arms
+    }
+    # started again with the preview only: its runs come from runs.jsonl, the MPC's are not
+    # taken for them (the controller is part of the key)
     assert main([*args, "--out", str(tmp_path), "--no-progress"]) == 0
     again = json.loads((out / "report.json").read_text())
     assert again["run"]["ran"] == 0 and again["run"]["resumed"] == 2
+    assert set(again["arms"]) == {"preview"}
+
+
+def test_resume_key_holds_the_controller() -> None:
+    """The same parameters with another controller are another run; the config's controller
+    (no override) is named in the key as well."""
+    from walk_control.experiments.overrides import default_controller
+
+    base = _spec(1)
+    explicit = dataclasses.replace(
+        base, overrides={**base.overrides, "zmp_controller": {"controller": "preview"}}
+    )
+    mpc = dataclasses.replace(
+        base, overrides={**base.overrides, "zmp_controller": {"controller": "mpc"}}
+    )
+    assert default_controller() == "preview"
+    assert base.identity()["controller"] == "preview" == explicit.controller
+    assert mpc.controller == "mpc" and mpc.arm_key == "mpc/arm"
+    assert len({s.key("digest") for s in (base, mpc)}) == 2
+
+
+def test_controllers_option(capsys: pytest.CaptureFixture[str], tmp_path: Path) -> None:
+    """Every arm once per controller; ``--set zmp_controller.controller`` alone chooses the
+    controller, contradicting ``--controllers`` it is an error; unknown names are refused."""
+    from walk_control.cli import main
+    from walk_control.experiments.setups import Options, build
+
+    exp = build("push", Options(quick=True, runs=1, controllers=("preview", "mpc")))
+    assert [a.key for a in exp.arms] == [
+        "preview/modification",
+        "preview/no-modification",
+        "mpc/modification",
+        "mpc/no-modification",
+    ]
+    assert [t.name for t in exp.tasks] == [a.key for a in exp.arms]
+    only = build(
+        "push", Options(quick=True, runs=1, overrides={"zmp_controller": {"controller": "mpc"}})
+    )
+    assert only.controllers == ["mpc"]
+    assert build("obstacle", Options(quick=True, runs=1)).controllers == ["preview"]
+    with pytest.raises(ValueError, match="contradicts"):
+        build(
+            "push",
+            Options(
+                quick=True,
+                controllers=("preview",),
+                overrides={"zmp_controller": {"controller": "mpc"}},
+            ),
+        )
+    out = ["--out", str(tmp_path), "--no-progress"]
+    with pytest.raises(SystemExit) as exc:  # argparse: usage and exit status 2
+        main(["experiment", "push", "--controllers", "preview,lqr", *out])
+    assert exc.value.code == 2 and "preview,lqr" in capsys.readouterr().err
+    code = main(
+        [
+            "experiment",
+            "push",
+            "--controllers",
+            "preview",
+            "--set",
+            "zmp_controller.controller=mpc",
+            *out,
+        ]
+    )
+    assert code == 2 and "contradicts" in capsys.readouterr().err
+    assert not (tmp_path / "push").exists()
+
+
+def test_push_grid_report_has_both_controllers(tmp_path: Path) -> None:
+    """The grid per controller and arm, in one table with the MPC-vs-preview column; fed by a
+    fake executor whose runs fall above a threshold per controller and arm."""
+    from walk_control.experiments.report import build_report, table_md, write_outputs
+    from walk_control.experiments.setups import Options, build
+
+    limits = {"preview": 1.2, "mpc": 2.0}  # [N·s] survived with the feature; without: half
+
+    def threshold(spec: RunSpec) -> float:
+        lim = limits[spec.controller]
+        on = spec.overrides["swing_leg"]["step_modification.enabled"]
+        return lim if on else lim / 2
+
+    exp = build(
+        "push-grid",
+        Options(quick=True, runs=2, resolution=0.1, controllers=("preview", "mpc")),
+    )
+    store = RunStore(tmp_path)
+
+    class Recording(FakeExecutor):  # the records as the trial writes them: with controller
+        def submit(self, spec: RunSpec, cfg: Any) -> Any:
+            handle = super().submit(spec, cfg)
+            handle[1]["record"]["controller"] = spec.controller
+            return handle
+
+    run = run_tasks(
+        exp.tasks, store, Recording(threshold, capacity=4), progress=False, config=_no_config
+    )
+    report = build_report(exp, run)
+    grid = report["grid"]
+    assert set(grid) == {"preview", "mpc"}
+    for c, lim in limits.items():
+        for ang in ("0", "180"):
+            assert grid[c]["modification"][ang]["max_impulse"] == pytest.approx(lim)
+            assert grid[c]["no-modification"][ang]["max_impulse"] == pytest.approx(
+                math.floor(lim / 2 * 10 + 1e-9) / 10
+            )
+    table = table_md(exp, report)
+    rows = [line for line in table.splitlines() if line.startswith(("| 0°", "| 180°"))]
+    assert rows == [f"| {a}° | 1.20 | 0.60 | 2.00 | 1.00 | yes |" for a in (0, 180)]
+    assert "MPC with ≥ preview with" in table
+    written = write_outputs(exp, report, store, tmp_path, run["results"])
+    assert tmp_path / "push_grid_polar.png" in written
+
+
+def test_graph_check_runs_the_mpc(tmp_path: Path) -> None:
+    """The graph check with ``controller: mpc``: the zmp_controller node runs the MPC (its QP
+    counters on /diagnostics), the graph walks the loop's run (same outcome, CoM paths within
+    1 mm over 1.5 s: the MPC graph is not bit-identical to the loop, docs/experiments.md)."""
+    from walk_control.experiments.graph_check import run_on_graph
+
+    ov = validate({"zmp_controller": {"controller": "mpc"}})
+    spec = RunSpec("test", "arm", 1, 0, ov, (0.1, 0.0, 0.0), 1.5)
+    loop = run_trial(spec, build_loop_config(ov), full_trace=True)
+    assert loop["record"]["controller"] == "mpc" and loop["record"]["fell"] is False
+    g = run_on_graph(spec, loop["record"], tmp_path, loop_trace=loop["trace"])
+    assert g["agree"] and g["graph"]["fell"] is False and g["graph"]["reached_s"] >= 1.5
+    assert int(g["graph"]["mpc"]["mpc_cycles"]) >= 100
+    assert g["com_deviation"]["ticks"] >= 140 and g["com_deviation"]["max_m"] < 1e-3

@@ -130,7 +130,13 @@ def run_on_graph(
         reset = {"seed": spec.seed, **dist["reset"], **dist["obstacle"]}
     domain = int(domain_id if domain_id is not None else default_domain_id())
     dt_ns = round(sim.dt * 1e9)
-    state: dict[str, Any] = {"phase": "reset", "diag": {}, "fell": False, "fall_time": math.nan}
+    state: dict[str, Any] = {
+        "phase": "reset",
+        "diag": {},
+        "controller_diag": {},
+        "fell": False,
+        "fall_time": math.nan,
+    }
     com: dict[int, tuple[float, float]] = {}
 
     def commands() -> Any:  # the run's constant command, stamped for every tick from 0
@@ -183,9 +189,17 @@ def run_on_graph(
                 if st.name == "sim_bridge":
                     state["diag"] = {kv.key: kv.value for kv in st.values}
 
+        def on_walk_diag(msg: DiagnosticArray) -> None:
+            for st in msg.status:  # which controller ran: the MPC reports its QP counters
+                if st.name == "zmp_controller":
+                    state["controller_diag"] = {
+                        kv.key: kv.value for kv in st.values if kv.key.startswith("mpc_")
+                    }
+
         node.create_subscription(Header, "/sim/fall", on_fall, LATCHED_QOS)
         node.create_subscription(PointStamped, "/sim/ground_truth/com", on_com, LOCKSTEP_QOS)
         node.create_subscription(DiagnosticArray, "/sim/diagnostics", on_diag, RELIABLE_QOS)
+        node.create_subscription(DiagnosticArray, "/diagnostics", on_walk_diag, RELIABLE_QOS)
 
         def every(_now: float) -> None:
             """Before the first command: the reset, then the push, each once the bridge runs
@@ -247,6 +261,7 @@ def run_on_graph(
             "pushes": count("pushes"),
             "resets": count("resets"),
             "timeouts": count("timeouts"),
+            "mpc": state["controller_diag"],  # the zmp_controller's mpc_* counters, if any
         },
         "fall_time_diff_s": diff,
         "com_deviation": deviation,
