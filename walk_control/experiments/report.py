@@ -468,12 +468,13 @@ def plot_grid(exp: Experiment, report: dict[str, Any], path: Path) -> None:
     fig = plt.figure(figsize=(5, 5))
     ax = fig.add_subplot(projection="polar")
     angles = exp.setup["directions_deg"]
-    for i, arm in enumerate(exp.arms):
+    for arm in exp.arms:  # a colour per controller; solid: with the feature, dashed: without
         g = report["grid"][arm.controller][arm.name]
         vals = [g[f"{a:g}"]["max_impulse"] for a in angles]
         th = np.radians([*angles, angles[0]])
         style = "o-" if arm.role == "with" else "s--"
-        ax.plot(th, [*vals, vals[0]], style, color=f"C{i}", label=_plot_label(arm))
+        color = f"C{exp.controllers.index(arm.controller)}"
+        ax.plot(th, [*vals, vals[0]], style, color=color, label=_plot_label(arm))
     ax.set_title("largest impulse survived at every push time [N·s]", fontsize=9)
     ax.legend(fontsize=7, loc="lower left", bbox_to_anchor=(-0.1, -0.15))
     fig.tight_layout()
