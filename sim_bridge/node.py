@@ -261,7 +261,9 @@ class SimBridgeNode(LeanNode):
         self.started = False
         self._fall_published = False
         # a new run: its id (wall µs, unique also across bridge restarts) on /sim/epoch
-        self.epoch = SimEpoch(time.time_ns() // 1000, False, self.obs.tick * self.dt_ns)
+        self.epoch = SimEpoch(
+            time.time_ns() // 1000, False, self.obs.tick * self.dt_ns, self.bridge.mode
+        )
         self.pub_epoch.publish(epoch_msg(self.epoch))
         self._last_cmd_wall: float | None = None  # realtime: wall time of the newest command
         self._holding = False  # realtime: the bridge holds the walking pose (commands lost)

@@ -401,7 +401,7 @@ def test_fuzz_every_input_topic_of_the_walking_graph(tmp_path: Path) -> None:
 
     fuzzers: list[Fuzzer] = []
 
-    def extra(context: Any) -> list[Any]:
+    def extra(context: Any, graph: Any) -> list[Any]:
         fuzzers.append(Fuzzer(context))
         return [fuzzers[0].node]
 

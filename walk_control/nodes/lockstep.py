@@ -138,6 +138,12 @@ class LockstepNode(LeanNode):
     BAD_GRACE = 0.1
     #: [s wall] computing nothing this long, a node takes the time of its restart topic
     RESYNC_AFTER = 2.0
+    #: whether the node can start while a lockstep walk runs: a node whose state is the
+    #: walk's (the controller's model, the plan) cannot yet take it over (docs/operations.md)
+    JOIN_RUNNING = True
+    #: [ns] a first tick this long after the run's start means the walk is running (in
+    #: lockstep no tick passes until every node answered)
+    JOIN_GRACE_NS = 500_000_000
 
     def __init__(
         self,
@@ -167,6 +173,7 @@ class LockstepNode(LeanNode):
                 "input_stalls",
                 "falls",
                 "resyncs",
+                "join_refused",
                 *counters,
             ],
             0,
@@ -186,8 +193,11 @@ class LockstepNode(LeanNode):
         self._waiting: tuple[int, dict[str, Any]] | None = None
         self._waiting_since = 0.0
         self._next_diag_ns = 0
-        # epoch (/sim/epoch): a restart needs a newer one once one was seen
+        # epoch (/sim/epoch): once one was seen, a restart needs another one
         self.epoch: int | None = None
+        self.epoch_mode = ""
+        self._join_refused = False
+        self._ticks_at_restart = 0
         self.fallen = False
         self._epoch_start_ns: int | None = None  # the stamp window's reference after a restart
         # liveness: wall time of the newest message per topic, of the first message per stamp
@@ -369,6 +379,7 @@ class LockstepNode(LeanNode):
             self.counters["bad_epoch"] += 1
             self.log.warning("epoch", f"{EPOCH_TOPIC} rejected: {exc}")
             return
+        self.epoch_mode = e.mode
         if e.epoch != self.epoch:
             known = self.epoch is not None
             self.epoch = e.epoch
@@ -525,6 +536,8 @@ class LockstepNode(LeanNode):
         if self.fallen:
             self.get_logger().info("new run after the fall: walking again on command")
         self.fallen = False
+        self._join_refused = False
+        self._ticks_at_restart = self.counters["ticks"]
         self._first_seen.clear()
         self._stalled.clear()
         self._held_bad.clear()
@@ -599,6 +612,10 @@ class LockstepNode(LeanNode):
             last = self._last_sent
             if last is not None and last in self._previous[topic]:
                 msgs[topic] = self._previous[topic][last]
+        if self._refuses_to_join(stamp_ns):
+            self.counters["join_refused"] += 1
+            self.counters["skipped"] += 1
+            return
         trace.mark(self.node_name + ".fire", stamp_ns)
         tic = time.perf_counter()
         try:
@@ -632,6 +649,29 @@ class LockstepNode(LeanNode):
         if stamp_ns >= self._next_diag_ns:
             self._next_diag_ns = stamp_ns + self.DIAGNOSTICS_PERIOD_NS
             self.publish_diagnostics(stamp_ns)
+
+    def _refuses_to_join(self, stamp_ns: int) -> bool:
+        """A node that cannot join a running lockstep walk (:attr:`JOIN_RUNNING` false) and
+        whose first tick since its start or restart lies :attr:`JOIN_GRACE_NS` after the
+        run's start computes nothing until the next run (``/sim/reset``), and says why once:
+        a new plan from the origin or a controller model between the feet at the origin
+        toppled the robot within a second."""
+        if self.JOIN_RUNNING or self.epoch_mode != "lockstep":
+            return False
+        if self._join_refused:
+            return True
+        if self.counters["ticks"] > self._ticks_at_restart:
+            return False  # it has been computing: no join
+        start = self._epoch_start_ns or 0
+        if stamp_ns - start <= self.JOIN_GRACE_NS:
+            return False
+        self._join_refused = True
+        self.get_logger().error(
+            f"{self.node_name} started while the walk runs (t = {stamp_ns * 1e-9:.2f} s): it "
+            "cannot take over the walk's state, so it computes nothing — the walk holds "
+            "(lockstep) until /sim/reset starts a new run"
+        )
+        return True
 
     def _resend(self, stamp_ns: int) -> None:
         out = self._sent.get(stamp_ns)

@@ -130,6 +130,8 @@ class PatternNodeParams:
 class PatternGeneratorNode(LockstepNode):
     """See the module docstring; ``stage`` (:class:`PatternStage`) and ``filter`` are public."""
 
+    JOIN_RUNNING = False  # its state is the walk's: a restart mid-walk would topple it
+
     extra_waits = ("command",)
 
     def __init__(self, **kwargs: Any) -> None:

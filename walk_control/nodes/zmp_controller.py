@@ -88,6 +88,8 @@ PLAN_TOPICS = ("/walk/zmp_reference", "/walk/footsteps")
 class ZmpControllerNode(LockstepNode):
     """See the module docstring. ``stage`` and ``last_output`` are public."""
 
+    JOIN_RUNNING = False  # its state is the walk's: a restart mid-walk would topple it
+
     def __init__(self, **kwargs: Any) -> None:
         # contract checks on arrival (wire.ranges): a malformed message never takes the
         # place of its tick's real one in the synchroniser

@@ -262,7 +262,7 @@ def run_profile_on_graph(
         observer = GraphObserver(graph)
         driver = _make_driver(segments, collector, observer.context)
         observer.add(driver.node)
-        for extra in extra_nodes(observer.context) if extra_nodes is not None else ():
+        for extra in extra_nodes(observer.context, graph) if extra_nodes is not None else ():
             observer.add(extra)  # e.g. the fuzz test's publisher of malformed messages
         recorder = BagRecorder(driver.node, bag_dir) if bag else None
         interactive = sys.stdout.isatty()

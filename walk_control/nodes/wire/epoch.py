@@ -2,7 +2,7 @@
 whether the robot stands or has fallen.
 
 The bridge publishes it at start-up, at every ``/sim/reset`` and when the robot falls:
-``frame_id = "<epoch> walking"`` or ``"<epoch> fallen"``, ``stamp`` = the run's first tick.
+``frame_id = "<epoch> walking|fallen [lockstep|realtime]"``, ``stamp`` = the run's first tick.
 The epoch is an id unique per run (the bridge's wall clock in µs at the reset, so a restarted
 bridge is a new run too). Being latched (depth 1), a node that starts while the walk runs
 gets the current state at once. A lockstep node restarts only when another epoch is
@@ -21,6 +21,7 @@ __all__ = ["EPOCH_TOPIC", "SimEpoch", "epoch_from_msg", "epoch_msg"]
 
 EPOCH_TOPIC = "/sim/epoch"
 STATES = ("walking", "fallen")
+MODES = ("lockstep", "realtime")
 MAX_EPOCH = 2**63 - 1
 
 
@@ -31,17 +32,24 @@ class SimEpoch:
     epoch: int
     fallen: bool
     stamp_ns: int
+    mode: str = ""  # the bridge's mode ("" if not said)
 
 
 def epoch_msg(epoch: SimEpoch) -> Header:
     state = "fallen" if epoch.fallen else "walking"
-    return Header(stamp=ns_to_time(epoch.stamp_ns), frame_id=f"{epoch.epoch} {state}")
+    text = f"{epoch.epoch} {state}" + (f" {epoch.mode}" if epoch.mode else "")
+    return Header(stamp=ns_to_time(epoch.stamp_ns), frame_id=text)
 
 
 def epoch_from_msg(msg: Header) -> SimEpoch:
-    """Parse; ``ValueError`` for anything but ``"<0..2^63> walking|fallen"``."""
+    """Parse; ``ValueError`` for anything but ``"<0..2^63> walking|fallen [mode]"``."""
     parts = str(msg.frame_id).split()
-    if len(parts) != 2 or parts[1] not in STATES or not parts[0].isdigit():
+    if (
+        len(parts) not in (2, 3)
+        or parts[1] not in STATES
+        or not parts[0].isdigit()
+        or (len(parts) == 3 and parts[2] not in MODES)
+    ):
         raise ValueError(f"epoch frame_id {str(msg.frame_id)[:80]!r} is not '<n> walking|fallen'")
     n = int(parts[0])
     if n > MAX_EPOCH:
@@ -49,4 +57,4 @@ def epoch_from_msg(msg: Header) -> SimEpoch:
     ns = stamp_to_ns(msg.stamp)
     if ns < 0:
         raise ValueError(f"epoch stamp {ns} ns is negative")
-    return SimEpoch(n, parts[1] == "fallen", ns)
+    return SimEpoch(n, parts[1] == "fallen", ns, parts[2] if len(parts) == 3 else "")
