@@ -490,6 +490,29 @@ class Graph:
         """Run for ``seconds`` (wall) or until interrupted; raises if a node dies."""
         self.wait_until(lambda: False, seconds)
 
+    def restart_node(self, name: str, sig: int = signal.SIGKILL) -> None:
+        """Processes mode: end node ``name`` with ``sig`` (default ``kill -9``), wait for it and
+        start it again with the same command line, as an operator's ``ros2 run`` would (the
+        restart experiment, docs/operations.md). Its log goes on in the same file."""
+        if self.mode != "processes" or name not in self._procs:
+            raise GraphError(f"restart_node needs a running processes graph with {name!r}")
+        proc = self._procs[name]
+        if proc.poll() is None:
+            os.kill(proc.pid, sig)
+            proc.wait()
+        fh = self._files[name]
+        fh.write(f"\n# --- ended by signal {int(sig)} and started again ---\n")
+        fh.flush()
+        spec = next(s for s in self.specs if s.name == name)
+        self._procs[name] = subprocess.Popen(
+            self.command_for(spec),
+            stdout=fh,
+            stderr=subprocess.STDOUT,
+            stdin=subprocess.DEVNULL,
+            env=self.env(),
+            start_new_session=True,
+        )
+
     # -- processes ---------------------------------------------------------------------
     def _start_processes(self) -> None:
         env = self.env()

@@ -185,6 +185,8 @@ class PatternGenerator:
         self._mods: dict[int, np.ndarray] = {}
         self._k_last: int | None = None
         self._plan: Plan | None = None
+        #: counts changes of the committed segments and modifications (:meth:`snapshot`)
+        self.revision = 0
 
     # -- command handling ------------------------------------------------------------------
     def _is_stop(self, cmd: np.ndarray) -> bool:
@@ -340,16 +342,20 @@ class PatternGenerator:
                 ks = max(cur.k_start, kc)
                 self._committed[-1] = replace(cur, k_ss=ks, k_end=ks, committed=True)
                 self._committed.append(replace(self._start(cur, ks, cmd), committed=True))
+                self.revision += 1
                 continue
             if cur.k_end > kc:
                 break
             self._committed.append(replace(self._next(cur, cmd, stop), committed=True))
+            self.revision += 1
         # drop segments that ended (keep the current one)
         while len(self._committed) > 1 and self._committed[0].k_end <= k:
             self._committed.pop(0)
+            self.revision += 1
         old = [i for i in self._mods if i < self._committed[0].left.index - 2]
         for i in old:
             del self._mods[i]
+            self.revision += 1
         self._plan = self._forecast(k, cmd, stop)
         return self._plan
 
@@ -396,6 +402,7 @@ class PatternGenerator:
         if footstep_index <= max(cur.left.index, cur.right.index):
             raise ValueError(f"footstep {footstep_index} has already landed")
         self._mods[footstep_index] = self._mods.get(footstep_index, np.zeros(2)) + off
+        self.revision += 1
         for j, seg in enumerate(self._committed):
             if seg.swing_to is not None and seg.swing_to.index == footstep_index:
                 self._committed[j] = replace(seg, swing_to=seg.swing_to.shifted(off))
@@ -435,6 +442,97 @@ class PatternGenerator:
         assert seg.landed is not None
         target = self._target(seg.landed, seg.landed.index + 1, v, False, seg.k_end)
         return replace(seg, velocity=like.velocity, swing_to=target, closing=False)
+
+
+# -- hand-over to a restarted planner ---------------------------------------------------------
+
+
+def _footstep_values(f: Footstep | None) -> list | None:
+    if f is None:
+        return None
+    return [f.index, int(f.side), f.x, f.y, f.yaw, f.k_land, list(f.mod)]
+
+
+def _footstep_from(v: list | None) -> Footstep | None:
+    if v is None:
+        return None
+    index, side, x, y, yaw, k_land, mod = v
+    return Footstep(
+        index=int(index),
+        side=Side(int(side)),
+        x=float(x),
+        y=float(y),
+        yaw=float(yaw),
+        k_land=None if k_land is None else int(k_land),
+        mod=(float(mod[0]), float(mod[1])),
+    )
+
+
+_FOOT_FIELDS = ("left", "right", "landed", "stance", "swing_from", "swing_to")
+
+
+def planner_snapshot(pg: PatternGenerator) -> dict:
+    """The planner's whole state after its last :meth:`PatternGenerator.update` (the plan:
+    committed segments and forecast, modifications ``s_i``, last sample) as JSON values;
+    floats keep their exact value through ``json`` (``repr`` round-trips), so
+    :func:`planner_from_snapshot` continues the walk bit for bit."""
+    segs = []
+    for seg in pg.plan.segments:
+        d = {f: _footstep_values(getattr(seg, f)) for f in _FOOT_FIELDS}
+        d.update(
+            kind=seg.kind.value,
+            k=[seg.k_start, seg.k_ss, seg.k_end],
+            velocity=list(seg.velocity),
+            closing=seg.closing,
+            rest=list(seg.rest),
+            prev_vx=seg.prev_vx,
+            committed=seg.committed,
+        )
+        segs.append(d)
+    mods = [[i, float(m[0]), float(m[1])] for i, m in pg._mods.items()]
+    return {"k_last": pg._k_last, "k_now": pg.plan.k_now, "segments": segs, "mods": mods}
+
+
+def planner_from_snapshot(params: PatternParams, snap: dict) -> PatternGenerator:
+    """A planner in the state :func:`planner_snapshot` recorded; ``ValueError`` (also for a
+    malformed snapshot) if it does not describe a plan (its last :meth:`PatternGenerator.update`
+    is needed before :attr:`PatternGenerator.plan`)."""
+    try:
+        segs = []
+        for d in snap["segments"]:
+            k_start, k_ss, k_end = (int(v) for v in d["k"])
+            feet = {f: _footstep_from(d[f]) for f in _FOOT_FIELDS}
+            segs.append(
+                Segment(
+                    SegmentKind(d["kind"]),
+                    k_start,
+                    k_ss,
+                    k_end,
+                    velocity=tuple(float(v) for v in d["velocity"]),  # type: ignore[arg-type]
+                    closing=bool(d["closing"]),
+                    rest=(float(d["rest"][0]), float(d["rest"][1])),
+                    prev_vx=float(d["prev_vx"]),
+                    committed=bool(d["committed"]),
+                    **feet,  # type: ignore[arg-type]
+                )
+            )
+        mods = {int(i): np.array([float(x), float(y)]) for i, x, y in snap["mods"]}
+        k_last = None if snap["k_last"] is None else int(snap["k_last"])
+        k_now = int(snap["k_now"])
+    except (KeyError, TypeError, ValueError, IndexError) as exc:
+        raise ValueError(f"not a planner snapshot ({type(exc).__name__}: {exc})") from None
+    values = [v for s in segs for f in (s.left, s.right) for v in (f.x, f.y, f.yaw)]
+    committed = [seg for seg in segs if seg.committed]
+    if not committed or not all(map(math.isfinite, values)):
+        raise ValueError("planner snapshot without finite committed segments")
+    if segs[: len(committed)] != committed:
+        raise ValueError("planner snapshot: forecast segments before committed ones")
+    pg = PatternGenerator(params)
+    pg._committed = committed
+    pg._mods = mods
+    pg._k_last = k_last
+    pg._plan = Plan(k_now=k_now, segments=tuple(segs), dt=params.dt)
+    return pg
 
 
 def load_pattern_params(

@@ -377,6 +377,26 @@ class ZmpIpController:
         self._k = 0
         self.clear_reference_offset()
 
+    def take_over(self, state: Any, integral: Any, k: int) -> None:
+        """Continue another instance's walk: ``x̂_k`` (3,2) and the integral ``s_{k-1}`` (2,)
+        as it published them after its step ``k-1`` (a restarted node joining a running
+        walk, docs/operations.md); the next :meth:`step` computes ``û_k`` exactly as the
+        other instance would have. Reference modifications (:meth:`modify_reference`) are
+        not carried over (the graph moves the plan instead). ``ValueError`` if not finite."""
+        s = np.asarray(state, dtype=float)
+        i = np.asarray(integral, dtype=float)
+        if (
+            s.shape != (3, 2)
+            or i.shape != (2,)
+            or not (np.isfinite(s).all() and np.isfinite(i).all())
+        ):
+            raise ValueError("take_over needs a finite state (3, 2) and integral (2,)")
+        self._s = [float(v) for v in s.ravel()]
+        self._int = [float(i[0]), float(i[1])]
+        self._u = [0.0, 0.0]
+        self._k = int(k)
+        self.clear_reference_offset()
+
     # --- state -----------------------------------------------------------------------------
     @property
     def state(self) -> np.ndarray:

@@ -37,7 +37,7 @@ import functools
 import logging
 import math
 from collections import deque
-from collections.abc import Mapping
+from collections.abc import Mapping, Sequence
 from dataclasses import dataclass, field
 from pathlib import Path
 from typing import NamedTuple
@@ -67,6 +67,8 @@ from walk_control.core.pattern_generator import (
     PatternGenerator,
     PatternParams,
     load_pattern_params,
+    planner_from_snapshot,
+    planner_snapshot,
 )
 from walk_control.core.preview_control import (
     ControllerParams,
@@ -396,6 +398,31 @@ class PatternStage:
     def plan(self) -> Plan:
         return self.pattern.plan
 
+    def snapshot(self) -> dict:
+        """The stage's state after its last :meth:`tick` as JSON values (the planner's,
+        :func:`planner_snapshot`, and the last command): what a restarted pattern generator
+        takes over (:meth:`take_over`)."""
+        return {
+            "planner": planner_snapshot(self.pattern),
+            "last_command": [float(v) for v in self._last_command],
+        }
+
+    def take_over(self, snap: Mapping) -> None:
+        """Continue the walk of the stage whose :meth:`snapshot` this is (``ValueError`` if
+        malformed; the stage is then unchanged)."""
+        try:
+            pattern = planner_from_snapshot(self.params.pattern, snap["planner"])
+            cmd = np.array([float(v) for v in snap["last_command"]]).reshape(3)
+        except (KeyError, TypeError, ValueError) as exc:
+            raise ValueError(f"not a pattern stage snapshot ({exc})") from None
+        if not np.isfinite(cmd).all():
+            raise ValueError("pattern stage snapshot: non-finite command")
+        self.pattern = pattern
+        self._last_command = cmd
+        self.timeline = None
+        self._timeline_segments = ()
+        self.phases = None
+
     def tick(
         self,
         k: int,
@@ -488,6 +515,9 @@ class ControllerOutput:
     com_imu: np.ndarray  # (2,) CoM from the IMU (Fig. 4.2), NaN if unavailable
     footstep: tuple[Side, int, tuple[float, float]] | None = None
     adapts_footsteps: bool = False
+    #: the integral ``s_k`` after this step (preview control; ``None`` from the MPC): with
+    #: ``state_next`` what a restarted controller takes over (:meth:`ControllerStage.take_over`)
+    integral: np.ndarray | None = None
 
 
 class ControllerStage:
@@ -522,6 +552,21 @@ class ControllerStage:
         self.started = com_xy is not None
         if com_xy is not None:
             self.controller.reset(com_xy, zmp_xy)
+
+    def take_over(self, k: int, states: Sequence[np.ndarray], integral: np.ndarray) -> None:
+        """Join a running walk at sample ``k`` with another instance's published state:
+        ``states`` = its ``x̂`` of the newest ticks, oldest first, the last one ``x̂_k`` (the
+        ``state_next`` of tick ``k-1``), ``integral`` its ``s_{k-1}``. The dead-time history
+        (``measurement_delay``) is refilled from the older states, so the next
+        :meth:`step_sample` is the step the other instance would have made."""
+        if not states:
+            raise ValueError("take_over needs at least the state x̂_k")
+        self.controller.take_over(states[-1], integral, k)
+        self._history.clear()
+        for x in states[:-1]:
+            self._history.append(np.asarray(x, dtype=float).reshape(3, 2).copy())
+        self.k = int(k)
+        self.started = True
 
     def feet(
         self, k: int, timeline: FootTimeline, previous_targets: FootTargets | None
@@ -643,7 +688,9 @@ class ControllerStage:
         if error is None:  # observer off or nothing measured: e_k = 0
             error = np.zeros((3, 2))
         state_next = self.controller.step(zmp_ref, error)
-        out = ControllerOutput(self.k, state_next, error, com, zmp, com_imu)
+        out = ControllerOutput(
+            self.k, state_next, error, com, zmp, com_imu, integral=self.controller.integral
+        )
         self.k += 1
         return out
 

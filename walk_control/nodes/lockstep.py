@@ -35,7 +35,7 @@ import math
 import struct
 import time
 from collections.abc import Callable, Iterable, Sequence
-from dataclasses import dataclass
+from dataclasses import dataclass, field
 from typing import Any
 
 import numpy as np
@@ -44,14 +44,44 @@ from rclpy.clock import Clock, ClockType
 from std_msgs.msg import Header
 
 from walk_control import trace
-from walk_control.nodes.common import LATCHED_QOS, LOCKSTEP_QOS, RELIABLE_QOS, RateLimitedLogger
+from walk_control.core.params import ParameterError
+from walk_control.nodes.common import (
+    LATCHED_QOS,
+    LOCKSTEP_QOS,
+    RELIABLE_QOS,
+    RateLimitedLogger,
+    declare_dataclass_parameters,
+)
 from walk_control.nodes.lean import LeanNode
 from walk_control.nodes.sync import StampSynchronizer
+from walk_control.nodes.takeover import HANDOVER, TakeoverClient, TakeoverKeeper
 from walk_control.nodes.wire.diagnostics import diagnostics_msg
 from walk_control.nodes.wire.epoch import EPOCH_TOPIC, epoch_from_msg
 from walk_control.nodes.wire.stamps import ns_to_time, stamp_to_ns
 
-__all__ = ["CycleTimer", "Input", "LockstepNode", "Outputs"]
+__all__ = ["CycleTimer", "Input", "JoinParams", "LockstepNode", "Outputs"]
+
+JOIN_MODES = ("take_over", "refuse", "blind")
+
+
+@dataclass(frozen=True)
+class JoinParams:
+    """What a stateful walk node (zmp_controller, pattern_generator) started while the walk
+    runs does (docs/operations.md, Restarts)."""
+
+    on_join: str = field(
+        default="take_over",
+        metadata={
+            "doc": "take_over: continue from the state the other nodes kept (else refuse); "
+            "refuse: compute nothing until /sim/reset; blind: start from scratch (the robot "
+            "falls; for the restart experiment's arm only)"
+        },
+    )
+
+    def __post_init__(self) -> None:
+        if self.on_join not in JOIN_MODES:
+            raise ParameterError(f"on_join must be one of {JOIN_MODES}, got {self.on_join!r}")
+
 
 #: ``(publisher, message or CDR bytes)`` in publishing order.
 Outputs = list[tuple[Any, Any]]
@@ -138,12 +168,12 @@ class LockstepNode(LeanNode):
     BAD_GRACE = 0.1
     #: [s wall] computing nothing this long, a node takes the time of its restart topic
     RESYNC_AFTER = 2.0
-    #: whether the node can start while a lockstep walk runs: a node whose state is the
-    #: walk's (the controller's model, the plan) cannot yet take it over (docs/operations.md)
-    JOIN_RUNNING = True
-    #: [ns] a first tick this long after the run's start means the walk is running (in
-    #: lockstep no tick passes until every node answered)
+    #: [ns] a first tick this long after the run's start: the node joins a running walk (in
+    #: lockstep no tick passes until every node answered, so a node started with the run
+    #: computes tick 0)
     JOIN_GRACE_NS = 500_000_000
+    #: [s wall] a joining node waits at most this long for the state to take over
+    TAKEOVER_WAIT = 3.0
 
     def __init__(
         self,
@@ -173,7 +203,9 @@ class LockstepNode(LeanNode):
                 "input_stalls",
                 "falls",
                 "resyncs",
+                "takeovers",
                 "join_refused",
+                "takeover_timeouts",
                 *counters,
             ],
             0,
@@ -196,8 +228,13 @@ class LockstepNode(LeanNode):
         # epoch (/sim/epoch): once one was seen, a restart needs another one
         self.epoch: int | None = None
         self.epoch_mode = ""
-        self._join_refused = False
-        self._ticks_at_restart = 0
+        # joining a running walk (docs/operations.md, Restarts): None until the first tick
+        # decides "fresh" (started with the run), "took_over", "refused" or "blind"
+        self.join: str | None = None
+        self.join_params = JoinParams()
+        self.handover: TakeoverClient | None = None
+        self.keeper: TakeoverKeeper | None = None
+        self._takeover_since: float | None = None
         self.fallen = False
         self._epoch_start_ns: int | None = None  # the stamp window's reference after a restart
         # liveness: wall time of the newest message per topic, of the first message per stamp
@@ -243,6 +280,14 @@ class LockstepNode(LeanNode):
         for i in inputs:
             self._subscribe(i)
         self.create_subscription(Header, EPOCH_TOPIC, self._on_epoch, LATCHED_QOS)
+        # hand-over: keep the other stateful nodes' state; a stateful node asks for its own
+        self.keeper = TakeoverKeeper(self, self.node_name)
+        if self.node_name in HANDOVER:
+            self.join_params = declare_dataclass_parameters(
+                self, JoinParams, read_only=["on_join"]
+            ).value
+            self.handover = TakeoverClient(self, self.node_name, on_reply=self.retry)
+            self.handover.request()
         self.create_timer(
             self.LIVENESS_PERIOD,
             self._check_liveness,
@@ -276,6 +321,17 @@ class LockstepNode(LeanNode):
 
     def on_late_previous(self, topic: str, stamp_ns: int, msg: Any) -> None:
         """A previous-tick input that came after the next tick was computed without it."""
+
+    def take_over_missing(self, stamp_ns: int) -> str | None:
+        """Why the node cannot yet take over the walk at tick ``stamp_ns`` from the handed-over
+        messages (:attr:`handover`); ``None``: it can (only nodes in ``HANDOVER``)."""
+        return "this node has no take-over"
+
+    def take_over(self, stamp_ns: int) -> str:
+        """Initialise the node's state from the handed-over messages so that tick ``stamp_ns``
+        continues the walk; returns what was taken over (for the log); ``ValueError``: it
+        cannot (the node then refuses to join)."""
+        raise ValueError("this node has no take-over")
 
     def on_fall(self, stamp_ns: int) -> None:
         """The robot fell (``/sim/epoch``): hold a safe posture / stop stepping (the base
@@ -349,6 +405,8 @@ class LockstepNode(LeanNode):
             return False
         ref = self._stamp_reference(topic)
         if ref is not None and ns > ref + self.STAMP_WINDOW_TICKS * self.dt_ns:
+            if self.join is None and self._matches_clock(ns):
+                return True  # just started while the walk runs: the sim clock says it is now
             # a node that computed nothing for RESYNC_AFTER wall seconds while its restart
             # topic kept coming ahead (real time: a producer was away while the bridge went
             # on) takes the new time; forged stamps cannot do it while the chain runs
@@ -536,8 +594,7 @@ class LockstepNode(LeanNode):
         if self.fallen:
             self.get_logger().info("new run after the fall: walking again on command")
         self.fallen = False
-        self._join_refused = False
-        self._ticks_at_restart = self.counters["ticks"]
+        self.join = "fresh"  # a new run: the node takes part from its first tick
         self._first_seen.clear()
         self._stalled.clear()
         self._held_bad.clear()
@@ -559,6 +616,8 @@ class LockstepNode(LeanNode):
     def _missing(self, stamp_ns: int) -> list[str]:
         """What tick ``stamp_ns`` waits for: the previous-tick inputs of the last computed
         tick (once the chain runs) and the node's own (:meth:`missing`)."""
+        if self.join is None and not self._decide_join(stamp_ns, final=False):
+            return ["takeover"]
         out = self.missing(stamp_ns)
         last = self._last_sent
         if self.wait_for_previous and self._previous_seen and last is not None:
@@ -597,6 +656,8 @@ class LockstepNode(LeanNode):
     def _check_wait(self) -> None:
         if self._waiting is None or time.monotonic() - self._waiting_since <= self.wait_timeout:
             return
+        if self.join is None and not self._decide_join(self._waiting[0], final=False):
+            return  # still waiting for the hand-over (bounded by TAKEOVER_WAIT)
         stamp, msgs = self._waiting
         self._waiting = None
         for key in self._missing(stamp):
@@ -608,14 +669,17 @@ class LockstepNode(LeanNode):
         self._fire(stamp, msgs)
 
     def _fire(self, stamp_ns: int, msgs: dict[str, Any]) -> None:
-        for topic in self._previous:
-            last = self._last_sent
-            if last is not None and last in self._previous[topic]:
-                msgs[topic] = self._previous[topic][last]
-        if self._refuses_to_join(stamp_ns):
-            self.counters["join_refused"] += 1
+        if self.join is None:
+            self._decide_join(stamp_ns, final=True)
+        if self.join == "refused":
             self.counters["skipped"] += 1
             return
+        last = self._last_sent
+        if last is None and self.join == "took_over":
+            last = stamp_ns - self.dt_ns  # previous-tick inputs handed over (take_over)
+        for topic in self._previous:
+            if last is not None and last in self._previous[topic]:
+                msgs[topic] = self._previous[topic][last]
         trace.mark(self.node_name + ".fire", stamp_ns)
         tic = time.perf_counter()
         try:
@@ -650,26 +714,63 @@ class LockstepNode(LeanNode):
             self._next_diag_ns = stamp_ns + self.DIAGNOSTICS_PERIOD_NS
             self.publish_diagnostics(stamp_ns)
 
-    def _refuses_to_join(self, stamp_ns: int) -> bool:
-        """A node that cannot join a running lockstep walk (:attr:`JOIN_RUNNING` false) and
-        whose first tick since its start or restart lies :attr:`JOIN_GRACE_NS` after the
-        run's start computes nothing until the next run (``/sim/reset``), and says why once:
-        a new plan from the origin or a controller model between the feet at the origin
-        toppled the robot within a second."""
-        if self.JOIN_RUNNING or self.epoch_mode != "lockstep":
-            return False
-        if self._join_refused:
-            return True
-        if self.counters["ticks"] > self._ticks_at_restart:
-            return False  # it has been computing: no join
+    # -- joining a running walk ----------------------------------------------------------------
+    def _joins_running(self, stamp_ns: int) -> bool:
         start = self._epoch_start_ns or 0
-        if stamp_ns - start <= self.JOIN_GRACE_NS:
-            return False
-        self._join_refused = True
+        return self.epoch is not None and stamp_ns - start > self.JOIN_GRACE_NS
+
+    def _decide_join(self, stamp_ns: int, final: bool) -> bool:
+        """At the node's first tick: does it start with the run, take the walk's state over,
+        or refuse to join? ``False``: undecided, wait for the hand-over (not ``final``)."""
+        if self.handover is None or not self._joins_running(stamp_ns):
+            self.join = "fresh"
+            return True
+        t = f"t = {stamp_ns * 1e-9:.2f} s"
+        mode = self.join_params.on_join
+        if mode == "blind":
+            self.join = "blind"
+            self.get_logger().warning(
+                f"{self.node_name} joins the running walk at {t} without its state (on_join "
+                "blind): its model/plan starts from scratch"
+            )
+            return True
+        why = "on_join is refuse"
+        if mode == "take_over":
+            why = self.take_over_missing(stamp_ns)
+            if why is None:
+                try:
+                    what = self.take_over(stamp_ns)
+                except ValueError as exc:
+                    why = f"the handed-over state is unusable ({exc})"
+                else:
+                    self.join = "took_over"
+                    self.counters["takeovers"] += 1
+                    keepers = ", ".join(sorted(self.handover.keepers)) or "?"
+                    self.get_logger().info(
+                        f"{self.node_name} joined the running walk at {t}: took over {what} "
+                        f"(kept by {keepers})"
+                    )
+                    return True
+            now = time.monotonic()
+            if self._takeover_since is None:
+                self._takeover_since = now
+                self.handover.request()  # again, in case the first one matched nobody
+            if not final and now - self._takeover_since < self.TAKEOVER_WAIT:
+                return False
+            self.counters["takeover_timeouts"] += 1
+            start = self._epoch_start_ns or 0
+            if self.epoch_mode != "lockstep" and not self.handover.any_since(start):
+                # real time: no node kept anything of this run: the walk has not run with this
+                # node (a late start at bring-up), so there is nothing to take over
+                self.join = "fresh"
+                self.get_logger().info(f"{self.node_name}: nothing to take over at {t}: fresh")
+                return True
+        self.join = "refused"
+        self.counters["join_refused"] += 1
         self.get_logger().error(
-            f"{self.node_name} started while the walk runs (t = {stamp_ns * 1e-9:.2f} s): it "
-            "cannot take over the walk's state, so it computes nothing — the walk holds "
-            "(lockstep) until /sim/reset starts a new run"
+            f"{self.node_name} started while the walk runs ({t}) and cannot take its state over "
+            f"({why}): it computes nothing until /sim/reset starts a new run (lockstep: the "
+            "walk holds; real time: the bridge holds its safe pose)"
         )
         return True
 

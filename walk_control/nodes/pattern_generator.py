@@ -48,7 +48,7 @@ from geometry_msgs.msg import Twist, TwistStamped
 from nav_msgs.msg import Path
 from rosgraph_msgs.msg import Clock as ClockMsg
 from sensor_msgs.msg import PointCloud2
-from std_msgs.msg import String
+from std_msgs.msg import Header, String
 from visualization_msgs.msg import MarkerArray
 
 from walk_control.core.params import require_int_at_least, require_nonnegative
@@ -66,6 +66,11 @@ from walk_control.nodes.common import (
 from walk_control.nodes.lockstep import Input, LockstepNode, Outputs
 from walk_control.nodes.wire.footsteps import FootstepsCache, timeline_to_path
 from walk_control.nodes.wire.markers import markers_msg
+from walk_control.nodes.wire.pattern_state import (
+    PATTERN_STATE_TOPIC,
+    pattern_state_from_msg,
+    pattern_state_msg,
+)
 from walk_control.nodes.wire.stamps import dt_ns, sample_of, sample_time, stamp_to_ns
 from walk_control.nodes.wire.step_modification import modifications_from_path
 from walk_control.nodes.wire.zmp_reference import zmp_reference_to_cloud
@@ -129,8 +134,6 @@ class PatternNodeParams:
 
 class PatternGeneratorNode(LockstepNode):
     """See the module docstring; ``stage`` (:class:`PatternStage`) and ``filter`` are public."""
-
-    JOIN_RUNNING = False  # its state is the walk's: a restart mid-walk would topple it
 
     extra_waits = ("command",)
 
@@ -196,6 +199,9 @@ class PatternGeneratorNode(LockstepNode):
         self.pub_steps = self.create_publisher(Path, "/walk/footsteps", LOCKSTEP_QOS)
         self.pub_phase = self.create_publisher(String, "/walk/support_phase", RELIABLE_QOS)
         self.pub_markers = self.create_publisher(MarkerArray, "/walk/markers", RELIABLE_QOS)
+        # the plan for a restarted successor (kept by the other nodes), sent when it changes
+        self.pub_state = self.create_publisher(Header, PATTERN_STATE_TOPIC, LOCKSTEP_QOS)
+        self._state_key: tuple | None = None
         # stamped commands wait here until the tick of their stamp is planned: (ns, seq, twist)
         self._cmd_queue: list[tuple[int, int, Twist]] = []
         self._cmd_seq = 0
@@ -289,6 +295,49 @@ class PatternGeneratorNode(LockstepNode):
         self._cmd_queue = [e for e in self._cmd_queue if e[0] >= stamp_ns]
         self._cmd_max_ns = max((e[0] for e in self._cmd_queue), default=-1)
 
+    # ------------------------------------------------------------------ joining a walk
+    def take_over_missing(self, stamp_ns: int) -> str | None:
+        assert self.handover is not None
+        lo = self._epoch_start_ns or 0
+        if not self.handover.messages(PATTERN_STATE_TOPIC, lo, stamp_ns - self.dt_ns):
+            return f"no {PATTERN_STATE_TOPIC} of this run kept"
+        return None
+
+    def take_over(self, stamp_ns: int) -> str:
+        """The plan of the newest kept pattern state (PatternStage.take_over), then the
+        modifications decided after it and the stamped commands that were queued."""
+        assert self.handover is not None
+        lo, prev = self._epoch_start_ns or 0, stamp_ns - self.dt_ns
+        s_ns, msg = self.handover.messages(PATTERN_STATE_TOPIC, lo, prev)[-1]
+        _, state = pattern_state_from_msg(msg)  # ValueError
+        self.stage.take_over(state.get("stage", {}))  # ValueError, stage unchanged
+        self._mod_k = None
+        mods = self.handover.messages("/walk/step_modification", s_ns, prev)
+        for _, m in mods:  # the snapshot of tick s contains the modifications before s
+            self._apply_modifications(m)
+        cmds = self.handover.messages("/cmd_vel", 0, 2**62)
+        if self.node_params.cmd_vel_stamped and cmds:
+            for _, tw in cmds:
+                self._on_cmd_stamped(tw)
+        else:  # the filtered command it walked with (until a new one comes or it times out)
+            v = [float(x) for x in state.get("command", (0.0, 0.0, 0.0))]
+            self.filter.update(s_ns * 1e-9, *v)
+        return (
+            f"the plan of tick {s_ns * 1e-9:.2f} s, {len(mods)} step-modification messages, "
+            f"{len(cmds)} queued commands"
+        )
+
+    def _state_output(
+        self, stamp_ns: int, cmd: tuple[float, float, float], walk: bool | None
+    ) -> Outputs:
+        """``/walk/pattern_state`` when the plan or the command changed since the last one."""
+        key = (self.stage.pattern.revision, cmd, walk, id(self.stage.pattern))
+        if key == self._state_key:
+            return []
+        self._state_key = key
+        state = {"stage": self.stage.snapshot(), "command": list(cmd)}
+        return [(self.pub_state, pattern_state_msg(stamp_ns, state))]
+
     def on_late_previous(self, topic: str, stamp_ns: int, msg: Any) -> None:
         self._apply_modifications(msg)
 
@@ -354,6 +403,7 @@ class PatternGeneratorNode(LockstepNode):
         out: Outputs = [
             (self.pub_ref, zmp_reference_to_cloud(ref, stamp)),
             (self.pub_steps, timeline_to_path(timeline, self.dt, stamp, self._steps_cache)),
+            *self._state_output(stamp_ns, v, walk),
         ]
         if self.pub_phase.get_subscription_count():  # monitors only: skip if unread
             out.append((self.pub_phase, String(data=self.stage.phase_name(k))))

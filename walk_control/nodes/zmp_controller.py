@@ -52,7 +52,10 @@ from walk_control.nodes.common import (
     run_node,
 )
 from walk_control.nodes.lockstep import Input, LockstepNode, Outputs
-from walk_control.nodes.wire.controller_state import controller_state_cdr
+from walk_control.nodes.wire.controller_state import (
+    controller_state_cdr,
+    controller_takeover_from_msg,
+)
 from walk_control.nodes.wire.foot_targets import foot_targets_from_msg
 from walk_control.nodes.wire.footsteps import RawFootsteps, TimelineCache
 from walk_control.nodes.wire.points import point_msg
@@ -87,8 +90,6 @@ PLAN_TOPICS = ("/walk/zmp_reference", "/walk/footsteps")
 
 class ZmpControllerNode(LockstepNode):
     """See the module docstring. ``stage`` and ``last_output`` are public."""
-
-    JOIN_RUNNING = False  # its state is the walk's: a restart mid-walk would topple it
 
     def __init__(self, **kwargs: Any) -> None:
         # contract checks on arrival (wire.ranges): a malformed message never takes the
@@ -195,6 +196,51 @@ class ZmpControllerNode(LockstepNode):
 
     def on_restart(self, stamp_ns: int) -> None:
         self.stage.reset()  # the model starts again between the feet
+
+    # ------------------------------------------------------------------ joining a walk
+    def _kept_states(self, stamp_ns: int) -> list[tuple[int, Any]]:
+        """The handed-over controller states this tick continues: the newest one (of the
+        previous tick in lockstep) and the ``measurement_delay`` before it, oldest first."""
+        assert self.handover is not None
+        lo = self._epoch_start_ns or 0
+        kept = self.handover.messages("/walk/controller_state", lo, stamp_ns - self.dt_ns)
+        if not kept:
+            return []
+        newest = kept[-1][0]
+        d = self.stage.feedback.measurement_delay
+        by_ns = dict(kept)
+        want = [newest - j * self.dt_ns for j in range(d, -1, -1) if newest - j * self.dt_ns >= lo]
+        if not all(ns in by_ns for ns in want):
+            return []
+        return [(ns, by_ns[ns]) for ns in want]
+
+    def take_over_missing(self, stamp_ns: int) -> str | None:
+        if isinstance(self.stage, MpcStage):
+            return (
+                "the MPC's state (QP warm start, reference buffer, adapted footsteps) is not kept"
+            )
+        kept = self._kept_states(stamp_ns)
+        if not kept:
+            return "no /walk/controller_state of this run (with its measurement_delay) kept"
+        if self.epoch_mode == "lockstep" and kept[-1][0] != stamp_ns - self.dt_ns:
+            return f"the newest kept controller state is of {kept[-1][0] * 1e-9:.2f} s"
+        return None
+
+    def take_over(self, stamp_ns: int) -> str:
+        """x̂ and the integral from the last controller states (ControllerStage.take_over),
+        the foot targets of the previous tick (the swing sole of this sample)."""
+        assert self.handover is not None
+        kept = self._kept_states(stamp_ns)
+        parsed = [controller_takeover_from_msg(m) for _, m in kept]  # ValueError
+        k = sample_of(stamp_ns, self.controller_params.dt)
+        self.stage.take_over(k, [x for x, _ in parsed], parsed[-1][1])
+        prev = stamp_ns - self.dt_ns
+        for ns, m in self.handover.messages("/walk/foot_targets", prev, prev):
+            self._previous["/walk/foot_targets"][ns] = m
+        gap = (stamp_ns - self.dt_ns - kept[-1][0]) // self.dt_ns
+        return f"x̂ and the integral of tick {kept[-1][0] * 1e-9:.2f} s" + (
+            f" ({gap} ticks old)" if gap else ""
+        )
 
     # ------------------------------------------------------------------ the tick
     def _reference(self, msg: PointCloud2) -> np.ndarray | None:

@@ -1,112 +1,177 @@
 """Kill -9 and restart walk nodes mid-walk (lockstep, one process per node): does the robot
-fall, does the walk go on?
+fall, how far does its CoM leave the unrestarted run's?
 
-``python -m walk_control.tools.restart_experiment [--node ik] [--restarts 3] [--seconds 20]``
-walks forward at 0.1 m/s; at ``--restarts`` random sim times (seeded) the node's process is
-killed with SIGKILL and started again with the same command line, as an operator's
-``ros2 run`` would. Printed per run: the kill times, whether the robot fell, the sim time
-reached and the restarted node's own account (its log lines about joining). The outcomes
-are in docs/operations.md (Restarts).
+``python -m walk_control.tools.restart_experiment --node zmp_controller --arm take_over
+--restarts 5 --seconds 20`` (or ``make restart-experiment``) walks forward at 0.1 m/s with a
+turn (one stand second first); at ``--restarts`` seeded random sim times the node's process is
+killed with SIGKILL and started again with the same command line, as an operator's ``ros2
+run`` would (:meth:`walk_control.bringup.Graph.restart_node`). ``--arm``: the restarted
+node's ``on_join`` (``take_over``: it continues from the state the other nodes kept;
+``blind``: it starts from scratch, the behaviour before the hand-over; ``refuse``: it computes
+nothing until ``/sim/reset``). A first run without restarts (same seed) is the reference.
+
+Printed per run (and written as JSON with ``--json``): the kill times with the support phase
+of the reference run at that time, whether the robot fell (and when), the sim time reached,
+the largest distance of the true CoM from the reference run's at the same stamp
+(``com_dev_max_mm``) and at the end (``com_dev_end_mm``), and the restarted node's own
+account (its log line about joining). Outcomes: docs/operations.md (Restarts).
 """
 
 from __future__ import annotations
 
 import argparse
+import json
 import os
 import random
-import signal
-import subprocess
 import sys
 import tempfile
 import time
 from pathlib import Path
 from typing import Any
 
+import numpy as np
+
 NODES = ("pattern_generator", "zmp_controller", "swing_leg", "ik")
+ARMS = ("take_over", "blind", "refuse")
+JOIN_NODES = ("pattern_generator", "zmp_controller")  # the nodes with on_join
 
 
-def run(node: str, restarts: int, seconds: float, seed: int, out: Path) -> dict[str, Any]:
+def profile(seconds: float) -> list[Any]:
+    from walk_control.tools.walk_report import Segment
+
+    return [
+        Segment("stand", 1.0, (0.0, 0.0, 0.0)),
+        Segment("fwd_turn", seconds - 1.0, (0.1, 0.0, 0.15)),
+    ]
+
+
+def walk(
+    seconds: float,
+    seed: int,
+    out: Path,
+    node: str | None = None,
+    kill_times: list[float] | None = None,
+    arm: str = "take_over",
+    stall_timeout: float = 40.0,
+) -> dict[str, Any]:
+    """One lockstep run (processes); ``node`` killed and restarted at ``kill_times`` [s sim]."""
     from rclpy.node import Node
     from rosgraph_msgs.msg import Clock
 
+    from walk_control.driver import GraphStalledError
     from walk_control.nodes.common import LOCKSTEP_QOS
     from walk_control.tools.demo_graph import run_profile_on_graph
-    from walk_control.tools.walk_report import Segment
 
-    rng = random.Random(seed)
-    times = sorted(rng.uniform(2.0, seconds - 3.0) for _ in range(restarts))
+    pending = sorted(kill_times or [])
     kills: list[float] = []
 
     def extra(context: Any, graph: Any) -> list[Any]:
         probe = Node("restart_probe", context=context)
-        pending = list(times)
 
         def on_clock(msg: Any) -> None:
             t = msg.clock.sec + msg.clock.nanosec * 1e-9
-            if not pending or t < pending[0]:
-                return
-            pending.pop(0)
-            proc = graph._procs[node]
-            os.kill(proc.pid, signal.SIGKILL)
-            proc.wait()
-            spec = next(s for s in graph.specs if s.name == node)
-            fh = open(graph.logs[node], "a")  # closed by the graph when it stops
-            fh.write(f"\n# --- killed (SIGKILL) at t = {t:.2f} s and started again ---\n")
-            fh.flush()
-            graph._procs[node] = subprocess.Popen(
-                graph.command_for(spec),
-                stdout=fh,
-                stderr=subprocess.STDOUT,
-                stdin=subprocess.DEVNULL,
-                env=graph.env(),
-                start_new_session=True,
-            )
-            graph._files[node] = fh
-            kills.append(t)
+            if pending and t >= pending[0]:
+                pending.pop(0)
+                graph.restart_node(node)
+                kills.append(round(t, 2))
 
         probe.create_subscription(Clock, "/clock", on_clock, LOCKSTEP_QOS)
         return [probe]
 
-    segments = (Segment("stand", 1.0, (0, 0, 0)), Segment("fwd", seconds - 1.0, (0.1, 0, 0)))
+    params = {node: {"on_join": arm}} if node in JOIN_NODES else {}
     base = int(os.environ.get("ROS_DOMAIN_ID", "120"))
     t_wall = time.perf_counter()
+    result: dict[str, Any] = {"node": node, "arm": arm if node in JOIN_NODES else "-"}
     try:
-        rep = run_profile_on_graph(
-            segments,
+        run = run_profile_on_graph(
+            profile(seconds),
             out,
             mode="processes",
+            seed=seed,
             bag=False,
             domain_id=(base + 13) % 200 + 1,
+            params=params,
             progress=False,
-            extra_nodes=extra,
-            stall_timeout=30.0,
-        ).report
-        fell, reached, stalled = rep["fell"], rep["duration_s"], False
-    except Exception as exc:  # a stall is an outcome here (the walk held)
-        fell, reached, stalled = None, None, f"{type(exc).__name__}: {str(exc)[:160]}"
-    log = (out / "logs" / f"{node}.log").read_text(errors="replace")
-    said = [ln.strip()[:220] for ln in log.splitlines() if "started while the walk" in ln]
-    return {
-        "node": node,
-        "kills_at_s": [round(t, 2) for t in kills],
-        "fell": fell,
-        "sim_reached_s": reached,
-        "stalled": stalled,
-        "node_said": said[:1],
-        "wall_s": round(time.perf_counter() - t_wall, 1),
-    }
+            extra_nodes=extra if node else None,
+            stall_timeout=stall_timeout,
+        )
+        rep = run.report
+        result.update(fell=bool(rep["fell"]), fall_time_s=rep.get("fall_time"))
+        result["sim_reached_s"] = round(float(run.data["t"][-1]), 2)
+        result["_t"], result["_com"] = run.data["t"], run.data["com_true"][:, :2]
+        result["_feet_z"] = (run.data["left"], run.data["right"])
+    except GraphStalledError as exc:  # the walk held (refuse): an outcome here
+        result.update(fell=None, stalled=str(exc)[:120])
+    result["kills_at_s"] = kills
+    result["wall_s"] = round(time.perf_counter() - t_wall, 1)
+    if node:
+        log = (out / "logs" / f"{node}.log").read_text(errors="replace")
+        said = [
+            ln.split("]: ", 1)[-1].strip()[:200]
+            for ln in log.splitlines()
+            if "joined the running walk" in ln
+            or "started while the walk" in ln
+            or "joins the running walk" in ln
+        ]
+        result["node_said"] = said[:2]
+        result["joins_logged"] = len(said)
+    return result
+
+
+def phase_at(ref: dict[str, Any], t: float) -> str:
+    """Support phase of the reference run at ``t``: the lower sole stands (z of the true feet)."""
+    times = ref["_t"]
+    i = int(np.clip(np.searchsorted(times, t), 0, len(times) - 1))
+    left, right = (np.asarray(f) for f in ref["_feet_z"])
+    zl, zr = float(left[i][2]), float(right[i][2])
+    if abs(zl - zr) < 0.004:
+        return "DS"
+    return "SS-left" if zl < zr else "SS-right"
+
+
+def deviation(ref: dict[str, Any], run: dict[str, Any]) -> dict[str, float]:
+    """Largest and final distance [mm] of the true CoM from the reference's at equal stamps."""
+    if "_t" not in run:
+        return {}
+    _, ia, ib = np.intersect1d(np.round(ref["_t"], 3), np.round(run["_t"], 3), return_indices=True)
+    d = np.linalg.norm(ref["_com"][ia] - run["_com"][ib], axis=1) * 1e3
+    return {"com_dev_max_mm": round(float(d.max()), 2), "com_dev_end_mm": round(float(d[-1]), 2)}
 
 
 def main(argv: list[str] | None = None) -> int:
     p = argparse.ArgumentParser(description=__doc__.splitlines()[0])
-    p.add_argument("--node", choices=NODES, action="append")
-    p.add_argument("--restarts", type=int, default=3)
-    p.add_argument("--seconds", type=float, default=20.0)
+    p.add_argument("--node", choices=NODES, action="append", help="default: all four")
+    p.add_argument("--arm", choices=ARMS, action="append", help="default: take_over, blind")
+    p.add_argument("--restarts", type=int, default=5, help="kills per run")
+    p.add_argument("--seconds", type=float, default=20.0, help="walk duration [s sim]")
     p.add_argument("--seed", type=int, default=1)
+    p.add_argument("--json", type=Path, help="write all results here")
+    p.add_argument("--out", type=Path, help="keep the runs' node logs here (default: temporary)")
     args = p.parse_args(argv)
-    for node in args.node or NODES:
-        with tempfile.TemporaryDirectory() as tmp:
-            print(run(node, args.restarts, args.seconds, args.seed, Path(tmp)), flush=True)
+    rng = random.Random(args.seed)
+    results = []
+    with tempfile.TemporaryDirectory() as scratch:
+        tmp = args.out or Path(scratch)
+        ref = walk(args.seconds, args.seed, Path(tmp) / "ref")
+        print(
+            f"reference: fell={ref.get('fell')} reached {ref.get('sim_reached_s')} s", flush=True
+        )
+        for node in args.node or NODES:
+            arms = args.arm or ["take_over", "blind"]
+            times = sorted(
+                round(rng.uniform(2.0, args.seconds - 2.0), 2) for _ in range(args.restarts)
+            )
+            for arm in arms if node in JOIN_NODES else arms[:1]:
+                out = Path(tmp) / f"{node}_{arm}"
+                r = walk(args.seconds, args.seed, out, node, times, arm)
+                r["planned_kills_s"] = times
+                r["phases"] = [phase_at(ref, t) for t in r["kills_at_s"]]
+                r.update(deviation(ref, r))
+                row = {k: v for k, v in r.items() if not k.startswith("_")}
+                results.append(row)
+                print(json.dumps(row), flush=True)
+    if args.json:
+        args.json.write_text(json.dumps(results, indent=1))
     return 0
 
 

@@ -3,7 +3,10 @@
 (NaN where not measured); and, from a controller with footstep variables (the MPC), its new
 target of the next footstep: ``step_side`` +1 left / −1 right / 0 no change, ``step_k`` its
 touchdown sample, ``step_x``, ``step_y`` world [m] (all NaN from preview control, which leaves
-the modification to the swing leg's Fig. 5.5). Written as CDR bytes on the hot path."""
+the modification to the swing leg's Fig. 5.5); ``int_x``, ``int_y``: the preview controller's
+integral ``s_k`` after the step (NaN from the MPC) — with ``x̂_{k+1}`` what a restarted
+controller takes over (:func:`controller_takeover_from_msg`). Written as CDR bytes on the hot
+path."""
 
 from __future__ import annotations
 
@@ -24,6 +27,7 @@ __all__ = [
     "controller_footstep_from_msg",
     "controller_state_cdr",
     "controller_state_values",
+    "controller_takeover_from_msg",
 ]
 
 #: ``/walk/controller_state`` names, in this order (docs/interfaces.md).
@@ -50,6 +54,8 @@ CONTROLLER_STATE_NAMES: tuple[str, ...] = (
     "step_k",
     "step_x",
     "step_y",
+    "int_x",
+    "int_y",
 )
 
 #: Row names of ``e_k`` and ``x̂_{k+1}`` in ``/walk/controller_state`` (rows c, ċ, p).
@@ -77,6 +83,7 @@ def controller_state_values(out: ControllerOutput) -> list[float]:
     else:
         side, k_td, (fx, fy) = out.footstep
         vals += [float(int(side)), float(k_td), fx, fy]
+    vals += [math.nan, math.nan] if out.integral is None else [*out.integral]
     return [float(v) for v in vals]
 
 
@@ -106,6 +113,18 @@ def controller_error_from_msg(msg: JointState) -> tuple[np.ndarray, np.ndarray]:
     if not (np.abs(x[[0, 2]]) <= WORLD_EXTENT).all() or not (np.abs(x[1]) <= MAX_COM_SPEED).all():
         raise ValueError("controller_state: x̂_(k+1) outside the physical range")
     return e, x
+
+
+def controller_takeover_from_msg(msg: JointState) -> tuple[np.ndarray, np.ndarray]:
+    """``(x̂_{k+1} (3, 2), s_k (2,))`` of tick k for a controller joining the walk
+    (:meth:`~walk_control.core.stages.ControllerStage.take_over`); ``ValueError`` if a field is
+    missing or not finite (an MPC's message has no integral) or the state is out of range."""
+    _, x = controller_error_from_msg(msg)
+    d = dict(zip(msg.name, msg.position, strict=True))
+    s = np.array([float(d.get("int_x", math.nan)), float(d.get("int_y", math.nan))])
+    if not np.isfinite(s).all():
+        raise ValueError("controller_state: no integral (not a preview controller's state)")
+    return x, s
 
 
 def controller_footstep_from_msg(
