@@ -740,8 +740,8 @@ class LockstepNode(LeanNode):
             if why is None:
                 try:
                     what = self.take_over(stamp_ns)
-                except ValueError as exc:
-                    why = f"the handed-over state is unusable ({exc})"
+                except Exception as exc:  # handed-over messages are input: never fatal
+                    why = f"the handed-over state is unusable ({type(exc).__name__}: {exc})"
                 else:
                     self.join = "took_over"
                     self.counters["takeovers"] += 1

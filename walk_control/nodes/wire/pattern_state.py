@@ -38,4 +38,4 @@ def pattern_state_from_msg(msg: Header) -> tuple[int, dict[str, Any]]:
         raise ValueError(f"pattern_state is not JSON ({type(exc).__name__})") from None
     if not isinstance(state, dict):
         raise ValueError("pattern_state is not a JSON object")
-    return stamp_to_ns(msg.header.stamp), state
+    return stamp_to_ns(msg.stamp), state
