@@ -11,12 +11,12 @@ from pathlib import Path
 
 import pytest
 
-from walk_control.tools.restart_experiment import deviation, phase_at, walk
+from walk_control.tools.restart_experiment import deviation, phase_at, planned_phases, walk
 
 pytestmark = pytest.mark.slow
 
-SECONDS = 5.0
-KILL_AT = 2.63  # [s sim] mid single support in this profile (checked below)
+SECONDS = 4.2
+KILL_AT = 2.84  # [s sim] mid single support (2.69-2.99 s) of the profile (checked below)
 
 
 def test_controller_killed_mid_walk_takes_over_without_disturbing(tmp_path: Path) -> None:
@@ -25,8 +25,8 @@ def test_controller_killed_mid_walk_takes_over_without_disturbing(tmp_path: Path
     print("reference:", {k: v for k, v in ref.items() if not k.startswith("_")})
     print("restarted:", {k: v for k, v in run.items() if not k.startswith("_")})
     assert ref["fell"] is False
-    assert phase_at(ref, KILL_AT).startswith("SS")  # the kill is mid-step
     assert len(run["kills_at_s"]) == 1 and run["kills_at_s"][0] >= KILL_AT
+    assert phase_at(planned_phases(SECONDS), run["kills_at_s"][0]).startswith("single")
     assert run["fell"] is False, run
     assert run["sim_reached_s"] >= SECONDS - 0.1  # the walk went on to its end
     assert run["joins_logged"] == 1 and "took over" in run["node_said"][0], run["node_said"]

@@ -235,6 +235,7 @@ class LockstepNode(LeanNode):
         self.handover: TakeoverClient | None = None
         self.keeper: TakeoverKeeper | None = None
         self._takeover_since: float | None = None
+        self._rerequested = False
         self.fallen = False
         self._epoch_start_ns: int | None = None  # the stamp window's reference after a restart
         # liveness: wall time of the newest message per topic, of the first message per stamp
@@ -446,6 +447,8 @@ class LockstepNode(LeanNode):
                 self._restart(e.stamp_ns, f"new simulation epoch {e.epoch}")
             else:
                 self._epoch_start_ns = e.stamp_ns
+        if self.join is None:
+            self.retry()  # a tick waiting for the epoch to decide how to join
         if e.fallen and not self.fallen:
             self.fallen = True
             self.counters["falls"] += 1
@@ -716,8 +719,8 @@ class LockstepNode(LeanNode):
 
     # -- joining a running walk ----------------------------------------------------------------
     def _joins_running(self, stamp_ns: int) -> bool:
-        start = self._epoch_start_ns or 0
-        return self.epoch is not None and stamp_ns - start > self.JOIN_GRACE_NS
+        start = self._epoch_start_ns or 0  # no epoch (yet): the run started at 0
+        return stamp_ns - start > self.JOIN_GRACE_NS
 
     def _decide_join(self, stamp_ns: int, final: bool) -> bool:
         """At the node's first tick: does it start with the run, take the walk's state over,
@@ -726,6 +729,11 @@ class LockstepNode(LeanNode):
             self.join = "fresh"
             return True
         t = f"t = {stamp_ns * 1e-9:.2f} s"
+        now = time.monotonic()
+        if self._takeover_since is None:
+            self._takeover_since = now
+        if self.epoch is None and not final and now - self._takeover_since < self.TAKEOVER_WAIT:
+            return False  # the latched /sim/epoch (the run's start, the mode) may still come
         mode = self.join_params.on_join
         if mode == "blind":
             self.join = "blind"
@@ -751,9 +759,8 @@ class LockstepNode(LeanNode):
                         f"(kept by {keepers})"
                     )
                     return True
-            now = time.monotonic()
-            if self._takeover_since is None:
-                self._takeover_since = now
+            if not self._rerequested:
+                self._rerequested = True
                 self.handover.request()  # again, in case the first one matched nobody
             if not final and now - self._takeover_since < self.TAKEOVER_WAIT:
                 return False

@@ -118,15 +118,31 @@ def walk(
     return result
 
 
-def phase_at(ref: dict[str, Any], t: float) -> str:
-    """Support phase of the reference run at ``t``: the lower sole stands (z of the true feet)."""
-    times = ref["_t"]
-    i = int(np.clip(np.searchsorted(times, t), 0, len(times) - 1))
-    left, right = (np.asarray(f) for f in ref["_feet_z"])
-    zl, zr = float(left[i][2]), float(right[i][2])
-    if abs(zl - zr) < 0.004:
-        return "DS"
-    return "SS-left" if zl < zr else "SS-right"
+def planned_phases(seconds: float) -> list[str]:
+    """The support phase per tick of :func:`profile` as the pattern generator plans it
+    (``double``, ``single_left``, ``single_right``, ``stand``; step modifications move
+    footsteps, not phase times)."""
+    from walk_control.core.stages import PatternStage, load_walk_params
+
+    stage = PatternStage(load_walk_params())
+    dt = stage.params.pattern.dt
+    segs = profile(seconds)
+    out = []
+    for k in range(round(seconds / dt) + 1):
+        t, cmd = k * dt, (0.0, 0.0, 0.0)
+        for seg in segs:
+            if t < seg.duration:
+                cmd = seg.command
+                break
+            t -= seg.duration
+        stage.tick(k, cmd)
+        out.append(stage.phase_name(k))
+    return out
+
+
+def phase_at(phases: list[str], t: float) -> str:
+    """The planned phase at ``t`` [s] (10 ms ticks)."""
+    return phases[min(round(t / 0.01), len(phases) - 1)]
 
 
 def deviation(ref: dict[str, Any], run: dict[str, Any]) -> dict[str, float]:
@@ -152,6 +168,7 @@ def main(argv: list[str] | None = None) -> int:
     results = []
     with tempfile.TemporaryDirectory() as scratch:
         tmp = args.out or Path(scratch)
+        phases = planned_phases(args.seconds)
         ref = walk(args.seconds, args.seed, Path(tmp) / "ref")
         print(
             f"reference: fell={ref.get('fell')} reached {ref.get('sim_reached_s')} s", flush=True
@@ -165,7 +182,7 @@ def main(argv: list[str] | None = None) -> int:
                 out = Path(tmp) / f"{node}_{arm}"
                 r = walk(args.seconds, args.seed, out, node, times, arm)
                 r["planned_kills_s"] = times
-                r["phases"] = [phase_at(ref, t) for t in r["kills_at_s"]]
+                r["phases"] = [phase_at(phases, t) for t in r["kills_at_s"]]
                 r.update(deviation(ref, r))
                 row = {k: v for k, v in r.items() if not k.startswith("_")}
                 results.append(row)
