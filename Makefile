@@ -11,7 +11,7 @@ export ROS_DOMAIN_ID ?= $(shell echo $$(( $$$$ % 100 + 101 )))
 export AMENT_PREFIX_PATH := $(abspath $(VENV))
 export MPLBACKEND := Agg
 
-.PHONY: setup test lint format demo bench experiments clean fuzz-soak
+.PHONY: setup test lint format demo bench experiments clean fuzz-soak restart-experiment
 
 setup: $(STAMP)
 
@@ -39,6 +39,12 @@ demo: setup
 # the fuzz test of test/test_fuzz.py for FUZZ_SOAK_S seconds of walking (default 120)
 fuzz-soak: setup
 	FUZZ_SOAK_S=$${FUZZ_SOAK_S:-120} $(BIN)/python -m pytest -q -s test/test_fuzz.py
+
+# kill -9 and restart each walk node 20 times in a 60 s lockstep walk, with and without the
+# take-over of the walk's state (docs/operations.md, Restarts; ~40 min)
+restart-experiment: setup
+	$(BIN)/python -m walk_control.tools.restart_experiment --restarts 20 --seconds 60 \
+		--seed 13 --json out/restart_experiment.json
 
 bench: setup
 	$(BIN)/nao-walk bench

@@ -52,6 +52,7 @@ class Fuzzer:
         from std_msgs.msg import Header, String
 
         from walk_control.nodes.common import LATCHED_QOS, LOCKSTEP_QOS, RELIABLE_QOS
+        from walk_control.nodes.takeover import REPLY_QOS
 
         self.node = Node("fuzzer", context=context)
         n = self.node
@@ -71,6 +72,9 @@ class Fuzzer:
             "/sim/obstacle": (String, RELIABLE_QOS),
             "/sim/push": (WrenchStamped, RELIABLE_QOS),
             "/sim/epoch": (Header, LATCHED_QOS),
+            "/walk/pattern_state": (Header, LOCKSTEP_QOS),
+            "/walk/takeover_request": (String, LATCHED_QOS),
+            "/walk/takeover": (String, REPLY_QOS),
         }
         self.pubs = {t: n.create_publisher(m, t, q) for t, (m, q) in types.items()}
         self.sent = dict.fromkeys(types, 0)
@@ -369,6 +373,34 @@ def _epoch(i: int, k: int) -> Any:
     return m
 
 
+def _pattern_state(i: int, k: int) -> Any:
+    from std_msgs.msg import Header
+
+    m = Header()
+    _header(m, i, k)
+    m.frame_id = BAD_JSON[i % len(BAD_JSON)]
+    return m
+
+
+def _takeover_request(i: int, k: int) -> Any:
+    """Malformed requests; every 50th a well-formed one (the keepers then hand over)."""
+    from std_msgs.msg import String
+
+    if i % 50 == 0:
+        return String(data=f'{{"node": "zmp_controller", "id": "fuzz{i}"}}')
+    return String(data=(*BAD_JSON, '{"node": "nobody", "id": 1}')[i % (len(BAD_JSON) + 1)])
+
+
+def _takeover_reply(i: int, k: int) -> Any:
+    from std_msgs.msg import String
+
+    forged = (
+        '{"id": "x", "node": "zmp_controller", "messages": '
+        '[{"topic": "/walk/controller_state", "stamp_ns": 1, "cdr": "!!"}]}'
+    )
+    return String(data=(*BAD_JSON, forged)[i % (len(BAD_JSON) + 1)])
+
+
 MAKERS = {
     "/joint_states": _joint_state,
     "/imu": _imu,
@@ -385,6 +417,9 @@ MAKERS = {
     "/sim/obstacle": _obstacle,
     "/sim/push": _push,
     "/sim/epoch": _epoch,
+    "/walk/pattern_state": _pattern_state,
+    "/walk/takeover_request": _takeover_request,
+    "/walk/takeover": _takeover_reply,
 }
 
 
@@ -462,5 +497,6 @@ def test_fuzz_every_input_topic_of_the_walking_graph(tmp_path: Path) -> None:
     assert _counter(d, "pattern_generator", "stamp_future", "stamp_past") > 0
     for node in ("zmp_controller", "swing_leg", "ik", "pattern_generator"):
         assert _counter(d, node, "bad_epoch") > 0, node
+        assert _counter(d, node, "bad_takeover_msgs") > 0, node  # malformed requests
     assert _counter(d, "sim_bridge", "bad_disturbances", "bad_resets") > 0
     assert _counter(d, "sim_bridge", "cmd_unknown", "cmd_non_finite", "cmd_malformed") > 0

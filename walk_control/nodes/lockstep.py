@@ -206,6 +206,7 @@ class LockstepNode(LeanNode):
                 "takeovers",
                 "join_refused",
                 "takeover_timeouts",
+                "bad_takeover_msgs",
                 *counters,
             ],
             0,
@@ -651,6 +652,8 @@ class LockstepNode(LeanNode):
 
     def retry(self) -> None:
         """Something a waiting tick needs may have come (a node's own input): re-check."""
+        if self.join == "taking_over":
+            return  # the take-over feeds inputs (commands): the tick fires after it
         if self._waiting is not None and not self._missing(self._waiting[0]):
             stamp, msgs = self._waiting
             self._waiting = None
@@ -746,10 +749,12 @@ class LockstepNode(LeanNode):
         if mode == "take_over":
             why = self.take_over_missing(stamp_ns)
             if why is None:
+                self.join = "taking_over"  # take_over may re-enter (retry): decide once
                 try:
                     what = self.take_over(stamp_ns)
                 except Exception as exc:  # handed-over messages are input: never fatal
                     why = f"the handed-over state is unusable ({type(exc).__name__}: {exc})"
+                    self.join = None
                 else:
                     self.join = "took_over"
                     self.counters["takeovers"] += 1

@@ -9,9 +9,10 @@ asks:
 
 - the successor publishes ``/walk/takeover_request`` (``std_msgs/String``, JSON
   ``{"node": name, "id": nonce}``, latched) when it starts;
-- every keeper answers on ``/walk/takeover`` (``std_msgs/String``, JSON ``{"id", "node",
-  "keeper", "topic", "stamp_ns", "cdr"}`` with the message's CDR bytes in base64), one message
-  per kept message;
+- every keeper answers on ``/walk/takeover`` with one ``std_msgs/String``, JSON ``{"id",
+  "node", "keeper", "messages": [{"topic", "stamp_ns", "cdr"}, ...]}`` with every kept
+  message's CDR bytes in base64 (one reply, so that the successor never takes over from a
+  part of what a keeper had);
 - the successor deserializes what is addressed to its id (:attr:`TakeoverClient.received`)
   and, if its first tick is not the run's first, initialises its stage from it
   (:meth:`~walk_control.nodes.lockstep.LockstepNode.take_over`).
@@ -59,8 +60,8 @@ HANDOVER: dict[str, tuple[tuple[str, Any], ...]] = {
 KEEP = 8
 REQUEST_TOPIC = "/walk/takeover_request"
 REPLY_TOPIC = "/walk/takeover"
-#: a reply longer than this is not one (a pattern state is ~4 KB)
-MAX_REPLY_CHARS = 400_000
+#: a reply longer than this is not one (8 pattern states of ~4 KB, 16 small messages)
+MAX_REPLY_CHARS = 4_000_000
 
 #: replies stay available to a successor whose subscription matched late
 REPLY_QOS = QoSProfile(
@@ -88,9 +89,15 @@ class TakeoverKeeper:
             )
         node.create_subscription(String, REQUEST_TOPIC, self._on_request, LATCHED_QOS)
 
+    def _bad(self) -> None:
+        self.node.counters["bad_takeover_msgs"] = (
+            self.node.counters.get("bad_takeover_msgs", 0) + 1
+        )
+
     def _keep(self, topic: str, data: bytes) -> None:
         if len(data) < 12 or not is_little_endian(data):
-            return  # nothing a successor could use (and no stamp to order it by)
+            self._bad()  # nothing a successor could use (and no stamp to order it by)
+            return
         store = self.kept[topic]
         ns = read_stamp_ns(data)
         if store and ns < store[-1][0]:
@@ -102,29 +109,25 @@ class TakeoverKeeper:
             req = json.loads(str(msg.data)[:1000])
             node, rid = str(req["node"]), str(req["id"])
         except (ValueError, TypeError, KeyError, RecursionError):
-            return  # not a request (counted by nobody: it asks for nothing)
+            self._bad()  # not a request
+            return
         if node == self.name or node not in HANDOVER:
+            if node != self.name:
+                self._bad()
             return
         if not self.kept.get(HANDOVER[node][0][0]):
             return  # none of its state kept (e.g. the graph's start): nothing to take over
-        n = 0
-        for topic, _ in HANDOVER[node]:
-            for ns, data in self.kept.get(topic, ()):
-                reply = {
-                    "id": rid,
-                    "node": node,
-                    "keeper": self.name,
-                    "topic": topic,
-                    "stamp_ns": ns,
-                    "cdr": base64.b64encode(data).decode("ascii"),
-                }
-                self._pub.publish(String(data=json.dumps(reply)))
-                n += 1
-        if n:
-            self.answered += 1
-            self.node.get_logger().info(
-                f"{self.name}: handed {n} kept messages over to the new {node}"
-            )
+        kept = [
+            {"topic": topic, "stamp_ns": ns, "cdr": base64.b64encode(data).decode("ascii")}
+            for topic, _ in HANDOVER[node]
+            for ns, data in self.kept.get(topic, ())
+        ]
+        reply = {"id": rid, "node": node, "keeper": self.name, "messages": kept}
+        self._pub.publish(String(data=json.dumps(reply)))
+        self.answered += 1
+        self.node.get_logger().info(
+            f"{self.name}: handed {len(kept)} kept messages over to the new {node}"
+        )
 
 
 class TakeoverClient:
@@ -156,12 +159,18 @@ class TakeoverClient:
             r = json.loads(text)
             if r["id"] != self.id or r["node"] != self.name:
                 return
-            topic, ns = str(r["topic"]), int(r["stamp_ns"])
-            m = self._deserialize(base64.b64decode(r["cdr"], validate=True), self.types[topic])
+            got = []
+            for e in r["messages"]:
+                topic, ns = str(e["topic"]), int(e["stamp_ns"])
+                data = base64.b64decode(e["cdr"], validate=True)
+                got.append((topic, ns, self._deserialize(data, self.types[topic])))
         except Exception:  # malformed JSON, base64 or CDR (rclpy raises its own errors too)
             self.bad_replies += 1
+            c = self.node.counters
+            c["bad_takeover_msgs"] = c.get("bad_takeover_msgs", 0) + 1
             return
-        self.received[topic][ns] = m
+        for topic, ns, m in got:  # all of one keeper's at once
+            self.received[topic][ns] = m
         self.keepers.add(str(r.get("keeper", "?")))
         if self._on_new is not None:
             self._on_new()

@@ -53,6 +53,7 @@ def walk(
     kill_times: list[float] | None = None,
     arm: str = "take_over",
     stall_timeout: float = 40.0,
+    controller: str = "preview",
 ) -> dict[str, Any]:
     """One lockstep run (processes); ``node`` killed and restarted at ``kill_times`` [s sim]."""
     from rclpy.node import Node
@@ -78,10 +79,16 @@ def walk(
         probe.create_subscription(Clock, "/clock", on_clock, LOCKSTEP_QOS)
         return [probe]
 
-    params = {node: {"on_join": arm}} if node in JOIN_NODES else {}
+    params: dict[str, dict[str, Any]] = {"zmp_controller": {"controller": controller}}
+    if node in JOIN_NODES:
+        params.setdefault(node, {})["on_join"] = arm
     base = int(os.environ.get("ROS_DOMAIN_ID", "120"))
     t_wall = time.perf_counter()
-    result: dict[str, Any] = {"node": node, "arm": arm if node in JOIN_NODES else "-"}
+    result: dict[str, Any] = {
+        "node": node,
+        "arm": arm if node in JOIN_NODES else "-",
+        "controller": controller,
+    }
     try:
         run = run_profile_on_graph(
             profile(seconds),
@@ -161,6 +168,7 @@ def main(argv: list[str] | None = None) -> int:
     p.add_argument("--restarts", type=int, default=5, help="kills per run")
     p.add_argument("--seconds", type=float, default=20.0, help="walk duration [s sim]")
     p.add_argument("--seed", type=int, default=1)
+    p.add_argument("--controller", choices=("preview", "mpc"), default="preview")
     p.add_argument("--json", type=Path, help="write all results here")
     p.add_argument("--out", type=Path, help="keep the runs' node logs here (default: temporary)")
     args = p.parse_args(argv)
@@ -169,7 +177,7 @@ def main(argv: list[str] | None = None) -> int:
     with tempfile.TemporaryDirectory() as scratch:
         tmp = args.out or Path(scratch)
         phases = planned_phases(args.seconds)
-        ref = walk(args.seconds, args.seed, Path(tmp) / "ref")
+        ref = walk(args.seconds, args.seed, tmp / "ref", controller=args.controller)
         print(
             f"reference: fell={ref.get('fell')} reached {ref.get('sim_reached_s')} s", flush=True
         )
@@ -179,8 +187,10 @@ def main(argv: list[str] | None = None) -> int:
                 round(rng.uniform(2.0, args.seconds - 2.0), 2) for _ in range(args.restarts)
             )
             for arm in arms if node in JOIN_NODES else arms[:1]:
-                out = Path(tmp) / f"{node}_{arm}"
-                r = walk(args.seconds, args.seed, out, node, times, arm)
+                out = tmp / f"{node}_{arm}"
+                r = walk(
+                    args.seconds, args.seed, out, node, times, arm, controller=args.controller
+                )
                 r["planned_kills_s"] = times
                 r["phases"] = [phase_at(phases, t) for t in r["kills_at_s"]]
                 r.update(deviation(ref, r))
