@@ -174,6 +174,10 @@ class LockstepNode(LeanNode):
     JOIN_GRACE_NS = 500_000_000
     #: [s wall] a joining node waits at most this long for the state to take over
     TAKEOVER_WAIT = 3.0
+    #: a kept state older than this many ticks is not taken over: the walk went on without
+    #: the node (real time), the robot is not where that state has it (in lockstep nothing
+    #: moves while a node is away: 1-2 ticks)
+    TAKEOVER_MAX_AGE_TICKS = 5
 
     def __init__(
         self,
@@ -748,6 +752,13 @@ class LockstepNode(LeanNode):
         why = "on_join is refuse"
         if mode == "take_over":
             why = self.take_over_missing(stamp_ns)
+            newest = self.handover.newest(self._epoch_start_ns or 0, stamp_ns - self.dt_ns)
+            if why is None and newest < stamp_ns - self.TAKEOVER_MAX_AGE_TICKS * self.dt_ns:
+                why = (
+                    f"the newest kept state is {(stamp_ns - newest) * 1e-9:.2f} s old: the walk "
+                    "went on without this node"
+                )
+                final = True  # waiting does not make it newer
             if why is None:
                 self.join = "taking_over"  # take_over may re-enter (retry): decide once
                 try:

@@ -180,6 +180,13 @@ class TakeoverClient:
         got = [(ns, m) for ns, m in self.received[topic].items() if lo <= ns <= hi]
         return sorted(got, key=lambda e: e[0])
 
+    def newest(self, lo: int, hi: int) -> int:
+        """The newest stamp of a received message in ``[lo, hi]`` (``-1``: none)."""
+        return max(
+            (ns for store in self.received.values() for ns in store if lo <= ns <= hi),
+            default=-1,
+        )
+
     def any_since(self, lo: int) -> bool:
         """Whether any kept message of this node's state stamped ``>= lo`` came."""
         return any(ns >= lo for store in self.received.values() for ns in store)
