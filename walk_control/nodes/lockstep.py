@@ -768,6 +768,9 @@ class LockstepNode(LeanNode):
                     self.join = None
                 else:
                     self.join = "took_over"
+                    # the chain runs: the next tick waits for this one's previous-tick inputs
+                    # (else its sensors could overtake them: a plan-based swing sole)
+                    self._previous_seen = True
                     self.counters["takeovers"] += 1
                     keepers = ", ".join(sorted(self.handover.keepers)) or "?"
                     self.get_logger().info(
