@@ -169,6 +169,7 @@ def main(argv: list[str] | None = None) -> int:
     p.add_argument("--seconds", type=float, default=20.0, help="walk duration [s sim]")
     p.add_argument("--seed", type=int, default=1)
     p.add_argument("--controller", choices=("preview", "mpc"), default="preview")
+    p.add_argument("--kill-times", type=float, nargs="+", help="instead of random times [s]")
     p.add_argument("--json", type=Path, help="write all results here")
     p.add_argument("--out", type=Path, help="keep the runs' node logs here (default: temporary)")
     args = p.parse_args(argv)
@@ -186,6 +187,8 @@ def main(argv: list[str] | None = None) -> int:
             times = sorted(
                 round(rng.uniform(2.0, args.seconds - 2.0), 2) for _ in range(args.restarts)
             )
+            if args.kill_times:
+                times = sorted(args.kill_times)
             for arm in arms if node in JOIN_NODES else arms[:1]:
                 out = tmp / f"{node}_{arm}"
                 r = walk(
