@@ -20,8 +20,17 @@ KILL_AT = 2.84  # [s sim] mid single support (2.69-2.99 s) of the profile (check
 
 
 def test_controller_killed_mid_walk_takes_over_without_disturbing(tmp_path: Path) -> None:
-    ref = walk(SECONDS, 3, tmp_path / "ref")
-    run = walk(SECONDS, 3, tmp_path / "restart", "zmp_controller", [KILL_AT], "take_over")
+    # a domain of its own (a reference run once heard another graph on the tool's default)
+    ref = walk(SECONDS, 3, tmp_path / "ref", domain_offset=61)
+    run = walk(
+        SECONDS,
+        3,
+        tmp_path / "restart",
+        "zmp_controller",
+        [KILL_AT],
+        "take_over",
+        domain_offset=61,
+    )
     print("reference:", {k: v for k, v in ref.items() if not k.startswith("_")})
     print("restarted:", {k: v for k, v in run.items() if not k.startswith("_")})
     assert ref["fell"] is False

@@ -315,16 +315,14 @@ class PatternGeneratorNode(LockstepNode):
         mods = self.handover.messages("/walk/step_modification", s_ns, prev)
         for _, m in mods:  # the snapshot of tick s contains the modifications before s
             self._apply_modifications(m)
-        cmds = self.handover.messages("/cmd_vel", 0, 2**62)
-        if self.node_params.cmd_vel_stamped and cmds:
-            for _, tw in cmds:
-                self._on_cmd_stamped(tw)
-        else:  # the filtered command it walked with (until a new one comes or it times out)
-            v = [float(x) for x in state.get("command", (0.0, 0.0, 0.0))]
-            self.filter.update(s_ns * 1e-9, *v)
+        # the filtered command it walked with, until a new one comes or it times out (the
+        # stamped commands it had queued are lost: a change among them is applied when the
+        # next one sent comes, at most driver.CMD_LEAD_TICKS late)
+        v = [float(x) for x in state.get("command", (0.0, 0.0, 0.0))]
+        self.filter.update(s_ns * 1e-9, *v)
         return (
             f"the plan of tick {s_ns * 1e-9:.2f} s, {len(mods)} step-modification messages, "
-            f"{len(cmds)} queued commands"
+            f"its command {tuple(round(x, 3) for x in v)}"
         )
 
     def _state_output(

@@ -30,7 +30,7 @@ from collections import deque
 from collections.abc import Callable
 from typing import Any
 
-from geometry_msgs.msg import PoseArray, TwistStamped
+from geometry_msgs.msg import PoseArray
 from nav_msgs.msg import Path
 from rclpy.qos import DurabilityPolicy, HistoryPolicy, QoSProfile, ReliabilityPolicy
 from sensor_msgs.msg import JointState
@@ -52,11 +52,12 @@ HANDOVER: dict[str, tuple[tuple[str, Any], ...]] = {
     "pattern_generator": (
         (PATTERN_STATE_TOPIC, Header),  # the plan (committed segments, modifications)
         ("/walk/step_modification", Path),  # decisions it had not applied yet
-        ("/cmd_vel", TwistStamped),  # stamped commands it had queued (lockstep driver)
+        # not /cmd_vel: its type (Twist or TwistStamped) is the pattern generator's parameter,
+        # and one process cannot subscribe a topic with two types (composed graphs)
     ),
 }
 #: messages kept per topic (the controller needs 1 + measurement_delay, the pattern generator
-#: the stamped commands sent ahead, driver.CMD_LEAD_TICKS = 5)
+#: the modifications since its last state)
 KEEP = 8
 REQUEST_TOPIC = "/walk/takeover_request"
 REPLY_TOPIC = "/walk/takeover"

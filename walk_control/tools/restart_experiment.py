@@ -54,6 +54,7 @@ def walk(
     arm: str = "take_over",
     stall_timeout: float = 40.0,
     controller: str = "preview",
+    domain_offset: int = 13,
 ) -> dict[str, Any]:
     """One lockstep run (processes); ``node`` killed and restarted at ``kill_times`` [s sim]."""
     from rclpy.node import Node
@@ -96,7 +97,7 @@ def walk(
             mode="processes",
             seed=seed,
             bag=False,
-            domain_id=(base + 13) % 200 + 1,
+            domain_id=(base + domain_offset) % 200 + 1,
             params=params,
             progress=False,
             extra_nodes=extra if node else None,
