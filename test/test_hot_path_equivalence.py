@@ -186,6 +186,10 @@ def test_message_conversions_fast_paths() -> None:
     d_quat = d_targets = 0.0
     for _ in range(500):
         left, right = _random_pose(rng), _random_pose(rng)
+        base = rng.uniform(-100.0, 100.0, 3)  # anywhere in the world; the feet near the CoM
+        com = base + np.array([0.0, 0.0, 0.26])
+        left[:3] = base + 0.15 * left[:3]
+        right[:3] = base + 0.15 * right[:3]
         R = pose_to_matrix(left)[:3, :3]
         assert rotation_to_quaternion(R) == rotation_to_quaternion(R.tolist())
         x, y, z, w = rotation_to_quaternion(R)
@@ -197,7 +201,7 @@ def test_message_conversions_fast_paths() -> None:
             ]
         )
         d_quat = max(d_quat, float(np.abs(Rq - R).max()))
-        sent = FootTargets.from_poses(left, right, (0, 0, 0.26))
+        sent = FootTargets.from_poses(left, right, tuple(com))
         ft = foot_targets_from_msg(foot_targets_msg(ns_to_time(0), sent))
         for T, pose in ((ft.left, left), (ft.right, right)):
             d_targets = max(d_targets, float(np.abs(T - pose_to_matrix(pose)).max()))

@@ -186,8 +186,11 @@ def test_bad_cmd_vel_rejected_or_clamped_and_counted(graph) -> None:
     d = pg.diagnostics()
     print("after clamps:", cur, d)
     assert d["cmd_rejected"] == 3 and d["cmd_clamped"] == 2
-    assert d["cmd_clamped_v_x"] == 1 and d["cmd_clamped_v_y"] == 1
-    assert (cur.v_x, cur.v_y) == (0.05, -lim.v_y)
+    # the clamp keeps the direction (onto the envelope): (0.05, -1.0) scales both axes, so
+    # v_x counts twice (10.0 and this one), v_y once
+    assert d["cmd_clamped_v_x"] == 2 and d["cmd_clamped_v_y"] == 1
+    assert cur.v_y == pytest.approx(-lim.v_y, rel=1e-3) and cur.v_x > 0
+    assert cur.v_x / cur.v_y == pytest.approx(0.05 / -1.0, rel=1e-9)
     assert tick(executor, drv, 0)
     assert spin_until(executor, lambda: drv.diags, 2.0)
     vals = {kv.key: kv.value for kv in drv.diags[-1].status[0].values}

@@ -423,13 +423,20 @@ def test_closed_loop_stands_3s_with_sim_bridge(ros) -> None:
 
 
 def test_controller_republished_tick_and_restart(ros) -> None:
-    """A re-published tick gets the same answer without a second step; time going back resets."""
+    """A re-published tick gets the same answer without a second step; a new simulation epoch
+    (/sim/reset) with time going back resets."""
+    from std_msgs.msg import Header
+
+    from walk_control.nodes.common import LATCHED_QOS
+    from walk_control.nodes.wire.epoch import EPOCH_TOPIC, SimEpoch, epoch_msg
     from walk_control.nodes.zmp_controller import ZmpControllerNode
 
     executor, add = ros
     node = add(ZmpControllerNode())
     drv = add(Driver())
-    assert spin_until(executor, drv.ready, 10.0)
+    pub_epoch = drv.create_publisher(Header, EPOCH_TOPIC, LATCHED_QOS)
+    pub_epoch.publish(epoch_msg(SimEpoch(1, False, 0, "lockstep")))
+    assert spin_until(executor, lambda: drv.ready() and node.epoch == 1, 10.0)
     n1 = node.stage.params.preview_samples + 1
     keys = [("l_sole", 0, sole(0, FOOT_Y)), ("r_sole", 0, sole(0, -FOOT_Y))]
     rng = np.random.default_rng(5)
@@ -453,6 +460,8 @@ def test_controller_republished_tick_and_restart(ros) -> None:
     k_after = node.stage.k
     tick(1)
     assert spin_until(executor, lambda: len(drv.state) >= 5, 5.0)
+    pub_epoch.publish(epoch_msg(SimEpoch(2, False, 0, "lockstep")))  # /sim/reset
+    assert spin_until(executor, lambda: node.epoch == 2, 5.0)
     tick(0)  # the simulation was reset: time goes back
     assert spin_until(executor, lambda: len(drv.state) >= 6, 5.0)
     got = [np.array(m.position) for m in drv.state]

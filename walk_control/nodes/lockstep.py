@@ -505,6 +505,11 @@ class LockstepNode(LeanNode):
         previous-tick inputs: the tick computed last), never one it would create."""
         pending = self.sync.pending
         last = self.sync.last_fired
+        # a tick whose every input came malformed is real too (else it would never fire)
+        held: dict[int, set[str]] = {}
+        for ns, topic in self._held_bad:
+            held.setdefault(ns, set()).add(topic)
+        complete = {ns for ns, topics in held.items() if set(self.sync.required) <= topics}
         for key in [k for k, v in self._held_bad.items() if now - v[1] > self.BAD_GRACE]:
             ns = key[0]
             msg, _, reason, i = self._held_bad[key]
@@ -516,7 +521,8 @@ class LockstepNode(LeanNode):
                 del self._held_bad[key]
                 self._reject(i, reason)  # the real one is in (it came first)
                 continue
-            if (i.previous and ns != self._last_sent) or (not i.previous and ns not in pending):
+            real = ns in pending or ns in complete
+            if (i.previous and ns != self._last_sent) or (not i.previous and not real):
                 if i.previous and self._last_sent is not None and ns < self._last_sent:
                     del self._held_bad[key]
                     self._reject(i, reason)
