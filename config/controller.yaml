@@ -6,6 +6,14 @@
     com_height: 0.26       # [m] c_z of the 3D-LIPM (eq. 2.1)
     gravity: 9.8           # [m/s^2]
     preview_samples: 100   # N, preview horizon [samples]
+    # Dead-time compensation (zmp_controller's observer and swing_leg's tipping observer): the
+    # sensors of tick k show the model state of tick k - d (the simulated joints reach a target
+    # one tick after it is sent; measured best match lag 1; with actuator.delay_cycles: 1 one
+    # more, see overlays/realtime.yaml). d = 0 reads the tracking lag as a disturbance (step
+    # modification then walks against the command: diagonal walking reached 0.013 of 0.035 m/s
+    # sideways; with d = 1: 0.042, endpoint estimates; by the report's least-squares slope,
+    # d = 1 gives 0.034).
+    measurement_delay: 1
 zmp_controller:
   ros__parameters:
     q_e: 10.0              # Q_e, ZMP error weight (eq. 3.37)
@@ -23,9 +31,3 @@ zmp_controller:
     # acceleration moves the measured ZMP the same way with a gain of ~ c_z/(g dt) |L_21| ~ 1).
     # 0.1 keeps that loop gain near 0.1; walks measured stable for 0.05..0.2.
     observer_gain_scale: 0.1
-    # Dead-time compensation: the sensors of tick k show the model state of tick k - d (the
-    # simulated joints reach a target one tick after it is sent; measured best match lag 1).
-    # d = 0 reads the tracking lag as a disturbance (step modification then walks against the
-    # command: diagonal walking reached 0.013 of 0.035 m/s sideways; with d = 1: 0.042, endpoint
-    # estimates; by the report's least-squares slope, d = 1 gives 0.034).
-    measurement_delay: 1

@@ -52,11 +52,23 @@ swing_leg:
       min_lateral_distance: 0.07   # [m] no leg crossing (sole origins)
       max_reach_x: 0.12        # [m] reach along x from the previous foot
       max_lateral_distance: 0.22   # [m] reach sideways from the previous foot
-      min_norm: 0.01           # [m] per-cycle modifications smaller than this are left to the
-                               # controller (normal walking: median 0.8 mm, 90 % < 4 mm;
-                               # 0.005 let systematic touchdown errors drift the walk sideways)
+      min_norm: 0.0            # [m] per-cycle modifications smaller than this are left to the
+                               # controller. 0 with tipping.enabled (its deadband keeps walking
+                               # free of modifications; a threshold per cycle would drop the many
+                               # small increments of a push). With the observer's e_k instead
+                               # (tipping.enabled: false) use 0.01: normal walking gives median
+                               # 0.8 mm, 90 % < 4 mm per cycle, and 0.005 let systematic touchdown
+                               # errors drift the walk sideways.
       max_t0: 50               # skip candidates whose reference changes > 0.5 s ahead: |G_e,t0|
                                # grows from 1.1 (t0 = 2) to 19 (50) and 3245 (100)
+    tipping:                   # e_T of Fig. 5.5 from the IMU CoM (walk_control.core.tipping)
+      enabled: true            # false: e_T = the observer's e_k (4.5) as in the dissertation
+      pole: 0.7                # both poles of the deviation observer (c, c-dot), per cycle
+      deadband: 0.005          # [m] |IMU CoM - model CoM| of undisturbed walking (4.7 mm rms
+                               # sagittal at 0.1 m/s), subtracted per axis
+      one_sided: true          # only a growing capture-point deviation modifies: without it the
+                               # robot righting itself undoes the step it took (push at 6.31 s:
+                               # -6.9 cm then +3.6 cm within 0.1 s, falls)
     orientation:               # 5.5
       lambda1: 0.7             # decay of the stored tilt per control sample (6.5: 0.7)
       lambda2: 0.1             # [m/rad] CoM lowering per tilt (6.5: 0.1)

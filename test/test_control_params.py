@@ -23,7 +23,9 @@ def test_shipped_file_is_reference_design() -> None:
     assert (p.dt, p.com_height, p.gravity, p.preview_samples) == (0.01, 0.26, 9.8, 100)
     assert (p.q_e, p.q_x, p.r) == (10.0, 1e-10, 1e-10)
     sections = load_file(config_path("controller.yaml"))
-    assert set(sections["/**"]) == {"dt", "com_height", "gravity", "preview_samples"}
+    # measurement_delay: the observer's and the swing leg's tipping observer's shared lag
+    shared = {"dt", "com_height", "gravity", "preview_samples", "measurement_delay"}
+    assert set(sections["/**"]) == shared
     assert {"q_e", "q_x", "r", "observer_q", "observer_r"} <= set(sections["zmp_controller"])
 
 

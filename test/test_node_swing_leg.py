@@ -1,6 +1,6 @@
 """The swing_leg node in-process: foot targets for synthetic controller state + footsteps +
-IMU equal SwingLegStage's; a large observer error gives a step modification; the switch and
-bad inputs."""
+IMU equal SwingLegStage's; a large IMU-CoM deviation (or, with ``tipping.enabled`` false, a
+large observer error) gives a step modification; the switch and bad inputs."""
 
 from __future__ import annotations
 
@@ -79,9 +79,14 @@ def graph():
     rclpy.try_shutdown()
 
 
-def state_msg(k: int, x_next: np.ndarray, error: np.ndarray) -> JointState:
-    """/walk/controller_state with x̂_{k+1} and e_k (3, 2); measurements NaN (not available)."""
+def state_msg(
+    k: int, x_next: np.ndarray, error: np.ndarray, imu_com: np.ndarray | None = None
+) -> JointState:
+    """/walk/controller_state with x̂_{k+1} and e_k (3, 2); measurements NaN (not available)
+    except the IMU CoM if given."""
     vals = dict.fromkeys(CONTROLLER_STATE_NAMES, float("nan"))
+    if imu_com is not None:
+        vals["imu_com_x"], vals["imu_com_y"] = (float(v) for v in imu_com)
     rows = ("com_{}", "com_v{}", "zmp_{}")
     for r, name in enumerate(rows):
         for a, ax in enumerate("xy"):
@@ -155,10 +160,11 @@ def test_foot_targets_equal_the_stage(graph) -> None:
 
 @pytest.mark.parametrize("enabled", [True, False])
 def test_large_error_gives_a_modification(graph, enabled: bool) -> None:
-    """A 1 cm CoM error while walking: /walk/step_modification carries the footstep chosen by
-    Fig. 5.5 (foot, touchdown stamp, target = the stage's); step_modification=false: none."""
+    """``tipping.enabled: false``: a 1 cm observer error while walking:
+    /walk/step_modification carries the footstep chosen by Fig. 5.5 from ``e_k`` (foot,
+    touchdown stamp, target = the stage's); step_modification=false: none."""
     executor, make = graph
-    sl, drv = make(**{"step_modification.enabled": enabled})
+    sl, drv = make(**{"step_modification.enabled": enabled, "tipping.enabled": False})
     ps = PatternStage(sl.planner_params)
     ref_stage = SwingLegStage(sl.planner_params, sl.gain_table)
     T = 230
@@ -185,6 +191,44 @@ def test_large_error_gives_a_modification(graph, enabled: bool) -> None:
     assert xy == pytest.approx(m.xy, abs=1e-12)
     print(f"modified step {m.step} of the {side.name} foot at {k_td}: offset {m.offset}")
     assert np.hypot(*m.offset) > 0.005
+
+
+def test_imu_com_deviation_gives_the_tipping_modification(graph) -> None:
+    """Tipping on (shipped): the IMU CoM 3 cm behind the model CoM it shows, in one tick of
+    walking, gives the modification of a SwingLegStage fed the same CoMs (its
+    TippingObserver); the observer error in the message is ignored, and so is a deviation
+    inside the deadband before it."""
+    executor, make = graph
+    sl, drv = make()
+    assert sl.planner_params.tipping.enabled
+    ps = PatternStage(sl.planner_params)
+    ref_stage = SwingLegStage(sl.planner_params, sl.gain_table)
+    T = 230
+    big_e = np.full((3, 2), 0.05)  # must not matter
+    com = np.zeros((3, 2))
+    model = {k: np.array([0.1 * k * DT, 0.0]) for k in range(T + 1)}  # ĉ_{k+1} at tick k
+    d = sl.planner_params.measurement_delay
+    for k in range(T + 1):
+        _, tl = ps.tick(k, (0.1, 0.0, 0.0))
+        steps = timeline_to_path(tl, DT, sample_time(k, DT))
+        if k < T - 5:
+            continue
+        # 3 mm (inside the deadband) until T, then 3 cm behind
+        imu = model[k - 1 - d] + np.array([-0.03 if k == T else 0.003, 0.0])
+        com[0] = model[k]
+        assert publish(executor, drv, k, steps, state_msg(k, com, big_e, imu), imu_msg(k, 0, 0))
+        out = ref_stage.step(
+            k, timeline_from_path(steps, DT), big_e, (0.0, 0.0), imu_com=imu, model_com=model[k]
+        )
+        if k < T:
+            assert out.modification is None and drv.mods[k].poses == []
+    mods = modifications_from_path(drv.mods[T], DT)
+    m = out.modification
+    print(f"tipping modification: {mods}, reference {m}")
+    assert m is not None and len(mods) == 1
+    side, k_td, xy = mods[0]
+    assert (side, k_td) == (m.side, m.touchdown_k) and xy == pytest.approx(m.xy, abs=1e-12)
+    assert m.offset[0] < -0.005
 
 
 def test_bad_inputs_counted(graph) -> None:

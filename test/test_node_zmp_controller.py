@@ -526,22 +526,18 @@ def test_full_graph_reproduces_walk_loop(ros) -> None:
 
     executor, add = ros
     drv = add(Driver())
-    # a 2 mm deadband (shipped: 1 cm) so that this short walk modifies steps
-    min_norm = 0.002
+    # a 2 mm tipping deadband (shipped: 5 mm) so that this short walk modifies steps
+    deadband = 0.002
     nodes = [
         add(PatternGeneratorNode()),
         add(ZmpControllerNode()),
-        add(
-            SwingLegNode(
-                parameter_overrides=[Parameter("step_modification.min_norm", value=min_norm)]
-            )
-        ),
+        add(SwingLegNode(parameter_overrides=[Parameter("tipping.deadband", value=deadband)])),
         add(IkNode()),
     ]
     bridge = add(SimBridgeNode(NaoWorld))
     assert spin_until(executor, lambda: len(drv.commands) >= n_ticks, 180.0)
     params = load_walk_params()
-    params = replace(params, modification=replace(params.modification, min_norm=min_norm))
+    params = replace(params, tipping=replace(params.tipping, deadband=deadband))
     log = run_walk(profile, n_ticks * 0.01, planner_params=params)
     a = log.arrays()
     g = np.array([drv.states[k * TICK_NS] for k in range(n_ticks)])

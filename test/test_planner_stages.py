@@ -18,9 +18,11 @@ from walk_control.core.stages import (
     SwingLegStage,
     load_walk_params,
 )
+from walk_control.core.tipping import TippingParams
 from walk_control.core.walk_planner import WalkPlanner
 
-PARAMS = load_walk_params()
+# WalkPlanner.modify takes the observer error e_k: the stage gets it too (tipping off)
+PARAMS = replace(load_walk_params(), tipping=TippingParams(enabled=False))
 G_E = design(load_controller_params()).G_e
 N = PARAMS.preview_samples
 

@@ -149,7 +149,16 @@ def run_walk(
             if use_imu_tilt:
                 tilt = quaternion_roll_pitch(*obs.imu_orientation.tolist()) or (0.0, 0.0)
             footstep = c.footstep if modification else None
-            out = swing.step(k, received, c.error, tilt, footstep, c.adapts_footsteps)
+            out = swing.step(
+                k,
+                received,
+                c.error,
+                tilt,
+                footstep,
+                c.adapts_footsteps,
+                imu_com=c.com_imu,
+                model_com=c.state_next[0],
+            )
             if out.modification is not None:
                 pattern.apply_modification(*out.modification.target)
                 log.modifications.append((t, out.modification.step, *out.modification.offset))

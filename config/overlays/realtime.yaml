@@ -4,6 +4,14 @@
 # sched_priority: SCHED_FIFO priority of the node's process (walk_control.nodes.sched; 0 = off).
 # The sensor-to-command chain ranks first, then the bridge (it simulates the next period while
 # the chain computes), then the pattern generator, which plans a tick ahead.
+/**:
+  ros__parameters:
+    # the DCM's cycle of command delay adds one to the sensors' lag behind the model (observer
+    # and tipping observer). Measured (ROS-free loop, delay_cycles 1, demo profile): with 1 the
+    # tipping observer sees the extra lag as a deviation (283 modifications, sideways 0.038 of
+    # 0.05 m/s, diagonal 0.017 of 0.035); with 2: 72 modifications, sideways 0.050, diagonal
+    # (0.070, 0.034).
+    measurement_delay: 2
 sim_bridge:
   ros__parameters:
     mode: realtime

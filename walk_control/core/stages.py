@@ -99,6 +99,7 @@ from walk_control.core.swing_trajectory import (
     SwingTrajectory,
     load_swing_params,
 )
+from walk_control.core.tipping import TippingObserver, TippingParams, load_tipping_params
 from walk_control.core.zmp_reference import ZmpParams, ZmpReference, load_zmp_params
 
 _LOG = logging.getLogger(__name__)
@@ -133,20 +134,27 @@ __all__ = [
 
 @dataclass(frozen=True)
 class WalkParams:
-    """All planning parameters (5.1–5.5); ``preview_samples`` (N) and ``com_height`` come from
-    the ``/**`` section of ``config/controller.yaml``."""
+    """All planning parameters (5.1–5.5); ``preview_samples`` (N), ``com_height``, ``gravity``
+    and ``measurement_delay`` come from the ``/**`` section of ``config/controller.yaml``
+    (the delay is the sensors' lag the tipping observer shares with the controller's
+    observer)."""
 
     pattern: PatternParams = field(default_factory=PatternParams)
     zmp: ZmpParams = field(default_factory=ZmpParams)
     swing: SwingParams = field(default_factory=SwingParams)
     modification: StepModificationParams = field(default_factory=StepModificationParams)
     orientation: OrientationParams = field(default_factory=OrientationParams)
+    tipping: TippingParams = field(default_factory=TippingParams)
     preview_samples: int = 100
     com_height: float = 0.26
+    gravity: float = 9.8
+    measurement_delay: int = 0
 
     def __post_init__(self) -> None:
         require_int_at_least("preview_samples", self.preview_samples, 1)
         require_positive("com_height", self.com_height)
+        require_positive("gravity", self.gravity)
+        require_int_at_least("measurement_delay", self.measurement_delay, 0)
         if self.pattern.horizon_samples < self.preview_samples + 1:
             raise ParameterError(
                 f"pattern_generator.horizon_samples ({self.pattern.horizon_samples}) must be "
@@ -171,8 +179,11 @@ def load_walk_params(
         swing=load_swing_params(path, controller_path),
         modification=load_step_modification_params(path, controller_path),
         orientation=load_orientation_params(path, controller_path),
+        tipping=load_tipping_params(path, controller_path),
         preview_samples=n,
         com_height=float(shared.get("com_height", 0.26)),  # type: ignore[arg-type]
+        gravity=float(shared.get("gravity", 9.8)),  # type: ignore[arg-type]
+        measurement_delay=int(shared.get("measurement_delay", 0)),  # type: ignore[call-overload]
     )
 
 
@@ -697,9 +708,11 @@ class SwingLegStage:
 
     State: the swing trajectories in flight (keyed by foot and touchdown sample), the
     accumulated modification ``s_i`` of each future footstep it modified, and the orientation
-    controller's stored tilt. ``gain_table``: ``G_e`` (N, 3), rows ``t0 = 2 .. N+1``
-    (``preview_control.design(params).G_e``); ``None`` or ``params.modification.enabled``
-    false turns step modification off.
+    controller's stored tilt, the tipping observer's deviation estimate. ``gain_table``:
+    ``G_e`` (N, 3), rows ``t0 = 2 .. N+1`` (``preview_control.design(params).G_e``); ``None``
+    or ``params.modification.enabled`` false turns step modification off. ``e_T`` of Fig. 5.5
+    is the :class:`~walk_control.core.tipping.TippingObserver`'s (IMU CoM against the model,
+    ``params.tipping.enabled``) or the observer error ``e_k`` handed to :meth:`step`.
     """
 
     def __init__(self, params: WalkParams | None = None, gain_table: np.ndarray | None = None):
@@ -708,6 +721,9 @@ class SwingLegStage:
         self.shape = SwingShape(p.swing)
         self.modifier = StepModifier(p.modification, dt=self.dt)
         self.orientation = OrientationController(p.orientation, com_height=p.com_height)
+        self.tipping = TippingObserver(
+            p.tipping, p.measurement_delay, self.dt, p.com_height, p.gravity
+        )
         self.gain_table = None if gain_table is None else np.asarray(gain_table, dtype=float)
         self._swings: dict[tuple[Side, int], tuple[SwingTrajectory, float]] = {}
         self._accumulated: dict[tuple[Side, int], np.ndarray] = {}
@@ -802,17 +818,30 @@ class SwingLegStage:
         torso_tilt: tuple[float, float] | None,
         footstep: tuple[Side, int, tuple[float, float]] | None = None,
         controller_adapts: bool = False,
+        imu_com: np.ndarray | None = None,
+        model_com: np.ndarray | None = None,
     ) -> SwingLegOutput:
         """Feet and CoM height for sample ``k+1``, then the modification: decided by Fig. 5.5
-        from ``e_k`` (3, 2) (``None``: no decision this tick), or — for a controller with
-        footstep variables (``controller_adapts``, the MPC) — its ``footstep`` forwarded."""
+        from ``e_T`` (``None`` ``controller_error``: no decision this tick), or — for a
+        controller with footstep variables (``controller_adapts``, the MPC) — its ``footstep``
+        forwarded. ``e_T`` is the tipping observer's increment from ``imu_com`` (Fig. 4.2, at
+        ``k``) and ``model_com`` (the CoM of ``x̂_{k+1}``) when ``params.tipping.enabled``,
+        else ``controller_error`` (``e_k``, 4.5). Both CoMs are fed every tick they come."""
         left, right, com_height = self.feet(k, timeline, torso_tilt)
+        e_T = None if controller_error is None else np.asarray(controller_error, dtype=float)
+        if model_com is not None:
+            imu = np.full(2, np.nan) if imu_com is None else imu_com
+            e_tip = self.tipping.update(imu, model_com)
+            if self.tipping.params.enabled and e_T is not None:
+                e_T = e_tip
+        elif self.tipping.params.enabled:
+            e_T = None  # no model CoM: no deviation, no decision
         mod = None
         if controller_adapts:
             if footstep is not None:
                 mod = self.forward(k, timeline, footstep)
-        elif self.step_modification and controller_error is not None:
-            mod = self.decide(k, timeline, np.asarray(controller_error, dtype=float))
+        elif self.step_modification and e_T is not None:
+            mod = self.decide(k, timeline, e_T)
         return SwingLegOutput(left, right, com_height, mod)
 
     def forward(

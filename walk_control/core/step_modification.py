@@ -151,7 +151,10 @@ class StepModificationParams:
         default=0.22, metadata={"doc": "[m] lateral distance to the previous foot"}
     )
     min_norm: float = field(
-        default=0.01, metadata={"doc": "[m] modifications smaller than this are ignored (0: none)"}
+        default=0.0,
+        metadata={
+            "doc": "[m] modifications smaller than this are ignored (0: none; 0.01 for e_T = e_k)"
+        },
     )
     max_t0: int = field(
         default=50,

@@ -43,7 +43,7 @@ NODES = ("sim_bridge", "pattern_generator", "zmp_controller", "swing_leg", "ik")
 #: config files of the loop, in the order the graph passes them (bringup.config_params_files)
 CONFIG_FILES = ("controller.yaml", "kinematics.yaml", "mpc.yaml", "sim.yaml", "walk.yaml")
 #: values every node reads from ``/**``; a node-local copy would split graph and loop
-SHARED_KEYS = frozenset({"dt", "com_height", "gravity", "preview_samples"})
+SHARED_KEYS = frozenset({"dt", "com_height", "gravity", "preview_samples", "measurement_delay"})
 #: graph scheduling only (lockstep plumbing, diagnostics): no effect on a lockstep outcome
 GRAPH_ONLY: dict[str, frozenset[str]] = {
     "pattern_generator": frozenset(
@@ -149,6 +149,7 @@ def node_parameter_classes() -> dict[str, tuple[tuple[type, str], ...]]:
     from walk_control.core.stages import FeedbackParams
     from walk_control.core.step_modification import StepModificationParams
     from walk_control.core.swing_trajectory import SwingParams
+    from walk_control.core.tipping import TippingParams
     from walk_control.core.velocity_command import VelocityCommandParams
     from walk_control.core.zmp_reference import ZmpParams
     from walk_control.nodes.ik import IkNodeParams
@@ -175,6 +176,7 @@ def node_parameter_classes() -> dict[str, tuple[tuple[type, str], ...]]:
             (SwingParams, ""),
             (StepModificationParams, "step_modification."),
             (OrientationParams, "orientation."),
+            (TippingParams, "tipping."),
         ),
         "ik": ((IkNodeParams, ""), (LegIKParams, "leg_ik."), (ArmSwingParams, "arm_swing.")),
     }

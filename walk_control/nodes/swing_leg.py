@@ -10,14 +10,17 @@ t_k:
   target (x̂_{k+1} CoM, height ``c_z`` lowered per 5.5) with the torso orientation target
   (upright, yaw = mean feet yaw);
 - ``/walk/step_modification`` (``nav_msgs/Path``, every tick; empty ``poses`` = none): the new
-  world target of the footstep chosen by Fig. 5.5 (``m = G_{e,t0} e_k``, eq. 4.30), for the
+  world target of the footstep chosen by Fig. 5.5 (``m = G_{e,t0} e_T``, eq. 4.30; ``e_T``
+  from the deviation of the message's IMU CoM from its model CoM,
+  :mod:`walk_control.core.tipping`, or ``e_k`` with ``tipping.enabled: false``), for the
   pattern generator to apply before it plans tick k+1.
 
 The ``G_e`` table is designed at start-up from the controller weights of
 ``config/controller.yaml`` (section ``zmp_controller``) with this node's ``dt``,
 ``com_height`` and ``preview_samples``. Parameters: :class:`SwingParams`,
 ``step_modification.*`` (:class:`StepModificationParams`; ``step_modification.enabled`` turns
-Fig. 5.5 on/off), ``orientation.*`` (:class:`OrientationParams`), all changeable at run time
+Fig. 5.5 on/off), ``orientation.*`` (:class:`OrientationParams`), ``tipping.*``
+(:class:`TippingParams`; ``measurement_delay`` from ``/**``), all changeable at run time
 (validated); ``use_imu_tilt`` feeds the measured tilt to the orientation controller (off: no
 compensation, as :func:`walk_control.walk_loop.run_walk` with ``use_imu_tilt=False``).
 
@@ -46,6 +49,7 @@ from walk_control.core.preview_control import design, load_controller_params
 from walk_control.core.stages import SwingLegStage, WalkParams
 from walk_control.core.step_modification import StepModificationParams
 from walk_control.core.swing_trajectory import SwingParams, SwingShape
+from walk_control.core.tipping import TippingParams
 from walk_control.nodes.common import (
     LOCKSTEP_QOS,
     config_defaults,
@@ -57,6 +61,7 @@ from walk_control.nodes.wire.cdr import path_msg_cdr
 from walk_control.nodes.wire.controller_state import (
     controller_error_from_msg,
     controller_footstep_from_msg,
+    controller_imu_com_from_msg,
 )
 from walk_control.nodes.wire.foot_targets import foot_targets_cdr
 from walk_control.nodes.wire.footsteps import RawFootsteps, TimelineCache
@@ -76,6 +81,10 @@ class SwingNodeParams:
     dt: float = field(default=0.01, metadata={"doc": "[s] control period", "read_only": True})
     com_height: float = field(default=0.26, metadata={"doc": "[m] c_z", "read_only": True})
     preview_samples: int = field(default=100, metadata={"doc": "N", "read_only": True})
+    measurement_delay: int = field(
+        default=0,
+        metadata={"doc": "[ticks] sensors' lag behind the model (tipping)", "read_only": True},
+    )
     use_imu_tilt: bool = field(
         default=True, metadata={"doc": "feed the /imu tilt to the orientation controller (5.5)"}
     )
@@ -84,6 +93,7 @@ class SwingNodeParams:
         require_positive("dt", self.dt)
         require_positive("com_height", self.com_height)
         require_int_at_least("preview_samples", self.preview_samples, 1)
+        require_int_at_least("measurement_delay", self.measurement_delay, 0)
 
 
 class SwingLegNode(LockstepNode):
@@ -131,22 +141,28 @@ class SwingLegNode(LockstepNode):
             prefix="orientation.",
             on_change=self._on_orientation,
         ).value
+        tipping = declare_dataclass_parameters(
+            self, TippingParams, defaults=defaults, prefix="tipping.", on_change=self._on_tipping
+        ).value
         p = self.node_params
         self.dt = p.dt
-        self.planner_params = WalkParams(
-            pattern=PatternParams(dt=p.dt, horizon_samples=p.preview_samples + 1),
-            swing=swing,
-            modification=modification,
-            orientation=orientation,
-            preview_samples=p.preview_samples,
-            com_height=p.com_height,
-        )
         ctrl = load_controller_params(
             overrides={
                 "dt": p.dt,
                 "com_height": p.com_height,
                 "preview_samples": p.preview_samples,
             }
+        )
+        self.planner_params = WalkParams(
+            pattern=PatternParams(dt=p.dt, horizon_samples=p.preview_samples + 1),
+            swing=swing,
+            modification=modification,
+            orientation=orientation,
+            tipping=tipping,
+            preview_samples=p.preview_samples,
+            com_height=p.com_height,
+            gravity=ctrl.gravity,
+            measurement_delay=p.measurement_delay,
         )
         self.gain_table = design(ctrl).G_e
         self.stage = SwingLegStage(self.planner_params, self.gain_table)
@@ -174,6 +190,9 @@ class SwingLegNode(LockstepNode):
     def _on_orientation(self, value: OrientationParams) -> None:
         self.stage.orientation.params = value
 
+    def _on_tipping(self, value: TippingParams) -> None:
+        self.stage.tipping.params = value
+
     def on_restart(self, stamp_ns: int) -> None:
         self.stage = SwingLegStage(self.planner_params, self.gain_table)
         self._timeline = None
@@ -190,11 +209,12 @@ class SwingLegNode(LockstepNode):
             self.log.warning("footsteps", f"footsteps rejected ({exc}); using the last ones")
         if self._timeline is None:
             return None
-        error, footstep, adapts = None, None, False
+        error, footstep, adapts, imu_com, model_com = None, None, False, None, None
         try:
             state = msgs["/walk/controller_state"]
             error, x_next = controller_error_from_msg(state)
             adapts, footstep = controller_footstep_from_msg(state)
+            imu_com, model_com = controller_imu_com_from_msg(state), x_next[0]
             self._com = x_next[0].copy()
         except ValueError as exc:
             self.counters["bad_controller_state"] += 1
@@ -209,7 +229,9 @@ class SwingLegNode(LockstepNode):
                 self.log.warning("imu", "imu orientation unusable: no tilt compensation")
                 tilt = (0.0, 0.0)
         try:
-            out = self.stage.step(k, self._timeline, error, tilt, footstep, adapts)
+            out = self.stage.step(
+                k, self._timeline, error, tilt, footstep, adapts, imu_com, model_com
+            )
         except ValueError as exc:  # a timeline that does not cover k+1 (stale)
             self.log.warning("step", f"swing-leg step failed: {exc}")
             return None

@@ -22,6 +22,7 @@ __all__ = [
     "CONTROLLER_STATE_NAMES",
     "controller_error_from_msg",
     "controller_footstep_from_msg",
+    "controller_imu_com_from_msg",
     "controller_state_cdr",
     "controller_state_values",
 ]
@@ -106,6 +107,14 @@ def controller_error_from_msg(msg: JointState) -> tuple[np.ndarray, np.ndarray]:
     if not (np.abs(x[[0, 2]]) <= WORLD_EXTENT).all() or not (np.abs(x[1]) <= MAX_COM_SPEED).all():
         raise ValueError("controller_state: x̂_(k+1) outside the physical range")
     return e, x
+
+
+def controller_imu_com_from_msg(msg: JointState) -> np.ndarray:
+    """The IMU CoM (Fig. 4.2) of tick k (2,), world; NaN where not measured or missing (an
+    older sender), so the tipping observer counts it rejected instead of failing."""
+    d = dict(zip(msg.name, msg.position, strict=False))
+    vals = [float(d.get(n, math.nan)) for n in ("imu_com_x", "imu_com_y")]
+    return np.array([v if abs(v) <= WORLD_EXTENT else math.nan for v in vals])
 
 
 def controller_footstep_from_msg(
