@@ -60,6 +60,35 @@ def test_overrides_parse_validate_and_reach_the_loop() -> None:
     assert base.modification is True
 
 
+def test_tipping_and_the_shared_delay_reach_the_loop() -> None:
+    """``swing_leg.tipping.*`` lands in the swing-leg stage's parameters; ``/**``'s
+    ``measurement_delay`` reaches both the observer and the tipping observer, and a node-local
+    copy is refused (it would split them)."""
+    ov = validate(parse_set(["swing_leg.tipping.deadband=0.002", "/**.measurement_delay=2"]))
+    cfg = build_loop_config(ov)
+    assert cfg.planner.tipping.deadband == 0.002
+    assert cfg.feedback.measurement_delay == 2 and cfg.planner.measurement_delay == 2
+    with pytest.raises(ParameterError, match="measurement_delay"):
+        validate(parse_set(["zmp_controller.measurement_delay=2"]))
+
+
+def test_model_error_arms_differ_only_in_the_observer() -> None:
+    """6.4: both arms without orientation controller and step modification; "with sensors"
+    is the FSR-ZMP observer at gain scale 0.3 without a CoM measurement, "without" no
+    observer."""
+    from walk_control.experiments.setups import Options, model_error
+
+    exp = model_error(Options(runs=1, duration=1.0, gait="walk"))
+    cfgs = {t.name: build_loop_config(t.specs[0].overrides) for t in exp.tasks}
+    with_, without = cfgs["walk-sensors"], cfgs["walk-no-sensors"]
+    for cfg in (with_, without):
+        assert cfg.use_imu_tilt is False and cfg.modification is False
+        assert cfg.sim.left_sole_extra == 0.01
+    fb = with_.feedback
+    assert (fb.zmp_source, fb.com_source, fb.observer_gain_scale) == ("fsr", "none", 0.3)
+    assert not without.feedback.observer_on
+
+
 @pytest.mark.parametrize(
     ("item", "named"),
     [

@@ -173,6 +173,18 @@ PUSH_SENSORS = {
 WITH_MODIFICATION = {"swing_leg": {"step_modification.enabled": True}}
 WITHOUT_MODIFICATION = {"swing_leg": {"step_modification.enabled": False}}
 IN_PLACE = {"pattern_generator": {"step_in_place": True}}
+#: 6.4 compares the walk with and without the observer's sensor feedback (Ch. 4). Both arms
+#: without the IMU's other two uses, the orientation controller (5.5) and step modification
+#: (4.3): with them the thicker sole's lean in every left single support is read as tipping
+#: and both make the walk fall earlier (measured, docs/chapter6.md: no sensors at all 6.98 s
+#: to > 20 s, with the orientation controller on 3.4-4.0 s; FSR observer with modification
+#: 2.3 s). "With sensors": the FSR ZMP only, the CoM assumed to follow the model (the joint
+#: angles show the commanded posture of a leaning robot: with them 2/3 fell at 8.6-21.6 s,
+#: 3/3 with s = 0.1 at 3.8-7.8 s) and the observer gain scale 0.3 (0.1: 3/3 fell, 5.2-6.2 s).
+MODEL_ERROR_SETUP = {"swing_leg": {"use_imu_tilt": False, "step_modification.enabled": False}}
+MODEL_ERROR_SENSORS = {
+    "zmp_controller": {"zmp_source": "fsr", "com_source": "none", "observer_gain_scale": 0.3}
+}
 
 
 def model_error(o: Options) -> Experiment:
@@ -184,13 +196,16 @@ def model_error(o: Options) -> Experiment:
     if o.sole not in ("left", "right"):
         raise ValueError(f"--sole must be left or right, got {o.sole!r}")
     v = _pick(o.speed, 0.1, 0.1, o.quick)
-    setup = {
-        "sim_bridge": {
-            f"{o.sole}_sole_extra": extra,
-            "init_offset_xy": 0.005,
-            "init_offset_yaw": 0.01,
-        }
-    }
+    setup = merge(
+        {
+            "sim_bridge": {
+                f"{o.sole}_sole_extra": extra,
+                "init_offset_xy": 0.005,
+                "init_offset_yaw": 0.01,
+            }
+        },
+        MODEL_ERROR_SETUP,
+    )
     gaits = {
         "walk": ("walking", (v, 0.0, 0.0), {}),
         "in-place": ("in place", (0.0,) * 3, IN_PLACE),
@@ -201,7 +216,16 @@ def model_error(o: Options) -> Experiment:
     arms = []
     for g in chosen:
         label, speed, ov = gaits[g]
-        arms.append(Arm(f"{g}-sensors", f"{label}, with sensors", merge(ov), "with", g, speed))
+        arms.append(
+            Arm(
+                f"{g}-sensors",
+                f"{label}, with sensors",
+                merge(ov, MODEL_ERROR_SENSORS),
+                "with",
+                g,
+                speed,
+            )
+        )
         arms.append(
             Arm(
                 f"{g}-no-sensors",
