@@ -25,6 +25,7 @@ __all__ = [
     "CONTROLLER_STATE_NAMES",
     "controller_error_from_msg",
     "controller_footstep_from_msg",
+    "controller_imu_com_from_msg",
     "controller_state_cdr",
     "controller_state_values",
     "controller_takeover_from_msg",
@@ -125,6 +126,14 @@ def controller_takeover_from_msg(msg: JointState) -> tuple[np.ndarray, np.ndarra
     if not np.isfinite(s).all():
         raise ValueError("controller_state: no integral (not a preview controller's state)")
     return x, s
+
+
+def controller_imu_com_from_msg(msg: JointState) -> np.ndarray:
+    """The IMU CoM (Fig. 4.2) of tick k (2,), world; NaN where not measured or missing (an
+    older sender), so the tipping observer counts it rejected instead of failing."""
+    d = dict(zip(msg.name, msg.position, strict=False))
+    vals = [float(d.get(n, math.nan)) for n in ("imu_com_x", "imu_com_y")]
+    return np.array([v if abs(v) <= WORLD_EXTENT else math.nan for v in vals])
 
 
 def controller_footstep_from_msg(
