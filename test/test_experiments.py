@@ -79,7 +79,7 @@ def test_model_error_arms_differ_only_in_the_observer() -> None:
     from walk_control.experiments.setups import Options, model_error
 
     exp = model_error(Options(runs=1, duration=1.0, gait="walk"))
-    cfgs = {t.name: build_loop_config(t.specs[0].overrides) for t in exp.tasks}
+    cfgs = {t.specs[0].arm: build_loop_config(t.specs[0].overrides) for t in exp.tasks}
     with_, without = cfgs["walk-sensors"], cfgs["walk-no-sensors"]
     for cfg in (with_, without):
         assert cfg.use_imu_tilt is False and cfg.modification is False
