@@ -167,9 +167,12 @@ class BagPlayer:
     # --- blocking play -------------------------------------------------------------------
 
     def _wait_subscribers(self, executor: Any) -> None:
+        """Until every publisher, ``/clock`` included, has a subscriber (or the time is up):
+        a message published before the match is lost (the first ``/clock`` was, under load)."""
+        pubs = [*self._pubs.values(), *([self._clock_pub] if self._clock_pub else [])]
         t_end = time.monotonic() + self.wait_for_subscribers
         while time.monotonic() < t_end:
-            if all(p.get_subscription_count() > 0 for p in self._pubs.values()):
+            if all(p.get_subscription_count() > 0 for p in pubs):
                 return
             self._spin(executor, 0.01)
 
