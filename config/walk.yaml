@@ -69,6 +69,9 @@ swing_leg:
       one_sided: true          # only a growing capture-point deviation modifies: without it the
                                # robot righting itself undoes the step it took (push at 6.31 s:
                                # -6.9 cm then +3.6 cm within 0.1 s, falls)
+      max_deviation: 0.1       # [m] per axis; beyond it the IMU CoM is rejected (counted): a
+                               # corrupted or foreign /walk/controller_state, not this robot
+                               # (a 2 N s push: 13 mm in 0.1 s; 0.1 m is a 21 deg tilt)
     orientation:               # 5.5
       lambda1: 0.7             # decay of the stored tilt per control sample (6.5: 0.7)
       lambda2: 0.1             # [m/rad] CoM lowering per tilt (6.5: 0.1)

@@ -34,7 +34,7 @@ def test_walking_inside_the_deadband_gives_no_error() -> None:
 def test_a_deviation_ramp_is_estimated_and_summed_to_the_state() -> None:
     """δ grows at 0.3 m/s (a push): the increments sum to the estimated (c_δ, ċ_δ), which
     converge to the true deviation; Satz 4.3.1's G_e turns that into the capture point."""
-    tip = _observer(deadband=0.0, one_sided=False)
+    tip = _observer(deadband=0.0, one_sided=False, max_deviation=10.0)  # a long ramp
     tip.reset(np.zeros(2))
     v = -0.3
     total = np.zeros((3, 2))
@@ -104,3 +104,16 @@ def test_params_are_validated(kw) -> None:
 def test_shipped_params_load() -> None:
     p = load_tipping_params()
     assert p.enabled and 0.0 <= p.pole < 1.0 and p.deadband > 0
+
+
+def test_implausible_deviation_is_rejected_not_used() -> None:
+    """An IMU CoM a metre from the model (a corrupted message) gives no e_T and is counted."""
+    obs = _observer(measurement_delay=1)
+    com = np.zeros(2)
+    obs.reset(com)
+    for _ in range(3):
+        assert not np.any(obs.update(com, com))
+    e = obs.update(np.array([1.0, 0.0]), com)
+    assert obs.rejected == 1 and not np.any(e)
+    with pytest.raises(ParameterError):
+        TippingParams(max_deviation=0.0)

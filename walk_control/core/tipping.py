@@ -73,6 +73,13 @@ class TippingParams:
     one_sided: bool = field(
         default=True, metadata={"doc": "only a growing capture-point deviation modifies"}
     )
+    max_deviation: float = field(
+        default=0.1,
+        metadata={
+            "doc": "[m] a per-axis |c_imu - c_model| beyond this is not a measurement of this "
+            "robot (0.1 m is a 21° tilt at c_z 0.26 m): rejected, counted"
+        },
+    )
 
     def __post_init__(self) -> None:
         if not isinstance(self.enabled, bool) or not isinstance(self.one_sided, bool):
@@ -80,6 +87,8 @@ class TippingParams:
         if not (isinstance(self.pole, int | float) and 0.0 <= self.pole < 1.0):
             raise ParameterError(f"tipping.pole must be in [0, 1), got {self.pole!r}")
         require_nonnegative("tipping.deadband", self.deadband)
+        if not (isinstance(self.max_deviation, int | float) and self.max_deviation > 0):
+            raise ParameterError(f"tipping.max_deviation must be > 0, got {self.max_deviation!r}")
 
 
 def load_tipping_params(
@@ -156,6 +165,9 @@ class TippingObserver:
             return e
         p = self.params
         delta = y - shown
+        if not np.all(np.abs(delta) <= p.max_deviation):  # a corrupted or foreign message
+            self.rejected += 1
+            return e
         if p.deadband > 0:
             delta = np.sign(delta) * np.maximum(np.abs(delta) - p.deadband, 0.0)
         xi_before = self.capture_point_error
