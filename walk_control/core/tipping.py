@@ -87,8 +87,7 @@ class TippingParams:
         if not (isinstance(self.pole, int | float) and 0.0 <= self.pole < 1.0):
             raise ParameterError(f"tipping.pole must be in [0, 1), got {self.pole!r}")
         require_nonnegative("tipping.deadband", self.deadband)
-        if not (isinstance(self.max_deviation, int | float) and self.max_deviation > 0):
-            raise ParameterError(f"tipping.max_deviation must be > 0, got {self.max_deviation!r}")
+        require_positive("tipping.max_deviation", self.max_deviation)
 
 
 def load_tipping_params(
