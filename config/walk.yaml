@@ -20,6 +20,10 @@ pattern_generator:
     margin_samples: 20         # plan N + 1 + margin samples ahead
     commit_samples: 101        # segments beginning within N + 1 samples are fixed: the preview
                                # window never changes except by step modification
+    stop_commit_samples: 40    # a stop re-plans the committed steps beginning later than this:
+                               # stand 0.8-1.1 s after a stop command instead of 1.4-1.7 s,
+                               # 0.05-0.07 m instead of 0.11-0.13 m travelled at 0.1 m/s, model
+                               # ZMP error unchanged (docs/operations.md, Stopping)
     zmp:
       foot_usable_length: 0.08 # [m] l_f (5.2): the SS ZMP travels at most l_f
       zmp_offset_x: 0.02       # [m] centre of the SS sagittal ZMP motion in the sole frame

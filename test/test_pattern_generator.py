@@ -98,24 +98,63 @@ def test_stop_side_by_side(k_stop, commit):
 
 def test_commit_horizon_freezes_the_window():
     """With commit_samples = N + 1 a command change never alters the first N + 1 samples of
-    the plan (only segments beginning later are planned with the new command)."""
+    the plan (only segments beginning later are planned with the new command); a stop alters
+    nothing in the first ``stop_commit_samples`` samples."""
     from walk_control.core.zmp_reference import ZmpReference
 
+    params = replace(P, stop_commit_samples=40)
     zr = ZmpReference(t_ss=P.t_ss, dt=P.dt)
-    pg = PatternGenerator(P)
+    pg = PatternGenerator(params)
     rng = np.random.default_rng(3)
     prev = None
     worst = 0.0
+    worst_stop = 0.0
+    first_change_stop = P.commit_samples
     cmd = np.zeros(3)
     for k in range(600):
         if k % 50 == 0:
             cmd = rng.uniform(-1, 1, 3) * np.array([0.15, 0.05, 0.6]) * (k % 200 != 0)
         ref, _ = zr.window(pg.update(k, cmd), k, P.commit_samples - 1)
         if prev is not None:
-            worst = max(worst, float(np.abs(ref[:-1] - prev[1:]).max()))
+            change = np.abs(ref[:-1] - prev[1:]).max(axis=1)
+            if not cmd.any():
+                worst_stop = max(worst_stop, float(change[: params.stop_commit_samples].max()))
+                if change.any():
+                    first_change_stop = min(first_change_stop, int(np.argmax(change > 0)))
+            else:
+                worst = max(worst, float(change.max()))
         prev = ref
-    print(f"max change of an already-seen reference sample: {worst:.1e} m")
+    print(
+        f"max change of an already-seen reference sample: {worst:.1e} m walking, "
+        f"{worst_stop:.1e} m within {params.stop_commit_samples} samples of a stop (first change "
+        f"{first_change_stop} samples ahead)"
+    )
     assert worst == 0.0
+    assert worst_stop == 0.0
+
+
+@pytest.mark.parametrize("k_stop", [300, 313, 326, 339, 352, 365])
+def test_stop_replans_beyond_stop_commit(k_stop):
+    """A stop re-plans the committed steps beginning later than ``stop_commit_samples``: the
+    stand phase begins at most ``stop_commit_samples`` + two steps after the command (the
+    step under way when the horizon ends, then the closing step), earlier than with the full
+    commit horizon, and the plan up to ``stop_commit_samples`` is the one walked without it."""
+    step = P.n_ss + P.n_ds
+    short = replace(P, stop_commit_samples=40)
+    full = replace(P, stop_commit_samples=P.commit_samples)
+    cmd = lambda k: (0.1, 0.0, 0.0) if k < k_stop else (0.0, 0.0, 0.0)  # noqa: E731
+    stops = {}
+    for name, params in (("short", short), ("full", full)):
+        _, segs = run(cmd, k_stop + 300, params)
+        stop = [s for s in segs if s.kind is SegmentKind.STOP]
+        assert len(stop) == 1
+        stops[name] = (stop[0].k_start, segs)
+    k_short, k_full = stops["short"][0], stops["full"][0]
+    print(f"stop at {k_stop}: stand phase {k_short - k_stop} vs {k_full - k_stop} samples later")
+    assert k_short - k_stop <= 40 + 2 * step
+    assert k_short < k_full
+    before = [s for s in stops["short"][1] if s.k_start <= k_stop + 40]
+    assert before == [s for s in stops["full"][1] if s.k_start <= k_stop + 40]
 
 
 def test_turn_in_place_full_circle():

@@ -131,15 +131,16 @@ def test_swing_stage_without_modification() -> None:
     assert max(heights) == pytest.approx(PARAMS.swing.step_height, abs=1e-6)
 
 
-def _window_changes(profile, ticks: int, walk=None) -> tuple[float, int]:
-    """Largest change of the reference of a sample while it is inside the window."""
+def _window_changes(profile, ticks: int, walk=None, first: int = N) -> tuple[float, int]:
+    """Largest change of the reference of a sample while it is among the ``first`` samples of
+    the window."""
     ps = PatternStage(PARAMS)
     prev = None
     worst, where = 0.0, -1
     for k in range(ticks):
         ref, _ = ps.tick(k, profile(k), walk)
         if prev is not None:
-            d = float(np.abs(ref[:N] - prev[1:]).max())
+            d = float(np.abs(ref[:first] - prev[1 : first + 1]).max())
             if d > worst:
                 worst, where = d, k
         prev = ref
@@ -160,7 +161,19 @@ def _window_changes(profile, ticks: int, walk=None) -> tuple[float, int]:
 )
 def test_reference_inside_window_never_changes(name, profile) -> None:
     """window(k+1)[j] == window(k)[j+1] for j < N (commands only change what enters the
-    window at its far end, 4.3's preview assumption)."""
+    window at its far end, 4.3's preview assumption); a stop re-plans only beyond
+    ``stop_commit_samples`` (j < that: unchanged; beyond: changed, the stop comes sooner)."""
+    if name.startswith("stop"):
+        n_stop = PARAMS.pattern.stop_commit_samples
+        assert n_stop < N
+        worst, where = _window_changes(profile, 800, first=n_stop)
+        beyond, _ = _window_changes(profile, 800)
+        print(
+            f"{name}: max change of a reference sample within {n_stop} samples {worst:.3e} m, "
+            f"within the window {beyond:.3e} m"
+        )
+        assert worst == 0.0 and beyond > 0.0
+        return
     worst, where = _window_changes(profile, 800)
     print(f"{name}: max change of an in-window reference sample {worst:.3e} m (tick {where})")
     assert worst == 0.0

@@ -32,10 +32,12 @@ ZMP inside the controller's preview window never changes between cycles except b
 modification: the preview controller (3.2) reacts to a change ``j`` samples ahead with
 ``G_d,j``, and with the shipped weights an unforeseen weight shift at the start of the window
 makes the model ZMP jump by ~0.6 m for one sample (measured; ≤ 0.5 mm tracking error with the
-horizon). The price: a new command (including a stop, and the start from standing) takes
-effect ``commit_samples`` later. ``commit_samples = 0`` commits a segment only when it begins
-(the stop then needs ≤ 2 steps). Time is counted in integer samples ``k`` (``t = k dt``) so
-that phase boundaries never suffer rounding.
+horizon). The price: a new command (and the start from standing) takes effect
+``commit_samples`` later. A stop is the exception: it re-plans the committed steps beginning
+later than ``stop_commit_samples`` (the closing step's reference equals a walking step's until
+its own double support, so the preview sees a small change). ``commit_samples = 0`` commits
+a segment only when it begins (the stop then needs ≤ 2 steps). Time is counted in integer
+samples ``k`` (``t = k dt``) so that phase boundaries never suffer rounding.
 """
 
 from __future__ import annotations
@@ -108,6 +110,13 @@ class PatternParams:
         default=101,
         metadata={"doc": "segments beginning within this many samples from now are fixed"},
     )
+    stop_commit_samples: int = field(
+        default=101,
+        metadata={
+            "doc": "on a stop, committed steps beginning later than this many samples from now"
+            " are re-planned: the closing step comes sooner (used up to commit_samples)"
+        },
+    )
     horizon_samples: int = field(
         default=101, metadata={"doc": "plan at least this far ahead (N + 1, preview horizon)"}
     )
@@ -132,6 +141,7 @@ class PatternParams:
             raise ParameterError(f"max_step_yaw must be < pi/2, got {self.max_step_yaw!r}")
         require_int_at_least("horizon_samples", self.horizon_samples, 1)
         require_int_at_least("commit_samples", self.commit_samples, 0)
+        require_int_at_least("stop_commit_samples", self.stop_commit_samples, 0)
         require_int_at_least("margin_samples", self.margin_samples, 0)
 
     @property
@@ -332,6 +342,8 @@ class PatternGenerator:
             raise ValueError(f"time went backwards: sample {k} < {self._k_last}")
         self._k_last = k
         stop = self._is_stop(cmd) if walk is None else not walk
+        if stop:
+            self._shorten_for_stop(k)
         # commit every segment that begins by k + commit_samples
         kc = k + self.params.commit_samples
         while True:
@@ -358,6 +370,29 @@ class PatternGenerator:
             self.revision += 1
         self._plan = self._forecast(k, cmd, stop)
         return self._plan
+
+    def _shorten_for_stop(self, k: int) -> None:
+        """Drop committed walking steps that begin after ``k + stop_commit_samples``.
+
+        The commit loop then plans the closing step in their place, so a stop takes effect
+        ``stop_commit_samples`` after the command instead of ``commit_samples``. This changes
+        the reference inside the preview window; unlike a start (a weight shift), the closing
+        step's reference equals a walking step's until its own double support, and the
+        preview gains ``G_d,j`` that far ahead are small: measured in docs/operations.md
+        (Stopping). Footstep modifications stay keyed by footstep index (``_target``).
+        """
+        kc = k + min(self.params.stop_commit_samples, self.params.commit_samples)
+        keep = len(self._committed)
+        while (
+            keep > 1
+            and self._committed[keep - 1].k_start > kc
+            and self._committed[keep - 1].kind is SegmentKind.STEP
+            and not self._committed[keep - 1].closing
+        ):
+            keep -= 1
+        if keep < len(self._committed):
+            del self._committed[keep:]
+            self.revision += 1
 
     def _forecast(self, k: int, cmd: np.ndarray, stop: bool) -> Plan:
         segs = list(self._committed)
