@@ -21,6 +21,12 @@ Footstep rule (per step, ``T = T_ss + T_ds``, ``σ = +1`` left / ``−1`` right 
   the walk centre, so its lateral distance is at least ``w (1 + cos dθ) / 2``),
 - each axis is limited per step (``max_step_*``), and the planned velocity approaches the
   command with at most ``max_acc_* · T`` per step (5.1, "einstellbare Beschleunigung"),
+- speed-dependent gait (:class:`GaitLevel`): with ``speed_gait_enabled`` the gait has levels, the
+  base one (``t_ss``, ``t_ds``, ``max_step_*``) followed by faster ones (``speed_*``, shorter
+  and longer steps). Each step takes the first level whose step limits contain its planned
+  velocity: steps lengthen first, the cadence rises only where the step length ends. Below the
+  base level's limits (0.21 m/s forward with the shipped values) the walk is exactly the base
+  gait; the step length is ``v_x T`` of the step's own level,
 - a zero command makes the next *newly planned* step the closing step (feet side by side at the
   nominal width) with no deceleration limit (5.1, "Stoppen ist jederzeit möglich").
 
@@ -57,6 +63,47 @@ from walk_control.core.params import (
 )
 
 SECTION = "pattern_generator"
+
+
+@dataclass(frozen=True)
+class GaitLevel:
+    """One step timing with its step limits (a level of the speed-dependent gait)."""
+
+    n_ss: int  # T_ss / dt
+    n_ds: int  # T_ds / dt
+    dt: float
+    max_step_x: float
+    max_step_x_backward: float
+    max_step_y: float
+    max_step_yaw: float
+
+    @property
+    def period(self) -> float:
+        """``T = T_ss + T_ds`` [s]."""
+        return (self.n_ss + self.n_ds) * self.dt
+
+    @property
+    def max_velocity(self) -> tuple[float, float, float, float]:
+        """(v_x+, v_x−, |v_y|, |ω|) this level's step limits allow (module docstring's rule)."""
+        T = self.period
+        return (
+            self.max_step_x / T,
+            self.max_step_x_backward / T,
+            self.max_step_y / (2 * T),
+            self.max_step_yaw / (2 * T),
+        )
+
+    def fits(self, v: np.ndarray | tuple[float, float, float]) -> bool:
+        """Every step of velocity ``v`` is within this level's limits."""
+        T = self.period
+        eps = 1e-12
+        vx, vy, w = float(v[0]), float(v[1]), float(v[2])
+        return (
+            vx * T <= self.max_step_x + eps
+            and -vx * T <= self.max_step_x_backward + eps
+            and 2 * abs(vy) * T <= self.max_step_y + eps
+            and 2 * abs(w) * T <= self.max_step_yaw + eps
+        )
 
 
 def _steps_of(name: str, value: float, dt: float) -> int:
@@ -96,6 +143,28 @@ class PatternParams:
     max_step_yaw: float = field(
         default=0.5, metadata={"doc": "[rad] opening of the outer foot, per step"}
     )
+    speed_gait_enabled: bool = field(
+        default=False,
+        metadata={"doc": "faster gait levels (speed_*) above the base gait's step limits"},
+    )
+    speed_t_ss: tuple[float, ...] = field(
+        default=(0.24,), metadata={"doc": "[s] T_ss per faster level (multiples of dt)"}
+    )
+    speed_t_ds: tuple[float, ...] = field(
+        default=(0.06,), metadata={"doc": "[s] T_ds per faster level (multiples of dt)"}
+    )
+    speed_max_step_x: tuple[float, ...] = field(
+        default=(0.10,), metadata={"doc": "[m] forward step per faster level"}
+    )
+    speed_max_step_x_backward: tuple[float, ...] = field(
+        default=(0.04,), metadata={"doc": "[m] backward step per faster level"}
+    )
+    speed_max_step_y: tuple[float, ...] = field(
+        default=(0.04,), metadata={"doc": "[m] lateral opening per faster level"}
+    )
+    speed_max_step_yaw: tuple[float, ...] = field(
+        default=(0.5,), metadata={"doc": "[rad] turning opening per faster level"}
+    )
     max_acc_x: float = field(
         default=0.3, metadata={"doc": "[m/s²] limit of the planned v_x change"}
     )
@@ -130,9 +199,78 @@ class PatternParams:
             require_nonnegative(name, getattr(self, name))
         if not (self.max_step_yaw < math.pi / 2):
             raise ParameterError(f"max_step_yaw must be < pi/2, got {self.max_step_yaw!r}")
+        self._validate_speed_gait()
         require_int_at_least("horizon_samples", self.horizon_samples, 1)
         require_int_at_least("commit_samples", self.commit_samples, 0)
         require_int_at_least("margin_samples", self.margin_samples, 0)
+
+    _SPEED_FIELDS = (
+        "speed_t_ss",
+        "speed_t_ds",
+        "speed_max_step_x",
+        "speed_max_step_x_backward",
+        "speed_max_step_y",
+        "speed_max_step_yaw",
+    )
+
+    def _validate_speed_gait(self) -> None:
+        n = len(self.speed_t_ss)
+        for name in self._SPEED_FIELDS:
+            values = getattr(self, name)
+            if len(values) != n or n < 1:
+                raise ParameterError(
+                    f"{', '.join(self._SPEED_FIELDS)} must have the same length >= 1, "
+                    f"{name} has {len(values)} (speed_t_ss {n})"
+                )
+            for i, v in enumerate(values):
+                label = f"{name}[{i}]"
+                if name in ("speed_t_ss", "speed_t_ds"):
+                    require_positive(label, v)
+                    _steps_of(label, v, self.dt)
+                else:
+                    require_nonnegative(label, v)
+        if not all(y < math.pi / 2 for y in self.speed_max_step_yaw):
+            raise ParameterError(
+                f"speed_max_step_yaw must be < pi/2, got {self.speed_max_step_yaw}"
+            )
+        levels = self.levels
+        top = levels[-1].max_velocity
+        for i, lvl in enumerate(levels[:-1]):
+            if any(b > t + 1e-12 for b, t in zip(lvl.max_velocity, top, strict=True)):
+                raise ParameterError(
+                    "the last gait level must allow the highest velocity on every axis "
+                    f"(v_x+, v_x-, v_y, omega): level {i} {lvl.max_velocity} > last {top}"
+                )
+
+    @property
+    def levels(self) -> tuple[GaitLevel, ...]:
+        """The gait levels, slowest first: the base gait, then (if enabled) the ``speed_*``."""
+        base = GaitLevel(
+            self.n_ss,
+            self.n_ds,
+            self.dt,
+            self.max_step_x,
+            self.max_step_x_backward,
+            self.max_step_y,
+            self.max_step_yaw,
+        )
+        if not self.speed_gait_enabled:
+            return (base,)
+        fast = tuple(
+            GaitLevel(round(ss / self.dt), round(ds / self.dt), self.dt, *limits)
+            for ss, ds, *limits in zip(
+                *(getattr(self, name) for name in self._SPEED_FIELDS), strict=True
+            )
+        )
+        return (base, *fast)
+
+    def level_for(self, v: np.ndarray | tuple[float, float, float]) -> GaitLevel:
+        """The slowest level whose step limits contain ``v`` (else the fastest)."""
+        levels = self.levels
+        for lvl in levels:
+            if lvl.fits(v):
+                return lvl
+        return levels[-1]
 
     @property
     def n_ss(self) -> int:
@@ -149,14 +287,9 @@ class PatternParams:
 
     @property
     def max_velocity(self) -> tuple[float, float, float, float]:
-        """Velocity bounds implied by the per-step limits: (v_x+, v_x−, |v_y|, |ω|)."""
-        T = self.step_period
-        return (
-            self.max_step_x / T,
-            self.max_step_x_backward / T,
-            self.max_step_y / (2 * T),
-            self.max_step_yaw / (2 * T),
-        )
+        """Velocity bounds implied by the per-step limits: (v_x+, v_x−, |v_y|, |ω|) of the
+        fastest gait level (the base gait without the speed-dependent gait)."""
+        return self.levels[-1].max_velocity
 
 
 def _pose_compose(
@@ -201,7 +334,7 @@ class PatternGenerator:
     def _accelerate(self, v_prev: tuple[float, float, float], cmd: np.ndarray) -> np.ndarray:
         """One step of the acceleration limit: ``|Δv| <= a_max T`` per axis (5.1)."""
         p = self.params
-        T = p.step_period
+        T = p.level_for(v_prev).period  # time since the previous velocity change
         lim = np.array([p.max_acc_x, p.max_acc_y, p.max_acc_yaw]) * T
         v = np.asarray(v_prev, dtype=float)
         return v + np.clip(self._clamp(cmd) - v, -lim, lim)
@@ -215,9 +348,10 @@ class PatternGenerator:
         closing: bool,
         k_land: int,
     ) -> Footstep:
-        """Swing-foot footprint from the stance foot (module docstring's footstep rule)."""
+        """Swing-foot footprint from the stance foot (module docstring's footstep rule), with
+        the period ``T`` of the step's gait level."""
         p = self.params
-        T = p.step_period
+        T = p.level_for(v).period
         half = p.foot_width / 2
         swing = stance.side.other
         sigma = int(swing)
@@ -237,10 +371,12 @@ class PatternGenerator:
         return foot.shifted(m) if m is not None else foot
 
     # -- segment sequence --------------------------------------------------------------------
-    def _next(self, prev: Segment, cmd: np.ndarray, stop: bool) -> Segment:
-        """The segment following ``prev`` under ``cmd``; ``stop``: plan the closing step."""
+    def _next(
+        self, prev: Segment, cmd: np.ndarray, stop: bool, v: np.ndarray | None = None
+    ) -> Segment:
+        """The segment following ``prev`` under ``cmd``; ``stop``: plan the closing step;
+        ``v``: this planned velocity instead of the acceleration-limited command."""
         p = self.params
-        n_ss, n_ds = p.n_ss, p.n_ds
         k0 = prev.k_end
         if prev.kind is SegmentKind.STOP:
             return Segment(
@@ -266,8 +402,10 @@ class PatternGenerator:
                 rest=mid,
                 prev_vx=prev.velocity[0],
             )
-        v = np.zeros(3) if stop else self._accelerate(prev.velocity, cmd)
-        k_ss, k_end = k0 + n_ds, k0 + n_ds + n_ss
+        if v is None:
+            v = np.zeros(3) if stop else self._accelerate(prev.velocity, cmd)
+        level = p.level_for(v)  # the step's timing (speed-dependent gait)
+        k_ss, k_end = k0 + level.n_ds, k0 + level.n_ds + level.n_ss
         swing_from = prev.stance
         target = self._target(landed, landed.index + 1, v, stop, k_end)
         return Segment(
@@ -294,7 +432,7 @@ class PatternGenerator:
         stance = stand.foot(swing.other)
         v = self._accelerate((0.0, 0.0, 0.0), cmd)
         k_ss = k + round(p.start_ds_duration / p.dt)
-        k_end = k_ss + p.n_ss
+        k_end = k_ss + p.level_for(v).n_ss
         index = max(stand.left.index, stand.right.index) + 1
         target = self._target(stance, index, v, False, k_end)
         return Segment(
@@ -438,10 +576,7 @@ class PatternGenerator:
         seg = self._next(prev, np.zeros(3), like.closing)
         if like.kind is not SegmentKind.STEP or like.closing or seg.kind is not SegmentKind.STEP:
             return seg
-        v = np.asarray(like.velocity)
-        assert seg.landed is not None
-        target = self._target(seg.landed, seg.landed.index + 1, v, False, seg.k_end)
-        return replace(seg, velocity=like.velocity, swing_to=target, closing=False)
+        return self._next(prev, np.zeros(3), False, v=np.asarray(like.velocity))
 
 
 # -- hand-over to a restarted planner ---------------------------------------------------------

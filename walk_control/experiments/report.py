@@ -40,7 +40,7 @@ def arm_records(
     """The records that make up each arm's row, by :attr:`Arm.key`: the arm's runs (pendulum:
     the final runs, not the search probes; push-grid: every bisection run, from ``results``)."""
     out: dict[str, list[dict[str, Any]]] = {a.key: [] for a in exp.arms}
-    if exp.kind == "grid":
+    if exp.kind in ("grid", "speed"):
         for r in (results or {}).values():
             out.setdefault(f"{r.get('controller', 'preview')}/{r['arm']}", []).append(r)
         return out
@@ -122,6 +122,10 @@ def build_report(
         task = exp.tasks[0]
         assert isinstance(task, FallQuantileSearch)
         report["search"] = task.summary()
+    if exp.kind == "speed":
+        from walk_control.experiments.speed import speed_summary
+
+        report["speed"] = speed_summary(exp)
     sim = run.get("sim_s") or 0.0
     wall = run.get("wall_s") or 0.0
     report["run"]["sim_per_wall"] = round(sim / wall, 2) if wall > 0 else None
@@ -220,6 +224,10 @@ def table_md(exp: Experiment, report: dict[str, Any]) -> str:
         lines += _per_run_md(exp, report)
     if exp.kind == "grid":
         lines += _grid_md(exp, report)
+    if exp.kind == "speed":
+        from walk_control.experiments.speed import speed_md
+
+        lines += speed_md(exp, report)
     checks = report.get("graph_check") or {}
     if checks:
         lines += [
@@ -518,7 +526,12 @@ def write_outputs(
     written = [out / "report.json", out / "table.md"]
     (out / "report.json").write_text(json.dumps(report, indent=2, default=str) + "\n")
     (out / "table.md").write_text(table_md(exp, report))
-    if exp.kind != "grid":
+    if exp.kind == "speed":
+        from walk_control.experiments.speed import plot_speed
+
+        plot_speed(report, out / "speed.png")
+        written.append(out / "speed.png")
+    if exp.kind not in ("grid", "speed"):
         plot_falls(exp, report, out / "falls.png")
         written.append(out / "falls.png")
     if exp.kind == "table62":

@@ -91,7 +91,8 @@ class Probe:
 
 
 class ImpulseBisection(Task):
-    """Largest impulse that *every* run of a set survives (push-grid: every push time).
+    """Largest impulse that *every* run of a set survives (push-grid: every push time); any
+    other bisected value with ``accept`` (speed: the largest speed tracked within 10 %).
 
     Bisection on the grid ``resolution · n`` between ``lo`` (assumed survived; 0 = no push)
     and ``hi`` (assumed to fall; tried at the end if everything below survived, then the
@@ -106,11 +107,13 @@ class ImpulseBisection(Task):
         hi: float,
         resolution: float = 0.1,
         lo: float = 0.0,
+        accept: Callable[[dict[str, Any]], bool] = survived,
     ) -> None:
         if not (resolution > 0 and hi > lo >= 0 and n_points >= 1):
             raise ValueError(f"bad bisection bounds lo={lo} hi={hi} res={resolution}")
         self.name = name
         self.make = make
+        self.accept = accept  # what passes a run (default: survived; speed: also tracked)
         self.n = int(n_points)
         self.res = float(resolution)
         self.lo = _r(lo)
@@ -147,7 +150,8 @@ class ImpulseBisection(Task):
             return
         for i in range(self.n):
             if i not in p.outcome and self.make(p.impulse, i) == spec:
-                p.outcome[i] = survived(record)
+                p.outcome[i] = self.accept(record)
+                p.records[i] = record
         if any(not ok for ok in p.outcome.values()):
             p.decision = "fell"
             self.hi_verified = True  # the upper bound is now a tried impulse that fell

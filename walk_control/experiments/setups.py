@@ -602,7 +602,15 @@ def pendulum(o: Options) -> Experiment:
     )
 
 
+def speed(o: Options) -> Experiment:
+    """Per direction the largest speed sustained (:mod:`walk_control.experiments.speed`)."""
+    from walk_control.experiments.speed import speed_experiment
+
+    return speed_experiment(o)
+
+
 BUILDERS = {
+    "speed": speed,
     "model-error": model_error,
     "obstacle": obstacle,
     "push": push,
@@ -632,5 +640,5 @@ def resolve_controllers(options: Options) -> Options:
 
 def build(name: str, options: Options) -> Experiment:
     if name not in BUILDERS:
-        raise ValueError(f"unknown experiment {name!r}; known: {[*NAMES, 'all']}")
+        raise ValueError(f"unknown experiment {name!r}; known: {[*NAMES, 'speed', 'all']}")
     return BUILDERS[name](resolve_controllers(options))

@@ -49,6 +49,8 @@ class RunSpec:
     speed: tuple[float, float, float]
     duration: float
     event_time: float | None = None  # the push [s]: immediate-fall classification
+    #: [s] measure the achieved velocity (ground truth) from here to the end (speed experiment)
+    track_from: float | None = None
     varying: dict[str, Any] = field(default_factory=dict)
     tags: dict[str, Any] = field(default_factory=dict)
 
@@ -66,7 +68,7 @@ class RunSpec:
     def identity(self) -> dict[str, Any]:
         """The full parameter set of the run (with the config files' digest: the resume key);
         the controller kind always, also when it is the config's."""
-        return {
+        out = {
             "controller": self.controller,
             "overrides": {n: dict(sorted(p.items())) for n, p in sorted(self.overrides.items())},
             "speed": [float(v) for v in self.speed],
@@ -74,6 +76,9 @@ class RunSpec:
             "seed": int(self.seed),
             "event_time": self.event_time,
         }
+        if self.track_from is not None:  # absent otherwise: older runs keep their keys
+            out["track_from"] = float(self.track_from)
+        return out
 
     def key(self, config_digest: str) -> str:
         text = json.dumps({**self.identity(), "config": config_digest}, sort_keys=True)
@@ -268,9 +273,32 @@ def run_trial(spec: RunSpec, cfg: LoopConfig, full_trace: bool = False) -> dict[
         "wall_s": round(time.perf_counter() - tic, 3),
         "error": None,
     }
+    if spec.track_from is not None:
+        record.update(_tracking(log, spec))
     window = trace if full_trace else _window(trace, spec, walked)
     window["modifications"] = mods
     return {"record": record, "trace": window}
+
+
+def _tracking(log: Any, spec: RunSpec) -> dict[str, Any]:
+    """Achieved robot-frame velocity over ``[track_from, end]`` from the ground truth: the
+    least-squares slope of :func:`walk_control.tools.walk_report.achieved_velocities` (a fall
+    leaves the window short or empty: ``achieved`` None)."""
+    from walk_control.tools.walk_report import Segment, achieved_velocities
+
+    assert spec.track_from is not None
+    segs = [
+        Segment("settle", spec.track_from, spec.speed),
+        Segment("hold", spec.duration - spec.track_from, spec.speed),
+    ]
+    # no lag, ramp or step time: the window is exactly the hold segment
+    hold = achieved_velocities(log.arrays(), segs, 0.0, (math.inf,) * 3)[1]
+    ach = hold.get("achieved")
+    t_end = float(log.t[-1]) if log.t else 0.0
+    return {
+        "achieved": None if ach is None else [round(v, 5) for v in ach],
+        "tracked_s": round(max(0.0, t_end - spec.track_from), 3),
+    }
 
 
 def spec_to_json(spec: RunSpec) -> dict[str, Any]:

@@ -50,7 +50,7 @@ def _controllers(text: str) -> tuple[str, ...]:
 
 
 def add_arguments(p: argparse.ArgumentParser) -> None:
-    p.add_argument("name", choices=(*ALL, "all"), help="which experiment")
+    p.add_argument("name", choices=(*ALL, "speed", "all"), help="which experiment")
     p.add_argument("--out", type=Path, default=Path("out/experiments"), help="output root")
     p.add_argument("--quick", action="store_true", help="a few short runs per arm (CI)")
     p.add_argument("--runs", type=int, help="runs per arm (push-grid: push times per cycle)")
