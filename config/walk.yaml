@@ -13,6 +13,15 @@ pattern_generator:
     max_step_x_backward: 0.04  # [m] backward step per step
     max_step_y: 0.04           # [m] lateral opening of the outer foot per step
     max_step_yaw: 0.5          # [rad] turning opening of the outer foot per step
+    speed_gait_enabled: true   # faster gait levels above the base gait's step limits: each
+                               # step takes the slowest level whose limits contain its planned
+                               # velocity (below 0.21 m/s forward the base gait, bit-identical)
+    speed_t_ss: [0.24]         # [s] T_ss per faster level (multiples of dt)
+    speed_t_ds: [0.04]         # [s] T_ds per faster level
+    speed_max_step_x: [0.10]   # [m] forward step per level (0.357 m/s at T = 0.28 s)
+    speed_max_step_x_backward: [0.05]  # [m] (0.18 m/s)
+    speed_max_step_y: [0.08]   # [m] lateral opening (0.14 m/s)
+    speed_max_step_yaw: [0.5]  # [rad] (0.89 rad/s; 0.8 rad per step fell turning at 1.0 rad/s)
     max_acc_x: 0.3             # [m/s^2] acceleration limit of the planned velocity
     max_acc_y: 0.2             # [m/s^2]
     max_acc_yaw: 1.0           # [rad/s^2]

@@ -40,14 +40,17 @@ OPEN_FILTER = {
 }
 #: direction name → (unit command (v_x, v_y, ω), upper bound of the search, resolution)
 DIRECTIONS: dict[str, tuple[tuple[float, float, float], float, float]] = {
-    "forward": ((1.0, 0.0, 0.0), 0.64, 0.02),
-    "backward": ((-1.0, 0.0, 0.0), 0.32, 0.01),
-    "left": ((0.0, 1.0, 0.0), 0.32, 0.01),
-    "right": ((0.0, -1.0, 0.0), 0.32, 0.01),
-    "turn-left": ((0.0, 0.0, 1.0), 3.2, 0.1),
-    "turn-right": ((0.0, 0.0, -1.0), 3.2, 0.1),
-    "diagonal": ((math.sqrt(0.5), math.sqrt(0.5), 0.0), 0.48, 0.02),
+    "forward": ((1.0, 0.0, 0.0), 0.48, 0.04),
+    "backward": ((-1.0, 0.0, 0.0), 0.24, 0.04),
+    "left": ((0.0, 1.0, 0.0), 0.24, 0.04),
+    "right": ((0.0, -1.0, 0.0), 0.24, 0.04),
+    "turn-left": ((0.0, 0.0, 1.0), 1.6, 0.2),
+    "turn-right": ((0.0, 0.0, -1.0), 1.6, 0.2),
+    "diagonal": ((math.sqrt(0.5), math.sqrt(0.5), 0.0), 0.40, 0.08),
 }
+#: the base-gait arm only forward, where the speed gait changes the answer most (CPU: on two
+#: shared cores a 25 s run takes 1-2.5 min; ``--resolution`` refines every search)
+WITHOUT_DIRECTIONS = ("forward",)
 QUICK_DIRECTIONS = ("forward",)
 WITH_SPEED_GAIT = {"pattern_generator": {"speed_gait_enabled": True}}
 WITHOUT_SPEED_GAIT = {"pattern_generator": {"speed_gait_enabled": False}}
@@ -102,6 +105,8 @@ def speed_experiment(o: Options) -> Experiment:
         # the longest ramp of the search (at its upper bound) for every probe: one duration
         settle[name] = settle_time(base, tuple(u * hi for u in unit))
         for arm in arms:
+            if arm.role == "without" and name not in WITHOUT_DIRECTIONS and not o.quick:
+                continue
 
             def make(
                 s: float, j: int, arm: Arm = arm, unit: tuple = unit, name: str = name
@@ -131,6 +136,7 @@ def speed_experiment(o: Options) -> Experiment:
         {
             "directions": {n: {"unit": DIRECTIONS[n][0], "settle_s": settle[n]} for n in names},
             "hold_s": hold,
+            "base_gait_arm_directions": list(WITHOUT_DIRECTIONS),
             "tolerance": TOLERANCE,
             "criterion": "no fall and |achieved - command| <= 10 % |command| (translation, or "
             "yaw rate), achieved = least-squares slope of the ground-truth robot-frame path "

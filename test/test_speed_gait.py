@@ -1,0 +1,131 @@
+"""Speed-dependent gait (pattern generator gait levels): level choice, step lengths, limits,
+validation, the base gait kept exactly below its limits, and changing speed while walking."""
+
+from __future__ import annotations
+
+import itertools
+
+import numpy as np
+import pytest
+
+from walk_control.core.gait import SegmentKind
+from walk_control.core.params import ParameterError
+from walk_control.core.pattern_generator import PatternGenerator, PatternParams
+from walk_control.core.stages import load_walk_params
+
+FAST = dict(
+    speed_gait_enabled=True,
+    speed_t_ss=(0.24,),
+    speed_t_ds=(0.04,),
+    speed_max_step_x=(0.10,),
+    speed_max_step_x_backward=(0.05,),
+    speed_max_step_y=(0.08,),
+    speed_max_step_yaw=(0.5,),
+)
+
+
+def _steps(params: PatternParams, profile, n: int) -> list:
+    """Committed STEP segments (by footstep index) of a walk under ``profile(k)``."""
+    pg = PatternGenerator(params)
+    segs = {}
+    for k in range(n):
+        for s in pg.update(k, profile(k)).segments:
+            if s.committed and s.kind is SegmentKind.STEP and s.swing_to is not None:
+                segs[s.swing_to.index] = s
+    return [segs[i] for i in sorted(segs)]
+
+
+def test_slow_commands_keep_the_base_gait_exactly() -> None:
+    base = PatternParams(max_step_x=0.08)
+    fast = PatternParams(max_step_x=0.08, **FAST)
+    for v in [(0.1, 0.0, 0.0), (0.2, 0.0, 0.0), (-0.1, 0.0, 0.0), (0.0, 0.05, 0.3)]:
+        a = _steps(base, lambda k, v=v: v, 600)
+        b = _steps(fast, lambda k, v=v: v, 600)
+        assert a == b  # same timing, footsteps and velocities, float for float
+
+
+def test_fast_command_takes_the_faster_level_with_its_step_length() -> None:
+    p = PatternParams(max_step_x=0.08, **FAST)
+    steps = _steps(p, lambda k: (0.3, 0.0, 0.0), 900)[-6:]
+    for s in steps:
+        assert s.velocity == pytest.approx((0.3, 0.0, 0.0))
+        assert (s.k_ss - s.k_start, s.k_end - s.k_ss) == (4, 24)
+    # the walk centre advances v_x T per step: footsteps 2 v_x T apart per foot
+    x = [s.swing_to.x for s in steps]
+    assert np.diff(x[::2]) == pytest.approx([2 * 0.3 * 0.28] * (len(x[::2]) - 1))
+    # the base gait alone cannot: clamped to its step limit 0.08 / 0.38
+    slow = _steps(PatternParams(max_step_x=0.08), lambda k: (0.3, 0.0, 0.0), 900)[-1]
+    assert slow.velocity[0] == pytest.approx(0.08 / 0.38)
+    assert p.max_velocity[0] == pytest.approx(0.10 / 0.28)
+
+
+def test_acceleration_limit_holds_across_levels() -> None:
+    """Standing -> top speed -> backwards: per step |dv| <= a_max T of the previous step."""
+    p = PatternParams(max_step_x=0.08, **FAST)
+
+    def profile(k: int) -> tuple[float, float, float]:
+        return (0.35, 0.0, 0.0) if k < 600 else (-0.15, 0.0, 0.0)
+
+    steps = _steps(p, profile, 1400)
+    assert {s.k_end - s.k_ss for s in steps} == {24, 30}  # both levels used
+    for prev, s in itertools.pairwise(steps):
+        T = (prev.k_end - prev.k_start) * p.dt
+        dv = abs(s.velocity[0] - prev.velocity[0])
+        assert dv <= p.max_acc_x * T + 1e-12
+        assert s.k_start == prev.k_end  # no gap, timing on the dt grid
+    assert steps[-1].velocity[0] == pytest.approx(-0.15)
+
+
+@pytest.mark.parametrize(
+    "change, match",
+    [
+        (dict(speed_t_ss=(0.24, 0.2)), "same length"),
+        (dict(speed_t_ss=(0.245,)), "multiple of dt"),
+        (dict(speed_max_step_x=(0.05,)), "last gait level"),
+        (dict(speed_max_step_yaw=(2.0,)), "pi/2"),
+        (dict(speed_max_step_y=(-0.01,)), "speed_max_step_y"),
+    ],
+)
+def test_bad_speed_gait_is_a_clear_error(change: dict, match: str) -> None:
+    with pytest.raises(ParameterError, match=match):
+        PatternParams(max_step_x=0.08, **{**FAST, **change})
+
+
+def test_shipped_config_has_the_speed_gait() -> None:
+    p = load_walk_params().pattern
+    assert p.speed_gait_enabled and len(p.levels) >= 2
+    assert p.levels[0].period == pytest.approx(0.38)  # the Chapter 6 gait below its limits
+
+
+def test_changing_speed_while_walking_is_smooth() -> None:
+    """Closed loop: standing -> top speed -> stop -> backwards -> forwards: no fall, no
+    joint-limit / IK-unreachable tick, and the commands pass the filter unchanged."""
+    from walk_control.core.velocity_command import VelocityCommandParams
+    from walk_control.walk_loop import run_walk
+
+    lim = VelocityCommandParams.from_file()
+    top, back = lim.v_x, lim.v_x_backward  # the filter's limits: what the walk sustains
+
+    def profile(t: float) -> tuple[float, float, float]:
+        if t < 0.5:
+            return (0.0, 0.0, 0.0)
+        if t < 5.0:
+            return (top, 0.0, 0.0)
+        if t < 7.0:
+            return (0.0, 0.0, 0.0)
+        if t < 10.0:
+            return (-back, 0.0, 0.0)
+        return (0.5 * top, 0.0, 0.0)
+
+    log = run_walk(profile, 13.0, seed=0)
+    assert not log.fell
+    assert log.unreachable == 0
+    t = np.asarray(log.t)
+    assert np.allclose(np.asarray(log.cmd), [profile(x) for x in t])  # inside the envelope
+    # swings of both levels were walked: runs of samples in which the planned left sole moves
+    moving = np.diff(np.asarray(log.left)[:, 0]) != 0
+    edges = np.flatnonzero(np.diff(moving.astype(int)))
+    runs = set(np.diff(edges)[moving[edges[:-1] + 1]].tolist())
+    p = load_walk_params().pattern
+    if top > p.levels[0].max_velocity[0]:
+        assert {lvl.n_ss for lvl in p.levels} <= runs
