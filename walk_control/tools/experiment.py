@@ -1,8 +1,10 @@
 """``nao-walk experiment NAME``: the Chapter 6 experiments (6.3-6.5) with both arms.
 
-NAME: model-error, obstacle, push, push-grid, pendulum, or all. Runs go to a process pool
-(``--jobs``) or a Ray cluster (``--executor ray [--address ADDR]``) on the ROS-free loop;
-one run per experiment is repeated through the node graph (``--no-graph-check`` to skip).
+NAME: model-error, obstacle, push, push-grid, pendulum, or all; ``speed`` (not in ``all``):
+the largest command sustained per direction (:mod:`walk_control.experiments.speed`).
+Runs go to a process pool (``--jobs``) or a Ray cluster (``--executor ray [--address ADDR]``)
+on the ROS-free loop; one run per experiment is repeated through the node graph
+(``--no-graph-check`` to skip).
 Output in ``--out/NAME/``: ``runs.jsonl`` (resumable), ``report.json``, ``table.md``, plots.
 Any parameter of any node: ``--set NODE.PARAM=VALUE`` (as in the ROS parameter files).
 """
@@ -223,6 +225,12 @@ def _print_summary(report: dict[str, Any]) -> None:
                 for d, s in dirs.items()
             )
             print(f"[{name}] {controller} {arm}: {vals} N·s")
+    for controller, arms in report.get("speed", {}).items():
+        for arm, dirs in arms.items():
+            vals = ", ".join(
+                f"{d}: {'≥' if s['at_least'] else ''}{s['max_speed']:g}" for d, s in dirs.items()
+            )
+            print(f"[{name}] {controller} {arm}: {vals} (m/s, turning rad/s)")
     if "search" in report:
         print(f"[{name}] impulse: {report['search']['impulse']} N·s")
     for controller, g in (report.get("graph_check") or {}).items():
