@@ -39,12 +39,15 @@ pattern_generator:
       support_y_outer: 0.030
     cmd_limits:                # velocity-command filter (walk_control.core.velocity_command):
                                # the ellipsoid through these limits is what the gait sustains
-                               # (python -m walk_control.tools.envelope, docs/operations.md);
+                               # (nao-walk experiment speed: 20 s within 10 %, docs/speed.md);
                                # outside it a command is scaled back along its direction
-      v_x: 0.20                # [m/s] forward (0.25 reached 0.213: max_step_x per half cycle)
-      v_x_backward: 0.10       # [m/s] backward |v_x| (-0.10 reached -0.101)
-      v_y: 0.05                # [m/s] max |v_y|
-      omega: 0.5               # [rad/s] max |omega| (reached 0.534 alone)
+      v_x: 0.20                # [m/s] forward (0.20 -> 0.184; 0.24 -> 0.214, 10.8 % short:
+                               # step modification shortens the steps, docs/speed.md)
+      v_x_backward: 0.18       # [m/s] backward |v_x| (-0.20 -> -0.181: the fast level's bound)
+      v_y: 0.12                # [m/s] max |v_y| (right 0.12 -> 0.122, 0.16 -> 0.143; left 0.16)
+      omega: 0.5               # [rad/s] max |omega|. Turning alone sustains 1.0 (-> 0.909, the
+                               # fast level's 0.89 bound), but the ellipsoid through 0.9 scales
+                               # (0.25, 0, -0.5) to (0.183, 0, -0.366), which falls at 5.6 s
       timeout: 0.5             # [s] no valid command this long -> zero command (stop)
       warn_period: 1.0         # [s] rate limit of the filter's warnings
 swing_leg:

@@ -514,3 +514,34 @@ def test_graph_check_runs_the_mpc(tmp_path: Path) -> None:
     # not bit for bit (measured 1.3 mm after 1.5 s, apart from tick 5); a lost tick or a
     # parameter the graph did not get shows as centimetres
     assert g["com_deviation"]["ticks"] >= 140 and g["com_deviation"]["max_m"] < 5e-3
+
+
+def test_quick_speed_search_writes_its_outputs(tmp_path: Path) -> None:
+    """Speed experiment, quick: forward, 2 s hold, probes 0.24 then 0.48 m/s. The base gait is
+    clamped at its step limit (0.08 m / 0.38 s = 0.21 m/s) and misses 0.24 by more than 10 %;
+    the speed-dependent gait walks faster there; a probe fails by a fall or by tracking."""
+    from walk_control.cli import main
+    from walk_control.experiments.speed import TOLERANCE, tracking_error
+
+    args = ["experiment", "speed", "--quick", "--duration", "2", "--max-impulse", "0.48"]
+    args += ["--resolution", "0.24", "--no-graph-check", "--jobs", "1", "--no-progress"]
+    assert main([*args, "--out", str(tmp_path)]) == 0
+    out = tmp_path / "speed"
+    runs = [json.loads(x) for x in (out / "runs.jsonl").read_text().splitlines()]
+    assert all(r["error"] is None and (r["achieved"] is not None or r["fell"]) for r in runs)
+    report = json.loads((out / "report.json").read_text())
+    res = report["speed"]["preview"]
+    fixed, fast = res["fixed-gait"]["forward"], res["speed-gait"]["forward"]
+    at = {a: {q["speed"]: q for q in d["forward"]["probes"]} for a, d in res.items()}
+    slow_q, fast_q = at["fixed-gait"][0.24], at["speed-gait"][0.24]
+    assert not slow_q["fell"] and slow_q["achieved"][0] < 0.08 / 0.38 * 1.05
+    assert slow_q["error"] > TOLERANCE and not slow_q["passed"]
+    assert fast_q["achieved"][0] > slow_q["achieved"][0] + 0.01
+    for d in (fixed, fast):  # every probe's verdict is the criterion on its numbers
+        for q in d["probes"]:
+            ok = not q["fell"] and q["achieved"] is not None
+            assert q["passed"] == (ok and tracking_error(q["command"], q["achieved"]) <= TOLERANCE)
+        assert d["max_speed"] in (0.0, *[q["speed"] for q in d["probes"] if q["passed"]])
+    table = (out / "table.md").read_text()
+    assert "| preview | speed-gait | forward |" in table
+    assert (out / "speed.png").stat().st_size > 0

@@ -127,5 +127,5 @@ def test_changing_speed_while_walking_is_smooth() -> None:
     edges = np.flatnonzero(np.diff(moving.astype(int)))
     runs = set(np.diff(edges)[moving[edges[:-1] + 1]].tolist())
     p = load_walk_params().pattern
-    if top > p.levels[0].max_velocity[0]:
-        assert {lvl.n_ss for lvl in p.levels} <= runs
+    if top > p.levels[0].max_velocity[0] or back > p.levels[0].max_velocity[1]:
+        assert {lvl.n_ss + lvl.n_ds for lvl in p.levels} <= runs  # both step periods

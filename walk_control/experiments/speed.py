@@ -233,7 +233,9 @@ def plot_speed(report: dict[str, Any], path: Path) -> None:
     matplotlib.use("Agg")
     import matplotlib.pyplot as plt
 
-    dirs = list(next(iter(next(iter(report["speed"].values())).values())))
+    dirs = list(
+        dict.fromkeys(n for arms in report["speed"].values() for d in arms.values() for n in d)
+    )
     cols = min(4, len(dirs))
     rows = math.ceil(len(dirs) / cols)
     fig, axes = plt.subplots(rows, cols, figsize=(4 * cols, 3.6 * rows), squeeze=False)
@@ -242,6 +244,8 @@ def plot_speed(report: dict[str, Any], path: Path) -> None:
         top = 0.0
         for controller, arms in report["speed"].items():
             for arm, dd in arms.items():
+                if name not in dd:  # the base-gait arm runs some directions only
+                    continue
                 qs = [q for q in dd[name]["probes"] if q["achieved"] is not None]
                 cmd = [q["speed"] for q in qs]
                 ach = [float(np.dot(q["achieved"], unit)) for q in qs]
