@@ -41,6 +41,7 @@ from walk_control.nodes.common import (
     run_node,
 )
 from walk_control.nodes.lockstep import Input, LockstepNode, Outputs
+from walk_control.nodes.wire.decode import joint_state_from_cdr, pose_array_from_cdr
 from walk_control.nodes.wire.foot_targets import foot_targets_from_msg
 from walk_control.nodes.wire.footsteps import RawFootsteps, TimelineCache
 from walk_control.nodes.wire.joint_commands import joint_command_cdr
@@ -125,10 +126,18 @@ class IkNode(LockstepNode):
         # runs then differed); require_footsteps=false for use without a pattern generator
         p = self.node_params.value
         inputs = (
-            Input("/walk/foot_targets", PoseArray, check=_check_targets, bad="bad_targets"),
+            # the typed inputs read from their CDR bytes (wire.decode)
+            Input(
+                "/walk/foot_targets",
+                PoseArray,
+                wrap=pose_array_from_cdr,
+                check=_check_targets,
+                bad="bad_targets",
+            ),
             Input(
                 "/joint_states",
                 JointState,
+                wrap=joint_state_from_cdr,
                 restart=True,
                 check=joint_state_problem,
                 bad="bad_joint_states",

@@ -63,6 +63,7 @@ from walk_control.nodes.wire.controller_state import (
     controller_footstep_from_msg,
     controller_imu_com_from_msg,
 )
+from walk_control.nodes.wire.decode import imu_from_cdr, joint_state_from_cdr
 from walk_control.nodes.wire.foot_targets import foot_targets_cdr
 from walk_control.nodes.wire.footsteps import RawFootsteps, TimelineCache
 from walk_control.nodes.wire.ranges import imu_problem
@@ -104,6 +105,7 @@ class SwingLegNode(LockstepNode):
             Input(
                 "/walk/controller_state",
                 JointState,
+                wrap=joint_state_from_cdr,  # typed inputs read from their bytes (wire.decode)
                 check=_check_state,
                 bad="bad_controller_state",
             ),
@@ -115,7 +117,7 @@ class SwingLegNode(LockstepNode):
                 check=self._check_footsteps,
                 bad="bad_footsteps",
             ),
-            Input("/imu", Imu, check=imu_problem, bad="bad_imu"),
+            Input("/imu", Imu, wrap=imu_from_cdr, check=imu_problem, bad="bad_imu"),
         )
         counters = ("modifications", "bad_footsteps", "bad_controller_state", "bad_imu")
         normal = ("modifications", "sync_received", "sync_fired")

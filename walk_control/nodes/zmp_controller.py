@@ -56,6 +56,12 @@ from walk_control.nodes.wire.controller_state import (
     controller_state_cdr,
     controller_takeover_from_msg,
 )
+from walk_control.nodes.wire.decode import (
+    imu_from_cdr,
+    joint_state_from_cdr,
+    point_cloud2_from_cdr,
+    pose_array_from_cdr,
+)
 from walk_control.nodes.wire.foot_targets import foot_targets_from_msg
 from walk_control.nodes.wire.footsteps import RawFootsteps, TimelineCache
 from walk_control.nodes.wire.points import point_msg
@@ -95,18 +101,23 @@ class ZmpControllerNode(LockstepNode):
         # contract checks on arrival (wire.ranges): a malformed message never takes the
         # place of its tick's real one in the synchroniser
         inputs = (
+            # the typed inputs read from their CDR bytes (wire.decode: ~0.5 ms per tick less)
             Input(
                 "/joint_states",
                 JointState,
+                wrap=joint_state_from_cdr,
                 restart=True,
                 check=joint_state_problem,
                 bad="bad_joint_states",
             ),
-            Input("/imu", Imu, check=imu_problem, bad="bad_imu"),
-            Input("/fsr/raw", JointState, check=fsr_problem, bad="bad_fsr"),
+            Input("/imu", Imu, wrap=imu_from_cdr, check=imu_problem, bad="bad_imu"),
+            Input(
+                "/fsr/raw", JointState, wrap=joint_state_from_cdr, check=fsr_problem, bad="bad_fsr"
+            ),
             Input(
                 "/walk/zmp_reference",
                 PointCloud2,
+                wrap=point_cloud2_from_cdr,
                 check=self._check_reference,
                 bad="bad_reference",
             ),
@@ -123,6 +134,7 @@ class ZmpControllerNode(LockstepNode):
             Input(
                 "/walk/foot_targets",
                 PoseArray,
+                wrap=pose_array_from_cdr,
                 previous="targets",
                 check=_check_targets,
                 bad="bad_foot_targets",
