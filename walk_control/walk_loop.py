@@ -68,6 +68,8 @@ class WalkLog:
     fell: bool = False
     fall_time: float = math.nan
     compute_s: list[float] = field(default_factory=list)
+    # per tick the seconds of each stage: pattern generator, controller, swing leg, IK
+    stage_s: list[tuple[float, float, float, float]] = field(default_factory=list)
     controller_diagnostics: dict = field(default_factory=dict)  # the MPC's QP counters
 
     def arrays(self) -> dict[str, np.ndarray]:
@@ -140,10 +142,12 @@ def run_walk(
             cmd = commands.update(t, *profile(t))
             ref, timeline = pattern.tick(k, (cmd.v_x, cmd.v_y, cmd.omega), walk=walk)
             received = timeline.transported()  # /walk/footsteps as the other nodes read it
+            t_pattern = time.perf_counter()
             q = {n: v for n, v in zip(obs.joint_names, obs.q.tolist(), strict=True) if n in known}
             meas = Measurement(q, obs.imu_orientation, obs.acc, obs.fsr)
             feet, _ = ctrl.feet(k, received, targets)
             c = ctrl.step_sample(ref, feet, meas, received)
+            t_controller = time.perf_counter()
             # as the swing_leg node: an unusable orientation gives no tilt compensation
             tilt = None
             if use_imu_tilt:
@@ -163,9 +167,14 @@ def run_walk(
                 pattern.apply_modification(*out.modification.target)
                 log.modifications.append((t, out.modification.step, *out.modification.offset))
             targets = out.targets(c.state_next[0])
+            t_swing = time.perf_counter()
             side = ik.hip_yaw_side(k, received, targets)
             res = ik.step_targets(targets, q, side)
-            log.compute_s.append(time.perf_counter() - tic)
+            toc = time.perf_counter()
+            log.compute_s.append(toc - tic)
+            log.stage_s.append(
+                (t_pattern - tic, t_controller - t_pattern, t_swing - t_controller, toc - t_swing)
+            )
             if not res.reachable:
                 log.unreachable += 1
             # log sample k

@@ -1,4 +1,4 @@
-"""``nao-walk bench [controller|kinematics|sim|graph|bag|mpc|all]``: per-cycle compute times.
+"""``nao-walk bench [loop|controller|kinematics|sim|graph|bag|mpc|all]``: per-cycle compute times.
 
 Each benchmark lives in ``walk_control.tools.bench_<name>`` with ``main(argv) -> int``;
 benchmarks whose module does not exist yet are reported as "not available" (and skipped by
@@ -10,7 +10,7 @@ from __future__ import annotations
 import argparse
 import importlib
 
-NAMES = ("controller", "kinematics", "sim", "graph", "bag", "mpc")
+NAMES = ("loop", "controller", "kinematics", "sim", "graph", "bag", "mpc")
 
 
 def add_arguments(parser: argparse.ArgumentParser) -> None:
