@@ -34,7 +34,6 @@ Time is integer samples ``k`` (``t = k dt``), as in the pattern generator.
 from __future__ import annotations
 
 import bisect
-import copy
 import enum
 import itertools
 import math
@@ -45,6 +44,8 @@ import numpy as np
 
 from walk_control.core.gait import OPEN_END, Footstep, Plan, SegmentKind, Side, SupportPhase
 from walk_control.core.rotations import quaternion_yaw, yaw_quaternion
+
+_SIDES = tuple(Side)  # iterating the enum class costs a generator per query (hot path)
 
 
 class KeyKind(enum.Enum):
@@ -185,7 +186,8 @@ class FootTimeline:
     def at(self, k_now: int) -> FootTimeline:
         """The same keyframes with ``k_now`` moved (a shallow copy: the timeline is immutable,
         so the copy shares its validated keyframes and rows)."""
-        out = copy.copy(self)
+        out = object.__new__(type(self))  # copy.copy without its reduce protocol: 3x cheaper
+        out.__dict__.update(self.__dict__)
         out.k_now = int(k_now)
         return out
 
@@ -320,7 +322,7 @@ class FootTimeline:
         """Latest landing at or before ``kk``; a foot's first (support) keyframe counts as
         its landing (a foot that never moved has it at or before sample 0)."""
         best: Keyframe | None = None
-        for side in Side:
+        for side in _SIDES:
             keys = self._feet[side]
             i = self._last_at(side, kk)
             while i > 0 and keys[i].kind is not KeyKind.TOUCHDOWN:
@@ -332,7 +334,7 @@ class FootTimeline:
 
     def _next_liftoff(self, kk: int) -> Keyframe | None:
         best: Keyframe | None = None
-        for side in Side:
+        for side in _SIDES:
             for lo, _ in self._pairs(side):
                 if lo.k > kk:
                     if best is None or lo.k < best.k:
@@ -370,7 +372,7 @@ class FootTimeline:
 
     def touchdown_at(self, kk: int) -> bool:
         """A foot lands at exactly ``kk`` (first sample of a DS after a step)."""
-        for side in Side:
+        for side in _SIDES:
             keys = self._feet[side]
             i = self._last_at(side, kk)
             if keys[i].k == kk and keys[i].kind is KeyKind.TOUCHDOWN:
@@ -388,7 +390,7 @@ class FootTimeline:
     ) -> list[tuple[Keyframe, Keyframe, Keyframe]]:
         """``(lift-off, touchdown, stance)`` keyframes of :meth:`future_steps` (the stance
         foot's keyframe at lift-off), without building arrays."""
-        pending = [(td.k, lo, td) for side in Side for lo, td in self._pairs(side) if td.k > k]
+        pending = [(td.k, lo, td) for side in _SIDES for lo, td in self._pairs(side) if td.k > k]
         pending.sort(key=lambda p: p[0])  # stable: left before right at equal touchdowns
         out = []
         for _, lo, td in pending[:limit]:

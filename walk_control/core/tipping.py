@@ -152,34 +152,42 @@ class TippingObserver:
         y = np.asarray(com_imu, dtype=float).reshape(2)
         nxt = np.asarray(model_com_next, dtype=float).reshape(2)
         shown = self._model[0] if self._model else None
-        if np.all(np.isfinite(nxt)):
+        # per axis on floats: the same elementwise arithmetic as on (2,) arrays, without a
+        # dozen numpy calls on 2-vectors (measured: this method was ~8 % of the loop's tick)
+        (yx, yy), (nx, ny) = y.tolist(), nxt.tolist()
+        next_ok = math.isfinite(nx) and math.isfinite(ny)
+        if next_ok:
             self._model.append(nxt.copy())
             while len(self._model) > self.delay + 1:
                 self._model.popleft()
-        e = np.zeros((3, 2))
         if shown is None:  # first cycle without reset(com): nothing to compare with yet
-            return e
-        if not (np.all(np.isfinite(y)) and np.all(np.isfinite(nxt))):
+            return np.zeros((3, 2))
+        if not (math.isfinite(yx) and math.isfinite(yy) and next_ok):
             self.rejected += 1
-            return e
+            return np.zeros((3, 2))
         p = self.params
-        delta = y - shown
-        if not np.all(np.abs(delta) <= p.max_deviation):  # a corrupted or foreign message
-            self.rejected += 1
-            return e
+        sx, sy = shown.tolist()
+        dx, dy = yx - sx, yy - sy
+        if not (abs(dx) <= p.max_deviation and abs(dy) <= p.max_deviation):
+            self.rejected += 1  # a corrupted or foreign message
+            return np.zeros((3, 2))
         if p.deadband > 0:
-            delta = np.sign(delta) * np.maximum(np.abs(delta) - p.deadband, 0.0)
-        xi_before = self.capture_point_error
-        c_old, v_old = self.c, self.v
-        c_pred = self.c + self.dt * self.v
-        nu = delta - c_pred
-        self.c = c_pred + self.l1 * nu
-        self.v = self.v + self.l2 * nu
+            db = p.deadband
+            dx = ((dx > 0) - (dx < 0)) * max(abs(dx) - db, 0.0)
+            dy = ((dy > 0) - (dy < 0)) * max(abs(dy) - db, 0.0)
+        (cx, cy), (vx, vy) = self.c.tolist(), self.v.tolist()
+        w, dt, l1, l2 = self.omega, self.dt, self.l1, self.l2
+        # predict, correct (the CV observer)
+        px, py = cx + dt * vx, cy + dt * vy
+        nux, nuy = dx - px, dy - py
+        ncx, ncy = px + l1 * nux, py + l1 * nuy
+        nvx, nvy = vx + l2 * nux, vy + l2 * nuy
+        self.c = np.array([ncx, ncy])
+        self.v = np.array([nvx, nvy])
         # the increment of the estimate: summed over a disturbance it is (c_δ, ċ_δ)
-        e[0] = self.c - c_old
-        e[1] = self.v - v_old
-        if p.one_sided:
-            xi = self.capture_point_error
-            growing = np.abs(xi) > np.abs(xi_before)
-            e *= growing[None, :]
-        return e
+        ecx, ecy, evx, evy = ncx - cx, ncy - cy, nvx - vx, nvy - vy
+        if p.one_sided:  # only while the capture-point error grows
+            gx = abs(ncx + nvx / w) > abs(cx + vx / w)
+            gy = abs(ncy + nvy / w) > abs(cy + vy / w)
+            ecx, evx, ecy, evy = ecx * gx, evx * gx, ecy * gy, evy * gy
+        return np.array([[ecx, ecy], [evx, evy], [0.0, 0.0]])

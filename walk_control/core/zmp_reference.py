@@ -105,6 +105,9 @@ class ZmpReference:
         self.t_ss = t_ss
         self.dt = dt
         self._cache: dict[Segment, tuple[np.ndarray, np.ndarray]] = {}
+        # the same segment object again (committed segments live across ticks): found by
+        # identity, without hashing all its fields (measured: the hash was ~2 % of a tick)
+        self._by_id: dict[int, tuple[Segment, tuple[np.ndarray, np.ndarray]]] = {}
 
     # -- shapes in the foot frame -------------------------------------------------------------
     def ss_velocity(self, v_x: float) -> float:
@@ -198,6 +201,9 @@ class ZmpReference:
 
     def _table(self, seg: Segment) -> tuple[np.ndarray, np.ndarray]:
         """Reference and phase of every sample of a (finite) segment, cached."""
+        known = self._by_id.get(id(seg))
+        if known is not None and known[0] is seg:
+            return known[1]
         hit = self._cache.get(seg)
         if hit is None:
             ks = np.arange(seg.k_start, seg.k_end)
@@ -208,6 +214,9 @@ class ZmpReference:
             if len(self._cache) >= 64:
                 self._cache.pop(next(iter(self._cache)))
             self._cache[seg] = hit
+        if len(self._by_id) >= 64:
+            self._by_id.clear()
+        self._by_id[id(seg)] = (seg, hit)  # holds seg: its id is not reused meanwhile
         return hit
 
     # -- step modification ----------------------------------------------------------------
