@@ -169,6 +169,7 @@ class FootTimeline:
         self.k_now = k_now if k_now is not None else min(keys[0].k for keys in self._feet.values())
         self._rows: list[Row] | None = None
         self._transported: FootTimeline | None = None
+        self._swing_memo: dict[tuple[Side, int], Swing | None] = {}
 
     def transported(self) -> FootTimeline:
         """This timeline as it arrives through ``/walk/footsteps``: each yaw sent as the unit
@@ -282,6 +283,20 @@ class FootTimeline:
 
     def swing(self, side: Side, kk: int) -> Swing | None:
         """The foot's swing at sample ``kk`` (lift-off ≤ kk < touchdown), else ``None``."""
+        # memoised: asked ~8 times per tick for the same few samples (phase, support side,
+        # feet, the stages); the timeline and its Swing results are immutable
+        if side.__class__ is Side:
+            key = (side, kk)
+            memo = self._swing_memo
+            if key in memo:
+                return memo[key]
+            if len(memo) >= 256:
+                memo.clear()
+            memo[key] = out = self._swing(side, kk)
+            return out
+        return self._swing(side, kk)
+
+    def _swing(self, side: Side, kk: int) -> Swing | None:
         keys = self._feet[side]
         i = self._last_at(side, kk)
         kf = keys[i]
