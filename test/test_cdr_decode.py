@@ -31,7 +31,7 @@ def _same(a: object, b: object) -> None:
         if isinstance(b, float) and math.isnan(b):
             assert math.isnan(a)
         else:
-            assert a == b and type(a) is type(b) or (isinstance(b, float) and a == b)
+            assert a == b and (type(a) is type(b) or isinstance(b, float))
         return
     if hasattr(b, "get_fields_and_field_types"):
         for name in b.get_fields_and_field_types():
