@@ -34,7 +34,6 @@ Time is integer samples ``k`` (``t = k dt``), as in the pattern generator.
 from __future__ import annotations
 
 import bisect
-import copy
 import enum
 import itertools
 import math
@@ -45,6 +44,8 @@ import numpy as np
 
 from walk_control.core.gait import OPEN_END, Footstep, Plan, SegmentKind, Side, SupportPhase
 from walk_control.core.rotations import quaternion_yaw, yaw_quaternion
+
+_SIDES = tuple(Side)  # iterating the enum class costs a generator per query (hot path)
 
 
 class KeyKind(enum.Enum):
@@ -168,6 +169,7 @@ class FootTimeline:
         self.k_now = k_now if k_now is not None else min(keys[0].k for keys in self._feet.values())
         self._rows: list[Row] | None = None
         self._transported: FootTimeline | None = None
+        self._swing_memo: dict[tuple[Side, int], Swing | None] = {}
 
     def transported(self) -> FootTimeline:
         """This timeline as it arrives through ``/walk/footsteps``: each yaw sent as the unit
@@ -185,7 +187,8 @@ class FootTimeline:
     def at(self, k_now: int) -> FootTimeline:
         """The same keyframes with ``k_now`` moved (a shallow copy: the timeline is immutable,
         so the copy shares its validated keyframes and rows)."""
-        out = copy.copy(self)
+        out = object.__new__(type(self))  # copy.copy without its reduce protocol: 3x cheaper
+        out.__dict__.update(self.__dict__)
         out.k_now = int(k_now)
         return out
 
@@ -280,6 +283,20 @@ class FootTimeline:
 
     def swing(self, side: Side, kk: int) -> Swing | None:
         """The foot's swing at sample ``kk`` (lift-off ≤ kk < touchdown), else ``None``."""
+        # memoised: asked ~8 times per tick for the same few samples (phase, support side,
+        # feet, the stages); the timeline and its Swing results are immutable
+        if side.__class__ is Side:
+            key = (side, kk)
+            memo = self._swing_memo
+            if key in memo:
+                return memo[key]
+            if len(memo) >= 256:
+                memo.clear()
+            memo[key] = out = self._swing(side, kk)
+            return out
+        return self._swing(side, kk)
+
+    def _swing(self, side: Side, kk: int) -> Swing | None:
         keys = self._feet[side]
         i = self._last_at(side, kk)
         kf = keys[i]
@@ -320,7 +337,7 @@ class FootTimeline:
         """Latest landing at or before ``kk``; a foot's first (support) keyframe counts as
         its landing (a foot that never moved has it at or before sample 0)."""
         best: Keyframe | None = None
-        for side in Side:
+        for side in _SIDES:
             keys = self._feet[side]
             i = self._last_at(side, kk)
             while i > 0 and keys[i].kind is not KeyKind.TOUCHDOWN:
@@ -332,7 +349,7 @@ class FootTimeline:
 
     def _next_liftoff(self, kk: int) -> Keyframe | None:
         best: Keyframe | None = None
-        for side in Side:
+        for side in _SIDES:
             for lo, _ in self._pairs(side):
                 if lo.k > kk:
                     if best is None or lo.k < best.k:
@@ -370,7 +387,7 @@ class FootTimeline:
 
     def touchdown_at(self, kk: int) -> bool:
         """A foot lands at exactly ``kk`` (first sample of a DS after a step)."""
-        for side in Side:
+        for side in _SIDES:
             keys = self._feet[side]
             i = self._last_at(side, kk)
             if keys[i].k == kk and keys[i].kind is KeyKind.TOUCHDOWN:
@@ -388,7 +405,7 @@ class FootTimeline:
     ) -> list[tuple[Keyframe, Keyframe, Keyframe]]:
         """``(lift-off, touchdown, stance)`` keyframes of :meth:`future_steps` (the stance
         foot's keyframe at lift-off), without building arrays."""
-        pending = [(td.k, lo, td) for side in Side for lo, td in self._pairs(side) if td.k > k]
+        pending = [(td.k, lo, td) for side in _SIDES for lo, td in self._pairs(side) if td.k > k]
         pending.sort(key=lambda p: p[0])  # stable: left before right at equal touchdowns
         out = []
         for _, lo, td in pending[:limit]:
