@@ -13,3 +13,26 @@ def spin_until(executor: Any, cond: Callable[[], bool], wall: float, step: float
     while not cond() and time.monotonic() - t0 < wall:
         executor.spin_once(timeout_sec=step)
     return cond()
+
+
+def destroy_nodes_after_each_test(monkeypatch: Any) -> Any:
+    """Generator for an autouse fixture: every node a test makes with ``rclpy.create_node`` is
+    destroyed after it, also when the test fails half-way (a failed test's leftover publisher
+    otherwise matches the next tests' subscribers on the same domain)."""
+    import rclpy
+
+    made: list[Any] = []
+    real = rclpy.create_node
+
+    def create(*args: Any, **kwargs: Any) -> Any:
+        node = real(*args, **kwargs)
+        made.append(node)
+        return node
+
+    monkeypatch.setattr(rclpy, "create_node", create)
+    yield
+    for node in made:
+        try:
+            node.destroy_node()
+        except Exception:
+            pass

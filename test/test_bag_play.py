@@ -12,6 +12,7 @@ import pytest
 import rclpy
 from rclpy.executors import SingleThreadedExecutor
 from rclpy.qos import QoSProfile
+from ros_helpers import destroy_nodes_after_each_test
 from rosgraph_msgs.msg import Clock
 from sensor_msgs.msg import JointState
 from std_msgs.msg import String
@@ -32,6 +33,11 @@ def _js(k: int) -> JointState:
     t = T0 + k * DT
     msg.header.stamp.sec, msg.header.stamp.nanosec = divmod(t, 1_000_000_000)
     return msg
+
+
+@pytest.fixture(autouse=True)
+def _destroy_nodes(monkeypatch: pytest.MonkeyPatch):
+    yield from destroy_nodes_after_each_test(monkeypatch)
 
 
 @pytest.fixture(scope="module")

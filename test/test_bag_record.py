@@ -12,6 +12,7 @@ import rclpy
 from rclpy.executors import SingleThreadedExecutor
 from rclpy.qos import DurabilityPolicy, QoSProfile, ReliabilityPolicy
 from rclpy.serialization import deserialize_message, serialize_message
+from ros_helpers import destroy_nodes_after_each_test
 from rosbags.rosbag2 import Reader
 from rosbags.serde import SerdeError
 from rosbags.typesys import Stores, get_typestore
@@ -31,6 +32,11 @@ from walk_control.bag.samples import sample_messages
 # The run's own domain (Makefile/conftest: per process; 21 when exported by hand), so that
 # two concurrent test runs do not cross-talk.
 DOMAIN = int(os.environ.get("ROS_DOMAIN_ID", "21"))
+
+
+@pytest.fixture(autouse=True)
+def _destroy_nodes(monkeypatch: pytest.MonkeyPatch):
+    yield from destroy_nodes_after_each_test(monkeypatch)
 
 
 @pytest.fixture(scope="module")
