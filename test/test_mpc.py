@@ -95,6 +95,9 @@ def test_shipped_config_loads_and_validates() -> None:
         ("step_inward", -0.01, "step_inward"),
         ("observer_r", (1.0, 0.0), "observer_r"),
         ("solver", "", "solver"),
+        ("deviation_gain", -1.0, "deviation_gain"),
+        ("deviation_pole", 1.0, "deviation_pole"),
+        ("deviation_deadband", float("nan"), "deviation_deadband"),
     ],
 )
 def test_bad_parameters_are_refused(field: str, value: object, rule: str) -> None:
@@ -382,6 +385,43 @@ def test_large_push_moves_a_foot_to_its_bound() -> None:
     assert np.all(np.abs(res.feet[0] - sch.foot_ref[0]) <= c.params.stance_epsilon + 1e-9)
     j = 1 if sch.foot_free[1] else 2
     assert d[j, 0] == pytest.approx(-c.params.step_backward, abs=1e-6)
+
+
+def test_state_offset_poses_the_qp_from_the_offset_state_and_integrates_the_model() -> None:
+    """``state_offset``: feet and jerk are the QP's for ``x̂ + offset`` (a controller whose
+    state *is* that), while the model goes on from ``x̂``: ``x̂_{k+1} = A x̂ + B c⃛_0``."""
+    push = (-0.37, 0.0)
+    c_true, sch, X, V = _pushed_problem(push)
+    c_off, _, _, _ = _pushed_problem()
+    x = c_off.state
+    offset = np.array([[0.0, 0.0], list(push), [0.0, 0.0]])
+    ref = c_true.step(sch, X, V)
+    res = c_off.step(sch, X, V, state_offset=offset)
+    np.testing.assert_allclose(res.feet, ref.feet, atol=1e-9)
+    np.testing.assert_allclose(res.jerk, ref.jerk, atol=1e-6)
+    A, B = c_off.pred.A, c_off.pred.B
+    np.testing.assert_allclose(res.state_next, A @ x + np.outer(B, res.jerk[0]), atol=1e-12)
+    j = 1 if sch.foot_free[1] else 2
+    assert res.feet[j, 0] - sch.foot_center[j, 0] < -0.01  # the pushed state steps back
+    with pytest.raises(ValueError, match="state_offset"):
+        c_off.step(sch, X, V, state_offset=np.full((3, 2), np.nan))
+
+
+def test_stage_offset_is_the_tipping_deviation_times_the_gain() -> None:
+    """The MPC stage's offset is ``deviation_gain · (c_δ, ċ_δ, 0)`` of its tipping observer
+    (IMU CoM against the model CoM the sensors show); gain 0: no offset."""
+    from walk_control.core.mpc_stage import MpcStage
+    from walk_control.mpc_loop import NO_FEEDBACK
+
+    p = load_mpc_params().replace(deviation_gain=2.0, deviation_deadband=0.005)
+    stage = MpcStage(p, feedback=NO_FEEDBACK)
+    assert MpcStage(p.replace(deviation_gain=0.0), feedback=NO_FEEDBACK).state_offset() is None
+    stage.reset(np.zeros(2))
+    for _ in range(200):  # the IMU CoM 15 mm ahead in x of a model at rest
+        stage.tipping.update(np.array([0.015, 0.0]), np.zeros(2))
+    c, v = stage.tipping.deviation
+    np.testing.assert_allclose(c, [0.010, 0.0], atol=1e-9)  # 15 mm minus the 5 mm deadband
+    np.testing.assert_allclose(stage.state_offset(), 2.0 * np.array([c, v, [0.0, 0.0]]))
 
 
 def test_soft_qp_is_an_exact_penalty() -> None:

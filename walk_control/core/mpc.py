@@ -180,6 +180,19 @@ class MpcParams:
     min_modification: float = field(
         default=0.005, metadata={"doc": "[m] smaller changes of the next footstep are not applied"}
     )
+    deviation_gain: float = field(
+        default=0.0,
+        metadata={
+            "doc": "share of the tipping observer's deviation (c_δ, ċ_δ) of the IMU CoM from "
+            "the model added to the QP's initial state (0: off)"
+        },
+    )
+    deviation_pole: float = field(
+        default=0.7, metadata={"doc": "both poles of that deviation observer, 0 <= pole < 1"}
+    )
+    deviation_deadband: float = field(
+        default=0.005, metadata={"doc": "[m] per-axis |δ| of undisturbed walking, subtracted"}
+    )
     observer_q: tuple[float, ...] = (1.0, 1.0, 1.0)  # Q_L diagonal (4.2)
     observer_r: tuple[float, ...] = (1.0, 1.0)  # R_L diagonal
 
@@ -204,8 +217,12 @@ class MpcParams:
             "swing_deadline",
             "support_margin",
             "min_modification",
+            "deviation_gain",
+            "deviation_deadband",
         ):
             require_nonnegative(name, getattr(self, name))
+        if not (isinstance(self.deviation_pole, int | float) and 0.0 <= self.deviation_pole < 1):
+            raise ParameterError(f"deviation_pole must be in [0, 1), got {self.deviation_pole!r}")
         if not isinstance(self.warm_start, bool):
             raise ParameterError(f"warm_start must be true or false, got {self.warm_start!r}")
         if not isinstance(self.solver, str) or not self.solver:
@@ -980,17 +997,26 @@ class MpcController:
         com_ref: np.ndarray,
         com_vel_ref: np.ndarray,
         observer_error: np.ndarray | None = None,
+        state_offset: np.ndarray | None = None,
     ) -> MpcStep:
         """One cycle: QP (with fallback) from ``x̂_k``, ``x̂_{k+1} = A x̂_k + B c⃛_k + e_k``.
 
         ``com_ref``/``com_vel_ref`` (N, 2): ``X_ref``/``Ẋ_ref`` of samples ``k+1 .. k+N``
-        (:func:`com_reference_filter`). Bad shapes or non-finite inputs raise ``ValueError``
+        (:func:`com_reference_filter`). ``state_offset`` (3, 2): the QP is posed from
+        ``x̂_k + offset`` (the real state as a separate estimate sees it); the model itself
+        is integrated without it. Bad shapes or non-finite inputs raise ``ValueError``
         before anything changes; a failed QP never does (fallback, counted).
         """
         e = np.zeros((3, 2)) if observer_error is None else np.asarray(observer_error, float)
         if e.shape != (3, 2) or not np.all(np.isfinite(e)):
             raise ValueError(f"observer_error must be finite with shape (3, 2), got {e.shape}")
-        hard, fr = self.build_problem(schedule, com_ref, com_vel_ref)
+        x0 = None
+        if state_offset is not None:
+            off = np.asarray(state_offset, dtype=float)
+            if off.shape != (3, 2) or not np.all(np.isfinite(off)):
+                raise ValueError(f"state_offset must be finite with shape (3, 2), got {off.shape}")
+            x0 = self._x + off
+        hard, fr = self.build_problem(schedule, com_ref, com_vel_ref, state=x0)
         warm = self._warm(schedule, fr)  # also the "shifted" fallback
         y_warm = None if warm is None or not self.params.warm_start else self.encode(*warm, fr)
         self.counts["cycles"] += 1

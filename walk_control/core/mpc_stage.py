@@ -29,6 +29,16 @@ controllers ... analogous for MPC"): the observer 4.5 on the MPC's state ``(c, �
 Which sensors, the gain scale and the dead-time compensation (``measurement_delay``) are the
 ZMP/IP controller's :class:`~walk_control.core.stages.FeedbackParams`; the sensor
 estimates (4.1, 4.2, Fig. 4.2) are ``ControllerStage.measure`` (one home).
+
+What a push does to the real CoM reaches ``x̂`` only through that observer, i.e. scaled by the
+gain scale (0.1) and partly with the wrong sign (ZMP pinned on a heel, docs/chapter6.md §5).
+The preview arm's step modification therefore reacts to the deviation of the IMU CoM from
+the model (:class:`~walk_control.core.tipping.TippingObserver`); the MPC gets the same
+estimate (one home, its own instance, ``mpc.deviation_*``): the QP is posed from
+``x̂_k + deviation_gain · (c_δ, ċ_δ, 0)`` — footsteps and jerk planned for the state the IMU
+shows — while the model is integrated without it (absorbing it into ``x̂`` moves the joint
+command by it too, §5.1). The estimate is the one after cycle ``k−1`` (it needs the model
+CoM the previous cycle handed on).
 """
 
 from __future__ import annotations
@@ -63,6 +73,7 @@ from walk_control.core.stages import (
     SampleFeet,
     load_feedback_params,
 )
+from walk_control.core.tipping import TippingObserver, TippingParams
 from walk_control.core.zmp_reference import ZmpParams
 
 __all__ = ["AdaptedFootstep", "FootModification", "MpcStage", "MpcStageOutput"]
@@ -127,6 +138,13 @@ class MpcStage:
             kinematics,
         )
         self.kin = self._sensors.kin
+        self.tipping = TippingObserver(
+            TippingParams(pole=p.deviation_pole, deadband=p.deviation_deadband, one_sided=False),
+            self._sensors.feedback.measurement_delay,
+            p.dt,
+            p.com_height,
+            p.gravity,
+        )
         self.started = False
         self._pending: tuple[FootModification, np.ndarray] | None = None  # (mod, expected xy)
         self._dl = round(p.swing_deadline / p.dt)
@@ -144,6 +162,7 @@ class MpcStage:
     @feedback.setter
     def feedback(self, value: FeedbackParams) -> None:
         self._sensors.feedback = value
+        self.tipping.delay = value.measurement_delay
 
     def reset(self, com_xy: np.ndarray | None = None) -> None:
         """Start the model at rest at ``com_xy``; without it: forget the walk (the next
@@ -154,6 +173,7 @@ class MpcStage:
         self._history.clear()
         self._pending = None
         self.started = com_xy is not None
+        self.tipping.reset(com_xy)
         if com_xy is not None:
             self.controller.reset(com_xy)
 
@@ -277,6 +297,14 @@ class MpcStage:
         e = fb.observer_gain_scale * (self.L @ (np.array([y_com, y_zmp]) - y_model))
         return e, com, zmp, com_imu
 
+    def state_offset(self) -> np.ndarray | None:
+        """``deviation_gain · (c_δ, ċ_δ, 0)`` of the tipping observer (``None``: gain 0)."""
+        g = self.params.deviation_gain
+        if g == 0.0:
+            return None
+        c, v = self.tipping.deviation
+        return g * np.array([c, v, np.zeros(2)])
+
     def plan_step(
         self, zmp_ref: np.ndarray, timeline: FootTimeline, error: np.ndarray | None = None
     ) -> tuple[MpcStep, tuple[AdaptedFootstep, ...], FootModification | None]:
@@ -292,7 +320,7 @@ class MpcStage:
             swing_deadline_samples=self._dl,
             modifications=self._mods,
         )
-        res = c.step(sch, X_ref, V_ref, error)
+        res = c.step(sch, X_ref, V_ref, error, self.state_offset())
         # the reference of sample k becomes the newest past one (rows shift by one)
         n_past = p.reference_tail - 1
         if n_past > 0:
@@ -340,6 +368,7 @@ class MpcStage:
             raise ValueError(f"zmp_ref must be a finite (K, 2) window, got shape {w.shape}")
         e, com, zmp, com_imu = self.observer_error(measurement, stance, left_world, right_world)
         res, feet, mod = self.plan_step(zmp_ref, timeline, e)
+        self.tipping.update(com_imu, res.state_next[0])
         return MpcStageOutput(
             k=k,
             state_next=res.state_next,
