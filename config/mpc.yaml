@@ -13,9 +13,11 @@ zmp_controller:
       beta: 1.0e+8             # CoM position tracking (3.16)
       gamma: 1.0e+8            # footstep tracking (3.16): feet move only when the support demands
       stance_epsilon: 1.0e-4   # [m] the stance foot may move this much (3.30/3.31: 0.1 mm)
-      step_forward: 0.04       # [m] d^F: future foot vs its plan, along the foot, forward
-      step_backward: 0.04      # [m]   ... backward
-      step_outward: 0.05       # [m]   ... sideways away from the other foot
+      step_forward: 0.10       # [m] d^F: future foot vs its plan, along the foot, forward (the
+                               # bound Fig. 5.5 has, p_max_m; 0.04 was the binding constraint of
+                               # a 1.5 N s forward push, docs/chapter6.md §16)
+      step_backward: 0.10      # [m]   ... backward
+      step_outward: 0.10       # [m]   ... sideways away from the other foot
       step_inward: 0.02        # [m]   ... towards the other foot (0.10 - 0.02 > 0.07: no crossing)
       swing_deadline: 0.05     # [s] the swing target is fixed this long before touchdown
       support_margin: 0.0      # [m] shrinks the support rectangle on all sides
@@ -31,5 +33,12 @@ zmp_controller:
       reference_tail: 60       # samples of reference ZMP beyond the horizon for X_ref
       min_modification: 0.005  # [m] smaller changes of the next footstep are not applied (with
                                # sensor noise the QP's next foot dithers by ~1 mm per cycle)
+      deviation_gain: [1.5, 1.5]   # QP posed from x̂ + gain·(c_δ, ċ_δ, 0) of the tipping observer
+                               # (IMU CoM vs model, core/tipping.py), along/across the stance foot;
+                               # 0: the push only through the observer (gain scale 0.1). 1.5: a
+                               # 1.5 N s forward push survives at 4/4 push times (0 and 1: the
+                               # first falls; [1.5, 1.0]: the third), docs/chapter6.md §16
+      deviation_pole: 0.7      # both poles of that deviation observer (swing_leg tipping.pole)
+      deviation_deadband: 0.005  # [m] per axis, subtracted (swing_leg tipping.deadband)
       observer_q: [1.0, 1.0, 1.0]  # Q_L (diagonal) of the MPC observer (4.2)
       observer_r: [1.0, 1.0]       # R_L (diagonal)

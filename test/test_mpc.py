@@ -95,7 +95,8 @@ def test_shipped_config_loads_and_validates() -> None:
         ("step_inward", -0.01, "step_inward"),
         ("observer_r", (1.0, 0.0), "observer_r"),
         ("solver", "", "solver"),
-        ("deviation_gain", -1.0, "deviation_gain"),
+        ("deviation_gain", (1.0, -1.0), "deviation_gain"),
+        ("deviation_gain", (1.0,), "deviation_gain"),
         ("deviation_pole", 1.0, "deviation_pole"),
         ("deviation_deadband", float("nan"), "deviation_deadband"),
     ],
@@ -375,9 +376,11 @@ def test_solution_satisfies_every_constraint(push) -> None:
 
 
 def test_large_push_moves_a_foot_to_its_bound() -> None:
-    """A 2 N·s backward push (0.37 m/s, 6.5): the next free foot steps back to the d^F bound;
-    the stance foot stays."""
-    c, sch, X, V = _pushed_problem((-0.37, 0.0))
+    """A 2 N·s backward push (0.37 m/s, 6.5): the next free foot steps back to the d^F bound
+    (40 mm here; the shipped 100 mm is not reached by this push), the stance foot stays."""
+    c, sch, X, V = _pushed_problem(
+        (-0.37, 0.0), params=load_mpc_params().replace(step_backward=0.04)
+    )
     res = c.step(sch, X, V)
     assert res.status == "optimal"
     d = res.feet - sch.foot_center
@@ -408,20 +411,25 @@ def test_state_offset_poses_the_qp_from_the_offset_state_and_integrates_the_mode
 
 
 def test_stage_offset_is_the_tipping_deviation_times_the_gain() -> None:
-    """The MPC stage's offset is ``deviation_gain · (c_δ, ċ_δ, 0)`` of its tipping observer
-    (IMU CoM against the model CoM the sensors show); gain 0: no offset."""
+    """The MPC stage's offset is ``G (c_δ, ċ_δ, 0)`` of its tipping observer (IMU CoM against
+    the model CoM the sensors show), ``G`` the gains along/across the stance foot; 0: none."""
     from walk_control.core.mpc_stage import MpcStage
     from walk_control.mpc_loop import NO_FEEDBACK
 
-    p = load_mpc_params().replace(deviation_gain=2.0, deviation_deadband=0.005)
+    p = load_mpc_params().replace(deviation_gain=(2.0, 0.5), deviation_deadband=0.005)
     stage = MpcStage(p, feedback=NO_FEEDBACK)
-    assert MpcStage(p.replace(deviation_gain=0.0), feedback=NO_FEEDBACK).state_offset() is None
+    off = MpcStage(p.replace(deviation_gain=(0.0, 0.0)), feedback=NO_FEEDBACK)
+    assert off.state_offset() is None
     stage.reset(np.zeros(2))
     for _ in range(200):  # the IMU CoM 15 mm ahead in x of a model at rest
         stage.tipping.update(np.array([0.015, 0.0]), np.zeros(2))
     c, v = stage.tipping.deviation
     np.testing.assert_allclose(c, [0.010, 0.0], atol=1e-9)  # 15 mm minus the 5 mm deadband
-    np.testing.assert_allclose(stage.state_offset(), 2.0 * np.array([c, v, [0.0, 0.0]]))
+    np.testing.assert_allclose(stage.state_offset(), [2.0 * c, 2.0 * v, [0.0, 0.0]])
+    # stance foot turned by 90°: the x deviation is across it
+    np.testing.assert_allclose(
+        stage.state_offset(math.pi / 2), [0.5 * c, 0.5 * v, [0.0, 0.0]], atol=1e-12
+    )
 
 
 def test_soft_qp_is_an_exact_penalty() -> None:

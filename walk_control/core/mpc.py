@@ -180,11 +180,11 @@ class MpcParams:
     min_modification: float = field(
         default=0.005, metadata={"doc": "[m] smaller changes of the next footstep are not applied"}
     )
-    deviation_gain: float = field(
-        default=0.0,
+    deviation_gain: tuple[float, ...] = field(
+        default=(0.0, 0.0),
         metadata={
-            "doc": "share of the tipping observer's deviation (c_δ, ċ_δ) of the IMU CoM from "
-            "the model added to the QP's initial state (0: off)"
+            "doc": "share (along, across the stance foot) of the tipping observer's deviation "
+            "(c_δ, ċ_δ) of the IMU CoM from the model added to the QP's initial state (0: off)"
         },
     )
     deviation_pole: float = field(
@@ -217,7 +217,6 @@ class MpcParams:
             "swing_deadline",
             "support_margin",
             "min_modification",
-            "deviation_gain",
             "deviation_deadband",
         ):
             require_nonnegative(name, getattr(self, name))
@@ -227,11 +226,12 @@ class MpcParams:
             raise ParameterError(f"warm_start must be true or false, got {self.warm_start!r}")
         if not isinstance(self.solver, str) or not self.solver:
             raise ParameterError(f"solver must be a backend name, got {self.solver!r}")
-        for name in ("observer_q", "observer_r"):
+        for name in ("observer_q", "observer_r", "deviation_gain"):
             if not isinstance(getattr(self, name), tuple):
                 raise ParameterError(f"{name} must be a tuple of numbers")
         _check_weights("observer_q", self.observer_q, 3, definite=False)
         _check_weights("observer_r", self.observer_r, 2, definite=True)
+        _check_weights("deviation_gain", self.deviation_gain, 2, definite=False)
 
     @property
     def omega(self) -> float:

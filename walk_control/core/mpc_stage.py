@@ -35,10 +35,11 @@ gain scale (0.1) and partly with the wrong sign (ZMP pinned on a heel, docs/chap
 The preview arm's step modification therefore reacts to the deviation of the IMU CoM from
 the model (:class:`~walk_control.core.tipping.TippingObserver`); the MPC gets the same
 estimate (one home, its own instance, ``mpc.deviation_*``): the QP is posed from
-``x̂_k + deviation_gain · (c_δ, ċ_δ, 0)`` — footsteps and jerk planned for the state the IMU
-shows — while the model is integrated without it (absorbing it into ``x̂`` moves the joint
-command by it too, §5.1). The estimate is the one after cycle ``k−1`` (it needs the model
-CoM the previous cycle handed on).
+``x̂_k + G (c_δ, ċ_δ, 0)`` (``G``: ``deviation_gain`` along and across the stance foot) —
+footsteps and jerk planned for the state the IMU shows — while the model is integrated
+without it (absorbing it into ``x̂`` moves the joint command by it too, §5.1). The
+estimate is the one after cycle ``k−1`` (it needs the model CoM the previous cycle handed
+on).
 """
 
 from __future__ import annotations
@@ -297,13 +298,17 @@ class MpcStage:
         e = fb.observer_gain_scale * (self.L @ (np.array([y_com, y_zmp]) - y_model))
         return e, com, zmp, com_imu
 
-    def state_offset(self) -> np.ndarray | None:
-        """``deviation_gain · (c_δ, ċ_δ, 0)`` of the tipping observer (``None``: gain 0)."""
+    def state_offset(self, yaw: float = 0.0) -> np.ndarray | None:
+        """``G (c_δ, ċ_δ, 0)`` of the tipping observer, ``G = R diag(deviation_gain) Rᵀ`` with
+        ``R`` the stance foot's yaw (``None``: both gains 0)."""
         g = self.params.deviation_gain
-        if g == 0.0:
+        if not any(g):
             return None
-        c, v = self.tipping.deviation
-        return g * np.array([c, v, np.zeros(2)])
+        c, s = math.cos(yaw), math.sin(yaw)
+        R = np.array([[c, -s], [s, c]])
+        G = R @ np.diag(g) @ R.T
+        dc, dv = self.tipping.deviation
+        return np.array([G @ dc, G @ dv, np.zeros(2)])
 
     def plan_step(
         self, zmp_ref: np.ndarray, timeline: FootTimeline, error: np.ndarray | None = None
@@ -320,7 +325,7 @@ class MpcStage:
             swing_deadline_samples=self._dl,
             modifications=self._mods,
         )
-        res = c.step(sch, X_ref, V_ref, error, self.state_offset())
+        res = c.step(sch, X_ref, V_ref, error, self.state_offset(float(sch.foot_yaw[0])))
         # the reference of sample k becomes the newest past one (rows shift by one)
         n_past = p.reference_tail - 1
         if n_past > 0:
