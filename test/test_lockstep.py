@@ -103,10 +103,13 @@ def test_ticks_resend_restart_and_diagnostics(graph) -> None:
     _send(pubs, "/a", 249)  # the bridge re-publishes the newest tick
     assert spin(lambda: node.counters["republished"] == 1)
     assert node.out.sent[-1] == node.out.sent[-2] and node.counters["computed"] == 250
-    assert spin(lambda: len(diags) >= 3)
+    # per tick once per second of stamp time; a tick waiting long in wall time (a loaded
+    # machine) publishes its diagnostics again while it waits: same stamp, counted once here
+    distinct = lambda: list(dict.fromkeys(stamp_to_ns(d.header.stamp) // TICK_NS for d in diags))  # noqa: E731
+    assert spin(lambda: len(distinct()) >= 3)
     stamps = [stamp_to_ns(d.header.stamp) // TICK_NS for d in diags]
     print("diagnostics at ticks", stamps, node.counters)
-    assert stamps[:3] == [0, 100, 200]
+    assert distinct()[:3] == [0, 100, 200]
     # time goes back: a simulation reset
     _send(pubs, "/b", 0, 5.0)  # the new run's first message, before the one that shows it
     _send(pubs, "/a", 0, 5.0)

@@ -399,7 +399,7 @@ def test_closed_loop_stands_3s_with_sim_bridge(ros) -> None:
     planner = add(FakePlanner(ctrl.stage.params.preview_samples + 1, ctrl.stage.params.com_height))
     bridge = add(SimBridgeNode())
     t0 = time.monotonic()
-    ok = spin_until(executor, lambda: bridge.obs.tick >= 300 or bridge.obs.truth.fallen, 90.0)
+    ok = spin_until(executor, lambda: bridge.obs.tick >= 300 or bridge.obs.truth.fallen, 300.0)
     wall = time.monotonic() - t0
     obs = bridge.obs
     st = np.array([m.position for m in planner.states])
@@ -544,7 +544,7 @@ def test_full_graph_reproduces_walk_loop(ros) -> None:
         add(IkNode()),
     ]
     bridge = add(SimBridgeNode(NaoWorld))
-    assert spin_until(executor, lambda: len(drv.commands) >= n_ticks, 180.0)
+    assert spin_until(executor, lambda: len(drv.commands) >= n_ticks, 600.0)
     params = load_walk_params()
     params = replace(params, tipping=replace(params.tipping, deadband=deadband))
     log = run_walk(profile, n_ticks * 0.01, planner_params=params)

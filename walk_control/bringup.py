@@ -321,7 +321,7 @@ class Graph:
         params_files: Sequence[str | Path] = (),
         config_dir: str | Path = CONFIG_DIR,
         launcher: str = "module",
-        startup_timeout: float = 20.0,
+        startup_timeout: float = 60.0,  # a generous bound: imports take > 20 s at load 19
         stop_timeout: float = 5.0,
         spin: str = "thread",
         parameter_services: bool | None = None,

@@ -46,7 +46,7 @@ def add_arguments(parser: argparse.ArgumentParser) -> None:
     parser.add_argument(
         "--script", action="store_true", help="start the installed console scripts"
     )
-    parser.add_argument("--startup-timeout", type=float, default=20.0, help="[s]")
+    parser.add_argument("--startup-timeout", type=float, default=60.0, help="[s]")
 
 
 def parse_param(text: str) -> tuple[str, str, Any]:
