@@ -505,6 +505,13 @@ class LockstepNode(LeanNode):
         previous-tick inputs: the tick computed last), never one it would create."""
         pending = self.sync.pending
         last = self.sync.last_fired
+        # never a tick ahead of time: firing it would drop an older tick that is still to
+        # complete (stale) — the bridge waits for that tick's command: the lockstep graph
+        # stalled for good after a burst of malformed messages stamped t_(k+1) — nor one the
+        # bridge has not published yet (the sim clock; the pattern generator's reference for
+        # t_(k+1) waits in the synchroniser before the bridge's tick k+1)
+        oldest = min(pending) if pending else None
+        clock_ns = self.get_clock().now().nanoseconds if self._time_source_running() else None
         # a tick whose every input came malformed is real too (else it would never fire)
         held: dict[int, set[str]] = {}
         for ns, topic in self._held_bad:
@@ -522,6 +529,10 @@ class LockstepNode(LeanNode):
                 self._reject(i, reason)  # the real one is in (it came first)
                 continue
             real = ns in pending or ns in complete
+            if not i.previous and (
+                (oldest is not None and ns > oldest) or (clock_ns is not None and ns > clock_ns)
+            ):
+                real = False  # not yet: its time comes after the older tick's
             if (i.previous and ns != self._last_sent) or (not i.previous and not real):
                 if i.previous and self._last_sent is not None and ns < self._last_sent:
                     del self._held_bad[key]
