@@ -67,6 +67,16 @@ sim_bridge:
     diagnostics_period: 1.0   # /sim/diagnostics period [s wall]
     max_lag: 50               # realtime: ticks behind wall time before skipping ahead (overrun)
     latency_skip: 1.0         # [s wall] latency sampled from 1 s after the first command on
+    command_hold_timeout: 0.5 # realtime: no command this long [s wall] -> the walking pose
+    # a tick stepped without its command (late, missing; docs/operations.md, Late commands):
+    late_policy: extrapolate  # extrapolate (the last two commands' trajectory) | hold
+    late_extrapolate_ticks: 5 # extrapolated for at most this many ticks in a row, then held
+    # fault injection: a tick chosen with this probability (seeded, per tick: the same ticks
+    # whatever the timing) starts a delay of fault_delay_ticks ticks whose commands arrive
+    # after their deadlines (0: off)
+    fault_delay_fraction: 0.0
+    fault_delay_ticks: 1
+    fault_seed: 0
     record_gif: ""            # path of a GIF to write at shutdown ("" = off)
     record_every: 5           # GIF: one frame every n ticks
     record_width: 320

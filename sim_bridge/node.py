@@ -50,6 +50,7 @@ from sensor_msgs.msg import Imu, JointState
 from std_msgs.msg import Header, String
 
 from sim_bridge.backend import Observation, World
+from sim_bridge.late import LATE_POLICIES, DelayInjector, LateCommandPolicy
 from sim_bridge.params import (
     MAX_PUSH_IMPULSE,
     ObstacleParams,
@@ -105,6 +106,15 @@ class BridgeParams:
     # realtime: no /joint_commands this long [s wall] -> the bridge commands the walking pose
     # (feet side by side under the hips, CoM at c_z: the pose the robot spawns in) and says so
     command_hold_timeout: float = 0.5
+    # a tick whose command missed its deadline (sim_bridge.late, docs/operations.md):
+    # extrapolate the last commands' trajectory for at most late_extrapolate_ticks, then hold
+    late_policy: str = "extrapolate"
+    late_extrapolate_ticks: int = 5
+    # fault injection (off at 0): a tick chosen with this probability starts a delay of
+    # fault_delay_ticks ticks whose commands arrive after their deadlines (seeded, per tick)
+    fault_delay_fraction: float = 0.0
+    fault_delay_ticks: int = 1
+    fault_seed: int = 0
     record_gif: str = ""
     record_every: int = 5
     record_width: int = 320
@@ -131,6 +141,29 @@ class BridgeParams:
             )
         if self.max_lag > 100_000 or self.record_every > 100_000:
             raise ParameterError("max_lag and record_every must be <= 100000")
+        if self.late_policy not in LATE_POLICIES:
+            raise ParameterError(
+                f"late_policy must be one of {LATE_POLICIES}, got {self.late_policy!r}"
+            )
+        if not (
+            isinstance(self.late_extrapolate_ticks, int) and 0 <= self.late_extrapolate_ticks <= 50
+        ):
+            raise ParameterError(
+                "late_extrapolate_ticks must be an integer in [0, 50], "
+                f"got {self.late_extrapolate_ticks!r}"
+            )
+        if not (0.0 <= self.fault_delay_fraction <= 1.0):
+            raise ParameterError(
+                f"fault_delay_fraction must be in [0, 1], got {self.fault_delay_fraction!r}"
+            )
+        if not (isinstance(self.fault_delay_ticks, int) and 1 <= self.fault_delay_ticks <= 100):
+            raise ParameterError(
+                f"fault_delay_ticks must be an integer in [1, 100], got {self.fault_delay_ticks!r}"
+            )
+        if not (isinstance(self.fault_seed, int) and 0 <= self.fault_seed < 2**32):
+            raise ParameterError(
+                f"fault_seed must be an integer in [0, 2^32), got {self.fault_seed!r}"
+            )
         if not (16 <= self.record_width <= 4096 and 16 <= self.record_height <= 4096):
             raise ParameterError("record_width and record_height must be in [16, 4096]")
 
@@ -222,6 +255,10 @@ class SimBridgeNode(LeanNode):
             "resets": 0,
             "bad_resets": 0,
             "command_losses": 0,
+            "late_commands": 0,
+            "late_extrapolated": 0,
+            "late_held": 0,
+            "injected_late": 0,
             "rejected_commands": 0,
             "callback_errors": 0,
             "param_refusals": 0,
@@ -235,6 +272,9 @@ class SimBridgeNode(LeanNode):
                 self.bridge.record_height,
                 self.sim_params.dt,
             )
+        b = self.bridge
+        self.late = LateCommandPolicy(b.late_policy, b.late_extrapolate_ticks)
+        self.injector = DelayInjector(b.fault_delay_fraction, b.fault_delay_ticks, b.fault_seed)
         self._lat = np.empty(4096)  # latency samples [s] of the whole run (across resets)
         self._lat_n = 0
         self._reset_world(self.sim_params.seed)
@@ -278,6 +318,9 @@ class SimBridgeNode(LeanNode):
         self._cmd_ns = -1  # newest /joint_commands stamp received (time restarts at a reset)
         self._pushes: list[tuple[int, float, np.ndarray, np.ndarray]] = []  # stamped, pending
         self._first_cmd: float | None = None  # wall time of the first command since the reset
+        self.late.reset()
+        # injected fault: commands held back, (release tick, stamp, message) in arrival order
+        self._delayed: list[tuple[int, int, JointState]] = []
 
     @property
     def tick_ns(self) -> int:
@@ -402,6 +445,7 @@ class SimBridgeNode(LeanNode):
         self.obs = self._world_step(targets)
         self.counts["ticks"] += 1
         self._publish_tick()
+        self._deliver_delayed()
 
     def _targets(self, msg: JointState) -> dict[str, float] | None:
         names: Sequence[str] = list(msg.name)
@@ -458,6 +502,19 @@ class SimBridgeNode(LeanNode):
     def _on_command(self, msg: JointState) -> None:
         ns = stamp_to_ns(msg.header.stamp)
         trace.mark("sim_bridge.cmd", ns)
+        if self.started and ns >= 0 and ns % self.dt_ns == 0:
+            release = self.injector.release_tick(ns // self.dt_ns)
+            if release is not None and release > self.obs.tick:
+                # the injected fault: this command reaches the bridge only after its deadline
+                self.counts["injected_late"] += 1
+                self._delayed.append((release, ns, msg))
+                if self.bridge.mode == "lockstep" and ns == self.tick_ns:
+                    self._step_late()  # the deadline of tick k passes without its command
+                return
+        self._receive(ns, msg)
+
+    def _receive(self, ns: int, msg: JointState) -> None:
+        """A ``/joint_commands`` message reaches the bridge (on time or late)."""
         targets = self._targets(msg)
         self._record_latency(ns)
         if self.bridge.mode == "realtime":
@@ -469,12 +526,19 @@ class SimBridgeNode(LeanNode):
                 self._holding = False
                 self.get_logger().info("joint commands back: the walk drives the robot again")
             if targets:
-                self._apply_targets(targets)
+                if self.started and ns < self.tick_ns:  # its deadline has passed
+                    self._late_arrival(ns, targets)
+                else:
+                    self.late.known(ns // self.dt_ns, targets)
+                    self._apply_targets(targets)
             return
         if not self.started:
             return
         if ns < self.tick_ns:
-            self.counts["stale_commands"] += 1
+            if targets and self._command_problem(targets) == "":
+                self._late_arrival(ns, targets)
+            else:
+                self.counts["stale_commands"] += 1
             return
         if ns > self.tick_ns:
             self.counts["future_commands"] += 1
@@ -486,8 +550,46 @@ class SimBridgeNode(LeanNode):
             self.log.warning("rejected", f"command for tick {self.obs.tick} rejected: {problem}")
             return
         if targets:
+            self.late.known(self.obs.tick, targets)
             self._apply_targets(targets)
         self._step(None)
+
+    def _late_arrival(self, ns: int, targets: dict[str, float]) -> None:
+        """A walk command after its tick's deadline: a point of the trajectory the late
+        policy continues (``extrapolate``), or the joints' new target (``hold``: a servo
+        takes whatever comes), unless a newer one is in."""
+        tick = ns // self.dt_ns
+        newest = self.late.newest_tick
+        if newest is not None and tick <= newest:  # e.g. a re-sent one: nothing new
+            self.counts["stale_commands"] += 1
+            return
+        self.counts["late_commands"] += 1
+        self.late.known(tick, targets)
+        if self.bridge.late_policy == "hold":
+            self._apply_targets(targets)
+
+    def _apply_late_policy(self) -> None:
+        """Tick k is stepped without its command: the late policy's targets for it."""
+        q = self.late.target(self.obs.tick)
+        if q is None:
+            self.counts["late_held"] += 1
+        else:
+            self.counts["late_extrapolated"] += 1
+            self._apply_targets(q)
+
+    def _step_late(self) -> None:
+        """Lockstep, injected fault: step tick k with the late policy, not its command."""
+        self._apply_late_policy()
+        self._step(None)
+
+    def _deliver_delayed(self) -> None:
+        """Injected fault: the held-back commands whose release tick has come arrive now."""
+        if not self._delayed:
+            return
+        due = [d for d in self._delayed if d[0] <= self.obs.tick]
+        self._delayed = [d for d in self._delayed if d[0] > self.obs.tick]
+        for _, ns, msg in due:
+            self._receive(ns, msg)
 
     def _command_problem(self, targets: dict[str, float] | None) -> str:
         """Lockstep steps only on a command whose every entry is a known joint with a value
@@ -516,7 +618,8 @@ class SimBridgeNode(LeanNode):
             return
         if self.bridge.step_on_timeout:
             self.counts["timeout_steps"] += 1
-            self._step(None)  # the world keeps the last command
+            self._apply_late_policy()  # tick k without its command
+            self._step(None)
         else:
             self.counts["timeouts"] += 1
             self.log.warning(
@@ -566,6 +669,7 @@ class SimBridgeNode(LeanNode):
         if due >= 1:
             if self._cmd_ns < self.tick_ns:  # tick k's command is not here: deadline missed
                 self.counts["overruns"] += 1
+                self._apply_late_policy()
             self._rt_steps += 1
             if self._next_obs is None:
                 self._step(None)
@@ -577,6 +681,7 @@ class SimBridgeNode(LeanNode):
             self.counts["ticks"] += 1
             self._publish_tick()
             self._next_obs = self._world_step(None)
+            self._deliver_delayed()
 
     # ------------------------------------------------------------------ parameters
     def _on_set_parameters(self, params: list[Any]) -> SetParametersResult:

@@ -40,6 +40,11 @@ NODE_KEYS = (
     "record_width",
     "record_height",
     "command_hold_timeout",
+    "late_policy",
+    "late_extrapolate_ticks",
+    "fault_delay_fraction",
+    "fault_delay_ticks",
+    "fault_seed",
     "use_sim_time",
     "sched_priority",  # every node process (walk_control.nodes.sched)
 )
