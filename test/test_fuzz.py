@@ -8,8 +8,11 @@ the future and at zero, malformed JSON on the ``/sim/*`` topics, huge strings) â
 traceback, no non-finite or out-of-limit value reaches ``/joint_commands`` from the walk, the
 rejections are counted in ``/diagnostics``, and the robot does not fall.
 
-The default run is short (~2 000 messages per topic); ``FUZZ_SOAK_S=<seconds of sim time>``
-runs the soak (``make fuzz-soak``).
+The fuzzer is paced by the simulation, not the wall clock: for every tick it sees it sends
+``PER_TICK`` malformed messages per topic (the ticks it did not see are made up at the next
+one), so the count per topic is ``PER_TICK`` x the ticks walked whatever the machine's speed,
+and the walk is long enough for ``TARGET`` per topic. The default run is short (~15 s sim);
+``FUZZ_SOAK_S=<seconds of sim time>`` runs the soak (``make fuzz-soak``).
 """
 
 from __future__ import annotations
@@ -25,10 +28,12 @@ import pytest
 pytestmark = pytest.mark.slow
 
 SOAK_S = float(os.environ.get("FUZZ_SOAK_S", "0") or 0)
-WALK_S = SOAK_S or 15.0
-PER_CALL = 2  # malformed messages per topic every 20 ms of wall time
+PER_TICK = 2  # malformed messages per topic per tick of sim time
 TARGET = 2500  # per topic in the default run
 START_TICK = 50
+#: [s sim] the default walk: TARGET per topic from START_TICK on, plus 1 s of margin (the
+#: fuzzer sees the last ticks after the bridge stepped them)
+WALK_S = SOAK_S or max(15.0, (START_TICK + math.ceil(TARGET / PER_TICK)) / 100 + 1.0)
 FUZZ_FRAME = "fuzz"
 HUGE = "x" * 100_000
 
@@ -81,7 +86,7 @@ class Fuzzer:
         self.commands: list[Any] = []  # /joint_commands of the walk (not ours)
         self.diagnostics: dict[str, dict[str, str]] = {}
         self.k = -1
-        n.create_timer(0.02, self._fuzz)
+        self._fuzzed = START_TICK - 1  # the newest tick fuzzed
         n.create_subscription(JointState, "/joint_states", self._on_tick, LOCKSTEP_QOS)
         n.create_subscription(JointState, "/joint_commands", self._on_command, LOCKSTEP_QOS)
         for topic in ("/diagnostics", "/sim/diagnostics"):
@@ -98,15 +103,21 @@ class Fuzzer:
     def _on_tick(self, msg: Any) -> None:
         if msg.header.frame_id != "torso":  # the bridge's, not ours
             return
-        self.k = round((msg.header.stamp.sec * 1_000_000_000 + msg.header.stamp.nanosec) / 1e7)
+        k = round((msg.header.stamp.sec * 1_000_000_000 + msg.header.stamp.nanosec) / 1e7)
+        if k <= self.k:  # a re-published tick
+            return
+        self.k = k
+        self._fuzz()
 
     def _fuzz(self) -> None:
-        """On a wall timer (independent of how many ticks this process sees): stamps around
-        the newest real tick, up to TARGET per topic (more in the soak)."""
-        if self.k < START_TICK or (not SOAK_S and min(self.sent.values()) >= TARGET):
+        """Per new tick seen: PER_TICK per topic for it and every tick since the last one
+        seen (a burst when this process fell behind), stamps around the newest real tick."""
+        if self.k < START_TICK:
             return
+        ticks = self.k - self._fuzzed
+        self._fuzzed = self.k
         for topic, make in MAKERS.items():
-            for _ in range(PER_CALL):
+            for _ in range(PER_TICK * ticks):
                 i = self.sent[topic]  # per topic: every variant of every topic comes
                 self.pubs[topic].publish(make(i, self.k))
                 self.sent[topic] += 1
@@ -464,7 +475,7 @@ def test_fuzz_every_input_topic_of_the_walking_graph(tmp_path: Path) -> None:
     for name, ex in run.exits.items():
         print(f"  exit {name}: {ex}")
     # at least the required number per input topic
-    need = 2000 if not SOAK_S else 0
+    need = TARGET if not SOAK_S else 0
     assert min(fz.sent.values()) >= need, fz.sent
     # no node died, every one ended cleanly, none logged a traceback
     assert all(ex.clean for ex in run.exits.values()), run.exits

@@ -13,6 +13,12 @@ Asserted: no fall, it walked, the rate is 100 Hz ± 1 %, and the missed deadline
 engineers' jobs can take both cores for several ms at a time; the printed count is the honest
 figure.
 
+Late commands (docs/operations.md): ``GRAPH_REALTIME_FAULT=<fraction>`` injects the bridge's
+seeded fault (``fault_delay_fraction``; ``GRAPH_REALTIME_FAULT_TICKS`` its ``fault_delay_ticks``,
+default 1) and ``GRAPH_REALTIME_LATE_POLICY`` chooses the arm (``extrapolate``, the default, or
+the naive ``hold``); the injected commands count as missed deadlines and are excluded from
+the missed-fraction bound (printed with the policy's counters).
+
 Opt-in (``GRAPH_REALTIME=1``): whether a wall-clock 100 Hz cycle holds depends on the machine's
 load, not only on this code; a timing test that is red for everyone whenever the machine is
 busy hides real failures. Set ``GRAPH_REALTIME_SECONDS`` to shorten or lengthen the walk
@@ -33,6 +39,9 @@ WARMUP_S = 1.0
 SPEED = 0.1
 #: Documented bound for a shared, loaded 2-core machine (see the module docstring).
 MAX_MISSED_FRACTION = 0.02
+FAULT = float(os.environ.get("GRAPH_REALTIME_FAULT", "0") or 0)
+FAULT_TICKS = int(os.environ.get("GRAPH_REALTIME_FAULT_TICKS", "1") or 1)
+LATE_POLICY = os.environ.get("GRAPH_REALTIME_LATE_POLICY", "extrapolate")
 
 
 @pytest.mark.slow
@@ -71,6 +80,13 @@ def test_realtime_walk_60s(tmp_path: Path, layout: str) -> None:
     rt_yaml = REALTIME_PARAMS
     walk = [s for s in specs if s.name != "sim_bridge"]
     bridge_only = [s for s in specs if s.name == "sim_bridge"]
+    fault = {
+        "sim_bridge": {
+            "late_policy": LATE_POLICY,
+            "fault_delay_fraction": FAULT,
+            "fault_delay_ticks": FAULT_TICKS,
+        }
+    }
     stack = contextlib.ExitStack()
     if layout == "walk_composed":
         stack.enter_context(
@@ -78,7 +94,12 @@ def test_realtime_walk_60s(tmp_path: Path, layout: str) -> None:
         )
         specs = bridge_only
     graph = Graph(
-        specs, mode="processes", domain_id=domain, params_files=[rt_yaml], out_dir=tmp_path
+        specs,
+        mode="processes",
+        domain_id=domain,
+        params_files=[rt_yaml],
+        out_dir=tmp_path,
+        params=fault,
     )
     ctx = rclpy.Context()
     with stack, graph:
@@ -141,6 +162,7 @@ def test_realtime_walk_60s(tmp_path: Path, layout: str) -> None:
     t_last, last = diag[-1]
     ticks = int(last["ticks"]) - int(base["ticks"])
     missed = int(last["overruns"]) - int(base["overruns"])
+    injected = int(last.get("injected_late", 0)) - int(base.get("injected_late", 0))
 
     # the bridge's own wall clock: rate_hz = ticks / wall seconds since tick 0
     def since_tick0(kv: dict) -> float:
@@ -155,9 +177,11 @@ def test_realtime_walk_60s(tmp_path: Path, layout: str) -> None:
         f"deadlines {missed} of {ticks} ticks (whole run {last['overruns']}, "
         f"lag skips {last.get('lag_skips')}); chain latency median {last['latency_median_ms']} ms,"
         f" p99 {last['latency_p99_ms']} ms, n {last['latency_n']}; walked {walked:.2f} m; "
-        f"fell={state['fell']}; load avg {os.getloadavg()[0]:.2f}"
+        f"fell={state['fell']}; load avg {os.getloadavg()[0]:.2f}; late policy {LATE_POLICY}, "
+        f"injected late {injected} (fraction {FAULT}, {FAULT_TICKS} ticks), extrapolated "
+        f"{last.get('late_extrapolated')}, held {last.get('late_held')}"
     )
     assert not state["fell"]
     assert abs(rate - 100.0) <= 1.0
     assert walked > 0.5 * SPEED * WALK_SECONDS  # it walked (START and stops take time)
-    assert missed <= MAX_MISSED_FRACTION * ticks
+    assert missed - injected <= MAX_MISSED_FRACTION * ticks

@@ -30,6 +30,7 @@ def run_once(
     fault_seed: int,
     domain_id: int,
     out: Path,
+    extrapolate_ticks: int = 5,
 ) -> dict[str, Any]:
     """One lockstep walk (1 s stand, then 0.1 m/s) with the fault; its outcome."""
     from walk_control.tools.demo_graph import run_profile_on_graph
@@ -39,6 +40,7 @@ def run_once(
     params = {
         "sim_bridge": {
             "late_policy": policy,
+            "late_extrapolate_ticks": int(extrapolate_ticks),
             "fault_delay_fraction": float(fraction),
             "fault_delay_ticks": int(delay_ticks),
             "fault_seed": int(fault_seed),
@@ -62,6 +64,7 @@ def run_once(
         "policy": policy,
         "fraction": fraction,
         "delay_ticks": delay_ticks,
+        "extrapolate_ticks": extrapolate_ticks,
         "fault_seed": fault_seed,
         "fell": bool(rep["fell"]),
         "duration_s": float(rep["duration_s"]),
@@ -80,6 +83,7 @@ def main(argv: list[str] | None = None) -> int:
     ap.add_argument("--seconds", type=float, default=60.0, help="walking time [s sim]")
     ap.add_argument("--fraction", type=float, default=0.05)
     ap.add_argument("--delay-ticks", type=int, default=1)
+    ap.add_argument("--extrapolate-ticks", type=int, default=5)
     ap.add_argument("--seeds", type=int, nargs="+", default=[1])
     ap.add_argument("--layouts", nargs="+", default=["processes", "composed"])
     ap.add_argument("--policies", nargs="+", default=["extrapolate", "hold"])
@@ -100,6 +104,7 @@ def main(argv: list[str] | None = None) -> int:
                         fault_seed=seed,
                         domain_id=args.domain_id,
                         out=Path(tmp) / f"{layout}-{policy}-{seed}",
+                        extrapolate_ticks=args.extrapolate_ticks,
                     )
                     results.append(r)
                     print(json.dumps(r), flush=True)
