@@ -142,3 +142,43 @@ def test_bridge_lockstep_late_commands_extrapolated_or_held(ros) -> None:
             assert c["late_extrapolated"] >= len(late) and c["late_held"] <= 2
         else:
             assert c["late_held"] >= len(late) and c["late_extrapolated"] == 0
+
+
+def test_bridge_realtime_injected_late_commands(ros) -> None:
+    """Real time (kinematic mock world, not pipelined): an injected command is held back past
+    its deadline, the step counts as a missed deadline and takes the late policy's targets —
+    ``extrapolate``: the ramp continued (the joints of k+1 are the command of k), ``hold``:
+    the command of k-1. A share of the comparisons is allowed to miss: the machine's load
+    makes natural misses too (then the older command is the newest there)."""
+    executor, add = ros
+    inj = DelayInjector(0.05, 1, 5)
+    for policy in ("extrapolate", "hold"):
+        over = {"mode": "realtime", "late_policy": policy, "fault_delay_fraction": 0.05}
+        over["fault_seed"] = 5
+        bridge = add(
+            SimBridgeNode(
+                MockWorld,
+                node_name=f"rt_bridge_{policy}",
+                parameter_overrides=[Parameter(k, value=v) for k, v in over.items()],
+            )
+        )
+        ramp = add(Ramp())
+        t0 = time.monotonic()
+        while bridge.obs.tick < 600 and time.monotonic() - t0 < 30.0:
+            executor.spin_once(timeout_sec=0.005)
+        c = dict(bridge.counts)
+        executor.remove_node(bridge)
+        executor.remove_node(ramp)
+        bridge.destroy_node()
+        ramp.destroy_node()
+        late = [
+            k for k in range(10, 590) if inj.release_tick(k) is not None and k + 1 in ramp.seen
+        ]
+        want = {k: ramp.yaw(k) if policy == "extrapolate" else ramp.yaw(k - 1) for k in late}
+        hits = [k for k in late if ramp.seen[k + 1] == pytest.approx(want[k], abs=1e-12)]
+        print(
+            policy, {k: c[k] for k in ("ticks", "overruns", "injected_late")}, len(hits), len(late)
+        )
+        assert len(late) >= 15 and c["injected_late"] >= 1  # a late one is not held again
+        assert c["overruns"] >= c["injected_late"]
+        assert len(hits) >= 0.8 * len(late)
