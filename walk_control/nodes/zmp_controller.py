@@ -153,6 +153,7 @@ class ZmpControllerNode(LockstepNode):
         self.stage = self._make_stage(defaults)
         self._last_ref: np.ndarray | None = None
         self._last_feet: SampleFeet | None = None
+        self._last_timeline: Any = None  # the last usable footsteps (FootTimeline)
         self._timelines = TimelineCache()
         self.last_output: ControllerOutput | None = None
         self.pub_state = self.create_publisher(JointState, "/walk/controller_state", LOCKSTEP_QOS)
@@ -270,8 +271,10 @@ class ZmpControllerNode(LockstepNode):
         ref = self._reference(msgs["/walk/zmp_reference"])
         if ref is None:
             return None
+        timeline = self._last_timeline
         try:
             timeline = self._timelines.get(msgs["/walk/footsteps"], stage.params.dt)
+            self._last_timeline = timeline
             targets = self._targets_of(stamp_ns, msgs.get("/walk/foot_targets"))
             feet, planned = stage.feet(sample_of(stamp_ns, stage.params.dt), timeline, targets)
             if planned:
@@ -280,8 +283,8 @@ class ZmpControllerNode(LockstepNode):
         except ValueError as exc:
             self.counters["bad_footsteps"] += 1
             self.log.warning("footsteps", f"footsteps rejected: {exc}")
-            if self._last_feet is None:
-                return None
+            if self._last_feet is None or timeline is None:
+                return None  # unusable footsteps: the last good timeline (none yet: skip)
         feet = self._last_feet
         meas, bad = measurement_from_msgs(
             msgs["/joint_states"], msgs["/imu"], msgs["/fsr/raw"], tuple(stage.kin.joint_limits)
