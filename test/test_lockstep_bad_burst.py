@@ -43,7 +43,9 @@ class Sum(LockstepNode):
             dt=0.01,
         )
 
-    def compute(self, stamp_ns: int, msgs: dict) -> Outputs:
+    def compute(self, stamp_ns: int, msgs: dict) -> Outputs | None:
+        if msgs["/a"].point.x == 99.0:  # a valid message the node cannot use: no outputs
+            return None
         self.computed.append((stamp_ns // TICK_NS, msgs["/a"].point.x + msgs["/b"].point.x))
         return []
 
@@ -100,3 +102,20 @@ def test_malformed_burst_for_the_next_tick_does_not_drop_the_current_one(sum_gra
     print("computed", node.computed, "counters", node.counters)
     assert node.computed == [(0, 3.0), (1, 3.0), (2, 3.0)]
     assert node.sync.counters.dropped_stale == 0
+
+
+def test_a_tick_without_outputs_is_computed_again_when_re_published(sum_graph) -> None:
+    """A tick whose compute produced nothing (skipped, or failed) is computed again when its
+    restart topic is re-published (the bridge's watchdog), with the new message: before, the
+    re-publish re-sent nothing and the lockstep graph waited for that tick for ever."""
+    node, pubs, spin = sum_graph
+    pubs["/b"].publish(_msg(0, 2.0))
+    pubs["/a"].publish(_msg(0, 99.0))
+    assert spin(lambda: node.counters["skipped"] == 1)
+    assert node.computed == []
+    pubs["/a"].publish(_msg(0, 1.0))  # tick 0 re-published
+    assert spin(lambda: node.computed == [(0, 3.0)]), (node.computed, node.counters)
+    assert node.counters["recomputed"] == 1
+    pubs["/a"].publish(_msg(0, 1.0))  # again: now re-sent, not computed
+    assert spin(lambda: node.counters["republished"] == 1)
+    assert node.computed == [(0, 3.0)]

@@ -211,6 +211,7 @@ class LockstepNode(LeanNode):
                 "join_refused",
                 "takeover_timeouts",
                 "bad_takeover_msgs",
+                "recomputed",
                 *counters,
             ],
             0,
@@ -223,6 +224,7 @@ class LockstepNode(LeanNode):
         self.ahead_counter = ""
         self._ahead: int | None = None  # the tick last fired ahead of its current inputs
         self._sent: dict[int, Outputs] = {}  # the messages of the newest ticks
+        self._skipped: tuple[int, dict[str, Any]] | None = None  # newest tick, no outputs
         self._arrived: set[str] = set()  # topics that delivered the newest fired stamp
         self._previous: dict[str, dict[int, Any]] = {}
         self._previous_seen = False  # the chain runs: wait for the previous-tick inputs
@@ -579,7 +581,15 @@ class LockstepNode(LeanNode):
                 return
             self._restart(ns)
         elif last is not None and ns == last:
-            if i.topic in self._arrived:  # the same tick again: the bridge re-published it
+            skipped = self._skipped
+            if i.topic in self._arrived and skipped is not None and skipped[0] == ns:
+                # re-published, and the tick produced nothing (compute skipped or failed):
+                # compute it again with the new message — else lockstep waits for ever
+                skipped[1][i.topic] = msg
+                self._skipped = None
+                self.counters["recomputed"] += 1
+                self._fire(ns, dict(skipped[1]))
+            elif i.topic in self._arrived:  # the same tick again: the bridge re-published it
                 self._resend(ns)
             else:  # came after its tick was computed without it (ahead, or optional)
                 self._arrived.add(i.topic)
@@ -625,6 +635,7 @@ class LockstepNode(LeanNode):
         self._held_bad.clear()
         self.sync.reset()
         self._sent.clear()
+        self._skipped = None
         self._arrived = set()
         for store in self._previous.values():
             store.clear()
@@ -721,7 +732,9 @@ class LockstepNode(LeanNode):
         trace.mark(self.node_name + ".computed", stamp_ns)
         if out is None:
             self.counters["skipped"] += 1
+            self._skipped = (stamp_ns, msgs)
             return
+        self._skipped = None
         for pub, m in out:
             pub.publish(m)
         trace.mark(self.node_name + ".out", stamp_ns)
