@@ -482,8 +482,11 @@ def test_fuzz_every_input_topic_of_the_walking_graph(tmp_path: Path) -> None:
     for log in (tmp_path / "logs").glob("*.log"):
         text = log.read_text(errors="replace")
         assert "Traceback" not in text, f"{log.name}: {text[text.find('Traceback') :][:2000]}"
-    # the robot walked on
-    assert not rep["fell"] and rep["duration_s"] >= WALK_S - 0.5
+    # the robot walked on: the bridge's sim time (the collector in this loaded process may
+    # not have taken the last messages before the graph stopped)
+    bridge_t = float(fz.diagnostics.get("sim_bridge", {}).get("time", "nan"))
+    print(f"bridge sim time {bridge_t:.2f} s, collected {rep['duration_s']:.2f} s")
+    assert not rep["fell"] and bridge_t >= WALK_S - 0.5
     # the walk's joint commands: finite, inside the joint limits, every joint
     limits = NaoKinematics().joint_limits
     assert len(fz.commands) > 200  # those this loaded process received
