@@ -18,6 +18,15 @@ once simulates k+1 -> k+2 with the newest command (the world queues d - 1 more).
 the lockstep plant with the same d, but physics no longer eats into the walk's 10 ms: the
 deadline for the command stamped t_k is the publication of tick k+1, a full period later.
 
+Late commands (sim_bridge.late, docs/operations.md): a tick stepped without its command (real
+time: a missed deadline; lockstep: ``step_on_timeout`` or the injected fault) gets the late
+policy's targets — the last two commands' trajectory extrapolated for at most
+``late_extrapolate_ticks``, then held (``late_policy: hold``: held at once); a command that
+comes after its deadline is a point of that trajectory, not applied (``hold``: applied).
+The fault ``fault_delay_fraction`` holds the commands of seeded ticks back past their
+deadlines: in lockstep the bridge then steps at once with the policy (deterministic), in real
+time it delivers them after the step they missed.
+
 Latency (both modes): per tick, the wall time from the first publication of tick k's sensors
 to the arrival of the ``/joint_commands`` stamped t_k (every sample of the run from
 ``latency_skip`` wall seconds after the first command on — before, the nodes are still
