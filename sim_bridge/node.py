@@ -513,11 +513,14 @@ class SimBridgeNode(LeanNode):
         trace.mark("sim_bridge.cmd", ns)
         if self.started and ns >= 0 and ns % self.dt_ns == 0:
             release = self.injector.release_tick(ns // self.dt_ns)
+            lockstep = self.bridge.mode == "lockstep"
+            if lockstep and release is not None and self._command_problem(self._targets(msg)):
+                release = None  # a malformed one: rejected as usual, it steps nothing
             if release is not None and release > self.obs.tick:
                 # the injected fault: this command reaches the bridge only after its deadline
                 self.counts["injected_late"] += 1
                 self._delayed.append((release, ns, msg))
-                if self.bridge.mode == "lockstep" and ns == self.tick_ns:
+                if lockstep and ns == self.tick_ns:
                     self._step_late()  # the deadline of tick k passes without its command
                 return
         self._receive(ns, msg)
