@@ -514,6 +514,8 @@ class LockstepNode(LeanNode):
         # t_(k+1) waits in the synchroniser before the bridge's tick k+1)
         oldest = min(pending) if pending else None
         clock_ns = self.get_clock().now().nanoseconds if self._time_source_running() else None
+        if not clock_ns:  # no /clock yet (a node fed without the bridge): no time to go by
+            clock_ns = None
         # a tick whose every input came malformed is real too (else it would never fire)
         held: dict[int, set[str]] = {}
         for ns, topic in self._held_bad:
