@@ -211,6 +211,7 @@ class LockstepNode(LeanNode):
                 "join_refused",
                 "takeover_timeouts",
                 "bad_takeover_msgs",
+                "recomputed",
                 *counters,
             ],
             0,
@@ -223,6 +224,7 @@ class LockstepNode(LeanNode):
         self.ahead_counter = ""
         self._ahead: int | None = None  # the tick last fired ahead of its current inputs
         self._sent: dict[int, Outputs] = {}  # the messages of the newest ticks
+        self._skipped: tuple[int, dict[str, Any]] | None = None  # newest tick, no outputs
         self._arrived: set[str] = set()  # topics that delivered the newest fired stamp
         self._previous: dict[str, dict[int, Any]] = {}
         self._previous_seen = False  # the chain runs: wait for the previous-tick inputs
@@ -505,6 +507,15 @@ class LockstepNode(LeanNode):
         previous-tick inputs: the tick computed last), never one it would create."""
         pending = self.sync.pending
         last = self.sync.last_fired
+        # never a tick ahead of time: firing it would drop an older tick that is still to
+        # complete (stale) — the bridge waits for that tick's command: the lockstep graph
+        # stalled for good after a burst of malformed messages stamped t_(k+1) — nor one the
+        # bridge has not published yet (the sim clock; the pattern generator's reference for
+        # t_(k+1) waits in the synchroniser before the bridge's tick k+1)
+        oldest = min(pending) if pending else None
+        clock_ns = self.get_clock().now().nanoseconds if self._time_source_running() else None
+        if not clock_ns:  # no /clock yet (a node fed without the bridge): no time to go by
+            clock_ns = None
         # a tick whose every input came malformed is real too (else it would never fire)
         held: dict[int, set[str]] = {}
         for ns, topic in self._held_bad:
@@ -522,6 +533,10 @@ class LockstepNode(LeanNode):
                 self._reject(i, reason)  # the real one is in (it came first)
                 continue
             real = ns in pending or ns in complete
+            if not i.previous and (
+                (oldest is not None and ns > oldest) or (clock_ns is not None and ns > clock_ns)
+            ):
+                real = False  # not yet: its time comes after the older tick's
             if (i.previous and ns != self._last_sent) or (not i.previous and not real):
                 if i.previous and self._last_sent is not None and ns < self._last_sent:
                     del self._held_bad[key]
@@ -568,7 +583,15 @@ class LockstepNode(LeanNode):
                 return
             self._restart(ns)
         elif last is not None and ns == last:
-            if i.topic in self._arrived:  # the same tick again: the bridge re-published it
+            skipped = self._skipped
+            if i.topic in self._arrived and skipped is not None and skipped[0] == ns:
+                # re-published, and the tick produced nothing (compute skipped or failed):
+                # compute it again with the new message — else lockstep waits for ever
+                skipped[1][i.topic] = msg
+                self._skipped = None
+                self.counters["recomputed"] += 1
+                self._fire(ns, dict(skipped[1]))
+            elif i.topic in self._arrived:  # the same tick again: the bridge re-published it
                 self._resend(ns)
             else:  # came after its tick was computed without it (ahead, or optional)
                 self._arrived.add(i.topic)
@@ -614,6 +637,7 @@ class LockstepNode(LeanNode):
         self._held_bad.clear()
         self.sync.reset()
         self._sent.clear()
+        self._skipped = None
         self._arrived = set()
         for store in self._previous.values():
             store.clear()
@@ -710,7 +734,9 @@ class LockstepNode(LeanNode):
         trace.mark(self.node_name + ".computed", stamp_ns)
         if out is None:
             self.counters["skipped"] += 1
+            self._skipped = (stamp_ns, msgs)
             return
+        self._skipped = None
         for pub, m in out:
             pub.publish(m)
         trace.mark(self.node_name + ".out", stamp_ns)
