@@ -191,10 +191,7 @@ class LockstepNode(LeanNode):
         super().__init__(name, **kwargs)
         self.node_name = name
         self.normal = tuple(normal)
-        # [s wall] nodes set it from their parameters. A bound on a dead producer, not a rate:
-        # a loaded machine (two test suites side by side, load 19) delays a live producer's
-        # message by more than 1 s, and going on without it changes the lockstep run
-        self.wait_timeout = 5.0
+        self.wait_timeout = 1.0  # [s wall] nodes set it from their parameters
         self.wait_for_previous = True
         self.counters: dict[str, int] = dict.fromkeys(
             [

@@ -115,7 +115,7 @@ class PatternNodeParams:
         },
     )
     modification_timeout: float = field(
-        default=5.0,
+        default=1.0,
         metadata={"range": (0.0, 3600.0), "doc": "[s wall] give up waiting for the modification"},
     )
     markers_every: int = field(
