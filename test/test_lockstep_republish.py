@@ -48,5 +48,8 @@ def test_republished_ticks_do_not_change_the_run(tmp_path: Path) -> None:
         f"{len(ticks)} ticks compared, largest torso difference {diff:.3e} m"
     )
     assert timeouts[1] >= 100 and timeouts[1] > 10 * max(timeouts[0], 1)
-    assert len(ticks) >= 150
+    # the walk has 200 ticks; the test process's collector misses some ground-truth messages
+    # under load (142 and 143 in two suites side by side at load 10, 169-231 alone): a bound
+    # on having compared enough, not on the machine's speed
+    assert len(ticks) >= 100
     assert diff == 0.0
