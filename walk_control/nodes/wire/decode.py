@@ -21,6 +21,7 @@ the lockstep node counts and logs them as rejected (``LockstepNode._on_raw``).
 
 from __future__ import annotations
 
+import importlib
 import struct
 import sys
 from array import array
@@ -169,12 +170,6 @@ def _little(data: bytes) -> bool:
     return _LITTLE_HOST and len(data) >= 4 and data[0] == 0 and data[1] == 1
 
 
-def _fallback(data: bytes, msg_type: Any) -> Any:
-    from rclpy.serialization import deserialize_message
-
-    return deserialize_message(bytes(data), msg_type)
-
-
 def _count(view: memoryview, pos: int) -> tuple[int, int]:
     """A sequence count / string length (aligned to 4) and the position after it."""
     pos = (pos + 3) & ~3
@@ -210,7 +205,14 @@ def _doubles(view: memoryview, pos: int) -> tuple[array, int]:
     return out, pos
 
 
-def _decode(fn: Any, data: bytes) -> Any:
+def _decode(fn: Any, data: bytes, rclpy_type: tuple[str, str]) -> Any:
+    """``fn`` on the body of a little-endian buffer; any other goes to rclpy's deserializer
+    (``rclpy_type``: module and class of the message, imported only then)."""
+    if not _little(data):
+        from rclpy.serialization import deserialize_message
+
+        module, name = rclpy_type
+        return deserialize_message(bytes(data), getattr(importlib.import_module(module), name))
     try:
         return fn(memoryview(data)[4:])  # CDR alignment counts from the body's start
     except (struct.error, IndexError) as exc:
@@ -219,10 +221,6 @@ def _decode(fn: Any, data: bytes) -> Any:
 
 def joint_state_from_cdr(data: bytes) -> Any:
     """``sensor_msgs/JointState`` (``/joint_states``, ``/fsr/raw``, ``/walk/controller_state``)."""
-    if not _little(data):
-        from sensor_msgs.msg import JointState
-
-        return _fallback(data, JointState)
 
     def read(view: memoryview) -> JointStateView:
         header, pos = _header(view)
@@ -233,7 +231,7 @@ def joint_state_from_cdr(data: bytes) -> Any:
         effort, _ = _doubles(view, pos)
         return JointStateView(header, names, position, velocity, effort)
 
-    return _decode(read, data)
+    return _decode(read, data, ("sensor_msgs.msg", "JointState"))
 
 
 # the last names block per count: a topic's names repeat every tick, so parsing them (26
@@ -261,24 +259,16 @@ def _names(data: bytes, view: memoryview, pos: int, n: int) -> tuple[list[str], 
 
 def imu_from_cdr(data: bytes) -> Any:
     """``sensor_msgs/Imu`` (``/imu``)."""
-    if not _little(data):
-        from sensor_msgs.msg import Imu
-
-        return _fallback(data, Imu)
 
     def read(view: memoryview) -> ImuView:
         header, pos = _header(view)
         return ImuView(header, _IMU.unpack_from(view, (pos + 7) & ~7))
 
-    return _decode(read, data)
+    return _decode(read, data, ("sensor_msgs.msg", "Imu"))
 
 
 def pose_array_from_cdr(data: bytes) -> Any:
     """``geometry_msgs/PoseArray`` (``/walk/foot_targets``)."""
-    if not _little(data):
-        from geometry_msgs.msg import PoseArray
-
-        return _fallback(data, PoseArray)
 
     def read(view: memoryview) -> PoseArrayView:
         header, pos = _header(view)
@@ -293,15 +283,11 @@ def pose_array_from_cdr(data: bytes) -> Any:
                 pos += 56
         return PoseArrayView(header, poses)
 
-    return _decode(read, data)
+    return _decode(read, data, ("geometry_msgs.msg", "PoseArray"))
 
 
 def point_cloud2_from_cdr(data: bytes) -> Any:
     """``sensor_msgs/PointCloud2`` (``/walk/zmp_reference``)."""
-    if not _little(data):
-        from sensor_msgs.msg import PointCloud2
-
-        return _fallback(data, PointCloud2)
 
     def read(view: memoryview) -> PointCloud2View:
         header, pos = _header(view)
@@ -330,4 +316,4 @@ def point_cloud2_from_cdr(data: bytes) -> Any:
             header, height, width, fields, is_bigendian, point_step, row_step, cloud_data, is_dense
         )
 
-    return _decode(read, data)
+    return _decode(read, data, ("sensor_msgs.msg", "PointCloud2"))
