@@ -241,7 +241,8 @@ def test_bad_inputs_counted(graph) -> None:
     for k in range(3):
         _, tl = ps.tick(k, (0.1, 0.0, 0.0))
         steps = timeline_to_path(tl, DT, sample_time(k, DT))
-        state, imu = state_msg(k, com, np.zeros((3, 2))), imu_msg(k, 0.0, 0.0)
+        imu_com = np.array([0.5, 0.0]) if k == 2 else np.zeros(2)  # 0.5 m off: implausible
+        state, imu = state_msg(k, com, np.zeros((3, 2)), imu_com), imu_msg(k, 0.0, 0.0)
         if k == 1:
             steps.poses[0].header.frame_id = "somewhere"
             state.position[0] = float("nan")
@@ -250,6 +251,7 @@ def test_bad_inputs_counted(graph) -> None:
     print(sl.counters)
     assert sl.counters["bad_footsteps"] == 1 and sl.counters["bad_controller_state"] == 1
     assert sl.counters["bad_imu"] == 1 and sl.counters["ticks"] == 3
+    assert sl.counters["bad_imu_com"] == 1  # k = 2 (k = 1 had no usable state at all)
     (res,) = sl.set_parameters([Parameter("step_modification.p_max_m", value=-1.0)])
     print("p_max_m -1 ->", res.reason)
     assert not res.successful and "p_max_m" in res.reason

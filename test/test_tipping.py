@@ -92,6 +92,19 @@ def test_bad_input_is_rejected_and_counted() -> None:
     assert np.all(np.isfinite(tip.deviation[0]))
 
 
+def test_no_imu_com_is_no_deviation_and_not_a_rejection() -> None:
+    """A controller whose CoM source is not the IMU hands on ``None``: no e_T, nothing counted,
+    and the model history still follows (the first IMU CoM after it compares with the right
+    sample)."""
+    tip = _observer(deadband=0.0, measurement_delay=1)
+    tip.reset(np.zeros(2))
+    for k in range(5):
+        assert not np.any(tip.update(None, np.array([0.01 * k, 0.0])))
+    assert tip.rejected == 0
+    e = tip.update(np.array([0.03, 0.0]), np.array([0.05, 0.0]))  # shows model[3] = 0.03
+    assert tip.rejected == 0 and not np.any(e)
+
+
 @pytest.mark.parametrize(
     "kw",
     [{"pole": 1.0}, {"pole": -0.1}, {"deadband": -0.001}, {"deadband": math.nan}, {"enabled": 1}],

@@ -877,8 +877,7 @@ class SwingLegStage:
         left, right, com_height = self.feet(k, timeline, torso_tilt)
         e_T = None if controller_error is None else np.asarray(controller_error, dtype=float)
         if model_com is not None:
-            imu = np.full(2, np.nan) if imu_com is None else imu_com
-            e_tip = self.tipping.update(imu, model_com)
+            e_tip = self.tipping.update(imu_com, model_com)
             if self.tipping.params.enabled and e_T is not None:
                 e_T = e_tip
         elif self.tipping.params.enabled:

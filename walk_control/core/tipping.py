@@ -104,7 +104,8 @@ class TippingObserver:
     Call :meth:`update` once per cycle after the controller step, with the IMU CoM measured
     at ``k`` and the model CoM ``ĉ_{k+1}`` the controller has just handed on; the observer
     keeps the last ``measurement_delay + 1`` of those to compare with the sample the sensors
-    show. Non-finite input gives ``e_T = 0`` and is counted in ``rejected``.
+    show. Non-finite input gives ``e_T = 0`` and is counted in ``rejected``; no IMU CoM at
+    all (``None``: the controller's CoM source is not the IMU) gives ``e_T = 0`` uncounted.
     """
 
     def __init__(
@@ -147,9 +148,9 @@ class TippingObserver:
         """``c_δ + ċ_δ / ω`` [m]: how far the capture point is off the model's."""
         return self.c + self.v / self.omega
 
-    def update(self, com_imu: np.ndarray, model_com_next: np.ndarray) -> np.ndarray:
+    def update(self, com_imu: np.ndarray | None, model_com_next: np.ndarray) -> np.ndarray:
         """``e_T`` (3, 2) of this cycle (rows c, ċ, p; columns x, y)."""
-        y = np.asarray(com_imu, dtype=float).reshape(2)
+        y = np.full(2, np.nan) if com_imu is None else np.asarray(com_imu, dtype=float).reshape(2)
         nxt = np.asarray(model_com_next, dtype=float).reshape(2)
         shown = self._model[0] if self._model else None
         # per axis on floats: the same elementwise arithmetic as on (2,) arrays, without a
@@ -160,7 +161,7 @@ class TippingObserver:
             self._model.append(nxt.copy())
             while len(self._model) > self.delay + 1:
                 self._model.popleft()
-        if shown is None:  # first cycle without reset(com): nothing to compare with yet
+        if shown is None or com_imu is None:  # nothing to compare with (yet)
             return np.zeros((3, 2))
         if not (math.isfinite(yx) and math.isfinite(yy) and next_ok):
             self.rejected += 1

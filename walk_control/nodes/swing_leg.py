@@ -119,7 +119,13 @@ class SwingLegNode(LockstepNode):
             ),
             Input("/imu", Imu, wrap=imu_from_cdr, check=imu_problem, bad="bad_imu"),
         )
-        counters = ("modifications", "bad_footsteps", "bad_controller_state", "bad_imu")
+        counters = (
+            "modifications",
+            "bad_footsteps",
+            "bad_controller_state",
+            "bad_imu",
+            "bad_imu_com",  # ticks whose IMU CoM the tipping observer could not use (no e_T)
+        )
         normal = ("modifications", "sync_received", "sync_fired")
         super().__init__(NODE_NAME, counters=counters, normal=normal, **kwargs)
         defaults = config_defaults(NODE_NAME, ["controller.yaml", "walk.yaml"])
@@ -171,6 +177,7 @@ class SwingLegNode(LockstepNode):
         self._timeline: FootTimeline | None = None
         self._timelines = TimelineCache()  # rebuilt only when the keyframes change
         self._com: np.ndarray | None = None
+        self._tipping_rejected = 0  # the stage's count already in ``bad_imu_com``
         self.last_output = None
         self.pub_mod = self.create_publisher(Path, "/walk/step_modification", LOCKSTEP_QOS)
         self.pub_targets = self.create_publisher(PoseArray, "/walk/foot_targets", LOCKSTEP_QOS)
@@ -200,6 +207,7 @@ class SwingLegNode(LockstepNode):
         self._timeline = None
         self._timelines = TimelineCache()
         self._com = None
+        self._tipping_rejected = 0
 
     # ------------------------------------------------------------------ the tick
     def compute(self, stamp_ns: int, msgs: dict[str, Any]) -> Outputs | None:
@@ -237,6 +245,10 @@ class SwingLegNode(LockstepNode):
         except ValueError as exc:  # a timeline that does not cover k+1 (stale)
             self.log.warning("step", f"swing-leg step failed: {exc}")
             return None
+        if self.stage.tipping.rejected > self._tipping_rejected:
+            self.counters["bad_imu_com"] += self.stage.tipping.rejected - self._tipping_rejected
+            self._tipping_rejected = self.stage.tipping.rejected
+            self.log.warning("imu_com", "IMU CoM missing or implausible: no e_T this tick")
         mods = [] if out.modification is None else [out.modification.target]
         if out.modification is not None:
             self.counters["modifications"] += 1
