@@ -545,3 +545,28 @@ def test_quick_speed_search_writes_its_outputs(tmp_path: Path) -> None:
     table = (out / "table.md").read_text()
     assert "| preview | speed-gait | forward |" in table
     assert (out / "speed.png").stat().st_size > 0
+
+
+def test_speed_directions_select_the_searches() -> None:
+    """``--speed-directions`` runs only the named searches (both arms where the base-gait arm
+    runs that direction); an unknown name is a clear error, on the command line too."""
+    import argparse
+
+    from walk_control.experiments.setups import Options
+    from walk_control.experiments.speed import speed_experiment
+    from walk_control.tools.experiment import _speed_directions
+
+    exp = speed_experiment(Options(speed_directions=("right", "forward")))
+    names = sorted(t.name for t in exp.tasks)
+    assert names == [
+        "preview/fixed-gait/forward",
+        "preview/speed-gait/forward",
+        "preview/speed-gait/right",
+    ]
+    right = next(t for t in exp.tasks if t.name.endswith("/right"))
+    assert right.res == 0.01 and right.make(0.15, 0).speed == (0.0, -0.15, 0.0)
+    with pytest.raises(ValueError, match="unknown speed directions"):
+        speed_experiment(Options(speed_directions=("sideways",)))
+    assert _speed_directions("left, right,left") == ("left", "right")
+    with pytest.raises(argparse.ArgumentTypeError, match="turn-left"):
+        _speed_directions("up")

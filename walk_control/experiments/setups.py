@@ -145,6 +145,8 @@ class Options:
     directions: int | None = None
     max_impulse: float | None = None
     resolution: float | None = None
+    #: speed: the directions to search (``None``: all, or forward with ``quick``)
+    speed_directions: tuple[str, ...] | None = None
     seed: int = 0
     overrides: Overrides = field(default_factory=dict)
     quick: bool = False

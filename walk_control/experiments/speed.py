@@ -42,8 +42,9 @@ OPEN_FILTER = {
 DIRECTIONS: dict[str, tuple[tuple[float, float, float], float, float]] = {
     "forward": ((1.0, 0.0, 0.0), 0.48, 0.04),
     "backward": ((-1.0, 0.0, 0.0), 0.24, 0.04),
-    "left": ((0.0, 1.0, 0.0), 0.24, 0.04),
-    "right": ((0.0, -1.0, 0.0), 0.24, 0.04),
+    # sideways 0.01: the target (0.15) and the gait's bound (0.143) lie between 0.04 grid points
+    "left": ((0.0, 1.0, 0.0), 0.24, 0.01),
+    "right": ((0.0, -1.0, 0.0), 0.24, 0.01),
     "turn-left": ((0.0, 0.0, 1.0), 1.6, 0.2),
     "turn-right": ((0.0, 0.0, -1.0), 1.6, 0.2),
     "diagonal": ((math.sqrt(0.5), math.sqrt(0.5), 0.0), 0.40, 0.08),
@@ -87,7 +88,10 @@ def settle_time(overrides: dict[str, Any], command: tuple[float, float, float]) 
 def speed_experiment(o: Options) -> Experiment:
     """Per direction the largest commanded speed sustained ``hold`` s within 10 %."""
     hold = o.duration if o.duration is not None else (3.0 if o.quick else 20.0)
-    names = QUICK_DIRECTIONS if o.quick else tuple(DIRECTIONS)
+    names = o.speed_directions or (QUICK_DIRECTIONS if o.quick else tuple(DIRECTIONS))
+    unknown = [n for n in names if n not in DIRECTIONS]
+    if unknown:
+        raise ValueError(f"unknown speed directions {unknown}; known: {', '.join(DIRECTIONS)}")
     base = merge(OPEN_FILTER, o.overrides)
     arms = [
         Arm("speed-gait", "speed-dependent gait", WITH_SPEED_GAIT, "with"),

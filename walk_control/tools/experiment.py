@@ -51,6 +51,18 @@ def _controllers(text: str) -> tuple[str, ...]:
     return names
 
 
+def _speed_directions(text: str) -> tuple[str, ...]:
+    from walk_control.experiments.speed import DIRECTIONS
+
+    names = tuple(dict.fromkeys(n.strip() for n in text.split(",") if n.strip()))
+    bad = [n for n in names if n not in DIRECTIONS]
+    if not names or bad:
+        raise argparse.ArgumentTypeError(
+            f"expected a comma-separated list of {', '.join(DIRECTIONS)}, got {text!r}"
+        )
+    return names
+
+
 def add_arguments(p: argparse.ArgumentParser) -> None:
     p.add_argument("name", choices=(*ALL, "speed", "all"), help="which experiment")
     p.add_argument("--out", type=Path, default=Path("out/experiments"), help="output root")
@@ -75,6 +87,12 @@ def add_arguments(p: argparse.ArgumentParser) -> None:
     g.add_argument("--directions", type=int, help="push-grid: number of directions")
     g.add_argument("--max-impulse", type=float, help="[N·s] upper bound of the searches")
     g.add_argument("--resolution", type=float, help="[N·s] resolution of the searches")
+    g.add_argument(
+        "--speed-directions",
+        type=_speed_directions,
+        metavar="forward,right,...",
+        help="speed: only these directions (default: all; --quick: forward)",
+    )
     g = p.add_argument_group("obstacle / model error")
     g.add_argument("--obstacle-kind", choices=("step", "bar"))
     g.add_argument("--obstacle-height", type=float, help="[m]")
@@ -128,6 +146,7 @@ def _options(args: argparse.Namespace, overrides: dict[str, Any]) -> Any:
         directions=args.directions,
         max_impulse=args.max_impulse,
         resolution=args.resolution,
+        speed_directions=args.speed_directions,
         seed=args.seed,
         overrides=overrides,
         quick=args.quick,
