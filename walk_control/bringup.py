@@ -504,16 +504,26 @@ class Graph:
         fh.write(f"\n# --- ended by signal {int(sig)} and started again ---\n")
         fh.flush()
         spec = next(s for s in self.specs if s.name == name)
-        self._procs[name] = subprocess.Popen(
-            self.command_for(spec),
-            stdout=fh,
-            stderr=subprocess.STDOUT,
-            stdin=subprocess.DEVNULL,
-            env=self.env(),
-            start_new_session=True,
-        )
+        self._procs[name] = self._popen(self.command_for(spec), fh, self.env())
 
     # -- processes ---------------------------------------------------------------------
+    @staticmethod
+    def _popen(cmd: list[str], log: Any, env: dict[str, str]) -> subprocess.Popen:
+        """One node process: in a session of its own (a terminal's Ctrl-C reaches us only; we
+        forward it), and it dies with this process (:func:`walk_control.process.
+        parent_death_preexec`: SIGTERM when we die, also by SIGKILL; docs/operations.md)."""
+        from walk_control.process import parent_death_preexec
+
+        return subprocess.Popen(
+            cmd,
+            stdout=log,
+            stderr=subprocess.STDOUT,
+            stdin=subprocess.DEVNULL,
+            env=env,
+            start_new_session=True,
+            preexec_fn=parent_death_preexec(),
+        )
+
     def _start_processes(self) -> None:
         env = self.env()
         for spec in self.specs:
@@ -524,14 +534,7 @@ class Graph:
             cmd = self.command_for(spec)
             fh.write("# " + " ".join(cmd) + "\n")
             fh.flush()
-            self._procs[spec.name] = subprocess.Popen(
-                cmd,
-                stdout=fh,
-                stderr=subprocess.STDOUT,
-                stdin=subprocess.DEVNULL,
-                env=env,
-                start_new_session=True,  # a terminal's Ctrl-C reaches us only; we forward it
-            )
+            self._procs[spec.name] = self._popen(cmd, fh, env)
         deadline = time.monotonic() + self.startup_timeout
         waiting = {s.name: s for s in self.specs}
         min_alive = time.monotonic() + 1.0
