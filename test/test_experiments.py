@@ -322,6 +322,71 @@ def test_local_ray_runs_a_tiny_experiment(tmp_path: Path) -> None:
     assert len(list((tmp_path / "traces").glob("*.npz"))) == 2
 
 
+class _SlowRay:
+    """A stand-in for the ``ray`` module whose ``init`` fails ``failures`` times with Ray's
+    start-up timeout (as it did once at load 19) before it works."""
+
+    def __init__(self, failures: int) -> None:
+        self.failures = failures
+        self.inits: list[dict[str, Any]] = []
+        self.shutdowns = 0
+        self.up = False
+
+    def is_initialized(self) -> bool:
+        return self.up
+
+    def init(self, **kwargs: Any) -> None:
+        self.inits.append(kwargs)
+        if len(self.inits) <= self.failures:
+            raise Exception(
+                "The current node timed out during startup. This could happen because some "
+                "of the raylet failed to startup or the GCS has become overloaded."
+            )
+        self.up = True
+
+    def shutdown(self) -> None:
+        self.shutdowns += 1
+        self.up = False
+
+    def remote(self, **_: Any) -> Any:
+        return lambda f: f
+
+    def cluster_resources(self) -> dict[str, float]:
+        return {"CPU": 1.0}
+
+
+def test_ray_start_survives_a_slow_start_and_says_why_it_gives_up(monkeypatch) -> None:
+    """Ray's start-up timing out (its fixed 30 s waits, on a loaded machine) does not end
+    ``--executor ray``: it is tried again within ``start_timeout``; past that, one error
+    that names the timeout, the load, Ray's error and what to change."""
+    import sys
+
+    from walk_control.experiments.runner import ExecutorStartError, RayExecutor
+
+    slow = _SlowRay(failures=2)
+    monkeypatch.setitem(sys.modules, "ray", slow)
+    monkeypatch.delenv("RAY_gcs_server_port_wait_time_s", raising=False)
+    ex = RayExecutor(jobs=1, start_timeout=60.0)
+    assert ex.start_attempts == 3 and len(slow.inits) == 3 and slow.shutdowns == 2
+    assert slow.inits[-1]["num_cpus"] == 1 and ex.owned
+    import os
+
+    assert os.environ["RAY_gcs_server_port_wait_time_s"] == "60"
+
+    never = _SlowRay(failures=10**6)
+    monkeypatch.setitem(sys.modules, "ray", never)
+    with pytest.raises(ExecutorStartError) as err:
+        RayExecutor(address="10.0.0.1:6379", start_timeout=0.5)
+    text = str(err.value)
+    print(text)
+    assert "the Ray cluster at 10.0.0.1:6379 within 0.5 s" in text
+    assert "load average" in text and "timed out during startup" in text
+    assert "--ray-start-timeout" in text and "--executor processes" in text
+    assert len(never.inits) >= 1 and never.shutdowns == len(never.inits)
+    with pytest.raises(ValueError, match="start timeout"):
+        RayExecutor(start_timeout=float("nan"))
+
+
 # -- the command line: --quick outputs -----------------------------------------------------------
 
 RUN_KEYS = {
@@ -545,3 +610,57 @@ def test_quick_speed_search_writes_its_outputs(tmp_path: Path) -> None:
     table = (out / "table.md").read_text()
     assert "| preview | speed-gait | forward |" in table
     assert (out / "speed.png").stat().st_size > 0
+
+
+# -- the process pool ---------------------------------------------------------------------------
+
+
+def test_pool_workers_die_with_a_killed_parent() -> None:
+    """A SIGKILLed experiment process takes its pool's workers with it (PR_SET_PDEATHSIG)."""
+    import os
+    import signal
+    import subprocess
+    import sys
+    import time
+
+    if not sys.platform.startswith("linux"):
+        pytest.skip("PR_SET_PDEATHSIG is Linux's")
+    code = (
+        "import os, time\n"
+        "from walk_control.experiments.runner import ProcessExecutor\n"
+        "ex = ProcessExecutor(jobs=2)\n"
+        "futures = [ex.pool.submit(os.getpid) for _ in range(8)]\n"
+        "print('pids', *sorted({f.result() for f in futures}), flush=True)\n"
+        "time.sleep(600)\n"
+    )
+    parent = subprocess.Popen([sys.executable, "-c", code], stdout=subprocess.PIPE, text=True)
+    pids: list[int] = []
+
+    def alive(pid: int) -> bool:
+        try:
+            with open(f"/proc/{pid}/stat") as fh:
+                return fh.read().rsplit(")", 1)[1].split()[0] != "Z"
+        except FileNotFoundError:
+            return False
+
+    try:
+        line = parent.stdout.readline()
+        assert line.startswith("pids "), line
+        children = set()  # the workers (also one not yet used) and multiprocessing's tracker
+        for task in Path(f"/proc/{parent.pid}/task").iterdir():
+            children |= {int(c) for c in (task / "children").read_text().split()}
+        pids = sorted(children)
+        assert {int(p) for p in line.split()[1:]} <= children
+        assert all(alive(p) for p in pids)
+        parent.kill()
+        parent.wait(timeout=30)
+        deadline = time.monotonic() + 60.0  # an upper bound on the event, not a latency
+        while any(alive(p) for p in pids) and time.monotonic() < deadline:
+            time.sleep(0.1)
+        print("worker pids", pids, "alive:", [p for p in pids if alive(p)])
+        assert not [p for p in pids if alive(p)]
+    finally:
+        parent.kill()
+        for p in pids:
+            if alive(p):
+                os.kill(p, signal.SIGKILL)

@@ -16,6 +16,7 @@ from __future__ import annotations
 import concurrent.futures as cf
 import json
 import logging
+import math
 import multiprocessing
 import os
 import time
@@ -33,6 +34,7 @@ from walk_control.experiments.overrides import (
 )
 from walk_control.experiments.search import Task
 from walk_control.experiments.trial import RunSpec, run_trial
+from walk_control.process import die_with_parent
 
 _LOG = logging.getLogger(__name__)
 
@@ -52,8 +54,12 @@ class ProcessExecutor:
 
     def __init__(self, jobs: int | None = None) -> None:
         self.jobs = max(1, int(jobs or os.cpu_count() or 1))
+        # a worker dies with this process (also a SIGKILLed one): PR_SET_PDEATHSIG
         self.pool = cf.ProcessPoolExecutor(
-            max_workers=self.jobs, mp_context=multiprocessing.get_context("spawn")
+            max_workers=self.jobs,
+            mp_context=multiprocessing.get_context("spawn"),
+            initializer=die_with_parent,
+            initargs=(os.getpid(),),
         )
 
     @property
@@ -77,27 +83,79 @@ class ProcessExecutor:
         self.pool.shutdown(wait=True, cancel_futures=True)
 
 
+#: [s] How long ``--executor ray`` keeps trying to start (or reach) Ray before it gives up.
+#: Ray's own start-up waits are fixed (the raylet's registration 30 s, the GCS port 30 s):
+#: on a loaded machine (load 19 on 2 cores) one attempt can run out of them.
+RAY_START_TIMEOUT = 300.0
+
+
+class ExecutorStartError(RuntimeError):
+    """The executor could not be started (the message says why and what to change)."""
+
+
+def _ray_init(ray: Any, start_timeout: float, **kwargs: Any) -> int:
+    """``ray.init(**kwargs)``, tried again until ``start_timeout`` [s] has passed; returns the
+    number of attempts. Raises :class:`ExecutorStartError` naming the timeout, the load and
+    Ray's last error."""
+    if not (math.isfinite(start_timeout) and start_timeout > 0):
+        raise ValueError(f"Ray start timeout must be finite and > 0 s, got {start_timeout}")
+    # Ray's wait for its GCS port is the one of its start-up waits it lets us set
+    os.environ.setdefault("RAY_gcs_server_port_wait_time_s", str(math.ceil(start_timeout)))
+    deadline = time.monotonic() + start_timeout
+    attempt = 0
+    while True:
+        attempt += 1
+        try:
+            ray.init(**kwargs)
+            return attempt
+        except (TypeError, ValueError):  # our arguments: trying again will not help
+            raise
+        except Exception as exc:
+            last = f"{type(exc).__name__}: {exc}".rstrip(".")
+            try:
+                ray.shutdown()  # what the failed attempt started
+            except Exception:
+                pass
+        left = deadline - time.monotonic()
+        if left <= 0:
+            load = os.getloadavg()[0] if hasattr(os, "getloadavg") else float("nan")
+            address = kwargs.get("address")
+            where = f"the Ray cluster at {address}" if address else "a local Ray instance"
+            raise ExecutorStartError(
+                f"could not start {where} within {start_timeout:g} s ({attempt} attempt(s), "
+                f"load average {load:.1f}); last error: {last}. Give it longer with "
+                "--ray-start-timeout, or run with --executor processes."
+            )
+        _LOG.warning("Ray start-up attempt %d failed (%s); trying again", attempt, last)
+        time.sleep(min(1.0, left))
+
+
 class RayExecutor:
     """Runs as Ray tasks: on the cluster at ``address``, else on a local instance with
-    ``jobs`` CPUs. The workers need this package importable (installed on every node)."""
+    ``jobs`` CPUs. The workers need this package importable (installed on every node).
+    ``start_timeout`` [s]: how long to keep trying to start or reach Ray (:func:`_ray_init`)."""
 
     name = "ray"
 
-    def __init__(self, address: str | None = None, jobs: int | None = None) -> None:
+    def __init__(
+        self,
+        address: str | None = None,
+        jobs: int | None = None,
+        start_timeout: float = RAY_START_TIMEOUT,
+    ) -> None:
         import ray
 
         self.ray = ray
         self.owned = False
+        self.start_attempts = 0
         if not ray.is_initialized():
             kwargs: dict[str, Any] = {"include_dashboard": False, "log_to_driver": False}
             if address:
-                ray.init(address=address, **kwargs)
+                kwargs["address"] = address
             else:
-                ray.init(
-                    num_cpus=max(1, int(jobs or os.cpu_count() or 1)),
-                    object_store_memory=200 * 1024**2,
-                    **kwargs,
-                )
+                kwargs["num_cpus"] = max(1, int(jobs or os.cpu_count() or 1))
+                kwargs["object_store_memory"] = 200 * 1024**2
+            self.start_attempts = _ray_init(ray, start_timeout, **kwargs)
             self.owned = True
         self.remote = ray.remote(num_cpus=1)(_run)
         self.cpus = max(1, int(ray.cluster_resources().get("CPU", 1)))
@@ -132,11 +190,16 @@ class RayExecutor:
             self.ray.shutdown()
 
 
-def make_executor(kind: str, jobs: int | None = None, address: str | None = None) -> Any:
+def make_executor(
+    kind: str,
+    jobs: int | None = None,
+    address: str | None = None,
+    start_timeout: float = RAY_START_TIMEOUT,
+) -> Any:
     if kind == "processes":
         return ProcessExecutor(jobs)
     if kind == "ray":
-        return RayExecutor(address, jobs)
+        return RayExecutor(address, jobs, start_timeout)
     raise ValueError(f"executor must be 'processes' or 'ray', got {kind!r}")
 
 

@@ -14,6 +14,7 @@ from __future__ import annotations
 import argparse
 import dataclasses
 import json
+import math
 import os
 import shutil
 import sys
@@ -90,10 +91,19 @@ def add_arguments(p: argparse.ArgumentParser) -> None:
         metavar="NODE.PARAM=VALUE",
         help="parameter override for every arm, e.g. zmp_controller.observer_gain_scale=0.3",
     )
+    from walk_control.experiments.runner import RAY_START_TIMEOUT
+
     g = p.add_argument_group("execution")
     g.add_argument("--jobs", type=int, default=os.cpu_count() or 1, help="worker processes")
     g.add_argument("--executor", choices=("processes", "ray"), default="processes")
     g.add_argument("--address", help="Ray cluster address (default: a local instance)")
+    g.add_argument(
+        "--ray-start-timeout",
+        type=float,
+        default=RAY_START_TIMEOUT,
+        metavar="S",
+        help="[s] keep trying to start or reach Ray this long (default %(default)s)",
+    )
     g.add_argument(
         "--graph-check",
         action=argparse.BooleanOptionalAction,
@@ -242,7 +252,7 @@ def _print_summary(report: dict[str, Any]) -> None:
 
 def run(args: argparse.Namespace) -> int:
     from walk_control.experiments.overrides import parse_set, validate
-    from walk_control.experiments.runner import make_executor
+    from walk_control.experiments.runner import ExecutorStartError, make_executor
 
     try:
         overrides = validate(parse_set(args.set))
@@ -250,11 +260,17 @@ def run(args: argparse.Namespace) -> int:
         names = list(ALL) if args.name == "all" else [args.name]
         if args.jobs < 1:
             raise ParameterError(f"--jobs must be >= 1, got {args.jobs}")
+        if not (math.isfinite(args.ray_start_timeout) and args.ray_start_timeout > 0):
+            raise ParameterError(f"--ray-start-timeout must be > 0, got {args.ray_start_timeout}")
     except (ParameterError, ValueError) as exc:
         print(f"nao-walk experiment: {exc}", file=sys.stderr)
         return 2
     t0 = time.perf_counter()
-    executor = make_executor(args.executor, args.jobs, args.address)
+    try:
+        executor = make_executor(args.executor, args.jobs, args.address, args.ray_start_timeout)
+    except ExecutorStartError as exc:
+        print(f"nao-walk experiment: {exc}", file=sys.stderr)
+        return 1
     reports = {}
     try:
         for name in names:
