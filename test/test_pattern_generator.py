@@ -289,3 +289,103 @@ def test_params_validation_and_file():
     landed = max(plan.current.left.index, plan.current.right.index)
     with pytest.raises(ValueError, match="landed"):
         pg.apply_modification(landed, (0.01, 0.0))
+
+
+def _walking(n: int = 400) -> PatternGenerator:
+    pg = PatternGenerator()
+    for k in range(n):
+        pg.update(k, (0.1, 0.0, 0.0))
+    return pg
+
+
+def _next_step(plan, lifted: bool):
+    """The first committed STEP whose swing has (``lifted``) or has not lifted off."""
+    k = plan.k_now
+    for seg in plan.segments:
+        if seg.committed and seg.kind is SegmentKind.STEP and seg.k_end > k:
+            if (seg.k_ss <= k) == lifted:
+                return seg
+    raise AssertionError("no such step")
+
+
+def test_retime_shortens_the_swing_and_shifts_everything_after_it():
+    """A catching step: the single support of the next step cut from 30 to 18 samples; its
+    footstep and the later ones keep their places, the later segments come 12 samples
+    earlier, and the reference ZMP (5.2) follows the new timing exactly."""
+    from walk_control.core.foot_timeline import FootTimeline
+    from walk_control.core.zmp_reference import ZmpReference
+
+    pg = _walking()
+    zmp = ZmpReference(t_ss=P.t_ss, dt=P.dt)
+    before = pg.plan
+    seg = _next_step(before, lifted=False)
+    k_land = seg.k_ss + 18
+    cut = seg.k_end - k_land
+    ref_before, _ = zmp.window(before, before.k_now, 100)
+    rev = pg.revision
+    after = pg.retime(seg.swing_to.index, seg.k_ss, k_land)
+    assert pg.revision == rev + 1 and after.k_now == before.k_now
+    new = next(s for s in after.segments if s.k_start == seg.k_start)
+    assert (new.k_ss, new.k_end, new.swing_to.k_land) == (seg.k_ss, k_land, k_land)
+    assert new.swing_to.xy.tolist() == seg.swing_to.xy.tolist()
+    old_later = [s for s in before.segments if s.k_start >= seg.k_end]
+    new_later = [s for s in after.segments if s.k_start >= k_land]
+    for a, b in zip(old_later, new_later, strict=False):
+        assert (b.k_start, b.k_ss, b.k_end) == (a.k_start - cut, a.k_ss - cut, a.k_end - cut)
+        assert b.swing_to.xy.tolist() == a.swing_to.xy.tolist()
+        assert b.committed == a.committed
+    ref_after, _ = zmp.window(after, after.k_now, 100)
+    i_ss, i_land = seg.k_ss - before.k_now, k_land - before.k_now
+    # unchanged up to the lift-off, the same single-support curve over 18 samples, then the
+    # old reference 12 samples earlier
+    np.testing.assert_array_equal(ref_after[:i_ss], ref_before[:i_ss])
+    ss_old = zmp.segment_reference(seg, np.array([seg.k_ss, seg.k_end - 1]))
+    ss_new = zmp.segment_reference(new, np.array([new.k_ss]))
+    np.testing.assert_allclose(ss_new[0], ss_old[0], atol=1e-15)
+    assert np.all(np.diff(ref_after[i_ss:i_land, 0]) > 0)  # still walking forward
+    np.testing.assert_allclose(
+        ref_after[i_land : 101 - cut], ref_before[i_land + cut :], atol=1e-15
+    )
+    FootTimeline.from_plan(after)  # a valid timeline
+    # the walk goes on with the new timing (the modification of a later step still works)
+    pg.apply_modification(new_later[0].swing_to.index, (-0.01, 0.0))
+    for k in range(after.k_now + 1, after.k_now + 300):
+        plan = pg.update(k, (0.1, 0.0, 0.0))
+        FootTimeline.from_plan(plan)
+    lands = sorted({f.k_land for f in footsteps(plan.segments)})
+    assert all(b - a == P.n_ss + P.n_ds for a, b in itertools.pairwise(lands))
+
+
+def test_retime_a_swinging_foot_and_the_refusals():
+    pg = _walking()
+    plan = pg.plan
+    if not any(s.k_ss <= plan.k_now < s.k_end for s in plan.segments if s.swing_to):
+        for k in range(plan.k_now + 1, plan.k_now + 20):  # into a single support
+            plan = pg.update(k, (0.1, 0.0, 0.0))
+            if _next_step(plan, lifted=True).k_ss <= k:
+                break
+    seg = _next_step(plan, lifted=True)
+    k = plan.k_now
+    # a swinging foot: its lift-off stays (the argument is ignored), it may land earlier
+    after = pg.retime(seg.swing_to.index, k - 100, k + 2)
+    new = next(s for s in after.segments if s.k_start == seg.k_start)
+    assert (new.k_ss, new.k_end) == (seg.k_ss, k + 2)
+    same = pg.plan
+    assert pg.retime(seg.swing_to.index, seg.k_ss, k + 2) is same  # nothing to change
+    landed = max(plan.current.left.index, plan.current.right.index)
+    for args, match in [
+        ((landed, k + 1, k + 10), "re-timed|committed"),
+        ((seg.swing_to.index, seg.k_ss, k + 3), "touchdown"),  # later than planned
+        ((seg.swing_to.index, seg.k_ss, k), "touchdown"),  # now or in the past
+        ((10_000, k + 1, k + 10), "not a committed"),
+    ]:
+        with pytest.raises(ValueError, match=match):
+            pg.retime(*args)
+    assert pg.plan is same  # refused: unchanged
+    nxt = _next_step(same, lifted=False)
+    with pytest.raises(ValueError, match="lift-off"):  # later than planned
+        pg.retime(nxt.swing_to.index, nxt.k_ss + 1, nxt.k_ss + 10)
+    with pytest.raises(ValueError, match="lift-off"):  # in the past
+        pg.retime(nxt.swing_to.index, k, nxt.k_ss + 10)
+    with pytest.raises(RuntimeError, match="update"):
+        PatternGenerator().retime(2, 1, 2)

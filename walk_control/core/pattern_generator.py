@@ -588,6 +588,43 @@ class PatternGenerator:
             self._plan = self._reforecast(self._plan)
         return self.plan
 
+    def retime(self, footstep_index: int, k_liftoff: int, k_land: int) -> Plan:
+        """Re-time footstep ``footstep_index`` (a catching step): its swing lifts off at
+        ``k_liftoff`` and lands at ``k_land`` instead of as planned; every later segment
+        follows from its new touchdown (same decisions, same lengths), so the reference ZMP
+        (5.2) of the shortened segment and of everything after it is re-derived from the new
+        timing. Only a footstep whose swing has not landed can be re-timed, the lift-off only
+        while it is still ahead; ``ValueError`` (plan unchanged) otherwise.
+
+        Satz 4.3.1 covers *shifted* reference samples only; a re-timing changes the preview
+        window's samples from ``k_liftoff`` on, and the preview term (3.2) answers it with
+        ``G_d,j`` like any change of the window (measured in docs/chapter6.md, round 4).
+        """
+        if self._plan is None:
+            raise RuntimeError("call update() first")
+        k_now = self._plan.k_now
+        for j, seg in enumerate(self._committed):
+            if seg.swing_to is None or seg.swing_to.index != footstep_index:
+                continue
+            if seg.kind is not SegmentKind.STEP or seg.k_end <= k_now:
+                raise ValueError(f"footstep {footstep_index} cannot be re-timed")
+            lo = seg.k_ss if seg.k_ss <= k_now else int(k_liftoff)
+            if not (seg.k_start < lo <= seg.k_ss and lo >= min(seg.k_ss, k_now + 1)):
+                raise ValueError(f"lift-off {k_liftoff} outside ({seg.k_start}, {seg.k_ss}]")
+            if not (k_land > max(lo, k_now + 1) and k_land <= seg.k_end):
+                raise ValueError(f"touchdown {k_land} outside ({max(lo, k_now + 1)}, {seg.k_end}]")
+            if lo == seg.k_ss and k_land == seg.k_end:
+                return self.plan
+            to = replace(seg.swing_to, k_land=int(k_land))
+            self._committed[j] = replace(seg, k_ss=lo, k_end=int(k_land), swing_to=to)
+            self._committed = self._replay(
+                self._committed[: j + 1], self._committed[j + 1 :], True
+            )
+            self.revision += 1
+            self._plan = self._reforecast(self._plan)
+            return self.plan
+        raise ValueError(f"footstep {footstep_index} is not a committed future step")
+
     def _reforecast(self, old: Plan) -> Plan:
         """Rebuild the forecast after a modification, keeping the forecast's decisions."""
         likes = [s for s in old.segments if not s.committed]
