@@ -347,6 +347,11 @@ def test_retime_shortens_the_swing_and_shifts_everything_after_it():
         ref_after[i_land : 101 - cut], ref_before[i_land + cut :], atol=1e-15
     )
     FootTimeline.from_plan(after)  # a valid timeline
+    # a modification of the first future footstep (replays the later segments) keeps it
+    first = after.footsteps()[0]
+    moved = pg.apply_modification(first.index, (-0.01, 0.0))
+    kept = next(s for s in moved.segments if s.k_start == seg.k_start)
+    assert (kept.k_ss, kept.k_end) == (new.k_ss, new.k_end)
     # the walk goes on with the new timing (the modification of a later step still works)
     pg.apply_modification(new_later[0].swing_to.index, (-0.01, 0.0))
     for k in range(after.k_now + 1, after.k_now + 300):

@@ -382,10 +382,16 @@ class PatternGenerator:
 
     # -- segment sequence --------------------------------------------------------------------
     def _next(
-        self, prev: Segment, cmd: np.ndarray, stop: bool, v: np.ndarray | None = None
+        self,
+        prev: Segment,
+        cmd: np.ndarray,
+        stop: bool,
+        v: np.ndarray | None = None,
+        timing: tuple[int, int] | None = None,
     ) -> Segment:
         """The segment following ``prev`` under ``cmd``; ``stop``: plan the closing step;
-        ``v``: this planned velocity instead of the acceleration-limited command."""
+        ``v``: this planned velocity instead of the acceleration-limited command; ``timing``:
+        these ``(n_ds, n_ss)`` instead of the gait level's (a re-timed step replayed)."""
         p = self.params
         k0 = prev.k_end
         if prev.kind is SegmentKind.STOP:
@@ -415,7 +421,8 @@ class PatternGenerator:
         if v is None:
             v = np.zeros(3) if stop else self._accelerate(prev.velocity, cmd)
         level = p.level_for(v)  # the step's timing (speed-dependent gait)
-        k_ss, k_end = k0 + level.n_ds, k0 + level.n_ds + level.n_ss
+        n_ds, n_ss = (level.n_ds, level.n_ss) if timing is None else timing
+        k_ss, k_end = k0 + n_ds, k0 + n_ds + n_ss
         swing_from = prev.stance
         target = self._target(landed, landed.index + 1, v, stop, k_end)
         return Segment(
@@ -646,9 +653,12 @@ class PatternGenerator:
             seg = self._next(prev, np.zeros(3), True)
             return replace(seg, k_ss=like.k_ss, k_end=like.k_end)
         seg = self._next(prev, np.zeros(3), like.closing)
-        if like.kind is not SegmentKind.STEP or like.closing or seg.kind is not SegmentKind.STEP:
+        if like.kind is not SegmentKind.STEP or seg.kind is not SegmentKind.STEP:
             return seg
-        return self._next(prev, np.zeros(3), False, v=np.asarray(like.velocity))
+        timing = (like.k_ss - like.k_start, like.k_end - like.k_ss)  # kept if re-timed
+        if like.closing:
+            return self._next(prev, np.zeros(3), True, timing=timing)
+        return self._next(prev, np.zeros(3), False, v=np.asarray(like.velocity), timing=timing)
 
 
 # -- hand-over to a restarted planner ---------------------------------------------------------
