@@ -64,6 +64,7 @@ class WalkLog:
     right_true: list[np.ndarray] = field(default_factory=list)
     joint_commands: list[np.ndarray] = field(default_factory=list)
     modifications: list[tuple[float, int, float, float]] = field(default_factory=list)
+    retimes: list[tuple[float, int, int, int, int]] = field(default_factory=list)  # catch_step
     unreachable: int = 0
     fell: bool = False
     fall_time: float = math.nan
@@ -75,7 +76,7 @@ class WalkLog:
     def arrays(self) -> dict[str, np.ndarray]:
         out = {}
         for k, v in self.__dict__.items():
-            if isinstance(v, list) and v and k != "modifications":
+            if isinstance(v, list) and v and k not in ("modifications", "retimes"):
                 out[k] = np.asarray(v)
         return out
 
@@ -166,6 +167,9 @@ def run_walk(
             if out.modification is not None:
                 pattern.apply_modification(*out.modification.target)
                 log.modifications.append((t, out.modification.step, *out.modification.offset))
+            if out.retime is not None:
+                pattern.retime(*out.retime)
+                log.retimes.append((t, *out.retime))
             targets = out.targets(c.state_next[0])
             t_swing = time.perf_counter()
             side = ik.hip_yaw_side(k, received, targets)

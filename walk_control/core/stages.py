@@ -44,6 +44,12 @@ from typing import NamedTuple
 
 import numpy as np
 
+from walk_control.core.catch_step import (
+    CatchStepParams,
+    Retime,
+    decide_catch,
+    load_catch_step_params,
+)
 from walk_control.core.foot_timeline import FootTimeline, Swing
 from walk_control.core.gait import Plan, SegmentKind, Side
 from walk_control.core.kinematics import NaoKinematics
@@ -147,6 +153,7 @@ class WalkParams:
     modification: StepModificationParams = field(default_factory=StepModificationParams)
     orientation: OrientationParams = field(default_factory=OrientationParams)
     tipping: TippingParams = field(default_factory=TippingParams)
+    catch: CatchStepParams = field(default_factory=CatchStepParams)
     preview_samples: int = 100
     com_height: float = 0.26
     gravity: float = 9.8
@@ -182,6 +189,7 @@ def load_walk_params(
         modification=load_step_modification_params(path, controller_path),
         orientation=load_orientation_params(path, controller_path),
         tipping=load_tipping_params(path, controller_path),
+        catch=load_catch_step_params(path, controller_path),
         preview_samples=n,
         com_height=float(shared.get("com_height", 0.26)),  # type: ignore[arg-type]
         gravity=float(shared.get("gravity", 9.8)),  # type: ignore[arg-type]
@@ -400,6 +408,8 @@ class PatternStage:
         self.rejected_commands = 0
         self.modifications_applied = 0
         self.modifications_refused = 0
+        self.retimes_applied = 0
+        self.retimes_refused = 0
         self.phases: np.ndarray | None = None  # SupportPhase per sample of the last window
         self.timeline: FootTimeline | None = None
         self._timeline_segments: tuple = ()  # the plan segments self.timeline was built from
@@ -495,6 +505,31 @@ class PatternStage:
         raise ModificationRefusedError(
             f"no future {side.name.lower()} footstep landing at sample {touchdown_k} "
             f"(now {plan.k_now})"
+        )
+
+    def retime(
+        self, side: Side | int, touchdown_k: int, liftoff_k: int, new_touchdown_k: int
+    ) -> None:
+        """Re-time the footstep of ``side`` landing at ``touchdown_k`` (a catching step,
+        :mod:`walk_control.core.catch_step`): lift-off at ``liftoff_k``, touchdown at
+        ``new_touchdown_k`` (:meth:`PatternGenerator.retime`). Raises
+        :class:`ModificationRefusedError` (plan unchanged) if that footstep is not in the
+        plan's future or the timing is not possible."""
+        plan = self.plan
+        side = Side(int(side))
+        for f in plan.footsteps():
+            if f.side is side and f.k_land == int(touchdown_k) and f.k_land > plan.k_now:
+                try:
+                    self.pattern.retime(f.index, int(liftoff_k), int(new_touchdown_k))
+                except ValueError as exc:
+                    self.retimes_refused += 1
+                    raise ModificationRefusedError(str(exc)) from None
+                self.retimes_applied += 1
+                return
+        self.retimes_refused += 1
+        raise ModificationRefusedError(
+            f"no future {side.name.lower()} footstep landing at sample {touchdown_k} "
+            f"(now {plan.k_now}) to re-time"
         )
 
     def phase_name(self, kk: int | None = None) -> str:
@@ -742,6 +777,8 @@ class SwingLegOutput(NamedTuple):
     right: np.ndarray
     com_height: float
     modification: FootstepModification | None
+    #: a catching step (:mod:`walk_control.core.catch_step`), applied after ``modification``
+    retime: Retime | None = None
 
     def targets(self, com_xy: np.ndarray) -> FootTargets:
         """The foot targets with the CoM of ``x̂_{k+1}`` at ``c_z`` (``/walk/foot_targets``)."""
@@ -774,12 +811,14 @@ class SwingLegStage:
         self.gain_table = None if gain_table is None else np.asarray(gain_table, dtype=float)
         self._swings: dict[tuple[Side, int], tuple[SwingTrajectory, float]] = {}
         self._accumulated: dict[tuple[Side, int], np.ndarray] = {}
+        self._catching: set[tuple[Side, int]] = set()  # (foot, touchdown) of catching steps
         # last step's details (for the nodes and tests)
         self.support_side: Side = Side.LEFT
         self.swing_phase: float | None = None
         self.left_planned = np.zeros(6)
         self.right_planned = np.zeros(6)
         self.modifications = 0
+        self.retimes = 0
 
     @property
     def step_modification(self) -> bool:
@@ -848,12 +887,15 @@ class SwingLegStage:
             if sw is not None:
                 air = s * (sw.touchdown.k - sw.liftoff.k) * self.dt
             w = self.orientation.swing_weight(air)
+            if sw is not None and (sw.side, sw.touchdown.k) in self._catching:
+                w = 0.0  # the catching foot lands early and unlevelled (catch_step)
             st, ot = OrientationController.apply(ori, stance, other, swing_weight=w)
             left, right = (st, ot) if support is Side.LEFT else (ot, st)
         for key in [key for key in self._swings if key[1] <= kk]:
             del self._swings[key]
         for key in [key for key in self._accumulated if key[1] <= k]:
             del self._accumulated[key]
+        self._catching = {key for key in self._catching if key[1] >= kk}
         self.support_side, self.swing_phase = support, s
         return left, right, float(ori.com_height)
 
@@ -884,12 +926,30 @@ class SwingLegStage:
         elif self.tipping.params.enabled:
             e_T = None  # no model CoM: no deviation, no decision
         mod = None
+        retime = None
         if controller_adapts:
             if footstep is not None:
                 mod = self.forward(k, timeline, footstep)
         elif self.step_modification and e_T is not None:
             mod = self.decide(k, timeline, e_T)
-        return SwingLegOutput(left, right, com_height, mod)
+            if self.params.tipping.enabled:
+                retime = self.catch(k, timeline)
+        return SwingLegOutput(left, right, com_height, mod, retime)
+
+    def catch(self, k: int, timeline: FootTimeline) -> Retime | None:
+        """The catching step of tick ``k`` (:func:`~walk_control.core.catch_step.decide_catch`
+        from the tipping observer's capture-point deviation); its footstep's ``s_i`` and its
+        orientation rule move to the new touchdown."""
+        r = decide_catch(self.params.catch, k, timeline, self.tipping.capture_point_error, self.dt)
+        if r is None:
+            return None
+        old, new = (r.side, r.touchdown_k), (r.side, r.new_touchdown_k)
+        if old in self._accumulated:
+            self._accumulated[new] = self._accumulated.pop(old)
+        if self.params.catch.orientation_yields:
+            self._catching.add(new)
+        self.retimes += 1
+        return r
 
     def forward(
         self, k: int, timeline: FootTimeline, footstep: tuple[Side, int, tuple[float, float]]

@@ -140,6 +140,7 @@ def node_parameter_classes() -> dict[str, tuple[tuple[type, str], ...]]:
     Imports the node modules (rclpy), so only the process that validates pays for it."""
     from sim_bridge.node import BridgeParams
     from sim_bridge.params import SimParams
+    from walk_control.core.catch_step import CatchStepParams
     from walk_control.core.leg_ik import LegIKParams
     from walk_control.core.mpc import MpcParams
     from walk_control.core.orientation import OrientationParams
@@ -177,6 +178,7 @@ def node_parameter_classes() -> dict[str, tuple[tuple[type, str], ...]]:
             (StepModificationParams, "step_modification."),
             (OrientationParams, "orientation."),
             (TippingParams, "tipping."),
+            (CatchStepParams, "catch_step."),
         ),
         "ik": ((IkNodeParams, ""), (LegIKParams, "leg_ik."), (ArmSwingParams, "arm_swing.")),
     }

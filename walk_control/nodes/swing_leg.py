@@ -33,7 +33,7 @@ restarts.
 
 from __future__ import annotations
 
-from dataclasses import dataclass, field
+from dataclasses import dataclass, field, replace
 from typing import Any
 
 import numpy as np
@@ -41,6 +41,7 @@ from geometry_msgs.msg import PoseArray
 from nav_msgs.msg import Path
 from sensor_msgs.msg import Imu, JointState
 
+from walk_control.core.catch_step import CatchStepParams
 from walk_control.core.foot_timeline import FootTimeline
 from walk_control.core.orientation import OrientationParams
 from walk_control.core.params import require_int_at_least, require_positive
@@ -146,6 +147,13 @@ class SwingLegNode(LockstepNode):
         tipping = declare_dataclass_parameters(
             self, TippingParams, defaults=defaults, prefix="tipping.", on_change=self._on_tipping
         ).value
+        catch = declare_dataclass_parameters(
+            self,
+            CatchStepParams,
+            defaults=defaults,
+            prefix="catch_step.",
+            on_change=self._on_catch,
+        ).value
         p = self.node_params
         self.dt = p.dt
         ctrl = load_controller_params(
@@ -161,6 +169,7 @@ class SwingLegNode(LockstepNode):
             modification=modification,
             orientation=orientation,
             tipping=tipping,
+            catch=catch,
             preview_samples=p.preview_samples,
             com_height=p.com_height,
             gravity=ctrl.gravity,
@@ -194,6 +203,10 @@ class SwingLegNode(LockstepNode):
 
     def _on_tipping(self, value: TippingParams) -> None:
         self.stage.tipping.params = value
+
+    def _on_catch(self, value: CatchStepParams) -> None:
+        self.planner_params = replace(self.planner_params, catch=value)
+        self.stage.params = replace(self.stage.params, catch=value)
 
     def on_restart(self, stamp_ns: int) -> None:
         self.stage = SwingLegStage(self.planner_params, self.gain_table)

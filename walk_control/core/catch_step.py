@@ -1,0 +1,141 @@
+"""The catching step: a late push answered by *when* the next foot lands, not only where.
+
+Fig. 5.5 moves footsteps (4.3); it cannot move a foot that lands within ``swing_deadline``,
+and the step after it lands a whole single support later (0.39 s with the shipped gait). A 2
+N·s push 0.08–0.19 s before a touchdown tilts the robot 30° in that time (docs/chapter6.md
+§13: no footstep *position* saved these pushes). The catching step shortens the timing of
+the next step instead:
+
+- trigger: while walking (with ``only_in_swing`` only while a foot swings) the tipping
+  observer's capture-point deviation ``|c_δ + ċ_δ/ω|``
+  (:attr:`TippingObserver.capture_point_error`) exceeds ``threshold``;
+- the step re-timed is the first footstep that has not lifted off (after a swinging foot,
+  the next one): its double support ends ``double_support`` after the other foot's
+  touchdown (at most as planned), its single support lasts ``single_support`` instead of
+  ``T_ss``; the pattern generator re-derives everything after it
+  (:meth:`PatternGenerator.retime`), the swing trajectory is sampled over the shorter time;
+- ``orientation_yields``: the orientation controller's phase 1 (5.5) does not hold the
+  catching foot up by the measured tilt (so that it lands level): it lands early and
+  unlevelled, as the plan puts it relative to the torso.
+
+Part of step modification: off with ``step_modification.enabled: false``. Our addition, not
+the dissertation's (its Fig. 5.5 has fixed timing).
+"""
+
+from __future__ import annotations
+
+import math
+from dataclasses import dataclass, field
+from pathlib import Path
+from typing import NamedTuple
+
+import numpy as np
+
+from walk_control.core.foot_timeline import FootTimeline
+from walk_control.core.gait import Side, SupportPhase
+from walk_control.core.params import (
+    ParameterError,
+    from_mapping,
+    require_positive,
+    walk_section,
+)
+
+SECTION = "swing_leg"
+PREFIX = "catch_step."
+
+__all__ = ["CatchStepParams", "Retime", "decide_catch", "load_catch_step_params"]
+
+
+@dataclass(frozen=True)
+class CatchStepParams:
+    """``swing_leg: catch_step.*`` of ``config/walk.yaml``."""
+
+    enabled: bool = field(
+        default=False, metadata={"doc": "re-time the next step after a late push"}
+    )
+    threshold: float = field(
+        default=0.03,
+        metadata={"doc": "[m] capture-point deviation |c_δ + ċ_δ/ω| that triggers it"},
+    )
+    single_support: float = field(
+        default=0.18, metadata={"doc": "[s] single support of the catching step"}
+    )
+    double_support: float = field(
+        default=0.08,
+        metadata={"doc": "[s] at most this double support before it (after the touchdown)"},
+    )
+    only_in_swing: bool = field(
+        default=False,
+        metadata={"doc": "trigger only while a foot swings (else also in double support)"},
+    )
+    orientation_yields: bool = field(
+        default=True,
+        metadata={"doc": "no phase-1 tilt compensation (5.5) of the catching foot"},
+    )
+
+    def __post_init__(self) -> None:
+        for name in ("enabled", "only_in_swing", "orientation_yields"):
+            if not isinstance(getattr(self, name), bool):
+                raise ParameterError(f"catch_step.{name} must be a bool")
+        for name in ("threshold", "single_support", "double_support"):
+            v = getattr(self, name)
+            if not isinstance(v, int | float) or not math.isfinite(v):
+                raise ParameterError(f"catch_step.{name} must be a finite number, got {v!r}")
+            require_positive(f"catch_step.{name}", v)
+        if not self.single_support >= 0.02:
+            raise ParameterError(
+                f"catch_step.single_support must be >= 0.02 s, got {self.single_support}"
+            )
+
+
+def load_catch_step_params(
+    path: str | Path | None = None, controller_path: str | Path | None = None
+) -> CatchStepParams:
+    """CatchStepParams from ``config/walk.yaml`` (``swing_leg: catch_step.*``)."""
+    values = walk_section(path, controller_path, SECTION)
+    return from_mapping(CatchStepParams, values, source=str(path or "walk.yaml"), prefix=PREFIX)
+
+
+class Retime(NamedTuple):
+    """The re-timing of the footstep of ``side`` landing at ``touchdown_k``: lift-off at
+    ``liftoff_k``, touchdown at ``new_touchdown_k`` (:meth:`PatternStage.retime`)."""
+
+    side: Side
+    touchdown_k: int
+    liftoff_k: int
+    new_touchdown_k: int
+
+
+def decide_catch(
+    params: CatchStepParams,
+    k: int,
+    timeline: FootTimeline,
+    capture_point_error: np.ndarray,
+    dt: float,
+) -> Retime | None:
+    """The catching step of tick ``k`` (see the module), ``None`` if none is due.
+
+    A step already as short as ``single_support`` is not re-timed again, so a disturbance
+    re-times each step at most once."""
+    if not params.enabled:
+        return None
+    cp = np.asarray(capture_point_error, dtype=float).reshape(2)
+    if not (math.hypot(float(cp[0]), float(cp[1])) > params.threshold):
+        return None
+    kk = k + 1  # the sample whose feet this tick commands
+    if params.only_in_swing and timeline.phase(kk) is SupportPhase.DOUBLE:
+        return None
+    if timeline.is_standing(kk):
+        return None
+    for lo, td, _ in timeline.future_keyframes(kk):
+        if lo.k <= kk + 1:  # in the air, or lifting off before the plan can change
+            continue
+        n_ss = max(round(params.single_support / dt), 2)
+        n_ds = max(round(params.double_support / dt), 1)
+        landed = timeline.ground_keyframe(td.side.other, lo.k).k  # the other foot's touchdown
+        liftoff = min(lo.k, max(landed + n_ds, kk + 2))
+        touchdown = liftoff + n_ss
+        if touchdown >= td.k:
+            return None
+        return Retime(td.side, td.k, liftoff, touchdown)
+    return None
