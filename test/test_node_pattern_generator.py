@@ -233,16 +233,23 @@ def test_lockstep_waits_for_the_modification_and_applies_it(graph) -> None:
     print("planned without the modification:", waited)
     assert not waited
     new_xy = (float(f.pose[0]) + 0.02, float(f.pose[1]) - 0.01)
+    # with a catching step's re-timing of the same footstep (applied after the modification)
+    k_td = f.k_liftoff + 18
+    retime = [(f.side, f.k_touchdown, f.k_liftoff, k_td)]
     drv.mod.publish(
-        modifications_to_path([(f.side, f.k_touchdown, new_xy)], DT, sample_time(k_walk - 1, DT))
+        modifications_to_path(
+            [(f.side, f.k_touchdown, new_xy)], DT, sample_time(k_walk - 1, DT), retime
+        )
     )
     assert spin_until(executor, lambda: k_walk in drv.refs and k_walk in drv.steps, 2.0)
     after = timeline_from_path(drv.steps[k_walk], DT)
-    moved = next(g for g in after.future_steps(k_walk) if g.k_touchdown == f.k_touchdown)
-    later = [g for g in after.future_steps(k_walk) if g.k_touchdown > f.k_touchdown]
-    print(f"footstep {f.side.name} @ {f.k_touchdown}: {f.pose[:2]} -> {moved.pose[:2]}")
-    assert moved.pose[:2] == pytest.approx(new_xy, abs=1e-12)
+    moved = next(g for g in after.future_steps(k_walk) if g.k_touchdown == k_td)
+    later = [g for g in after.future_steps(k_walk) if g.k_touchdown > k_td]
+    print(f"footstep {f.side.name} @ {f.k_touchdown}: {f.pose[:2]} -> {moved.pose[:2]} @ {k_td}")
+    assert moved.pose[:2] == pytest.approx(new_xy, abs=1e-12) and moved.side is f.side
+    assert moved.k_liftoff == f.k_liftoff
     assert pg.counters["modifications_applied"] == 1 and later
+    assert pg.counters["retimes_applied"] == 1
     # the wall-clock timeout: no modification for tick k_walk
     pg.set_parameters([Parameter("modification_timeout", value=0.2)])
     t0 = time.monotonic()

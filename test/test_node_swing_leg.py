@@ -262,7 +262,10 @@ def test_conversions_round_trip_and_refusals() -> None:
     from walk_control.core.gait import Side
     from walk_control.nodes.wire.controller_state import controller_error_from_msg
     from walk_control.nodes.wire.sensors import tilt_from_imu
-    from walk_control.nodes.wire.step_modification import modifications_to_path
+    from walk_control.nodes.wire.step_modification import (
+        modifications_to_path,
+        retimes_from_path,
+    )
 
     ps = PatternStage()
     for k in range(260):
@@ -284,6 +287,18 @@ def test_conversions_round_trip_and_refusals() -> None:
     bad.poses[0].pose.position.x = float("nan")
     with pytest.raises(ValueError, match="non-finite"):
         modifications_from_path(bad, DT)
+    # a catching step's re-timing rides along after the modifications
+    retimes = [(Side.LEFT, 331, 309, 327)]
+    both = modifications_to_path(mods, DT, sample_time(k, DT), retimes)
+    assert modifications_from_path(both, DT) == mods
+    assert retimes_from_path(both, DT) == retimes
+    assert retimes_from_path(modifications_to_path(mods, DT, sample_time(k, DT)), DT) == []
+    both.poses[1].pose.position.y = float("nan")
+    with pytest.raises(ValueError, match="re-timing"):
+        retimes_from_path(both, DT)
+    both.poses[1].header.frame_id = "x_sole/retime"
+    with pytest.raises(ValueError, match="unknown frame"):
+        retimes_from_path(both, DT)
     x = np.arange(6.0).reshape(3, 2)
     e = -np.arange(6.0).reshape(3, 2) / 100
     got_e, got_x = controller_error_from_msg(state_msg(k, x, e))

@@ -29,7 +29,8 @@ Counters (``node.counters``, also on ``/diagnostics``): ``ticks``, ``planned_ahe
 ``restarts``, ``cmd_received``, ``cmd_rejected`` (NaN/inf), ``cmd_clamped`` (beyond the
 limits), ``cmd_timeouts``, ``modification_timeouts``, ``modifications_applied``,
 ``modifications_refused``, ``modifications_late``, ``modifications_duplicate``,
-``bad_modification_msgs``, ``plan_errors``.
+``retimes_applied``, ``retimes_refused`` (catching steps), ``bad_modification_msgs``,
+``plan_errors``.
 
 The start of a walk and every command change enter the reference at the far end of the
 preview window: the pattern generator commits every segment that begins within
@@ -72,7 +73,10 @@ from walk_control.nodes.wire.pattern_state import (
     pattern_state_msg,
 )
 from walk_control.nodes.wire.stamps import dt_ns, sample_of, sample_time, stamp_to_ns
-from walk_control.nodes.wire.step_modification import modifications_from_path
+from walk_control.nodes.wire.step_modification import (
+    modifications_from_path,
+    retimes_from_path,
+)
 from walk_control.nodes.wire.zmp_reference import zmp_reference_to_cloud
 
 NODE_NAME = "pattern_generator"
@@ -146,6 +150,8 @@ class PatternGeneratorNode(LockstepNode):
             "modifications_refused",
             "modifications_late",
             "modifications_duplicate",
+            "retimes_applied",
+            "retimes_refused",
             "bad_modification_msgs",
             "plan_errors",
         )
@@ -347,10 +353,11 @@ class PatternGeneratorNode(LockstepNode):
             return
         try:
             mods = modifications_from_path(msg, self.dt)
+            retimes = retimes_from_path(msg, self.dt)
         except ValueError as exc:
             self.counters["bad_modification_msgs"] += 1
             self.log.warning("bad_mod", f"step_modification rejected: {exc}")
-            mods = []
+            mods, retimes = [], []
         last = self._last_planned_ns
         if mods and last is not None and k_m < sample_of(last, self.dt):
             self.counters["modifications_late"] += 1
@@ -362,6 +369,13 @@ class PatternGeneratorNode(LockstepNode):
             except ModificationRefusedError as exc:
                 self.counters["modifications_refused"] += 1
                 self.log.warning("refused_mod", f"step modification refused: {exc}")
+        for side, k_td, lo, td in retimes:  # catching steps, after the modifications
+            try:
+                self.stage.retime(side, k_td, lo, td)
+                self.counters["retimes_applied"] += 1
+            except ModificationRefusedError as exc:
+                self.counters["retimes_refused"] += 1
+                self.log.warning("refused_mod", f"re-timing refused: {exc}")
         self._mod_k = k_m
 
     def extra_diagnostics(self) -> dict[str, int]:

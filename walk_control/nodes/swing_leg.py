@@ -251,6 +251,7 @@ class SwingLegNode(LockstepNode):
             self.log.warning("step", f"swing-leg step failed: {exc}")
             return None
         mods = [] if out.modification is None else [out.modification.target]
+        retimes = [] if out.retime is None else [tuple(out.retime)]
         if out.modification is not None:
             self.counters["modifications"] += 1
         self.last_output = out
@@ -260,7 +261,7 @@ class SwingLegNode(LockstepNode):
             (self.pub_targets, foot_targets_cdr(stamp_ns, out.targets(self._com))),
             (
                 self.pub_mod,
-                path_msg_cdr(modifications_to_path(mods, self.dt, ns_to_time(stamp_ns))),
+                path_msg_cdr(modifications_to_path(mods, self.dt, ns_to_time(stamp_ns), retimes)),
             ),
         ]
 
