@@ -382,10 +382,16 @@ class PatternGenerator:
 
     # -- segment sequence --------------------------------------------------------------------
     def _next(
-        self, prev: Segment, cmd: np.ndarray, stop: bool, v: np.ndarray | None = None
+        self,
+        prev: Segment,
+        cmd: np.ndarray,
+        stop: bool,
+        v: np.ndarray | None = None,
+        timing: tuple[int, int] | None = None,
     ) -> Segment:
         """The segment following ``prev`` under ``cmd``; ``stop``: plan the closing step;
-        ``v``: this planned velocity instead of the acceleration-limited command."""
+        ``v``: this planned velocity instead of the acceleration-limited command; ``timing``:
+        these ``(n_ds, n_ss)`` instead of the gait level's (a re-timed step replayed)."""
         p = self.params
         k0 = prev.k_end
         if prev.kind is SegmentKind.STOP:
@@ -415,7 +421,8 @@ class PatternGenerator:
         if v is None:
             v = np.zeros(3) if stop else self._accelerate(prev.velocity, cmd)
         level = p.level_for(v)  # the step's timing (speed-dependent gait)
-        k_ss, k_end = k0 + level.n_ds, k0 + level.n_ds + level.n_ss
+        n_ds, n_ss = (level.n_ds, level.n_ss) if timing is None else timing
+        k_ss, k_end = k0 + n_ds, k0 + n_ds + n_ss
         swing_from = prev.stance
         target = self._target(landed, landed.index + 1, v, stop, k_end)
         return Segment(
@@ -588,6 +595,43 @@ class PatternGenerator:
             self._plan = self._reforecast(self._plan)
         return self.plan
 
+    def retime(self, footstep_index: int, k_liftoff: int, k_land: int) -> Plan:
+        """Re-time footstep ``footstep_index`` (a catching step): its swing lifts off at
+        ``k_liftoff`` and lands at ``k_land`` instead of as planned; every later segment
+        follows from its new touchdown (same decisions, same lengths), so the reference ZMP
+        (5.2) of the shortened segment and of everything after it is re-derived from the new
+        timing. Only a footstep whose swing has not landed can be re-timed, the lift-off only
+        while it is still ahead; ``ValueError`` (plan unchanged) otherwise.
+
+        Satz 4.3.1 covers *shifted* reference samples only; a re-timing changes the preview
+        window's samples from ``k_liftoff`` on, and the preview term (3.2) answers it with
+        ``G_d,j`` like any change of the window (measured in docs/chapter6.md, round 4).
+        """
+        if self._plan is None:
+            raise RuntimeError("call update() first")
+        k_now = self._plan.k_now
+        for j, seg in enumerate(self._committed):
+            if seg.swing_to is None or seg.swing_to.index != footstep_index:
+                continue
+            if seg.kind is not SegmentKind.STEP or seg.k_end <= k_now:
+                raise ValueError(f"footstep {footstep_index} cannot be re-timed")
+            lo = seg.k_ss if seg.k_ss <= k_now else int(k_liftoff)
+            if not (seg.k_start < lo <= seg.k_ss and lo >= min(seg.k_ss, k_now + 1)):
+                raise ValueError(f"lift-off {k_liftoff} outside ({seg.k_start}, {seg.k_ss}]")
+            if not (k_land > max(lo, k_now + 1) and k_land <= seg.k_end):
+                raise ValueError(f"touchdown {k_land} outside ({max(lo, k_now + 1)}, {seg.k_end}]")
+            if lo == seg.k_ss and k_land == seg.k_end:
+                return self.plan
+            to = replace(seg.swing_to, k_land=int(k_land))
+            self._committed[j] = replace(seg, k_ss=lo, k_end=int(k_land), swing_to=to)
+            self._committed = self._replay(
+                self._committed[: j + 1], self._committed[j + 1 :], True
+            )
+            self.revision += 1
+            self._plan = self._reforecast(self._plan)
+            return self.plan
+        raise ValueError(f"footstep {footstep_index} is not a committed future step")
+
     def _reforecast(self, old: Plan) -> Plan:
         """Rebuild the forecast after a modification, keeping the forecast's decisions."""
         likes = [s for s in old.segments if not s.committed]
@@ -609,9 +653,12 @@ class PatternGenerator:
             seg = self._next(prev, np.zeros(3), True)
             return replace(seg, k_ss=like.k_ss, k_end=like.k_end)
         seg = self._next(prev, np.zeros(3), like.closing)
-        if like.kind is not SegmentKind.STEP or like.closing or seg.kind is not SegmentKind.STEP:
+        if like.kind is not SegmentKind.STEP or seg.kind is not SegmentKind.STEP:
             return seg
-        return self._next(prev, np.zeros(3), False, v=np.asarray(like.velocity))
+        timing = (like.k_ss - like.k_start, like.k_end - like.k_ss)  # kept if re-timed
+        if like.closing:
+            return self._next(prev, np.zeros(3), True, timing=timing)
+        return self._next(prev, np.zeros(3), False, v=np.asarray(like.velocity), timing=timing)
 
 
 # -- hand-over to a restarted planner ---------------------------------------------------------
