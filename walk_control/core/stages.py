@@ -157,6 +157,11 @@ class WalkParams:
         require_positive("com_height", self.com_height)
         require_positive("gravity", self.gravity)
         require_int_at_least("measurement_delay", self.measurement_delay, 0)
+        if self.tipping.fast_t_ss_max >= self.pattern.t_ss:
+            raise ParameterError(
+                f"swing_leg tipping.fast_t_ss_max ({self.tipping.fast_t_ss_max}) must be below "
+                f"the base gait's t_ss ({self.pattern.t_ss}): the base gait keeps its deadband"
+            )
         if self.pattern.horizon_samples < self.preview_samples + 1:
             raise ParameterError(
                 f"pattern_generator.horizon_samples ({self.pattern.horizon_samples}) must be "
@@ -877,7 +882,7 @@ class SwingLegStage:
         left, right, com_height = self.feet(k, timeline, torso_tilt)
         e_T = None if controller_error is None else np.asarray(controller_error, dtype=float)
         if model_com is not None:
-            e_tip = self.tipping.update(imu_com, model_com)
+            e_tip = self.tipping.update(imu_com, model_com, self._fast_step(k, timeline))
             if self.tipping.params.enabled and e_T is not None:
                 e_T = e_tip
         elif self.tipping.params.enabled:
@@ -889,6 +894,17 @@ class SwingLegStage:
         elif self.step_modification and e_T is not None:
             mod = self.decide(k, timeline, e_T)
         return SwingLegOutput(left, right, com_height, mod)
+
+    def _fast_step(self, k: int, timeline: FootTimeline) -> bool:
+        """The next footstep (in the air or about to lift off) is the fast gait's: its
+        single support is at most ``tipping.fast_t_ss_max`` (the tipping deadband's rule)."""
+        if not self.tipping.params.fast_t_ss_max > 0:
+            return False
+        nxt = timeline.future_keyframes(k, 1)
+        if not nxt:
+            return False
+        lo, td, _ = nxt[0]
+        return self.tipping.fast((td.k - lo.k) * self.dt)
 
     def forward(
         self, k: int, timeline: FootTimeline, footstep: tuple[Side, int, tuple[float, float]]

@@ -26,6 +26,13 @@ step that caused it (both measured, §8 of the design log):
   magnitude; a shrinking deviation (the robot righting itself, caught by the step it took)
   is left to the controller, as the dissertation leaves errors to it that Fig. 5.5 rejects.
 
+The deadband is that of the gait being walked: steps whose single support lasts at most
+``fast_t_ss_max`` (the speed-dependent gait's faster levels, ``pattern_generator:
+speed_t_ss``) use ``fast_deadband_x`` / ``_y`` (world axes). At 0.3 m/s forward the
+deviation of undisturbed walking is a per-step pattern of ±6 mm sagittal (±2.7 mm lateral),
+above the 5 mm set for 0.1 m/s: with one-sided increments every step's rising half moved
+the feet back (docs/speed.md). The base gait's steps (0.30 s) keep ``deadband``.
+
 The estimate is *not* added to the controller state: the observer (4.5) keeps its own
 damping role, and ``e_T`` only moves footsteps (deviation from 4.3, where ``e_T`` is the
 observer's error; reason: absorbing it into ``x̂`` also moves the joint command, doubling the
@@ -73,6 +80,19 @@ class TippingParams:
     one_sided: bool = field(
         default=True, metadata={"doc": "only a growing capture-point deviation modifies"}
     )
+    fast_t_ss_max: float = field(
+        default=0.0,
+        metadata={
+            "doc": "[s] steps with at most this single support use fast_deadband_* "
+            "(0: every step uses deadband)"
+        },
+    )
+    fast_deadband_x: float = field(
+        default=0.005, metadata={"doc": "[m] |δ_x| of undisturbed walking at the fast gait"}
+    )
+    fast_deadband_y: float = field(
+        default=0.005, metadata={"doc": "[m] |δ_y| of undisturbed walking at the fast gait"}
+    )
     max_deviation: float = field(
         default=0.1,
         metadata={
@@ -87,6 +107,9 @@ class TippingParams:
         if not (isinstance(self.pole, int | float) and 0.0 <= self.pole < 1.0):
             raise ParameterError(f"tipping.pole must be in [0, 1), got {self.pole!r}")
         require_nonnegative("tipping.deadband", self.deadband)
+        require_nonnegative("tipping.fast_t_ss_max", self.fast_t_ss_max)
+        require_nonnegative("tipping.fast_deadband_x", self.fast_deadband_x)
+        require_nonnegative("tipping.fast_deadband_y", self.fast_deadband_y)
         require_positive("tipping.max_deviation", self.max_deviation)
 
 
@@ -148,8 +171,16 @@ class TippingObserver:
         """``c_δ + ċ_δ / ω`` [m]: how far the capture point is off the model's."""
         return self.c + self.v / self.omega
 
-    def update(self, com_imu: np.ndarray | None, model_com_next: np.ndarray) -> np.ndarray:
-        """``e_T`` (3, 2) of this cycle (rows c, ċ, p; columns x, y)."""
+    def fast(self, t_ss: float | None) -> bool:
+        """Does a step with single support ``t_ss`` [s] walk the fast gait's deadband?"""
+        m = self.params.fast_t_ss_max
+        return t_ss is not None and m > 0 and t_ss <= m + 1e-9
+
+    def update(
+        self, com_imu: np.ndarray | None, model_com_next: np.ndarray, fast: bool = False
+    ) -> np.ndarray:
+        """``e_T`` (3, 2) of this cycle (rows c, ċ, p; columns x, y); ``fast``: the step
+        being walked is the fast gait's (:meth:`fast`), its deadband applies."""
         y = np.full(2, np.nan) if com_imu is None else np.asarray(com_imu, dtype=float).reshape(2)
         nxt = np.asarray(model_com_next, dtype=float).reshape(2)
         shown = self._model[0] if self._model else None
@@ -172,10 +203,11 @@ class TippingObserver:
         if not (abs(dx) <= p.max_deviation and abs(dy) <= p.max_deviation):
             self.rejected += 1  # a corrupted or foreign message
             return np.zeros((3, 2))
-        if p.deadband > 0:
-            db = p.deadband
-            dx = ((dx > 0) - (dx < 0)) * max(abs(dx) - db, 0.0)
-            dy = ((dy > 0) - (dy < 0)) * max(abs(dy) - db, 0.0)
+        dbx, dby = (p.fast_deadband_x, p.fast_deadband_y) if fast else (p.deadband, p.deadband)
+        if dbx > 0:
+            dx = ((dx > 0) - (dx < 0)) * max(abs(dx) - dbx, 0.0)
+        if dby > 0:
+            dy = ((dy > 0) - (dy < 0)) * max(abs(dy) - dby, 0.0)
         (cx, cy), (vx, vy) = self.c.tolist(), self.v.tolist()
         w, dt, l1, l2 = self.omega, self.dt, self.l1, self.l2
         # predict, correct (the CV observer)
