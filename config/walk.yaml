@@ -16,12 +16,18 @@ pattern_generator:
     speed_gait_enabled: true   # faster gait levels above the base gait's step limits: each
                                # step takes the slowest level whose limits contain its planned
                                # velocity (below 0.21 m/s forward the base gait, bit-identical)
-    speed_t_ss: [0.24]         # [s] T_ss per faster level (multiples of dt)
-    speed_t_ds: [0.04]         # [s] T_ds per faster level
-    speed_max_step_x: [0.10]   # [m] forward step per level (0.357 m/s at T = 0.28 s)
-    speed_max_step_x_backward: [0.05]  # [m] (0.18 m/s)
-    speed_max_step_y: [0.08]   # [m] lateral opening (0.14 m/s)
-    speed_max_step_yaw: [0.5]  # [rad] (0.89 rad/s; 0.8 rad per step fell turning at 1.0 rad/s)
+    # Two faster levels, T = 0.28 s each: the first carries backward, sideways and turning
+    # (its forward step 0.058 m stays below the base gait's 0.21 m/s), the second forward
+    # above 0.21 m/s: a longer single support and a 0.02 s double support (0.24/0.04 fell at
+    # 0.32-0.34 m/s, 0.26/0.02 walks 0.34; docs/speed.md). Its 0.095 m step bounds forward at
+    # 0.339 m/s, the speed the gait sustains (0.10 m: 0.35 m/s fell in every variant tried).
+    speed_t_ss: [0.24, 0.26]   # [s] T_ss per faster level (multiples of dt)
+    speed_t_ds: [0.04, 0.02]   # [s] T_ds per faster level
+    speed_max_step_x: [0.058, 0.095]   # [m] forward step per level (0.207, 0.339 m/s)
+    speed_max_step_x_backward: [0.05, 0.05]  # [m] (0.18 m/s)
+    speed_max_step_y: [0.08, 0.08]     # [m] lateral opening (0.14 m/s)
+    speed_max_step_yaw: [0.5, 0.5]     # [rad] (0.89 rad/s; 0.8 rad per step fell turning at
+                                       # 1.0 rad/s)
     max_acc_x: 0.3             # [m/s^2] acceleration limit of the planned velocity
     max_acc_y: 0.2             # [m/s^2]
     max_acc_yaw: 1.0           # [rad/s^2]
@@ -85,6 +91,12 @@ swing_leg:
       one_sided: true          # only a growing capture-point deviation modifies: without it the
                                # robot righting itself undoes the step it took (push at 6.31 s:
                                # -6.9 cm then +3.6 cm within 0.1 s, falls)
+      fast_t_ss: 0.26          # [s] steps with this single support (the fast forward level,
+                               # pattern_generator speed_t_ss) use the fast deadband: at 0.3 m/s
+                               # undisturbed walking deviates in a per-step pattern of +-6 mm
+                               # sagittal, +-2.7 mm lateral (the base gait's steps keep 5 mm)
+      fast_deadband_x: 0.012   # [m] world x (0.005: forward 0.3 m/s walked 0.237, fell at 17 s)
+      fast_deadband_y: 0.005   # [m] world y
       max_deviation: 0.1       # [m] per axis; beyond it the IMU CoM is rejected (counted): a
                                # corrupted or foreign /walk/controller_state, not this robot
                                # (a 2 N s push: 13 mm in 0.1 s; 0.1 m is a 21 deg tilt)

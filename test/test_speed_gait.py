@@ -97,6 +97,22 @@ def test_shipped_config_has_the_speed_gait() -> None:
     assert p.levels[0].period == pytest.approx(0.38)  # the Chapter 6 gait below its limits
 
 
+def test_fast_forward_level_only_above_the_base_gait_forward() -> None:
+    """Shipped: forward above the base gait takes the last level (its own timing and the
+    tipping observer's fast deadband); backward, sideways and turning keep the first faster
+    level, and 0.1 m/s (Chapter 6) never walks a step with the fast deadband's T_ss."""
+    wp = load_walk_params()
+    p, fast = wp.pattern, wp.tipping.fast_t_ss
+    last, first = p.levels[-1], p.levels[1]
+    assert last.n_ss * p.dt == pytest.approx(fast)
+    assert p.level_for((0.3, 0.0, 0.0)) == last
+    for v in [(-0.05 / 0.28, 0.0, 0.0), (0.0, 0.14, 0.0), (0.0, 0.0, -0.89), (0.11, 0.11, 0.0)]:
+        assert p.level_for(v) == first
+    for v in [(0.1, 0.0, 0.0), (0.0, 0.05, 0.0), (-0.1, 0.0, 0.0)]:
+        steps = _steps(p, lambda k, v=v: v, 600)
+        assert {s.k_end - s.k_ss for s in steps} == {p.n_ss}
+
+
 def test_changing_speed_while_walking_is_smooth() -> None:
     """Closed loop: standing -> top speed -> stop -> backwards -> forwards: no fall, no
     joint-limit / IK-unreachable tick, and the commands pass the filter unchanged."""

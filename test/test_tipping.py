@@ -130,3 +130,41 @@ def test_implausible_deviation_is_rejected_not_used() -> None:
     assert obs.rejected == 1 and not np.any(e)
     with pytest.raises(ParameterError):
         TippingParams(max_deviation=0.0)
+
+
+def test_the_fast_gait_has_its_own_deadband() -> None:
+    """A ±8 mm sagittal sway (the fast forward gait's steady pattern) modifies with the base
+    deadband and not with the fast one; the base deadband is unchanged for other steps."""
+    p = TippingParams(deadband=0.005, fast_t_ss=0.26, fast_deadband_x=0.012)
+    totals = {}
+    for fast in (False, True):
+        tip = TippingObserver(p, dt=DT)
+        tip.reset(np.zeros(2))
+        total = np.zeros((3, 2))
+        for k in range(400):
+            sway = 0.008 * math.sin(2 * math.pi * k * DT / 0.28)
+            total += np.abs(tip.update(np.array([sway, 0.0]), np.zeros(2), fast))
+        totals[fast] = total
+    assert totals[False][0, 0] > 0 and np.all(totals[True] == 0.0)
+    tip = TippingObserver(p, dt=DT)
+    assert tip.fast(0.26) and not tip.fast(0.30) and not tip.fast(0.24) and not tip.fast(None)
+    assert not TippingObserver(TippingParams(), dt=DT).fast(0.26)  # 0: off
+
+
+@pytest.mark.parametrize(
+    "kw", [{"fast_t_ss": -0.1}, {"fast_deadband_x": -0.001}, {"fast_deadband_y": math.nan}]
+)
+def test_fast_deadband_params_are_validated(kw) -> None:
+    with pytest.raises(ParameterError):
+        TippingParams(**kw)
+
+
+def test_fast_deadband_never_applies_to_the_base_gait() -> None:
+    from dataclasses import replace
+
+    from walk_control.core.stages import WalkParams, load_walk_params
+
+    p = load_walk_params()
+    assert p.tipping.fast_t_ss in p.pattern.speed_t_ss  # the shipped fast forward level
+    with pytest.raises(ParameterError, match="base gait"):
+        WalkParams(tipping=replace(p.tipping, fast_t_ss=p.pattern.t_ss))

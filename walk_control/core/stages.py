@@ -157,10 +157,10 @@ class WalkParams:
         require_positive("com_height", self.com_height)
         require_positive("gravity", self.gravity)
         require_int_at_least("measurement_delay", self.measurement_delay, 0)
-        if self.tipping.fast_t_ss_max >= self.pattern.t_ss:
+        if abs(self.tipping.fast_t_ss - self.pattern.t_ss) < 1e-9:
             raise ParameterError(
-                f"swing_leg tipping.fast_t_ss_max ({self.tipping.fast_t_ss_max}) must be below "
-                f"the base gait's t_ss ({self.pattern.t_ss}): the base gait keeps its deadband"
+                f"swing_leg tipping.fast_t_ss ({self.tipping.fast_t_ss}) must differ from the "
+                f"base gait's t_ss ({self.pattern.t_ss}): the base gait keeps its deadband"
             )
         if self.pattern.horizon_samples < self.preview_samples + 1:
             raise ParameterError(
@@ -897,8 +897,8 @@ class SwingLegStage:
 
     def _fast_step(self, k: int, timeline: FootTimeline) -> bool:
         """The next footstep (in the air or about to lift off) is the fast gait's: its
-        single support is at most ``tipping.fast_t_ss_max`` (the tipping deadband's rule)."""
-        if not self.tipping.params.fast_t_ss_max > 0:
+        single support is ``tipping.fast_t_ss`` (the tipping deadband's rule)."""
+        if not self.tipping.params.fast_t_ss > 0:
             return False
         nxt = timeline.future_keyframes(k, 1)
         if not nxt:

@@ -26,8 +26,8 @@ step that caused it (both measured, §8 of the design log):
   magnitude; a shrinking deviation (the robot righting itself, caught by the step it took)
   is left to the controller, as the dissertation leaves errors to it that Fig. 5.5 rejects.
 
-The deadband is that of the gait being walked: steps whose single support lasts at most
-``fast_t_ss_max`` (the speed-dependent gait's faster levels, ``pattern_generator:
+The deadband is that of the gait being walked: steps whose single support lasts
+``fast_t_ss`` (the fast forward level of the speed-dependent gait, ``pattern_generator:
 speed_t_ss``) use ``fast_deadband_x`` / ``_y`` (world axes). At 0.3 m/s forward the
 deviation of undisturbed walking is a per-step pattern of ±6 mm sagittal (±2.7 mm lateral),
 above the 5 mm set for 0.1 m/s: with one-sided increments every step's rising half moved
@@ -80,10 +80,10 @@ class TippingParams:
     one_sided: bool = field(
         default=True, metadata={"doc": "only a growing capture-point deviation modifies"}
     )
-    fast_t_ss_max: float = field(
+    fast_t_ss: float = field(
         default=0.0,
         metadata={
-            "doc": "[s] steps with at most this single support use fast_deadband_* "
+            "doc": "[s] steps with this single support use fast_deadband_* "
             "(0: every step uses deadband)"
         },
     )
@@ -107,7 +107,7 @@ class TippingParams:
         if not (isinstance(self.pole, int | float) and 0.0 <= self.pole < 1.0):
             raise ParameterError(f"tipping.pole must be in [0, 1), got {self.pole!r}")
         require_nonnegative("tipping.deadband", self.deadband)
-        require_nonnegative("tipping.fast_t_ss_max", self.fast_t_ss_max)
+        require_nonnegative("tipping.fast_t_ss", self.fast_t_ss)
         require_nonnegative("tipping.fast_deadband_x", self.fast_deadband_x)
         require_nonnegative("tipping.fast_deadband_y", self.fast_deadband_y)
         require_positive("tipping.max_deviation", self.max_deviation)
@@ -173,8 +173,8 @@ class TippingObserver:
 
     def fast(self, t_ss: float | None) -> bool:
         """Does a step with single support ``t_ss`` [s] walk the fast gait's deadband?"""
-        m = self.params.fast_t_ss_max
-        return t_ss is not None and m > 0 and t_ss <= m + 1e-9
+        f = self.params.fast_t_ss
+        return t_ss is not None and f > 0 and abs(t_ss - f) < 1e-9
 
     def update(
         self, com_imu: np.ndarray | None, model_com_next: np.ndarray, fast: bool = False
