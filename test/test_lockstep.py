@@ -152,6 +152,60 @@ def test_previous_tick_input_waited_for_then_timeout(graph) -> None:
     assert node.counters["p_timeouts"] == 1
 
 
+def test_lockstep_waits_for_a_late_message_of_a_live_producer(graph, ros) -> None:
+    """Lockstep (/sim/epoch): a previous-tick input later than the wall timeout is waited for
+    while its producer is there (counted ``p_late``): going on without it would change the
+    run on a loaded machine. Once the producer is gone the timeout lets the tick go on."""
+    from rclpy.node import Node
+    from std_msgs.msg import Header
+
+    from walk_control.nodes.common import LATCHED_QOS
+    from walk_control.nodes.wire.epoch import EPOCH_TOPIC, SimEpoch, epoch_msg
+
+    executor, add = ros
+    make, spin = graph
+    node, pubs, _ = make(previous=True)
+    node.wait_timeout = 0.3
+    bridge = add(Node("epoch_source"))
+    epoch = bridge.create_publisher(Header, EPOCH_TOPIC, LATCHED_QOS)
+    epoch.publish(epoch_msg(SimEpoch(7, False, 0, "lockstep")))
+    assert spin(lambda: node.epoch_mode == "lockstep")
+    # the chain runs with /p until the node has looked at who produces it (after 1 s)
+    k = 0
+    until = time.monotonic() + 5.0  # the look comes 1 s after the start, then every 2 s
+    while time.monotonic() < until:
+        _send(pubs, "/a", k)
+        _send(pubs, "/b", k)
+        assert spin(lambda k=k: len(node.out.sent) == k + 1), k
+        _send(pubs, "/p", k)
+        assert spin(lambda k=k: node.previous("/p", k * TICK_NS) is not None), k
+        spin(lambda: False, 0.05)
+        k += 1
+    _send(pubs, "/a", k)
+    _send(pubs, "/b", k)
+    assert spin(lambda: len(node.out.sent) == k + 1)
+    k += 1
+    # /p of tick k-1 comes 1 s late (> the 0.3 s timeout): tick k waits for it and uses it
+    _send(pubs, "/a", k)
+    _send(pubs, "/b", k)
+    assert not spin(lambda: len(node.out.sent) == k + 1, 1.0)
+    print("late /p:", node.counters)
+    assert node.counters["p_late"] == 1 and node.counters["p_timeouts"] == 0
+    _send(pubs, "/p", k - 1)
+    assert spin(lambda: len(node.out.sent) == k + 1)
+    assert node.out.sent[k] == (k * TICK_NS, 0.0, (k - 1) * TICK_NS)
+    # the producer is gone: the next tick goes on without /p after the timeout
+    driver = next(n for n in executor.get_nodes() if n.get_name() == "driver")
+    driver.destroy_publisher(pubs["/p"])
+    k += 1
+    _send(pubs, "/a", k)
+    _send(pubs, "/b", k)
+    assert spin(lambda: len(node.out.sent) == k + 1, 10.0)
+    print("producer gone:", node.counters)
+    assert node.out.sent[k] == (k * TICK_NS, 0.0, None)
+    assert node.counters["p_timeouts"] == 1
+
+
 def test_fire_ahead(graph) -> None:
     """fire_ahead: /p of the last tick alone computes the next one; its own inputs then count
     as 'ahead' and a repeated one re-sends it."""

@@ -13,6 +13,10 @@ once for all four nodes:
   modification for the pattern generator). Once the chain runs, a tick waits for it — for
   determinism — at most ``wait_timeout`` wall seconds (then it goes on without it, counted
   ``<key>_timeouts`` and logged); a newer complete tick ends the wait (``<key>_superseded``).
+  In lockstep (``/sim/epoch`` says so) the wall timeout ends the wait only for a producer
+  that is gone: while a publisher that produced the topic is still there, a late message is
+  waited for (``<key>_late``, logged once per tick) — a loaded machine delays messages by
+  seconds, and going on without one made the same seed give a different run;
   With ``fire_ahead`` the previous-tick input alone fires the next tick (the pattern
   generator plans t_k as soon as the modification of t_(k-1) is in, before its clock);
 - **re-publish**: a topic delivering the stamp of a tick already computed again (the bridge's
@@ -34,9 +38,9 @@ from __future__ import annotations
 import math
 import struct
 import time
-from collections.abc import Callable, Iterable, Sequence
+from collections.abc import Callable, Iterable, Mapping, Sequence
 from dataclasses import dataclass, field
-from typing import Any
+from typing import Any, ClassVar
 
 import numpy as np
 from diagnostic_msgs.msg import DiagnosticArray
@@ -164,6 +168,13 @@ class LockstepNode(LeanNode):
     LIVENESS_TIMEOUT = 0.4
     #: [s wall] period of the liveness check (and of ``/diagnostics`` while nothing fires)
     LIVENESS_PERIOD = 0.1
+    #: [s wall] lockstep: how long a tick waits past ``wait_timeout`` for the input of a
+    #: producer that is still there (a late message: deterministic up to this) before it
+    #: takes it for lost (a reader's queue overflowed, e.g. under a flood of bad messages)
+    LATE_WAIT_TIMEOUT = 10.0
+    #: [s wall] period of the look at who publishes each flowing input (liveness names them;
+    #: a lockstep wait lasts while one of them is there)
+    PRODUCER_LOOK_PERIOD = 2.0
     #: [s wall] how long a malformed message waits for the real one of its tick
     BAD_GRACE = 0.1
     #: [s wall] computing nothing this long, a node takes the time of its restart topic
@@ -250,6 +261,11 @@ class LockstepNode(LeanNode):
         self._held_bad: dict[tuple[int, str], tuple[Any, float, str, Input]] = {}
         self._first_seen: dict[int, float] = {}
         self._producers: dict[str, list[str]] = {}
+        # the publisher endpoints (gids) of each input while it flowed: a lockstep wait for a
+        # late message ends only when none of them is left (the producer is gone)
+        self._producer_gids: dict[str, set[bytes]] = {}
+        self._late_logged: int | None = None  # the tick whose late wait was logged
+        self._next_producer_look = time.monotonic() + 1.0
         self._stalled: dict[str, float] = {}  # topic -> wall time its stall was reported
         self._last_diag_wall = time.monotonic()
         self._last_diag_ns = 0
@@ -278,6 +294,7 @@ class LockstepNode(LeanNode):
         for key in [i.previous for i in prev] + list(self.extra_waits):
             self.counters[f"{key}_timeouts"] = 0
             self.counters[f"{key}_superseded"] = 0
+            self.counters[f"{key}_late"] = 0
         self._previous = {i.topic: {} for i in prev}
         current = [i for i in inputs if not i.previous]
         self.sync = StampSynchronizer(
@@ -322,6 +339,8 @@ class LockstepNode(LeanNode):
 
     #: node-specific wait keys (:meth:`missing`), so that the wait timer runs
     extra_waits: tuple[str, ...] = ()
+    #: the topic each of :attr:`extra_waits` comes on (its producer's liveness, the log)
+    extra_wait_topics: ClassVar[Mapping[str, str]] = {}
 
     def extra_diagnostics(self) -> dict[str, Any]:
         """More counters for ``/diagnostics`` (e.g. the command filter's)."""
@@ -373,6 +392,11 @@ class LockstepNode(LeanNode):
             self.create_subscription(
                 i.msg_type, i.topic, lambda m: self._on_input(i, m), LOCKSTEP_QOS
             )
+
+    def mark_received(self, topic: str) -> None:
+        """A node's own input (not an :class:`Input`, e.g. the pattern generator's /cmd_vel)
+        came: for the liveness log and the producer of its wait (:attr:`extra_wait_topics`)."""
+        self._rx[topic] = time.monotonic()
 
     def previous(self, topic: str, stamp_ns: int) -> Any | None:
         """The previous-tick input ``topic`` stamped ``stamp_ns``, if it came."""
@@ -693,18 +717,57 @@ class LockstepNode(LeanNode):
             self._waiting = None
             self._fire(stamp, msgs)
 
+    def _wait_topic(self, key: str) -> str | None:
+        """The topic a wait key (:meth:`_missing`) comes on."""
+        topic = next((t for t, i in self.inputs.items() if i.previous == key), None)
+        return topic or self.extra_wait_topics.get(key)
+
+    def _live_producers(self, key: str) -> list[str]:
+        """Lockstep: the nodes still there that produced the input of wait ``key``: its
+        publisher endpoints seen while it flowed (none before it flowed: a publisher whose
+        first messages went out before DDS matched it, at the start of a run, may never send
+        the awaited one)."""
+        topic = self._wait_topic(key)
+        known = self._producer_gids.get(topic) if topic is not None else None
+        if not known:
+            return []
+        return sorted(
+            {
+                i.node_name
+                for i in self.get_publishers_info_by_topic(topic)
+                if bytes(i.endpoint_gid) in known
+            }
+        )
+
     def _check_wait(self) -> None:
         if self._waiting is None or time.monotonic() - self._waiting_since <= self.wait_timeout:
             return
         if self.join is None and not self._decide_join(self._waiting[0], final=False):
             return  # still waiting for the hand-over (bounded by TAKEOVER_WAIT)
         stamp, msgs = self._waiting
+        waited = time.monotonic() - self._waiting_since
+        if self.epoch_mode == "lockstep" and waited <= self.LATE_WAIT_TIMEOUT:
+            # a live producer's message is late: going on without it would change the run (the
+            # same seed, another walk on a loaded machine); the wall timeout is a bound on a
+            # dead producer, LATE_WAIT_TIMEOUT one on a message lost on the way
+            late = {k: who for k in self._missing(stamp) if (who := self._live_producers(k))}
+            if late:
+                if self._late_logged != stamp:
+                    self._late_logged = stamp
+                    for key, who in late.items():
+                        self.counters[f"{key}_late"] += 1
+                        self.log.warning(
+                            f"{key}_late",
+                            f"tick {stamp} ns: no {key} within {self.wait_timeout} s wall, but "
+                            f"its producer ({', '.join(who)}) is there: lockstep waits for it",
+                        )
+                return
         self._waiting = None
         for key in self._missing(stamp):
             self.counters[f"{key}_timeouts"] += 1
             self.log.warning(
                 f"{key}_timeout",
-                f"tick {stamp} ns: no {key} within {self.wait_timeout} s wall, going on without",
+                f"tick {stamp} ns: no {key} within {waited:.1f} s wall, going on without",
             )
         self._fire(stamp, msgs)
 
@@ -874,7 +937,7 @@ class LockstepNode(LeanNode):
         if self._waiting is not None and now - self._waiting_since > self.LIVENESS_TIMEOUT:
             stamp = self._waiting[0]
             for key in self._missing(stamp):
-                topic = next((t for t, i in self.inputs.items() if i.previous == key), key)
+                topic = self._wait_topic(key) or key
                 missing.setdefault(topic, now - self._waiting_since)
         for topic, age in missing.items():
             if topic in self._stalled:
@@ -893,13 +956,21 @@ class LockstepNode(LeanNode):
             self.get_logger().warning(
                 f"{self.node_name} waits for {topic} since {age:.2f} s wall ({who}; {seen})"
             )
-        # remember who produced each input while it flows (named when it stops)
-        if now - self._started_wall > 1.0 and int(now / self.LIVENESS_PERIOD) % 20 == 0:
-            for topic in self.inputs:
+        # remember who produced each input while it flows (named when it stops; a lockstep
+        # wait for a late message lasts while one of these endpoints is there)
+        if now >= self._next_producer_look:
+            self._next_producer_look = now + self.PRODUCER_LOOK_PERIOD
+            topics = {*self.inputs, *self.extra_wait_topics.values()}
+            for topic in topics:
                 if self._rx.get(topic, -math.inf) > now - 1.0:
-                    pubs = self._publishers_of(topic)
-                    if pubs:
-                        self._producers[topic] = pubs
+                    infos = [
+                        i
+                        for i in self.get_publishers_info_by_topic(topic)
+                        if i.node_name != self.get_name() and not i.node_name.startswith("_")
+                    ]
+                    if infos:
+                        self._producers[topic] = sorted({i.node_name for i in infos})
+                        self._producer_gids[topic] = {bytes(i.endpoint_gid) for i in infos}
         if now - self._last_diag_wall > 1.0:  # nothing fired for a second: still report
             self.publish_diagnostics(self._last_diag_ns)
 

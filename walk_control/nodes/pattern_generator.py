@@ -41,8 +41,9 @@ from __future__ import annotations
 
 import bisect
 import dataclasses
+from collections.abc import Mapping
 from dataclasses import dataclass, field
-from typing import Any
+from typing import Any, ClassVar
 
 from geometry_msgs.msg import Twist, TwistStamped
 from nav_msgs.msg import Path
@@ -136,6 +137,7 @@ class PatternGeneratorNode(LockstepNode):
     """See the module docstring; ``stage`` (:class:`PatternStage`) and ``filter`` are public."""
 
     extra_waits = ("command",)
+    extra_wait_topics: ClassVar[Mapping[str, str]] = {"command": "/cmd_vel"}
 
     def __init__(self, **kwargs: Any) -> None:
         counters = (
@@ -252,6 +254,7 @@ class PatternGeneratorNode(LockstepNode):
         on arrival). Arrival order across topics then cannot change the walk: lockstep runs
         and sim-time bag replays are repeatable when commands are sent ahead of their time."""
         ns = stamp_to_ns(msg.header.stamp)
+        self.mark_received("/cmd_vel")
         if ns == 0:
             self._on_cmd(msg.twist)
             return
