@@ -51,8 +51,9 @@ pattern_generator:
                                # the ellipsoid through these limits is what the gait sustains
                                # (nao-walk experiment speed: 20 s within 10 %, docs/speed.md);
                                # outside it a command is scaled back along its direction
-      v_x: 0.20                # [m/s] forward (0.20 -> 0.184; 0.24 -> 0.214, 10.8 % short:
-                               # step modification shortens the steps, docs/speed.md)
+      v_x: 0.20                # [m/s] forward. Forward alone sustains 0.33 (0.32 -> 0.321,
+                               # docs/speed.md), but the ellipsoid through 0.32 scales
+                               # (0.32, 0, +-0.5) to (0.226, 0, +-0.354): falls at 7.1 / 5.5 s
       v_x_backward: 0.18       # [m/s] backward |v_x| (-0.20 -> -0.181: the fast level's bound)
       v_y: 0.12                # [m/s] max |v_y| (right 0.12 -> 0.122, 0.16 -> 0.143; left 0.16)
       omega: 0.5               # [rad/s] max |omega|. Turning alone sustains 1.0 (-> 0.909, the
