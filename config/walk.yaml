@@ -96,8 +96,9 @@ swing_leg:
                                # pattern_generator speed_t_ss) use the fast deadband: at 0.3 m/s
                                # undisturbed walking deviates in a per-step pattern of +-6 mm
                                # sagittal, +-2.7 mm lateral (the base gait's steps keep 5 mm)
-      fast_deadband_x: 0.012   # [m] world x (0.005: forward 0.3 m/s walked 0.237, fell at 17 s)
-      fast_deadband_y: 0.005   # [m] world y
+      fast_deadband_sagittal: 0.012  # [m] along the stance foot (0.005: forward 0.3 m/s
+                                     # walked 0.235 and fell at 16.9 s)
+      fast_deadband_lateral: 0.005   # [m] across it
       max_deviation: 0.1       # [m] per axis; beyond it the IMU CoM is rejected (counted): a
                                # corrupted or foreign /walk/controller_state, not this robot
                                # (a 2 N s push: 13 mm in 0.1 s; 0.1 m is a 21 deg tilt)

@@ -135,24 +135,37 @@ def test_implausible_deviation_is_rejected_not_used() -> None:
 def test_the_fast_gait_has_its_own_deadband() -> None:
     """A ±8 mm sagittal sway (the fast forward gait's steady pattern) modifies with the base
     deadband and not with the fast one; the base deadband is unchanged for other steps."""
-    p = TippingParams(deadband=0.005, fast_t_ss=0.26, fast_deadband_x=0.012)
+    p = TippingParams(deadband=0.005, fast_t_ss=0.26, fast_deadband_sagittal=0.012)
     totals = {}
-    for fast in (False, True):
+    # walking along world x, then along world y (stance foot yaw pi/2): the fast deadband is
+    # along the foot, whichever way it points
+    for name, fast, axis in [("base", None, 0), ("fast", 0.0, 0), ("fast90", math.pi / 2, 1)]:
         tip = TippingObserver(p, dt=DT)
         tip.reset(np.zeros(2))
         total = np.zeros((3, 2))
         for k in range(400):
-            sway = 0.008 * math.sin(2 * math.pi * k * DT / 0.28)
-            total += np.abs(tip.update(np.array([sway, 0.0]), np.zeros(2), fast))
-        totals[fast] = total
-    assert totals[False][0, 0] > 0 and np.all(totals[True] == 0.0)
+            sway = np.zeros(2)
+            sway[axis] = 0.008 * math.sin(2 * math.pi * k * DT / 0.28)
+            total += np.abs(tip.update(sway, np.zeros(2), fast))
+        totals[name] = total
+    assert totals["base"][0, 0] > 0
+    assert np.all(totals["fast"] == 0.0) and np.all(totals["fast90"] == 0.0)
+    # across the foot the lateral deadband (5 mm) applies: the same sway modifies
+    tip = TippingObserver(p, dt=DT)
+    tip.reset(np.zeros(2))
+    across = sum(
+        np.abs(tip.update(np.array([0.008 * math.sin(k / 4.5), 0.0]), np.zeros(2), math.pi / 2))
+        for k in range(400)
+    )
+    assert across[0, 0] > 0
     tip = TippingObserver(p, dt=DT)
     assert tip.fast(0.26) and not tip.fast(0.30) and not tip.fast(0.24) and not tip.fast(None)
     assert not TippingObserver(TippingParams(), dt=DT).fast(0.26)  # 0: off
 
 
 @pytest.mark.parametrize(
-    "kw", [{"fast_t_ss": -0.1}, {"fast_deadband_x": -0.001}, {"fast_deadband_y": math.nan}]
+    "kw",
+    [{"fast_t_ss": -0.1}, {"fast_deadband_sagittal": -0.001}, {"fast_deadband_lateral": math.nan}],
 )
 def test_fast_deadband_params_are_validated(kw) -> None:
     with pytest.raises(ParameterError):

@@ -895,16 +895,17 @@ class SwingLegStage:
             mod = self.decide(k, timeline, e_T)
         return SwingLegOutput(left, right, com_height, mod)
 
-    def _fast_step(self, k: int, timeline: FootTimeline) -> bool:
-        """The next footstep (in the air or about to lift off) is the fast gait's: its
-        single support is ``tipping.fast_t_ss`` (the tipping deadband's rule)."""
+    def _fast_step(self, k: int, timeline: FootTimeline) -> float | None:
+        """If the next footstep (in the air or about to lift off) is the fast gait's (its
+        single support is ``tipping.fast_t_ss``, the tipping deadband's rule): the yaw of
+        the foot it is placed from; else ``None``."""
         if not self.tipping.params.fast_t_ss > 0:
-            return False
+            return None
         nxt = timeline.future_keyframes(k, 1)
         if not nxt:
-            return False
-        lo, td, _ = nxt[0]
-        return self.tipping.fast((td.k - lo.k) * self.dt)
+            return None
+        lo, td, stance = nxt[0]
+        return float(stance.yaw) if self.tipping.fast((td.k - lo.k) * self.dt) else None
 
     def forward(
         self, k: int, timeline: FootTimeline, footstep: tuple[Side, int, tuple[float, float]]

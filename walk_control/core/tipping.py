@@ -28,7 +28,8 @@ step that caused it (both measured, §8 of the design log):
 
 The deadband is that of the gait being walked: steps whose single support lasts
 ``fast_t_ss`` (the fast forward level of the speed-dependent gait, ``pattern_generator:
-speed_t_ss``) use ``fast_deadband_x`` / ``_y`` (world axes). At 0.3 m/s forward the
+speed_t_ss``) use ``fast_deadband_sagittal`` / ``_lateral``, along and across the stance
+foot of that step (the base deadband is the same on both world axes). At 0.3 m/s forward the
 deviation of undisturbed walking is a per-step pattern of ±6 mm sagittal (±2.7 mm lateral),
 above the 5 mm set for 0.1 m/s: with one-sided increments every step's rising half moved
 the feet back (docs/speed.md). The base gait's steps (0.30 s) keep ``deadband``.
@@ -87,11 +88,13 @@ class TippingParams:
             "(0: every step uses deadband)"
         },
     )
-    fast_deadband_x: float = field(
-        default=0.005, metadata={"doc": "[m] |δ_x| of undisturbed walking at the fast gait"}
+    fast_deadband_sagittal: float = field(
+        default=0.005,
+        metadata={"doc": "[m] |δ| along the stance foot of undisturbed walking at the fast gait"},
     )
-    fast_deadband_y: float = field(
-        default=0.005, metadata={"doc": "[m] |δ_y| of undisturbed walking at the fast gait"}
+    fast_deadband_lateral: float = field(
+        default=0.005,
+        metadata={"doc": "[m] |δ| across the stance foot of undisturbed walking at the fast gait"},
     )
     max_deviation: float = field(
         default=0.1,
@@ -108,8 +111,8 @@ class TippingParams:
             raise ParameterError(f"tipping.pole must be in [0, 1), got {self.pole!r}")
         require_nonnegative("tipping.deadband", self.deadband)
         require_nonnegative("tipping.fast_t_ss", self.fast_t_ss)
-        require_nonnegative("tipping.fast_deadband_x", self.fast_deadband_x)
-        require_nonnegative("tipping.fast_deadband_y", self.fast_deadband_y)
+        require_nonnegative("tipping.fast_deadband_sagittal", self.fast_deadband_sagittal)
+        require_nonnegative("tipping.fast_deadband_lateral", self.fast_deadband_lateral)
         require_positive("tipping.max_deviation", self.max_deviation)
 
 
@@ -177,10 +180,11 @@ class TippingObserver:
         return t_ss is not None and f > 0 and abs(t_ss - f) < 1e-9
 
     def update(
-        self, com_imu: np.ndarray | None, model_com_next: np.ndarray, fast: bool = False
+        self, com_imu: np.ndarray | None, model_com_next: np.ndarray, fast: float | None = None
     ) -> np.ndarray:
-        """``e_T`` (3, 2) of this cycle (rows c, ċ, p; columns x, y); ``fast``: the step
-        being walked is the fast gait's (:meth:`fast`), its deadband applies."""
+        """``e_T`` (3, 2) of this cycle (rows c, ċ, p; columns x, y); ``fast``: ``None`` (the
+        base deadband), or the step being walked is the fast gait's (:meth:`fast`) and this
+        is the yaw [rad] of its stance foot: the fast deadband applies along and across it."""
         y = np.full(2, np.nan) if com_imu is None else np.asarray(com_imu, dtype=float).reshape(2)
         nxt = np.asarray(model_com_next, dtype=float).reshape(2)
         shown = self._model[0] if self._model else None
@@ -203,11 +207,17 @@ class TippingObserver:
         if not (abs(dx) <= p.max_deviation and abs(dy) <= p.max_deviation):
             self.rejected += 1  # a corrupted or foreign message
             return np.zeros((3, 2))
-        dbx, dby = (p.fast_deadband_x, p.fast_deadband_y) if fast else (p.deadband, p.deadband)
-        if dbx > 0:
-            dx = ((dx > 0) - (dx < 0)) * max(abs(dx) - dbx, 0.0)
-        if dby > 0:
-            dy = ((dy > 0) - (dy < 0)) * max(abs(dy) - dby, 0.0)
+        if fast is not None:  # along / across the stance foot, then back to world axes
+            co, si = math.cos(fast), math.sin(fast)
+            a, b = co * dx + si * dy, -si * dx + co * dy
+            dba, dbb = p.fast_deadband_sagittal, p.fast_deadband_lateral
+            a = ((a > 0) - (a < 0)) * max(abs(a) - dba, 0.0)
+            b = ((b > 0) - (b < 0)) * max(abs(b) - dbb, 0.0)
+            dx, dy = co * a - si * b, si * a + co * b
+        elif p.deadband > 0:
+            db = p.deadband
+            dx = ((dx > 0) - (dx < 0)) * max(abs(dx) - db, 0.0)
+            dy = ((dy > 0) - (dy < 0)) * max(abs(dy) - db, 0.0)
         (cx, cy), (vx, vy) = self.c.tolist(), self.v.tolist()
         w, dt, l1, l2 = self.omega, self.dt, self.l1, self.l2
         # predict, correct (the CV observer)
