@@ -51,8 +51,9 @@ pattern_generator:
                                # the ellipsoid through these limits is what the gait sustains
                                # (nao-walk experiment speed: 20 s within 10 %, docs/speed.md);
                                # outside it a command is scaled back along its direction
-      v_x: 0.20                # [m/s] forward (0.20 -> 0.184; 0.24 -> 0.214, 10.8 % short:
-                               # step modification shortens the steps, docs/speed.md)
+      v_x: 0.20                # [m/s] forward. Forward alone sustains 0.33 (0.32 -> 0.321,
+                               # docs/speed.md), but the ellipsoid through 0.32 scales
+                               # (0.32, 0, +-0.5) to (0.226, 0, +-0.354): falls at 7.1 / 5.5 s
       v_x_backward: 0.18       # [m/s] backward |v_x| (-0.20 -> -0.181: the fast level's bound)
       v_y: 0.12                # [m/s] max |v_y| (right 0.12 -> 0.122, 0.16 -> 0.143; left 0.16)
       omega: 0.5               # [rad/s] max |omega|. Turning alone sustains 1.0 (-> 0.909, the
@@ -95,8 +96,9 @@ swing_leg:
                                # pattern_generator speed_t_ss) use the fast deadband: at 0.3 m/s
                                # undisturbed walking deviates in a per-step pattern of +-6 mm
                                # sagittal, +-2.7 mm lateral (the base gait's steps keep 5 mm)
-      fast_deadband_x: 0.012   # [m] world x (0.005: forward 0.3 m/s walked 0.237, fell at 17 s)
-      fast_deadband_y: 0.005   # [m] world y
+      fast_deadband_sagittal: 0.012  # [m] along the stance foot (0.005: forward 0.3 m/s
+                                     # walked 0.235 and fell at 16.9 s)
+      fast_deadband_lateral: 0.005   # [m] across it
       max_deviation: 0.1       # [m] per axis; beyond it the IMU CoM is rejected (counted): a
                                # corrupted or foreign /walk/controller_state, not this robot
                                # (a 2 N s push: 13 mm in 0.1 s; 0.1 m is a 21 deg tilt)
