@@ -123,3 +123,48 @@ def test_params():
     with pytest.raises(ParameterError, match="lambda2"):
         OrientationParams(lambda2=float("nan"))
     assert load_orientation_params() == OrientationParams()
+
+
+def _rot_z(psi: float) -> np.ndarray:
+    c, s = math.cos(psi), math.sin(psi)
+    return np.array([[c, -s, 0.0], [s, c, 0.0], [0.0, 0.0, 1.0]])
+
+
+def test_compensation_turns_with_the_robot() -> None:
+    """The measured tilt is about the robot's own axes (ZYX roll/pitch of the torso): the
+    compensation of a robot turned by ψ is the unturned one turned by ψ. With the world's axes
+    (before) a robot turned by ~π got it with the wrong sign: forward 0.2 m/s after a turn
+    fell (test below)."""
+    pivot = np.array([0.01, -0.05, 0.0])
+    pose = np.array([0.04, 0.05, 0.02, 0.0, 0.0, 0.1])
+    roll, pitch = 0.05, 0.08
+    base = compensate(pose, pivot, roll, pitch)
+    for psi in (0.5, math.pi / 2, 2.96, -3.0):
+        R = _rot_z(psi)
+        turned = np.r_[pivot + R @ (pose[:3] - pivot), 0.0, 0.0, pose[5] + psi]
+        got = compensate(turned, pivot, roll, pitch, heading=psi)
+        np.testing.assert_allclose(got[:3], pivot + R @ (base[:3] - pivot), atol=1e-12)
+        np.testing.assert_allclose(got[3:5], base[3:5], atol=1e-12)
+        assert math.remainder(got[5] - base[5] - psi, 2 * math.pi) == pytest.approx(0, abs=1e-12)
+    # heading 0: the same floats as before (the straight walks of Chapter 6 are unchanged)
+    assert compensate(pose, pivot, roll, pitch, heading=0.0).tolist() == base.tolist()
+
+
+@pytest.mark.slow
+def test_fast_forward_right_after_turning() -> None:
+    """Closed loop: 10 s turning at 0.3 rad/s (heading ~3 rad), then 0.2 m/s forward (the
+    filter's limit) at once: no fall, no IK-unreachable tick. Before the tilt was taken about
+    the robot's axes this fell 4.0 s into the forward walk (31 unreachable ticks); the demo's
+    history (forward, sideways, turn, diagonal) then 0.2 m/s fell at 44.4 s."""
+    from walk_control.walk_loop import run_walk
+
+    def profile(t: float) -> tuple[float, float, float]:
+        if t < 1.0:
+            return (0.0, 0.0, 0.0)
+        return (0.0, 0.0, 0.3) if t < 11.0 else (0.2, 0.0, 0.0)
+
+    log = run_walk(profile, 19.0, seed=0)
+    yaw = float(np.unwrap(np.asarray(log.yaw_true))[-1])
+    print(f"fell {log.fell} at {log.fall_time}; unreachable {log.unreachable}; yaw {yaw:.2f}")
+    assert not log.fell and log.unreachable == 0
+    assert yaw > 2.5  # it did turn round before walking on

@@ -77,30 +77,43 @@ class OrientationParams:
                 raise ParameterError(f"{name} must be a bool, got {getattr(self, name)!r}")
 
 
-def compensate(pose: np.ndarray, pivot: np.ndarray, roll: float, pitch: float) -> np.ndarray:
+def compensate(
+    pose: np.ndarray, pivot: np.ndarray, roll: float, pitch: float, heading: float = 0.0
+) -> np.ndarray:
     """Rotate ``pose`` about the point ``pivot`` (3,) by ``R_φ^T`` (Fig. 5.6).
 
     A robot tilted by ``R_φ`` about ``pivot`` then puts the foot at the planned ``pose``:
-    ``R' = R_φ^T R``, ``p' = o + R_φ^T (p − o)``. On floats (3×3 numpy calls cost more than
-    the arithmetic); of ``R'`` only the entries the Euler angles need are formed.
+    ``R' = R_φ^T R``, ``p' = o + R_φ^T (p − o)``. The tilt ``(roll, pitch)`` is the torso's
+    (ZYX Euler: about the robot's own axes), the poses are world poses: ``R_φ`` is taken about
+    the axes of the robot's ``heading`` [rad], ``Rz(ψ) Ry(φ_y) Rx(φ_x) Rz(ψ)^T`` (with the
+    world axes, a robot turned by ~π got the compensation with the wrong sign). On floats
+    (3×3 numpy calls cost more than the arithmetic); of ``R'`` only the entries the Euler
+    angles need are formed.
     """
     x, y, z, r, p, w = floats6(pose)
     ox, oy, oz = np.asarray(pivot, dtype=float).tolist()
     a, b, c = euler_to_rotation(roll, pitch, 0.0)  # rows of R_φ = columns of R_φ^T
-    (r00, r01, r02), (r10, r11, r12), (r20, r21, r22) = euler_to_rotation(r, p, w)
+    t = [[a[0], b[0], c[0]], [a[1], b[1], c[1]], [a[2], b[2], c[2]]]  # R_φ^T
+    if heading != 0.0:  # Rz(ψ) R_φ^T Rz(ψ)^T
+        ch, sh = math.cos(heading), math.sin(heading)
+        rz = ((ch, -sh, 0.0), (sh, ch, 0.0), (0.0, 0.0, 1.0))
+        trt = [[sum(t[i][k] * rz[j][k] for k in range(3)) for j in range(3)] for i in range(3)]
+        t = [[sum(rz[i][k] * trt[k][j] for k in range(3)) for j in range(3)] for i in range(3)]
+    m = euler_to_rotation(r, p, w)
     dx, dy, dz = x - ox, y - oy, z - oz
-    # (R_φ^T M)_ij = a_i M_0j + b_i M_1j + c_i M_2j
+    t0, t1, t2 = t
+    # (T M)_ij = T_i0 M_0j + T_i1 M_1j + T_i2 M_2j
     return np.array(
         [
-            ox + a[0] * dx + b[0] * dy + c[0] * dz,
-            oy + a[1] * dx + b[1] * dy + c[1] * dz,
-            oz + a[2] * dx + b[2] * dy + c[2] * dz,
+            ox + t0[0] * dx + t0[1] * dy + t0[2] * dz,
+            oy + t1[0] * dx + t1[1] * dy + t1[2] * dz,
+            oz + t2[0] * dx + t2[1] * dy + t2[2] * dz,
             *rotation_to_euler(
-                a[0] * r00 + b[0] * r10 + c[0] * r20,
-                a[1] * r00 + b[1] * r10 + c[1] * r20,
-                a[2] * r00 + b[2] * r10 + c[2] * r20,
-                a[2] * r01 + b[2] * r11 + c[2] * r21,
-                a[2] * r02 + b[2] * r12 + c[2] * r22,
+                t0[0] * m[0][0] + t0[1] * m[1][0] + t0[2] * m[2][0],
+                t1[0] * m[0][0] + t1[1] * m[1][0] + t1[2] * m[2][0],
+                t2[0] * m[0][0] + t2[1] * m[1][0] + t2[2] * m[2][0],
+                t2[0] * m[0][1] + t2[1] * m[1][1] + t2[2] * m[2][1],
+                t2[0] * m[0][2] + t2[1] * m[1][2] + t2[2] * m[2][2],
             ),
         ]
     )
@@ -170,11 +183,14 @@ class OrientationController:
     ) -> tuple[np.ndarray, np.ndarray]:
         """Adapted ``(stance, other)`` poses, both rotated about the stance foot's origin: the
         stance foot by the stored tilt, the other foot by ``ground + w (measured − ground)``
-        (``w = 1``: in the air, phase 1; ``w = 0``: on the ground, phase 2)."""
+        (``w = 1``: in the air, phase 1; ``w = 0``: on the ground, phase 2). The tilt's axes
+        are the robot's: its heading is the mean yaw of the two feet."""
         pivot = np.asarray(stance_pose, dtype=float)[:3]
-        st = compensate(stance_pose, pivot, *out.ground_tilt)
+        ys, yo = float(stance_pose[5]), float(other_pose[5])
+        heading = math.atan2(math.sin(ys) + math.sin(yo), math.cos(ys) + math.cos(yo))
+        st = compensate(stance_pose, pivot, *out.ground_tilt, heading)
         (g0, g1), (m0, m1), w = out.ground_tilt, out.swing_tilt, float(swing_weight)
-        ot = compensate(other_pose, pivot, g0 + w * (m0 - g0), g1 + w * (m1 - g1))
+        ot = compensate(other_pose, pivot, g0 + w * (m0 - g0), g1 + w * (m1 - g1), heading)
         return st, ot
 
 
