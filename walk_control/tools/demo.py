@@ -29,7 +29,7 @@ DEMO_PROFILE: tuple[Segment, ...] = (
     Segment("turn", 10.0, (0.0, 0.0, 0.3)),
     Segment("diagonal", 8.0, (0.07, 0.035, 0.0)),
     # the speed-dependent gait's fast level at the envelope's backward limit (config/walk.yaml
-    # cmd_limits, docs/speed.md); forward 0.2 m/s after the diagonal fell (7.4 s into it)
+    # cmd_limits, docs/speed.md)
     Segment("fast backward", 8.0, (-0.18, 0.0, 0.0)),
     Segment("stop", 4.0, (0.0, 0.0, 0.0)),
 )
