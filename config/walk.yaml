@@ -89,13 +89,14 @@ swing_leg:
                                # corrupted or foreign /walk/controller_state, not this robot
                                # (a 2 N s push: 13 mm in 0.1 s; 0.1 m is a 21 deg tilt)
     catch_step:                # the catching step (walk_control.core.catch_step, chapter6.md §18)
-      enabled: false           # re-time the next step after a late push (with step modification)
+      enabled: true            # re-time the next step after a late push (with step modification)
       threshold: 0.03          # [m] |capture-point deviation| of the tipping observer that triggers
-      single_support: 0.18     # [s] single support of the catching step (planned 0.30)
+      single_support: 0.16     # [s] single support of the catching step (planned 0.30)
       double_support: 0.08     # [s] at most this double support before it
       only_in_swing: false     # also trigger in double support (a push late in a swing is seen
                                # only after its touchdown)
-      orientation_yields: true # no phase-1 tilt compensation (5.5) of the catching foot
+      orientation_yields: false  # true: no phase-1 tilt compensation (5.5) of the catching
+                               # foot (measured: no better, chapter6.md §18)
     orientation:               # 5.5
       lambda1: 0.7             # decay of the stored tilt per control sample (6.5: 0.7)
       lambda2: 0.1             # [m/rad] CoM lowering per tilt (6.5: 0.1)

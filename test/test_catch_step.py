@@ -18,7 +18,13 @@ from walk_control.core.preview_control import design, load_controller_params
 from walk_control.core.stages import PatternStage, SwingLegStage, WalkParams, load_walk_params
 
 DT = 0.01
-ON = CatchStepParams(enabled=True, threshold=0.03, single_support=0.18, double_support=0.08)
+ON = CatchStepParams(
+    enabled=True,
+    threshold=0.03,
+    single_support=0.18,
+    double_support=0.08,
+    orientation_yields=True,
+)
 BACK = np.array([-0.05, 0.0])  # a capture point 5 cm behind the model's
 
 
@@ -61,7 +67,7 @@ def test_a_late_push_re_times_the_step_after_the_swinging_foot() -> None:
     )
     assert td.side is sw.side.other and td.k - lo.k == 30
     assert decide_catch(ON, k, tl, np.array([-0.02, 0.02]), DT) is None  # |ξ_δ| 2.8 cm
-    assert decide_catch(CatchStepParams(), k, tl, BACK, DT) is None  # shipped: off
+    assert decide_catch(CatchStepParams(enabled=False), k, tl, BACK, DT) is None
     # applied, the same step is not re-timed again
     ps.retime(*r)
     _, tl2 = ps.tick(k + 1, (0.1, 0.0, 0.0))
@@ -111,7 +117,10 @@ def test_swing_leg_stage_retimes_and_the_orientation_controller_yields() -> None
     swing = left if out.retime.side is Side.LEFT else right
     assert tl.swing(out.retime.side, kk + 1) is not None
     assert abs(swing[4]) < 0.05  # not turned by the measured 0.2 rad pitch
-    stage2 = SwingLegStage(load_walk_params(), design(load_controller_params()).G_e)
+    stage2 = SwingLegStage(  # the shipped rule: phase 1 as for every swing
+        WalkParams(**{**vars(params), "catch": CatchStepParams()}),
+        design(load_controller_params()).G_e,
+    )
     left2, right2, _ = stage2.feet(kk, tl, (0.0, -0.2))
     swing2 = left2 if out.retime.side is Side.LEFT else right2
     assert abs(swing2[4]) > 0.15  # without the rule phase 1 turns it

@@ -138,7 +138,7 @@ def test_foot_targets_equal_the_stage(graph) -> None:
         assert publish(
             executor, drv, k, steps, state_msg(k, com, np.zeros((3, 2))), imu_msg(k, roll, pitch)
         )
-        left, right, c_z, mod = ref_stage.step(
+        left, right, c_z, mod, _ = ref_stage.step(
             k, timeline_from_path(steps, DT), np.zeros((3, 2)), (roll, pitch)
         )
         got = drv.targets[k]

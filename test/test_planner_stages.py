@@ -71,7 +71,7 @@ def test_stages_reproduce_walk_planner(transport) -> None:
         e = errors.get(k, np.zeros((3, 2)))
         out = wp.tick(k, _command(k), torso_tilt=tilt)
         ref, tl = ps.tick(k, _command(k))
-        left, right, c_z, mod = sl.step(k, transport(tl, k), e, tilt)
+        left, right, c_z, mod, _ = sl.step(k, transport(tl, k), e, tilt)
         expected = wp.modify(e, G_E)
         worst["zmp_ref"] = max(worst["zmp_ref"], np.abs(ref - out.zmp_ref).max())
         feet = max(np.abs(left - out.left_foot).max(), np.abs(right - out.right_foot).max())

@@ -51,14 +51,14 @@ class CatchStepParams:
     """``swing_leg: catch_step.*`` of ``config/walk.yaml``."""
 
     enabled: bool = field(
-        default=False, metadata={"doc": "re-time the next step after a late push"}
+        default=True, metadata={"doc": "re-time the next step after a late push"}
     )
     threshold: float = field(
         default=0.03,
         metadata={"doc": "[m] capture-point deviation |c_δ + ċ_δ/ω| that triggers it"},
     )
     single_support: float = field(
-        default=0.18, metadata={"doc": "[s] single support of the catching step"}
+        default=0.16, metadata={"doc": "[s] single support of the catching step"}
     )
     double_support: float = field(
         default=0.08,
@@ -69,7 +69,7 @@ class CatchStepParams:
         metadata={"doc": "trigger only while a foot swings (else also in double support)"},
     )
     orientation_yields: bool = field(
-        default=True,
+        default=False,
         metadata={"doc": "no phase-1 tilt compensation (5.5) of the catching foot"},
     )
 
