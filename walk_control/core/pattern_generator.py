@@ -605,9 +605,9 @@ class PatternGenerator:
 
         Satz 4.3.1 covers *shifted* reference samples only; a re-timing changes the preview
         window's samples from ``k_liftoff`` on, and the preview term (3.2) answers it with
-        ``G_d,j`` like any change of the window: cutting a single support 30 → 16 samples 0.1
-        s ahead puts the model ZMP 68 mm off the reference for one sample, <= 4.4 mm after it
-        (0.3 mm without; 0.1 m/s, docs/chapter6.md §18).
+        ``G_d,j`` like any change of the window: cutting the next step's single support 30 →
+        16 samples puts the model ZMP 68 mm off the reference for one sample, <= 4.4 mm after
+        it (0.3 mm without; 0.1 m/s, docs/chapter6.md §18).
         """
         if self._plan is None:
             raise RuntimeError("call update() first")
