@@ -264,6 +264,7 @@ def run_trial(spec: RunSpec, cfg: LoopConfig, full_trace: bool = False) -> dict[
         "max_modification_m": round(float(norms.max()), 5) if len(norms) else 0.0,
         "sum_modification_m": round(float(norms.sum()), 5),
         "n_modifications_after_push": None if after is None else int(after.sum()),
+        "n_catching_steps": len(log.retimes),  # re-timed steps (core/catch_step.py)
         "max_tilt_deg": round(float(np.max(log.tilt)), 3) if log.tilt else None,
         "distance_m": round(float(np.hypot(*(torso[-1, :2] - torso[0, :2]))), 4)
         if len(torso)
