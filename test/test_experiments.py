@@ -72,6 +72,15 @@ def test_tipping_and_the_shared_delay_reach_the_loop() -> None:
         validate(parse_set(["zmp_controller.measurement_delay=2"]))
 
 
+def test_catch_step_reaches_the_loop() -> None:
+    """``swing_leg.catch_step.*`` lands in the swing-leg stage's parameters (validated)."""
+    ov = validate(parse_set(["swing_leg.catch_step.single_support=0.2"]))
+    assert build_loop_config(ov).planner.catch.single_support == 0.2
+    assert build_loop_config({}).planner.catch.enabled  # shipped on
+    with pytest.raises(ParameterError, match="single_support"):
+        build_loop_config(validate(parse_set(["swing_leg.catch_step.single_support=0.001"])))
+
+
 def test_model_error_arms_differ_only_in_the_observer() -> None:
     """6.4: both arms without orientation controller and step modification; "with sensors"
     is the FSR-ZMP observer at gain scale 0.3 without a CoM measurement, "without" no
@@ -156,6 +165,7 @@ def test_same_seed_same_result() -> None:
     c = run_trial(dataclasses.replace(spec, seed=4), cfg, full_trace=True)
     assert not np.array_equal(a["trace"]["com_x"], c["trace"]["com_x"])  # the seed matters
     assert a["record"]["error"] is None and len(a["trace"]["t"]) == 120
+    assert a["record"]["n_catching_steps"] == 0
 
 
 # -- the runner with a fake executor (pure, fast) ---------------------------------------------
