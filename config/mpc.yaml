@@ -21,6 +21,12 @@ zmp_controller:
       step_inward: 0.02        # [m]   ... towards the other foot (0.10 - 0.02 > 0.07: no crossing)
       swing_deadline: 0.05     # [s] the swing target is fixed this long before touchdown
       support_margin: 0.0      # [m] shrinks the support rectangle on all sides
+      zmp_y_inner: 0.030       # [m] ZMP bound across the sole towards the other foot (3.23); along
+                               # the foot walk.yaml's zmp.support_x_* (FSR box). The sole reaches
+                               # 40 mm (sim_bridge/model.py), the FSR box 19 mm: with 19/30 a
+                               # 1.5 N s push towards the stance side fell (left 2/4, right 2/4
+                               # push times), with 30/40 4/4 each (25/35: 3/4), docs/chapter6.md §18
+      zmp_y_outer: 0.040       # [m] ... away from the other foot (sole 50 mm, FSR box 30 mm)
       slack_weight: 1.0e+14    # fallback QP: quadratic weight of the ZMP slack [1/m^2]
       slack_linear_weight: 1.0e+10 # ... linear weight [1/m] (an exact penalty: no slack if feasible)
       solver: daqp-direct      # QP backend (mpc_qp.make_solver); daqp through its own API: the same

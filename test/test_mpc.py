@@ -598,9 +598,29 @@ def test_model_walk_is_deterministic() -> None:
 
 
 def test_zmp_params_default_support_used() -> None:
-    """The support rectangle is walk.yaml's (one home for the sole's support box)."""
+    """The support rectangle is walk.yaml's (one home for the sole's support box); the
+    dataclass defaults of the lateral bounds are its FSR values."""
     c = MpcController(MpcParams())
     assert c.support == load_zmp_params()
+
+
+def test_lateral_zmp_bounds_are_the_mpc_params() -> None:
+    """Across the sole the ZMP bounds are ``mpc.zmp_y_inner/outer`` (config: 30/40 mm, the
+    sole outline less 10 mm), along it walk.yaml's ``zmp.support_x_*``; invalid values raise."""
+    z = load_zmp_params()
+    p = load_mpc_params()
+    assert (p.zmp_y_inner, p.zmp_y_outer) == (0.030, 0.040)
+    c = MpcController(p)
+    assert (c.support.support_y_inner, c.support.support_y_outer) == (0.030, 0.040)
+    assert (c.support.support_x_min, c.support.support_x_max) == (z.support_x_min, z.support_x_max)
+    lo, hi = c._box(np.array([1, -1]))
+    np.testing.assert_allclose(lo[:, 1], [-0.030, -0.040])
+    np.testing.assert_allclose(hi[:, 1], [0.040, 0.030])
+    for bad in ({"zmp_y_inner": -0.01}, {"zmp_y_outer": float("nan")}):
+        with pytest.raises(ParameterError):
+            MpcParams(**bad)
+    with pytest.raises(ParameterError):
+        MpcParams(zmp_y_inner=0.0, zmp_y_outer=0.0)
 
 
 def test_turning_walk_keeps_the_zmp_in_the_turned_feet() -> None:

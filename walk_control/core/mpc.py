@@ -34,7 +34,9 @@ Constraints (3.21–3.31):
   ``(1 − w) f_a + w f_b`` with the rectangle's bounds and yaw interpolated alike (a convex
   subset of the two feet's hull that moves with the weight transfer, linear in ``F``); ``w``
   runs linearly over the DS (START: from 0.5, STOP: to 0.5, STAND: 0.5). ``lo``/``hi`` come
-  from the sole's support rectangle (``config/walk.yaml`` ``zmp.support_*``, the FSR box).
+  from the sole's support rectangle: along the foot ``config/walk.yaml`` ``zmp.support_x_*``
+  (the FSR box), across it ``mpc.zmp_y_inner``/``zmp_y_outer`` (the sole outline less 10 mm;
+  unset: the FSR box's ``zmp.support_y_*``).
 - The current stance foot ``f_k`` may move by at most ``ε`` (3.30/3.31); each future foot by
   at most ``d^F`` from its planned position (3.28/3.29), in its own frame (forward/backward,
   outward/inward: the legs cannot cross). A swing target closer than ``swing_deadline`` to
@@ -162,6 +164,16 @@ class MpcParams:
     support_margin: float = field(
         default=0.0, metadata={"doc": "[m] shrinks the support rectangle on every side"}
     )
+    zmp_y_inner: float = field(
+        default=0.019,
+        metadata={
+            "doc": "[m] the ZMP bound across the sole towards the other foot (3.23); the "
+            "default is the FSR rectangle's (walk.yaml zmp.support_y_inner)"
+        },
+    )
+    zmp_y_outer: float = field(
+        default=0.030, metadata={"doc": "[m] ... away from the other foot (zmp.support_y_outer)"}
+    )
     slack_weight: float = field(
         default=1e14, metadata={"doc": "w_q of the ZMP slack in the fallback QP"}
     )
@@ -216,10 +228,14 @@ class MpcParams:
             "step_inward",
             "swing_deadline",
             "support_margin",
+            "zmp_y_inner",
+            "zmp_y_outer",
             "min_modification",
             "deviation_deadband",
         ):
             require_nonnegative(name, getattr(self, name))
+        if not self.zmp_y_inner + self.zmp_y_outer > 0:
+            raise ParameterError("zmp_y_inner + zmp_y_outer must be > 0")
         if not (isinstance(self.deviation_pole, int | float) and 0.0 <= self.deviation_pole < 1):
             raise ParameterError(f"deviation_pole must be in [0, 1), got {self.deviation_pole!r}")
         if not isinstance(self.warm_start, bool):
@@ -656,7 +672,13 @@ class MpcController:
         cache_size: int = 128,
     ) -> None:
         self.params = p = params or MpcParams()
-        self.support = s = support or load_zmp_params()
+        s = support or load_zmp_params()
+        # along the foot walk.yaml's support rectangle (the FSR box); across it the MPC's own
+        # bounds (wider than the FSR box the reference ZMP is designed for: the sole reaches
+        # 40/50 mm, docs/chapter6.md §18)
+        self.support = s = dataclasses.replace(
+            s, support_y_inner=p.zmp_y_inner, support_y_outer=p.zmp_y_outer
+        )
         m = p.support_margin
         if not (s.support_x_max - s.support_x_min > 2 * m) or not (
             s.support_y_inner + s.support_y_outer > 2 * m
