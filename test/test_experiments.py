@@ -500,8 +500,9 @@ def test_push_grid_report_has_both_controllers(tmp_path: Path) -> None:
 
 def test_graph_check_runs_the_mpc(tmp_path: Path) -> None:
     """The graph check with ``controller: mpc``: the zmp_controller node runs the MPC (its QP
-    counters on /diagnostics), the graph walks the loop's run (same outcome, CoM paths within
-    5 mm over 1.5 s: the MPC graph is not bit-identical to the loop, docs/experiments.md)."""
+    counters on /diagnostics), the graph walks the loop's run bit for bit (same outcome, the
+    same true CoM path over 1.5 s; it parted at tick 5 while the pattern generator's command
+    wait at tick 0 was shorter than the bridge's watchdog, docs/experiments.md)."""
     from walk_control.experiments.graph_check import run_on_graph
 
     ov = validate({"zmp_controller": {"controller": "mpc"}})
@@ -511,9 +512,7 @@ def test_graph_check_runs_the_mpc(tmp_path: Path) -> None:
     g = run_on_graph(spec, loop["record"], tmp_path, loop_trace=loop["trace"])
     assert g["agree"] and g["graph"]["fell"] is False and g["graph"]["reached_s"] >= 1.5
     assert int(g["graph"]["mpc"]["mpc_cycles"]) >= 100
-    # not bit for bit (measured 1.3 mm after 1.5 s, apart from tick 5); a lost tick or a
-    # parameter the graph did not get shows as centimetres
-    assert g["com_deviation"]["ticks"] >= 140 and g["com_deviation"]["max_m"] < 5e-3
+    assert g["com_deviation"]["ticks"] >= 140 and g["com_deviation"]["max_m"] == 0.0
 
 
 def test_quick_speed_search_writes_its_outputs(tmp_path: Path) -> None:

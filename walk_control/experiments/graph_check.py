@@ -31,6 +31,15 @@ FALL_TIME_TOLERANCE = 0.1  # [s]
 #: a node that answers a tick later than 0.5 s gets the tick re-published, and the run is then
 #: no longer the loop's (measured, push --quick, preview, load average 8: 7 re-publications,
 #: CoM paths apart from 0.06 s, up to 66 mm, fall 3.85 vs 3.77 s; with 5 s: 1, bit-identical)
+#: The pattern generator's wall timeout of its waits (``modification_timeout``, shipped 1 s;
+#: with ``wait_for_commands`` also the wait for a tick's command) must outlast that watchdog:
+#: in the MPC's checks the driver sent nothing until the bridge re-published tick 0 after its
+#: timeout (the pattern generator: /cmd_vel "never seen"; presumably the driver missed the one
+#: ``/clock`` 0 on the loaded machine); with 1 s the pattern generator planned tick 0 without
+#: a command first ("no command within 1.0 s wall, going on without"), the walk started a
+#: tick later than the loop's (START mark 102 instead of 101), the CoM paths parted at tick 5
+#: (measured: MPC, 1.5 N s left at 4.09 s: 2.7 mm after 3 s; with 2 x LOCKSTEP_TIMEOUT 0.0 m
+#: over 600 ticks through the push, docs/experiments.md)
 LOCKSTEP_TIMEOUT = 5.0
 #: the node graph's horizon when the loop's run did not fall (the graph runs ~1x real time)
 DEFAULT_HORIZON = 20.0
@@ -117,7 +126,10 @@ def run_on_graph(
     sim = build_loop_config(spec.overrides).sim
     params, dist = split_disturbances(spec.overrides)
     params = merge(
-        {"sim_bridge": {"timeout": LOCKSTEP_TIMEOUT}},  # unless the run sets its own
+        {  # unless the run sets its own
+            "sim_bridge": {"timeout": LOCKSTEP_TIMEOUT},
+            "pattern_generator": {"modification_timeout": 2 * LOCKSTEP_TIMEOUT},
+        },
         params,
         {
             "sim_bridge": {"seed": spec.seed, "diagnostics_period": 0.1},
