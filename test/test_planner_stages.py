@@ -263,3 +263,24 @@ def test_transported_timeline_is_what_the_message_delivers() -> None:
     yaws = {r[4] for r in got if r[0] is not None}
     print(f"{compared} rows compared; last yaws {sorted(yaws)[:4]}")
     assert compared > 100 and any(abs(y) > 0.01 for y in yaws)
+
+
+@pytest.mark.parametrize("enabled", [True, False])
+def test_controller_footstep_forwarded_only_with_step_modification(enabled: bool) -> None:
+    """A controller with footstep variables (the MPC): its new target of the next footstep
+    becomes the modification, unless ``step_modification.enabled`` is false (the MPC's arm
+    without footstep adaptation; the graph's swing leg forwarded it anyway)."""
+    params = replace(PARAMS, modification=replace(PARAMS.modification, enabled=enabled))
+    ps, sl = PatternStage(params), SwingLegStage(params, G_E)
+    for k in range(300):
+        _ref, tl = ps.tick(k, (0.1, 0.0, 0.0))
+        sl.step(k, tl, np.zeros((3, 2)), None)
+    _lo, td, _st = tl.future_keyframes(k + 1)[0]
+    target = (td.side, td.k, (td.x + 0.01, td.y))
+    out = sl.step(k, tl, np.zeros((3, 2)), None, target, controller_adapts=True)
+    if enabled:
+        assert out.modification is not None
+        assert out.modification.touchdown_k == td.k
+        assert out.modification.offset == pytest.approx((0.01, 0.0))
+    else:
+        assert out.modification is None

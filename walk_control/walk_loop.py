@@ -152,13 +152,12 @@ def run_walk(
             tilt = None
             if use_imu_tilt:
                 tilt = quaternion_roll_pitch(*obs.imu_orientation.tolist()) or (0.0, 0.0)
-            footstep = c.footstep if modification else None
             out = swing.step(
                 k,
                 received,
                 c.error,
                 tilt,
-                footstep,
+                c.footstep,  # dropped by the stage when modification is off
                 c.adapts_footsteps,
                 imu_com=c.com_imu,
                 model_com=c.state_next[0],

@@ -871,9 +871,10 @@ class SwingLegStage:
         """Feet and CoM height for sample ``k+1``, then the modification: decided by Fig. 5.5
         from ``e_T`` (``None`` ``controller_error``: no decision this tick), or — for a
         controller with footstep variables (``controller_adapts``, the MPC) — its ``footstep``
-        forwarded. ``e_T`` is the tipping observer's increment from ``imu_com`` (Fig. 4.2, at
-        ``k``) and ``model_com`` (the CoM of ``x̂_{k+1}``) when ``params.tipping.enabled``,
-        else ``controller_error`` (``e_k``, 4.5). Both CoMs are fed every tick they come."""
+        forwarded; neither with ``step_modification.enabled`` false. ``e_T`` is the tipping
+        observer's increment from ``imu_com`` (Fig. 4.2, at ``k``) and ``model_com`` (the CoM
+        of ``x̂_{k+1}``) when ``params.tipping.enabled``, else ``controller_error`` (``e_k``,
+        4.5). Both CoMs are fed every tick they come."""
         left, right, com_height = self.feet(k, timeline, torso_tilt)
         e_T = None if controller_error is None else np.asarray(controller_error, dtype=float)
         if model_com is not None:
@@ -885,7 +886,10 @@ class SwingLegStage:
             e_T = None  # no model CoM: no deviation, no decision
         mod = None
         if controller_adapts:
-            if footstep is not None:
+            # the controller's footsteps are the modification: off with it (the MPC's arm
+            # "without footstep adaptation"; the graph forwarded them anyway while the loop
+            # dropped them, docs/experiments.md)
+            if footstep is not None and self.modifier.params.enabled:
                 mod = self.forward(k, timeline, footstep)
         elif self.step_modification and e_T is not None:
             mod = self.decide(k, timeline, e_T)
