@@ -385,6 +385,13 @@ class SimBridgeNode(LeanNode):
             w.wrench.torque.y = -f * float(obs.fsr_cop[k, 0])
             self.pub_fsr[k].publish(w)
         self.pub_fsr_raw.publish(_FSR_RAW_CDR(ns, effort=obs.fsr.tolist()))
+        # the chain's inputs are out: its latency starts here (the monitors below are not on
+        # it; marked after them, a fast controller's input came "before" the sensors were sent)
+        if ns not in self._sent:
+            self._sent[ns] = time.perf_counter()
+            trace.mark("sim_bridge.sent", ns)
+            if len(self._sent) > 200:  # 2 s of ticks: older commands are not measured
+                del self._sent[next(iter(self._sent))]
         t = obs.truth
         if self.pub_odom.get_subscription_count():
             self._publish_truth(stamp, t)
@@ -400,11 +407,6 @@ class SimBridgeNode(LeanNode):
             self.pub_epoch.publish(epoch_msg(self.epoch))
             self.get_logger().warning(f"robot fell at t = {t.fall_time:.2f} s")
         self._published_at = time.monotonic()
-        if ns not in self._sent:
-            self._sent[ns] = time.perf_counter()
-            trace.mark("sim_bridge.sent", ns)
-            if len(self._sent) > 200:  # 2 s of ticks: older commands are not measured
-                del self._sent[next(iter(self._sent))]
         if self.recorder is not None:
             self.recorder.maybe_capture(self.world, obs.tick)
 

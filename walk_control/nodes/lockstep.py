@@ -800,9 +800,14 @@ class LockstepNode(LeanNode):
             self._skipped = (stamp_ns, msgs)
             return
         self._skipped = None
-        for pub, m in out:
+        # the first output is the one on the sensor-to-command chain (every node lists it
+        # first): the trace's "out" follows it, so a fast reader is never "before" the send
+        for j, (pub, m) in enumerate(out):
             pub.publish(m)
-        trace.mark(self.node_name + ".out", stamp_ns)
+            if j == 0:
+                trace.mark(self.node_name + ".out", stamp_ns)
+        if not out:
+            trace.mark(self.node_name + ".out", stamp_ns)
         self._sent[stamp_ns] = out
         for old in sorted(self._sent)[: -self.KEEP_TICKS]:
             del self._sent[old]
