@@ -86,6 +86,7 @@ def test_model_error_arms_differ_only_in_the_observer() -> None:
         assert cfg.sim.left_sole_extra == 0.01
     fb = with_.feedback
     assert (fb.zmp_source, fb.com_source, fb.observer_gain_scale) == ("fsr", "none", 0.3)
+    assert fb.observer_zmp_row_scale == 0.0
     assert not without.feedback.observer_on
 
 

@@ -216,6 +216,15 @@ class FeedbackParams:
     observer_gain_scale: float = field(
         default=1.0, metadata={"doc": "scales e_k (4.5); 0 = observer off", "range": (0, 10)}
     )
+    observer_zmp_row_scale: float = field(
+        default=1.0,
+        metadata={
+            "doc": "scales row p (the model-ZMP correction) of e_k on top of "
+            "observer_gain_scale (preview control; the MPC's state has no ZMP row); 0: the "
+            "sensors correct only c and c' (docs/chapter6.md 18)",
+            "range": (0, 1),
+        },
+    )
     measurement_delay: int = field(
         default=0,
         metadata={
@@ -247,6 +256,21 @@ class FeedbackParams:
             raise ParameterError(
                 f"observer_gain_scale must be in [0, 10], got {self.observer_gain_scale}"
             )
+        if not (0.0 <= self.observer_zmp_row_scale <= 1.0):
+            raise ParameterError(
+                f"observer_zmp_row_scale must be in [0, 1], got {self.observer_zmp_row_scale}"
+            )
+
+    def scaled(self, error: np.ndarray) -> np.ndarray:
+        """``e_k`` (3,2) as it enters the model (4.5): times ``observer_gain_scale``, its
+        ZMP row (p) also times ``observer_zmp_row_scale`` (a new array; ``error`` unchanged).
+
+        The ZMP row pulls the model's ZMP towards the measured one; through the robot that
+        loop costs most of the stability margin (docs/chapter6.md §2, §18)."""
+        e = self.observer_gain_scale * np.asarray(error, dtype=float)
+        if self.observer_zmp_row_scale != 1.0:
+            e[2] *= self.observer_zmp_row_scale
+        return e
 
     @property
     def observer_on(self) -> bool:
@@ -694,8 +718,8 @@ class ControllerStage:
                 y_com = np.where(np.isfinite(y_com), y_com, x_meas[0])
                 y_zmp = np.where(np.isfinite(zmp), zmp, x_meas[2])
                 error = self.observer.error(x_meas, y_com, y_zmp)
-                if fb.observer_gain_scale != 1.0:
-                    error = fb.observer_gain_scale * error
+                if fb.observer_gain_scale != 1.0 or fb.observer_zmp_row_scale != 1.0:
+                    error = fb.scaled(error)
         if error is None:  # observer off or nothing measured: e_k = 0
             error = np.zeros((3, 2))
         state_next = self.controller.step(zmp_ref, error)

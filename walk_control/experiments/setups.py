@@ -224,7 +224,12 @@ IN_PLACE = {"pattern_generator": {"step_in_place": True}}
 #: 3/3 with s = 0.1 at 3.8-7.8 s) and the observer gain scale 0.3 (0.1: 3/3 fell, 5.2-6.2 s).
 MODEL_ERROR_SETUP = {"swing_leg": {"use_imu_tilt": False, "step_modification.enabled": False}}
 MODEL_ERROR_SENSORS = {
-    "zmp_controller": {"zmp_source": "fsr", "com_source": "none", "observer_gain_scale": 0.3}
+    "zmp_controller": {
+        "zmp_source": "fsr",
+        "com_source": "none",
+        "observer_gain_scale": 0.3,
+        "observer_zmp_row_scale": 0.0,  # docs/chapter6.md §18
+    }
 }
 
 
