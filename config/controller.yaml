@@ -31,8 +31,3 @@ zmp_controller:
     # acceleration moves the measured ZMP the same way with a gain of ~ c_z/(g dt) |L_21| ~ 1).
     # 0.1 keeps that loop gain near 0.1; walks measured stable for 0.05..0.2.
     observer_gain_scale: 0.1
-    # Scales the ZMP row (p) of e_k on top of observer_gain_scale: 1 = the reference observer.
-    # With 0 the measured ZMP corrects only the model's CoM and velocity; the correction of
-    # the model's ZMP is what costs the loop of docs/chapter6.md §2 its margin (§18: the
-    # model-error arm of 6.4 uses 0).
-    observer_zmp_row_scale: 1.0

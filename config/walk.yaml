@@ -88,6 +88,12 @@ swing_leg:
       max_deviation: 0.1       # [m] per axis; beyond it the IMU CoM is rejected (counted): a
                                # corrupted or foreign /walk/controller_state, not this robot
                                # (a 2 N s push: 13 mm in 0.1 s; 0.1 m is a 21 deg tilt)
+    sole_height:               # the soles' height difference from the IMU roll in double support
+      enabled: false           # (walk_control.core.sole_height; docs/chapter6.md §18: the 6.4
+                               # model-error arm with sensors turns it on)
+      gain: 0.05               # [1/tick] integrator gain on (sole distance) * sin(roll), DS only
+      max_offset: 0.03         # [m] clip of the estimate
+      max_roll: 0.35           # [rad] a larger roll is a fall, not a height difference
     orientation:               # 5.5
       lambda1: 0.7             # decay of the stored tilt per control sample (6.5: 0.7)
       lambda2: 0.1             # [m/rad] CoM lowering per tilt (6.5: 0.1)

@@ -72,10 +72,10 @@ def test_tipping_and_the_shared_delay_reach_the_loop() -> None:
         validate(parse_set(["zmp_controller.measurement_delay=2"]))
 
 
-def test_model_error_arms_differ_only_in_the_observer() -> None:
+def test_model_error_arms_differ_only_in_the_sensors() -> None:
     """6.4: both arms without orientation controller and step modification; "with sensors"
-    is the FSR-ZMP observer at gain scale 0.3 without a CoM measurement, "without" no
-    observer."""
+    is the shipped observer (joint CoM, FSR ZMP) with the sole-height estimate from the IMU,
+    "without" neither."""
     from walk_control.experiments.setups import Options, model_error
 
     exp = model_error(Options(runs=1, duration=1.0, gait="walk"))
@@ -85,8 +85,8 @@ def test_model_error_arms_differ_only_in_the_observer() -> None:
         assert cfg.use_imu_tilt is False and cfg.modification is False
         assert cfg.sim.left_sole_extra == 0.01
     fb = with_.feedback
-    assert (fb.zmp_source, fb.com_source, fb.observer_gain_scale) == ("fsr", "none", 0.3)
-    assert fb.observer_zmp_row_scale == 0.0
+    assert (fb.zmp_source, fb.com_source, fb.observer_gain_scale) == ("fsr", "joints", 0.1)
+    assert with_.planner.sole_height.enabled and not without.planner.sole_height.enabled
     assert not without.feedback.observer_on
 
 

@@ -103,33 +103,6 @@ def test_observer_error_scaled(kin: NaoKinematics) -> None:
         assert np.allclose(out.error, expect, atol=1e-15)
 
 
-def test_observer_zmp_row_scaled(kin: NaoKinematics) -> None:
-    """``observer_zmp_row_scale`` scales only row p of e_k (on top of the gain scale): with 0
-    the measured ZMP corrects the model's CoM and velocity, not its ZMP."""
-    lw, rw = _feet()
-    m = _standing_measurement(kin)
-    errors = {}
-    for row in (1.0, 0.5, 0.0):
-        stage = ControllerStage(
-            feedback=FeedbackParams(
-                zmp_source="fsr",
-                com_source="none",
-                observer_gain_scale=0.3,
-                observer_zmp_row_scale=row,
-            ),
-            kinematics=kin,
-        )
-        stage.reset(np.array([0.06, 0.0]), np.array([0.06, 0.0]))  # cm off the FSR ZMP
-        errors[row] = stage.step(
-            np.full((stage.design.N + 1, 2), [0.06, 0.0]), m, "left", lw, rw
-        ).error
-    full = errors[1.0]
-    assert abs(full[1, 0]) > 1e-4 and abs(full[2, 0]) > 1e-4  # velocity and ZMP corrected
-    for row in (0.5, 0.0):
-        assert np.allclose(errors[row][:2], full[:2], atol=1e-15)
-        assert np.allclose(errors[row][2], row * full[2], atol=1e-15)
-
-
 def test_bad_feedback_params() -> None:
     """Unknown sources and out-of-range scales are refused with the parameter's name."""
     with pytest.raises(ParameterError, match="zmp_source"):
@@ -138,9 +111,6 @@ def test_bad_feedback_params() -> None:
         FeedbackParams(com_source="gps")
     with pytest.raises(ParameterError, match="observer_gain_scale"):
         FeedbackParams(observer_gain_scale=float("nan"))
-    for bad in (-0.1, 1.5, float("nan")):
-        with pytest.raises(ParameterError, match="observer_zmp_row_scale"):
-            FeedbackParams(observer_zmp_row_scale=bad)
 
 
 def test_ik_stage_reaches_targets(kin: NaoKinematics) -> None:

@@ -152,6 +152,10 @@ def run_walk(
             tilt = None
             if use_imu_tilt:
                 tilt = quaternion_roll_pitch(*obs.imu_orientation.tolist()) or (0.0, 0.0)
+            roll = None  # the sole-height estimate reads the IMU whatever use_imu_tilt says
+            if params.sole_height.enabled:
+                rp = quaternion_roll_pitch(*obs.imu_orientation.tolist())
+                roll = None if rp is None else rp[0]
             footstep = c.footstep if modification else None
             out = swing.step(
                 k,
@@ -162,6 +166,7 @@ def run_walk(
                 c.adapts_footsteps,
                 imu_com=c.com_imu,
                 model_com=c.state_next[0],
+                imu_roll=roll,
             )
             if out.modification is not None:
                 pattern.apply_modification(*out.modification.target)

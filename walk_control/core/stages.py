@@ -88,6 +88,11 @@ from walk_control.core.rotations import (
     yaw_quaternion,
 )
 from walk_control.core.sensor_estimates import com_from_imu, zmp_from_accelerometer, zmp_from_fsr
+from walk_control.core.sole_height import (
+    SoleHeightEstimator,
+    SoleHeightParams,
+    load_sole_height_params,
+)
 from walk_control.core.step_modification import (
     Candidate,
     Modification,
@@ -147,6 +152,7 @@ class WalkParams:
     modification: StepModificationParams = field(default_factory=StepModificationParams)
     orientation: OrientationParams = field(default_factory=OrientationParams)
     tipping: TippingParams = field(default_factory=TippingParams)
+    sole_height: SoleHeightParams = field(default_factory=SoleHeightParams)
     preview_samples: int = 100
     com_height: float = 0.26
     gravity: float = 9.8
@@ -182,6 +188,7 @@ def load_walk_params(
         modification=load_step_modification_params(path, controller_path),
         orientation=load_orientation_params(path, controller_path),
         tipping=load_tipping_params(path, controller_path),
+        sole_height=load_sole_height_params(path, controller_path),
         preview_samples=n,
         com_height=float(shared.get("com_height", 0.26)),  # type: ignore[arg-type]
         gravity=float(shared.get("gravity", 9.8)),  # type: ignore[arg-type]
@@ -216,15 +223,6 @@ class FeedbackParams:
     observer_gain_scale: float = field(
         default=1.0, metadata={"doc": "scales e_k (4.5); 0 = observer off", "range": (0, 10)}
     )
-    observer_zmp_row_scale: float = field(
-        default=1.0,
-        metadata={
-            "doc": "scales row p (the model-ZMP correction) of e_k on top of "
-            "observer_gain_scale (preview control; the MPC's state has no ZMP row); 0: the "
-            "sensors correct only c and c' (docs/chapter6.md 18)",
-            "range": (0, 1),
-        },
-    )
     measurement_delay: int = field(
         default=0,
         metadata={
@@ -256,21 +254,6 @@ class FeedbackParams:
             raise ParameterError(
                 f"observer_gain_scale must be in [0, 10], got {self.observer_gain_scale}"
             )
-        if not (0.0 <= self.observer_zmp_row_scale <= 1.0):
-            raise ParameterError(
-                f"observer_zmp_row_scale must be in [0, 1], got {self.observer_zmp_row_scale}"
-            )
-
-    def scaled(self, error: np.ndarray) -> np.ndarray:
-        """``e_k`` (3,2) as it enters the model (4.5): times ``observer_gain_scale``, its
-        ZMP row (p) also times ``observer_zmp_row_scale`` (a new array; ``error`` unchanged).
-
-        The ZMP row pulls the model's ZMP towards the measured one; through the robot that
-        loop costs most of the stability margin (docs/chapter6.md §2, §18)."""
-        e = self.observer_gain_scale * np.asarray(error, dtype=float)
-        if self.observer_zmp_row_scale != 1.0:
-            e[2] *= self.observer_zmp_row_scale
-        return e
 
     @property
     def observer_on(self) -> bool:
@@ -718,8 +701,8 @@ class ControllerStage:
                 y_com = np.where(np.isfinite(y_com), y_com, x_meas[0])
                 y_zmp = np.where(np.isfinite(zmp), zmp, x_meas[2])
                 error = self.observer.error(x_meas, y_com, y_zmp)
-                if fb.observer_gain_scale != 1.0 or fb.observer_zmp_row_scale != 1.0:
-                    error = fb.scaled(error)
+                if fb.observer_gain_scale != 1.0:
+                    error = fb.observer_gain_scale * error
         if error is None:  # observer off or nothing measured: e_k = 0
             error = np.zeros((3, 2))
         state_next = self.controller.step(zmp_ref, error)
@@ -795,6 +778,7 @@ class SwingLegStage:
         self.tipping = TippingObserver(
             p.tipping, p.measurement_delay, self.dt, p.com_height, p.gravity
         )
+        self.sole_height = SoleHeightEstimator(p.sole_height)
         self.gain_table = None if gain_table is None else np.asarray(gain_table, dtype=float)
         self._swings: dict[tuple[Side, int], tuple[SwingTrajectory, float]] = {}
         self._accumulated: dict[tuple[Side, int], np.ndarray] = {}
@@ -849,11 +833,17 @@ class SwingLegStage:
         return out
 
     def feet(
-        self, k: int, timeline: FootTimeline, torso_tilt: tuple[float, float] | None
+        self,
+        k: int,
+        timeline: FootTimeline,
+        torso_tilt: tuple[float, float] | None,
+        imu_roll: float | None = None,
     ) -> tuple[np.ndarray, np.ndarray, float]:
-        """Feet (world 6-D) and CoM height ``c_z`` for sample ``k+1``."""
+        """Feet (world 6-D) and CoM height ``c_z`` for sample ``k+1``; ``imu_roll`` [rad]
+        (the torso roll at ``k``) feeds the sole-height estimate (:mod:`.sole_height`)."""
         kk = k + 1
         left, right, sw = timeline.feet(kk)
+        self.sole_height.update(imu_roll, sw is None, left, right)
         self.left_planned, self.right_planned = left.copy(), right.copy()
         s = None
         if sw is not None:
@@ -874,6 +864,7 @@ class SwingLegStage:
             w = self.orientation.swing_weight(air)
             st, ot = OrientationController.apply(ori, stance, other, swing_weight=w)
             left, right = (st, ot) if support is Side.LEFT else (ot, st)
+        left, right = self.sole_height.apply(left, right)
         for key in [key for key in self._swings if key[1] <= kk]:
             del self._swings[key]
         for key in [key for key in self._accumulated if key[1] <= k]:
@@ -891,14 +882,16 @@ class SwingLegStage:
         controller_adapts: bool = False,
         imu_com: np.ndarray | None = None,
         model_com: np.ndarray | None = None,
+        imu_roll: float | None = None,
     ) -> SwingLegOutput:
         """Feet and CoM height for sample ``k+1``, then the modification: decided by Fig. 5.5
         from ``e_T`` (``None`` ``controller_error``: no decision this tick), or — for a
         controller with footstep variables (``controller_adapts``, the MPC) — its ``footstep``
         forwarded. ``e_T`` is the tipping observer's increment from ``imu_com`` (Fig. 4.2, at
         ``k``) and ``model_com`` (the CoM of ``x̂_{k+1}``) when ``params.tipping.enabled``,
-        else ``controller_error`` (``e_k``, 4.5). Both CoMs are fed every tick they come."""
-        left, right, com_height = self.feet(k, timeline, torso_tilt)
+        else ``controller_error`` (``e_k``, 4.5). Both CoMs are fed every tick they come.
+        ``imu_roll``: the torso roll at ``k`` for the sole-height estimate (``None``: none)."""
+        left, right, com_height = self.feet(k, timeline, torso_tilt, imu_roll)
         e_T = None if controller_error is None else np.asarray(controller_error, dtype=float)
         if model_com is not None:
             imu = np.full(2, np.nan) if imu_com is None else imu_com

@@ -146,6 +146,7 @@ def node_parameter_classes() -> dict[str, tuple[tuple[type, str], ...]]:
     from walk_control.core.pattern_generator import PatternParams
     from walk_control.core.preview_control import ControllerParams
     from walk_control.core.robot_frame import ArmSwingParams
+    from walk_control.core.sole_height import SoleHeightParams
     from walk_control.core.stages import FeedbackParams
     from walk_control.core.step_modification import StepModificationParams
     from walk_control.core.swing_trajectory import SwingParams
@@ -177,6 +178,7 @@ def node_parameter_classes() -> dict[str, tuple[tuple[type, str], ...]]:
             (StepModificationParams, "step_modification."),
             (OrientationParams, "orientation."),
             (TippingParams, "tipping."),
+            (SoleHeightParams, "sole_height."),
         ),
         "ik": ((IkNodeParams, ""), (LegIKParams, "leg_ik."), (ArmSwingParams, "arm_swing.")),
     }

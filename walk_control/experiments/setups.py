@@ -214,23 +214,17 @@ PUSH_SENSORS = {
 WITH_MODIFICATION = {"swing_leg": {"step_modification.enabled": True}}
 WITHOUT_MODIFICATION = {"swing_leg": {"step_modification.enabled": False}}
 IN_PLACE = {"pattern_generator": {"step_in_place": True}}
-#: 6.4 compares the walk with and without the observer's sensor feedback (Ch. 4). Both arms
-#: without the IMU's other two uses, the orientation controller (5.5) and step modification
-#: (4.3): with them the thicker sole's lean in every left single support is read as tipping
-#: and both make the walk fall earlier (measured, docs/chapter6.md: no sensors at all 6.98 s
-#: to > 20 s, with the orientation controller on 3.4-4.0 s; FSR observer with modification
-#: 2.3 s). "With sensors": the FSR ZMP only, the CoM assumed to follow the model (the joint
-#: angles show the commanded posture of a leaning robot: with them 2/3 fell at 8.6-21.6 s,
-#: 3/3 with s = 0.1 at 3.8-7.8 s) and the observer gain scale 0.3 (0.1: 3/3 fell, 5.2-6.2 s).
+#: 6.4 compares the walk with and without sensor feedback. Both arms without the IMU's
+#: orientation controller (5.5) and step modification (4.3): with them the thicker sole's lean
+#: in every left single support is read as tipping and both make the walk fall earlier
+#: (measured, docs/chapter6.md §6, §12). "With sensors": the observer as shipped (joint-angle
+#: CoM and FSR ZMP, eq. 4.1-4.2, gain scale 0.1) and the soles' height difference estimated
+#: from the IMU roll in double support (core/sole_height.py, docs/chapter6.md §18: the
+#: observer alone, in any tried configuration, falls within 60 s; it even destabilises the
+#: walk on level ground with the FSR-only gains that last longest with the model error).
 MODEL_ERROR_SETUP = {"swing_leg": {"use_imu_tilt": False, "step_modification.enabled": False}}
-MODEL_ERROR_SENSORS = {
-    "zmp_controller": {
-        "zmp_source": "fsr",
-        "com_source": "none",
-        "observer_gain_scale": 0.3,
-        "observer_zmp_row_scale": 0.0,  # docs/chapter6.md §18
-    }
-}
+MODEL_ERROR_SENSORS = {"swing_leg": {"sole_height.enabled": True}}
+MODEL_ERROR_NO_IMU = {"swing_leg": {"sole_height.enabled": False}}  # "ohne Sensoren": none
 
 
 def model_error(o: Options) -> Experiment:
@@ -276,7 +270,7 @@ def model_error(o: Options) -> Experiment:
             Arm(
                 f"{g}-no-sensors",
                 f"{label}, without sensors",
-                merge(ov, SENSORS_OFF),
+                merge(ov, SENSORS_OFF, MODEL_ERROR_NO_IMU),
                 "without",
                 g,
                 speed,

@@ -20,7 +20,9 @@ The ``G_e`` table is designed at start-up from the controller weights of
 ``com_height`` and ``preview_samples``. Parameters: :class:`SwingParams`,
 ``step_modification.*`` (:class:`StepModificationParams`; ``step_modification.enabled`` turns
 Fig. 5.5 on/off), ``orientation.*`` (:class:`OrientationParams`), ``tipping.*``
-(:class:`TippingParams`; ``measurement_delay`` from ``/**``), all changeable at run time
+(:class:`TippingParams`; ``measurement_delay`` from ``/**``), ``sole_height.*``
+(:class:`SoleHeightParams`: the soles' height difference from the ``/imu`` roll in double
+support, whatever ``use_imu_tilt`` says), all changeable at run time
 (validated); ``use_imu_tilt`` feeds the measured tilt to the orientation controller (off: no
 compensation, as :func:`walk_control.walk_loop.run_walk` with ``use_imu_tilt=False``).
 
@@ -46,6 +48,7 @@ from walk_control.core.orientation import OrientationParams
 from walk_control.core.params import require_int_at_least, require_positive
 from walk_control.core.pattern_generator import PatternParams
 from walk_control.core.preview_control import design, load_controller_params
+from walk_control.core.sole_height import SoleHeightParams
 from walk_control.core.stages import SwingLegStage, WalkParams
 from walk_control.core.step_modification import StepModificationParams
 from walk_control.core.swing_trajectory import SwingParams, SwingShape
@@ -146,6 +149,13 @@ class SwingLegNode(LockstepNode):
         tipping = declare_dataclass_parameters(
             self, TippingParams, defaults=defaults, prefix="tipping.", on_change=self._on_tipping
         ).value
+        sole_height = declare_dataclass_parameters(
+            self,
+            SoleHeightParams,
+            defaults=defaults,
+            prefix="sole_height.",
+            on_change=self._on_sole_height,
+        ).value
         p = self.node_params
         self.dt = p.dt
         ctrl = load_controller_params(
@@ -161,6 +171,7 @@ class SwingLegNode(LockstepNode):
             modification=modification,
             orientation=orientation,
             tipping=tipping,
+            sole_height=sole_height,
             preview_samples=p.preview_samples,
             com_height=p.com_height,
             gravity=ctrl.gravity,
@@ -194,6 +205,9 @@ class SwingLegNode(LockstepNode):
 
     def _on_tipping(self, value: TippingParams) -> None:
         self.stage.tipping.params = value
+
+    def _on_sole_height(self, value: SoleHeightParams) -> None:
+        self.stage.sole_height.params = value
 
     def on_restart(self, stamp_ns: int) -> None:
         self.stage = SwingLegStage(self.planner_params, self.gain_table)
@@ -230,9 +244,13 @@ class SwingLegNode(LockstepNode):
                 self.counters["bad_imu"] += 1
                 self.log.warning("imu", "imu orientation unusable: no tilt compensation")
                 tilt = (0.0, 0.0)
+        roll = None  # the sole-height estimate reads the IMU whatever use_imu_tilt says
+        if self.stage.sole_height.params.enabled:
+            rp = tilt_from_imu(msgs["/imu"])
+            roll = None if rp is None else rp[0]
         try:
             out = self.stage.step(
-                k, self._timeline, error, tilt, footstep, adapts, imu_com, model_com
+                k, self._timeline, error, tilt, footstep, adapts, imu_com, model_com, roll
             )
         except ValueError as exc:  # a timeline that does not cover k+1 (stale)
             self.log.warning("step", f"swing-leg step failed: {exc}")

@@ -1,0 +1,88 @@
+"""The soles' height difference from the torso roll in double support (core/sole_height.py)."""
+
+from __future__ import annotations
+
+import math
+
+import numpy as np
+import pytest
+
+from walk_control.core.params import ParameterError
+from walk_control.core.sole_height import SoleHeightEstimator, SoleHeightParams
+from walk_control.core.stages import SwingLegStage, WalkParams
+
+
+def _soles(yaw: float = 0.0, width: float = 0.1) -> tuple[np.ndarray, np.ndarray]:
+    """Left and right sole (6-D) ``width`` apart across the heading ``yaw``."""
+    n = np.array([-math.sin(yaw), math.cos(yaw)])
+    left = np.array([*(0.5 * width * n), 0.0, 0.0, 0.0, yaw])
+    right = np.array([*(-0.5 * width * n), 0.0, 0.0, 0.0, yaw])
+    return left, right
+
+
+def test_integrates_the_double_support_roll_only() -> None:
+    """Δh grows by gain · w · sin(roll) per double-support tick, whatever the heading; single
+    support, no IMU and a fall-sized roll leave it."""
+    p = SoleHeightParams(enabled=True, gain=0.05)
+    for yaw in (0.0, 1.0, -2.5):
+        est = SoleHeightEstimator(p)
+        left, right = _soles(yaw)
+        for _ in range(10):
+            est.update(0.05, True, left, right)
+        assert est.offset == pytest.approx(10 * 0.05 * 0.1 * math.sin(0.05), rel=1e-9)
+        before = est.offset
+        est.update(0.05, False, left, right)  # single support
+        est.update(None, True, left, right)  # no IMU this tick
+        est.update(0.5, True, left, right)  # beyond max_roll: a fall
+        assert est.offset == before and est.rejected == 1
+
+
+def test_off_and_clipped() -> None:
+    left, right = _soles()
+    off = SoleHeightEstimator(SoleHeightParams(enabled=False))
+    off.update(0.1, True, left, right)
+    assert off.offset == 0.0
+    est = SoleHeightEstimator(SoleHeightParams(enabled=True, gain=1.0, max_offset=0.01))
+    for _ in range(100):
+        est.update(-0.3, True, left, right)
+    assert est.offset == -0.01
+
+
+def test_apply_moves_the_soles_apart_in_z() -> None:
+    est = SoleHeightEstimator(SoleHeightParams(enabled=True))
+    left, right = _soles()
+    assert est.apply(left, right)[0] is left  # nothing estimated: unchanged
+    est.offset = 0.01
+    lz, rz = (a[2] for a in est.apply(left, right))
+    assert (lz, rz) == (pytest.approx(0.005), pytest.approx(-0.005))
+    assert left[2] == 0.0 and right[2] == 0.0  # copies
+
+
+def test_bad_params() -> None:
+    for kw, name in (
+        ({"gain": -0.1}, "gain"),
+        ({"gain": 2.0}, "gain"),
+        ({"max_offset": 0.0}, "max_offset"),
+        ({"max_roll": -1.0}, "max_roll"),
+        ({"enabled": 1}, "enabled"),
+    ):
+        with pytest.raises(ParameterError, match=f"sole_height.{name}"):
+            SoleHeightParams(**kw)
+
+
+def test_swing_leg_stage_applies_the_estimate() -> None:
+    """The stage's feet carry the estimate (both arms of the offset), fed by ``imu_roll``; off
+    (the shipped default) the feet are the plan's."""
+    from walk_control.core.stages import PatternStage
+
+    params = WalkParams()
+    pattern = PatternStage(params)
+    _, timeline = pattern.tick(0, (0.0, 0.0, 0.0))
+    plain = SwingLegStage(params).step(0, timeline, None, None, imu_roll=0.1)
+    on = WalkParams(sole_height=SoleHeightParams(enabled=True, gain=0.05))
+    stage = SwingLegStage(on)
+    out = stage.step(0, timeline, None, None, imu_roll=0.1)
+    assert stage.sole_height.offset > 0.0
+    h = stage.sole_height.offset
+    assert out.left[2] == pytest.approx(plain.left[2] + 0.5 * h)
+    assert out.right[2] == pytest.approx(plain.right[2] - 0.5 * h)

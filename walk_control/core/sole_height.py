@@ -1,0 +1,130 @@
+"""Difference of the two soles' heights, estimated from the torso roll in double support.
+
+The kinematic model puts both soles on the ground with the torso upright. If one leg is
+longer than the model says (a thicker sole, the model error of 6.4, or a floor that is not
+level across the feet), the robot cannot stand on both flat feet: in every double support the
+torso rolls towards the short side by about ``Δh / w`` (``w`` the lateral distance of the
+soles) and both feet stand on an edge; each touchdown of the long leg comes early, each of the
+short leg late. None of the Ch. 4 measurements sees this as what it is: the joint-angle CoM
+follows the command, and the ZMP innovation it causes is the same size as that of undisturbed
+walking (docs/chapter6.md §4, §18).
+
+The IMU sees it. In a planned double support both soles are meant to be on the ground, so the
+torso roll there is a measurement of the soles' height difference:
+
+    Δh_{k+1} = clip(Δh_k + gain · w_k · sin φ_k, ±max_offset)   (φ_k torso roll, double support)
+
+an integrator that stops when the double-support roll is zero on average. ``Δh`` > 0: the left
+sole stands higher than the model says (the torso rolls right, positive roll). The swing leg
+stage lifts the left sole target by ``Δh/2`` and lowers the right one by ``Δh/2`` in every
+phase, so that the IK makes the left leg shorter by ``Δh`` and the CoM height stays.
+
+Not in the dissertation (its observer alone compensated this model error in its simulation;
+here it does not, docs/chapter6.md §18). Off by default.
+"""
+
+from __future__ import annotations
+
+import math
+from dataclasses import dataclass, field
+from pathlib import Path
+
+import numpy as np
+
+from walk_control.core.params import (
+    ParameterError,
+    from_mapping,
+    require_nonnegative,
+    require_positive,
+    walk_section,
+)
+
+SECTION = "swing_leg"
+PREFIX = "sole_height."
+
+__all__ = ["SoleHeightEstimator", "SoleHeightParams", "load_sole_height_params"]
+
+
+@dataclass(frozen=True)
+class SoleHeightParams:
+    """``swing_leg: sole_height.*`` of ``config/walk.yaml``."""
+
+    enabled: bool = field(
+        default=False,
+        metadata={"doc": "estimate the soles' height difference from the IMU roll"},
+    )
+    gain: float = field(
+        default=0.05,
+        metadata={"doc": "[1/tick] integrator gain on w sin(roll) in double support"},
+    )
+    max_offset: float = field(
+        default=0.03, metadata={"doc": "[m] clip of the estimated height difference"}
+    )
+    max_roll: float = field(
+        default=0.35,
+        metadata={"doc": "[rad] a larger roll is a fall, not a height difference: ignored"},
+    )
+
+    def __post_init__(self) -> None:
+        if not isinstance(self.enabled, bool):
+            raise ParameterError("sole_height.enabled must be a bool")
+        require_nonnegative("sole_height.gain", self.gain)
+        if not self.gain <= 1.0:
+            raise ParameterError(f"sole_height.gain must be in [0, 1], got {self.gain!r}")
+        require_positive("sole_height.max_offset", self.max_offset)
+        require_positive("sole_height.max_roll", self.max_roll)
+
+
+def load_sole_height_params(
+    path: str | Path | None = None, controller_path: str | Path | None = None
+) -> SoleHeightParams:
+    """SoleHeightParams from ``config/walk.yaml`` (``swing_leg: sole_height.*``)."""
+    values = walk_section(path, controller_path, SECTION)
+    return from_mapping(SoleHeightParams, values, source=str(path or "walk.yaml"), prefix=PREFIX)
+
+
+class SoleHeightEstimator:
+    """``Δh`` [m] (left sole minus right sole, beyond the model), updated once per cycle."""
+
+    def __init__(self, params: SoleHeightParams | None = None) -> None:
+        self.params = params or SoleHeightParams()
+        self.offset = 0.0
+        self.rejected = 0
+
+    def reset(self) -> None:
+        self.offset = 0.0
+
+    def update(
+        self,
+        roll: float | None,
+        double_support: bool,
+        left: np.ndarray,
+        right: np.ndarray,
+    ) -> float:
+        """One cycle: ``roll`` [rad] the torso roll measured at ``k`` (``None``: no IMU),
+        ``double_support`` whether the plan has both soles down, ``left``/``right`` the planned
+        soles (6-D world: x, y, z, roll, pitch, yaw) of that sample. Returns ``Δh``."""
+        p = self.params
+        if not p.enabled or roll is None or not double_support:
+            return self.offset
+        if not (math.isfinite(roll) and abs(roll) <= p.max_roll):
+            self.rejected += 1
+            return self.offset
+        # the soles' distance across the robot: along the normal of their mean heading
+        yaw = math.atan2(
+            math.sin(left[5]) + math.sin(right[5]), math.cos(left[5]) + math.cos(right[5])
+        )
+        dx, dy = float(left[0] - right[0]), float(left[1] - right[1])
+        width = -math.sin(yaw) * dx + math.cos(yaw) * dy
+        h = self.offset + p.gain * width * math.sin(roll)
+        self.offset = min(max(h, -p.max_offset), p.max_offset)
+        return self.offset
+
+    def apply(self, left: np.ndarray, right: np.ndarray) -> tuple[np.ndarray, np.ndarray]:
+        """The sole targets with the estimate: left ``+Δh/2``, right ``−Δh/2`` in z (copies)."""
+        if self.offset == 0.0:
+            return left, right
+        left, right = left.copy(), right.copy()
+        left[2] += 0.5 * self.offset
+        right[2] -= 0.5 * self.offset
+        return left, right
