@@ -158,6 +158,36 @@ def test_foot_targets_equal_the_stage(graph) -> None:
     assert worst < 1e-9 and z_max > 0.015 and sl.counters["ticks"] == 160
 
 
+def test_sole_height_from_the_imu_roll(graph) -> None:
+    """``sole_height.enabled`` with ``use_imu_tilt`` false: the node reads the roll from /imu
+    for the estimate only, and its foot targets are the stage's fed the same roll (the
+    soles moved apart in z by the estimate)."""
+    executor, make = graph
+    sl, drv = make(**{"use_imu_tilt": False, "sole_height.enabled": True})
+    assert sl.planner_params.sole_height.enabled
+    ps = PatternStage(sl.planner_params)
+    ref_stage = SwingLegStage(sl.planner_params, sl.gain_table)
+    worst = 0.0
+    com = np.zeros((3, 2))
+    for k in range(200):
+        _, tl = ps.tick(k, (0.1, 0.0, 0.0))
+        if k < 100:
+            continue
+        steps = timeline_to_path(tl, DT, sample_time(k, DT))
+        com[0] = (0.001 * k, 0.0)
+        assert publish(
+            executor, drv, k, steps, state_msg(k, com, np.zeros((3, 2))), imu_msg(k, 0.05, 0.0)
+        )
+        left, right, _, _ = ref_stage.step(
+            k, timeline_from_path(steps, DT), np.zeros((3, 2)), None, imu_roll=0.05
+        )
+        gl, gr, _ = (pose6(p) for p in drv.targets[k].poses)
+        worst = max(worst, np.abs(gl[:3] - left[:3]).max(), np.abs(gr[:3] - right[:3]).max())
+    h = sl.stage.sole_height.offset
+    print(f"100 ticks: sole height estimate {h * 1e3:.2f} mm, worst difference {worst:.2e}")
+    assert h > 0.001 and h == ref_stage.sole_height.offset and worst < 1e-9
+
+
 @pytest.mark.parametrize("enabled", [True, False])
 def test_large_error_gives_a_modification(graph, enabled: bool) -> None:
     """``tipping.enabled: false``: a 1 cm observer error while walking:
