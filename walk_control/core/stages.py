@@ -94,6 +94,11 @@ from walk_control.core.rotations import (
     yaw_quaternion,
 )
 from walk_control.core.sensor_estimates import com_from_imu, zmp_from_accelerometer, zmp_from_fsr
+from walk_control.core.sole_height import (
+    SoleHeightEstimator,
+    SoleHeightParams,
+    load_sole_height_params,
+)
 from walk_control.core.step_modification import (
     Candidate,
     Modification,
@@ -154,6 +159,7 @@ class WalkParams:
     orientation: OrientationParams = field(default_factory=OrientationParams)
     tipping: TippingParams = field(default_factory=TippingParams)
     catch: CatchStepParams = field(default_factory=CatchStepParams)
+    sole_height: SoleHeightParams = field(default_factory=SoleHeightParams)
     preview_samples: int = 100
     com_height: float = 0.26
     gravity: float = 9.8
@@ -195,6 +201,7 @@ def load_walk_params(
         orientation=load_orientation_params(path, controller_path),
         tipping=load_tipping_params(path, controller_path),
         catch=load_catch_step_params(path, controller_path),
+        sole_height=load_sole_height_params(path, controller_path),
         preview_samples=n,
         com_height=float(shared.get("com_height", 0.26)),  # type: ignore[arg-type]
         gravity=float(shared.get("gravity", 9.8)),  # type: ignore[arg-type]
@@ -813,6 +820,7 @@ class SwingLegStage:
         self.tipping = TippingObserver(
             p.tipping, p.measurement_delay, self.dt, p.com_height, p.gravity
         )
+        self.sole_height = SoleHeightEstimator(p.sole_height)
         self.gain_table = None if gain_table is None else np.asarray(gain_table, dtype=float)
         self._swings: dict[tuple[Side, int], tuple[SwingTrajectory, float]] = {}
         self._accumulated: dict[tuple[Side, int], np.ndarray] = {}
@@ -869,11 +877,17 @@ class SwingLegStage:
         return out
 
     def feet(
-        self, k: int, timeline: FootTimeline, torso_tilt: tuple[float, float] | None
+        self,
+        k: int,
+        timeline: FootTimeline,
+        torso_tilt: tuple[float, float] | None,
+        imu_roll: float | None = None,
     ) -> tuple[np.ndarray, np.ndarray, float]:
-        """Feet (world 6-D) and CoM height ``c_z`` for sample ``k+1``."""
+        """Feet (world 6-D) and CoM height ``c_z`` for sample ``k+1``; ``imu_roll`` [rad]
+        (the torso roll at ``k``) feeds the sole-height estimate (:mod:`.sole_height`)."""
         kk = k + 1
         left, right, sw = timeline.feet(kk)
+        self.sole_height.update(imu_roll, sw is None, left, right)
         self.left_planned, self.right_planned = left.copy(), right.copy()
         s = None
         if sw is not None:
@@ -896,6 +910,7 @@ class SwingLegStage:
                 w = 0.0  # the catching foot lands early and unlevelled (catch_step)
             st, ot = OrientationController.apply(ori, stance, other, swing_weight=w)
             left, right = (st, ot) if support is Side.LEFT else (ot, st)
+        left, right = self.sole_height.apply(left, right)
         for key in [key for key in self._swings if key[1] <= kk]:
             del self._swings[key]
         for key in [key for key in self._accumulated if key[1] <= k]:
@@ -914,6 +929,7 @@ class SwingLegStage:
         controller_adapts: bool = False,
         imu_com: np.ndarray | None = None,
         model_com: np.ndarray | None = None,
+        imu_roll: float | None = None,
     ) -> SwingLegOutput:
         """Feet and CoM height for sample ``k+1``, then the modification: decided by Fig. 5.5
         from ``e_T`` (``None`` ``controller_error``: no decision this tick), or — for a
@@ -921,8 +937,9 @@ class SwingLegStage:
         forwarded; neither with ``step_modification.enabled`` false. ``e_T`` is the tipping
         observer's increment from ``imu_com`` (Fig. 4.2, at ``k``) and ``model_com`` (the CoM
         of ``x̂_{k+1}``) when ``params.tipping.enabled``, else ``controller_error`` (``e_k``,
-        4.5). Both CoMs are fed every tick they come."""
-        left, right, com_height = self.feet(k, timeline, torso_tilt)
+        4.5). Both CoMs are fed every tick they come. ``imu_roll``: the torso roll at ``k``
+        for the sole-height estimate (``None``: none)."""
+        left, right, com_height = self.feet(k, timeline, torso_tilt, imu_roll)
         e_T = None if controller_error is None else np.asarray(controller_error, dtype=float)
         if model_com is not None:
             e_tip = self.tipping.update(imu_com, model_com, self._fast_step(k, timeline))
