@@ -225,6 +225,7 @@ class SwingLegNode(LockstepNode):
     def _on_catch(self, value: CatchStepParams) -> None:
         self.planner_params = replace(self.planner_params, catch=value)
         self.stage.params = replace(self.stage.params, catch=value)
+
     def _on_sole_height(self, value: SoleHeightParams) -> None:
         self.stage.sole_height.params = value
 
