@@ -178,7 +178,7 @@ def test_sole_height_from_the_imu_roll(graph) -> None:
         assert publish(
             executor, drv, k, steps, state_msg(k, com, np.zeros((3, 2))), imu_msg(k, 0.05, 0.0)
         )
-        left, right, _, _ = ref_stage.step(
+        left, right, _, _, _ = ref_stage.step(
             k, timeline_from_path(steps, DT), np.zeros((3, 2)), None, imu_roll=0.05
         )
         gl, gr, _ = (pose6(p) for p in drv.targets[k].poses)
