@@ -25,7 +25,7 @@ zmp_controller:
                                # the foot walk.yaml's zmp.support_x_* (FSR box). The sole reaches
                                # 40 mm (sim_bridge/model.py), the FSR box 19 mm: with 19/30 a
                                # 1.5 N s push towards the stance side fell (left 2/4, right 2/4
-                               # push times), with 30/40 4/4 each (25/35: 3/4), docs/chapter6.md §18
+                               # push times), with 30/40 4/4 each (25/35: 3/4), docs/chapter6.md §19
       zmp_y_outer: 0.040       # [m] ... away from the other foot (sole 50 mm, FSR box 30 mm)
       slack_weight: 1.0e+14    # fallback QP: quadratic weight of the ZMP slack [1/m^2]
       slack_linear_weight: 1.0e+10 # ... linear weight [1/m] (an exact penalty: no slack if feasible)

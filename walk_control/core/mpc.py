@@ -675,7 +675,7 @@ class MpcController:
         s = support or load_zmp_params()
         # along the foot walk.yaml's support rectangle (the FSR box); across it the MPC's own
         # bounds (wider than the FSR box the reference ZMP is designed for: the sole reaches
-        # 40/50 mm, docs/chapter6.md §18)
+        # 40/50 mm, docs/chapter6.md §19)
         self.support = s = dataclasses.replace(
             s, support_y_inner=p.zmp_y_inner, support_y_outer=p.zmp_y_outer
         )
