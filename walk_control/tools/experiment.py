@@ -40,28 +40,27 @@ def _vec3(text: str) -> tuple[float, float, float]:
         raise argparse.ArgumentTypeError(f"not numbers: {text!r}") from exc
 
 
+def _name_list(text: str, known: Any) -> tuple[str, ...]:
+    """A comma-separated list of names out of ``known`` (duplicates dropped, order kept)."""
+    names = tuple(dict.fromkeys(n.strip() for n in text.split(",") if n.strip()))
+    bad = [n for n in names if n not in known]
+    if not names or bad:
+        raise argparse.ArgumentTypeError(
+            f"expected a comma-separated list of {', '.join(known)}, got {text!r}"
+        )
+    return names
+
+
 def _controllers(text: str) -> tuple[str, ...]:
     from walk_control.core.controllers import CONTROLLERS
 
-    names = tuple(dict.fromkeys(n.strip() for n in text.split(",") if n.strip()))
-    bad = [n for n in names if n not in CONTROLLERS]
-    if not names or bad:
-        raise argparse.ArgumentTypeError(
-            f"expected a comma-separated list of {', '.join(CONTROLLERS)}, got {text!r}"
-        )
-    return names
+    return _name_list(text, CONTROLLERS)
 
 
 def _speed_directions(text: str) -> tuple[str, ...]:
     from walk_control.experiments.speed import DIRECTIONS
 
-    names = tuple(dict.fromkeys(n.strip() for n in text.split(",") if n.strip()))
-    bad = [n for n in names if n not in DIRECTIONS]
-    if not names or bad:
-        raise argparse.ArgumentTypeError(
-            f"expected a comma-separated list of {', '.join(DIRECTIONS)}, got {text!r}"
-        )
-    return names
+    return _name_list(text, DIRECTIONS)
 
 
 def add_arguments(p: argparse.ArgumentParser) -> None:
