@@ -1,4 +1,4 @@
-"""Helpers for the in-process node tests (the ``ros`` fixture itself is in ``conftest.py``)."""
+"""Helpers for the node and process tests (the ``ros`` fixture itself is in ``conftest.py``)."""
 
 from __future__ import annotations
 
@@ -36,3 +36,12 @@ def destroy_nodes_after_each_test(monkeypatch: Any) -> Any:
             node.destroy_node()
         except Exception:
             pass
+
+
+def process_alive(pid: int) -> bool:
+    """``pid`` runs (a zombie, dead but not yet reaped by init, counts as gone)."""
+    try:
+        with open(f"/proc/{pid}/stat") as fh:
+            return fh.read().rsplit(")", 1)[1].split()[0] != "Z"
+    except FileNotFoundError:
+        return False

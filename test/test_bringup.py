@@ -15,6 +15,7 @@ from pathlib import Path
 
 import pytest
 import yaml
+from ros_helpers import process_alive
 from toy_graph import toy_nodes
 
 from walk_control.bringup import (
@@ -399,15 +400,6 @@ def test_composed_callback_failure_names_its_node() -> None:
     assert err.value.name == "late_crasher" and "simulated failure" in str(err.value)
 
 
-def _alive(pid: int) -> bool:
-    """``pid`` runs (a zombie, dead but not yet reaped by init, counts as gone)."""
-    try:
-        with open(f"/proc/{pid}/stat") as fh:
-            return fh.read().rsplit(")", 1)[1].split()[0] != "Z"
-    except FileNotFoundError:
-        return False
-
-
 @pytest.mark.skipif(not sys.platform.startswith("linux"), reason="PR_SET_PDEATHSIG is Linux's")
 def test_nodes_die_with_a_killed_parent(tmp_path: Path) -> None:
     """A process running a graph is SIGKILLed (no clean-up of its own): its node processes,
@@ -431,17 +423,17 @@ def test_nodes_die_with_a_killed_parent(tmp_path: Path) -> None:
         line = parent.stdout.readline()  # the graph's start-up: bounded by Graph (60 s)
         assert line.startswith("pids "), line
         pids = [int(p) for p in line.split()[1:]]
-        assert len(pids) == 2 and all(_alive(p) for p in pids)
+        assert len(pids) == 2 and all(process_alive(p) for p in pids)
         parent.kill()
         parent.wait(timeout=30)
         deadline = time.monotonic() + 60.0  # an upper bound on the event, not a latency
-        while any(_alive(p) for p in pids) and time.monotonic() < deadline:
+        while any(process_alive(p) for p in pids) and time.monotonic() < deadline:
             time.sleep(0.1)
-        left = [p for p in pids if _alive(p)]
+        left = [p for p in pids if process_alive(p)]
         print(f"node pids {pids}; alive {time.monotonic() - deadline + 60:.1f} s after: {left}")
         assert not left
     finally:
         parent.kill()
         for p in pids:
-            if _alive(p):
+            if process_alive(p):
                 os.kill(p, signal.SIGKILL)

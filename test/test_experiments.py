@@ -658,6 +658,8 @@ def test_pool_workers_die_with_a_killed_parent() -> None:
     import sys
     import time
 
+    from ros_helpers import process_alive
+
     if not sys.platform.startswith("linux"):
         pytest.skip("PR_SET_PDEATHSIG is Linux's")
     code = (
@@ -671,13 +673,6 @@ def test_pool_workers_die_with_a_killed_parent() -> None:
     parent = subprocess.Popen([sys.executable, "-c", code], stdout=subprocess.PIPE, text=True)
     pids: list[int] = []
 
-    def alive(pid: int) -> bool:
-        try:
-            with open(f"/proc/{pid}/stat") as fh:
-                return fh.read().rsplit(")", 1)[1].split()[0] != "Z"
-        except FileNotFoundError:
-            return False
-
     try:
         line = parent.stdout.readline()
         assert line.startswith("pids "), line
@@ -686,16 +681,16 @@ def test_pool_workers_die_with_a_killed_parent() -> None:
             children |= {int(c) for c in (task / "children").read_text().split()}
         pids = sorted(children)
         assert {int(p) for p in line.split()[1:]} <= children
-        assert all(alive(p) for p in pids)
+        assert all(process_alive(p) for p in pids)
         parent.kill()
         parent.wait(timeout=30)
         deadline = time.monotonic() + 60.0  # an upper bound on the event, not a latency
-        while any(alive(p) for p in pids) and time.monotonic() < deadline:
+        while any(process_alive(p) for p in pids) and time.monotonic() < deadline:
             time.sleep(0.1)
-        print("worker pids", pids, "alive:", [p for p in pids if alive(p)])
-        assert not [p for p in pids if alive(p)]
+        print("worker pids", pids, "alive:", [p for p in pids if process_alive(p)])
+        assert not [p for p in pids if process_alive(p)]
     finally:
         parent.kill()
         for p in pids:
-            if alive(p):
+            if process_alive(p):
                 os.kill(p, signal.SIGKILL)
