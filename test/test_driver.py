@@ -66,6 +66,29 @@ def test_driver_acts_once_per_new_tick() -> None:
     assert sent == [k * DT_NS for k in range(CMD_LEAD_TICKS + 3)]
 
 
+@pytest.mark.parametrize("seen", [[], [0], [0, DT_NS]])
+def test_held_driver_sends_nothing_until_released(seen: list[int]) -> None:
+    """A held driver follows the clock without commanding; released, it sends from tick 0
+    when no tick came (the graph waits there), else what is due at the newest tick."""
+    subs: list = []
+    node = SimpleNamespace(create_subscription=lambda *a: subs.append(a) or a)
+    sent: list[int] = []
+    ticks: list[int] = []
+    feed = CommandFeed(((k * DT_NS, k) for k in itertools.count()), lambda s, _: sent.append(s))
+    driver = LockstepDriver(node, feed, on_tick=ticks.append, hold=True)
+    on_clock = subs[0][2]
+    for ns in seen:
+        on_clock(_clock(ns))
+    assert sent == [] and ticks == [] and driver.now_ns == (seen[-1] if seen else -1)
+    driver.release()
+    last = seen[-1] if seen else 0
+    assert sent == [k * DT_NS for k in range(last // DT_NS + CMD_LEAD_TICKS + 1)]
+    assert ticks == seen[-1:]
+    driver.release()  # once
+    on_clock(_clock(last + DT_NS))
+    assert sent[-1] == last + DT_NS + LEAD and ticks[-1] == last + DT_NS
+
+
 def test_profile_commands_stamp_and_value() -> None:
     """One TwistStamped per tick from 0 with the profile's command at its stamp: through the
     profile's end plus the lead, or without end (the last command)."""

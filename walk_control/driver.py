@@ -98,7 +98,13 @@ class CommandFeed:
 
 class LockstepDriver:
     """Follows the graph's ``/clock`` on ``node``: on every new tick the ``feed`` sends what is
-    due, then ``on_tick(ns)`` runs. :attr:`now_ns` is the newest tick (−1 before the first)."""
+    due, then ``on_tick(ns)`` runs. :attr:`now_ns` is the newest tick (−1 before the first).
+
+    ``hold``: nothing is sent until :meth:`release` — for a driver whose own subscriptions
+    must be matched first. The graph waits at tick 0 for its first commands, so a driver that
+    sends before its subscriptions have found their publishers loses the first ticks' messages
+    (seen: a collector without the first 186 ticks), and one whose ``/clock`` subscription came
+    too late for tick 0 waits for the bridge's re-publish."""
 
     def __init__(
         self,
@@ -108,6 +114,7 @@ class LockstepDriver:
         on_tick: Callable[[int], None] | None = None,
         qos: Any = None,
         clock_topic: str = "/clock",
+        hold: bool = False,
     ) -> None:
         from rosgraph_msgs.msg import Clock
 
@@ -117,6 +124,7 @@ class LockstepDriver:
         self.feed = feed
         self.on_tick = on_tick
         self.now_ns = -1
+        self.held = hold
         self.clock_filter = ClockFilter()
         self.subscription = node.create_subscription(
             Clock, clock_topic, self._on_clock, LOCKSTEP_QOS if qos is None else qos
@@ -129,10 +137,23 @@ class LockstepDriver:
         if not self.clock_filter.accept(ns):  # a lone jump or a negative time: not the bridge's
             return
         self.now_ns = ns
+        if self.held:
+            return
         if self.feed is not None:
             self.feed.send_until(ns)
         if self.on_tick is not None:
             self.on_tick(ns)
+
+    def release(self) -> None:
+        """End the hold: the feed sends what is due now — from tick 0 if no tick came yet (a
+        fresh graph starts there and waits for it) — and ``on_tick`` runs for a tick seen."""
+        if not self.held:
+            return
+        self.held = False
+        if self.feed is not None:
+            self.feed.send_until(max(self.now_ns, 0))
+        if self.on_tick is not None and self.now_ns >= 0:
+            self.on_tick(self.now_ns)
 
     def close(self) -> None:
         self.node.destroy_subscription(self.subscription)

@@ -209,7 +209,14 @@ def run_on_graph(
                     }
 
         node.create_subscription(Header, "/sim/fall", on_fall, LATCHED_QOS)
-        node.create_subscription(PointStamped, "/sim/ground_truth/com", on_com, LOCKSTEP_QOS)
+        # the bridge runs: its latched epoch (a tick-0 /clock published before this node's
+        # subscription matched is gone until the bridge re-publishes it, seconds later)
+        node.create_subscription(
+            Header, "/sim/epoch", lambda _m: state.update(bridge_up=True), LATCHED_QOS
+        )
+        com_sub = node.create_subscription(
+            PointStamped, "/sim/ground_truth/com", on_com, LOCKSTEP_QOS
+        )
         node.create_subscription(DiagnosticArray, "/sim/diagnostics", on_diag, RELIABLE_QOS)
         node.create_subscription(DiagnosticArray, "/diagnostics", on_walk_diag, RELIABLE_QOS)
 
@@ -217,7 +224,13 @@ def run_on_graph(
             """Before the first command: the reset, then the push, each once the bridge runs
             (and counted the one before); then the commands."""
             ph = state["phase"]
-            if ph == "reset" and driver.now_ns >= 0:
+            matched = (
+                pub_reset.get_subscription_count() > 0
+                and pub_push.get_subscription_count() > 0
+                and pub_cmd.get_subscription_count() > 0
+                and com_sub.get_publisher_count() > 0
+            )
+            if ph == "reset" and (driver.now_ns >= 0 or state.get("bridge_up")) and matched:
                 if reset is not None:
                     pub_reset.publish(String(data=json.dumps(reset)))
                 state["phase"] = ph = "wait_reset"

@@ -86,6 +86,18 @@ class DemoCollector:
         return [(side, *pose) for (side, _), pose in sorted(self.footsteps.items())]
 
 
+#: The per-tick topics the report is built from (the driver waits for their publishers).
+COLLECTED_TOPICS = (
+    "/clock",
+    "/sim/ground_truth/odom",
+    "/sim/ground_truth/com",
+    "/walk/controller_state",
+    "/walk/zmp_reference",
+    "/walk/foot_targets",
+    "/walk/footsteps",
+)
+
+
 def _make_driver(
     segments: Sequence[Segment], collector: DemoCollector, context: Any
 ) -> LockstepDriver:
@@ -120,7 +132,8 @@ def _make_driver(
 
     # the first tick: everything up to the lead at once
     feed = CommandFeed(profile_commands(segments, endless=True), send, start_at_first_tick=True)
-    driver = LockstepDriver(node, feed)
+    # held until the collector's subscriptions are matched (run_profile_on_graph releases it)
+    driver = LockstepDriver(node, feed, hold=True)
 
     def on_truth(msg: Odometry) -> None:
         p = msg.pose.pose.position
@@ -195,6 +208,29 @@ def _diag_ms(diag: dict[str, dict[str, str]]) -> tuple[dict[str, dict], dict]:
                 "n": int(float(kv.get("latency_n", "0"))),
             }
     return compute, latency
+
+
+def _release_when_matched(driver: LockstepDriver, observer: GraphObserver, wait: float) -> None:
+    """Spin until the driver's ``/cmd_vel`` reaches the pattern generator and each of its
+    lockstep subscriptions has its publisher (discovery is per pair of endpoints), then let
+    it command: the graph waits at tick 0 for that, so no tick's message is lost. Past
+    ``wait`` [s wall] it commands anyway (a graph without some publisher: say so)."""
+    node = driver.node
+    subs = [s for s in node.subscriptions if s.topic_name in COLLECTED_TOPICS]
+    pubs = [p for p in node.publishers if p.topic_name == "/cmd_vel"]
+
+    def matched() -> bool:
+        return all(p.get_subscription_count() > 0 for p in pubs) and all(
+            s.get_publisher_count() > 0 for s in subs
+        )
+
+    t_end = time.perf_counter() + wait
+    while not matched() and time.perf_counter() < t_end:
+        observer.spin()
+    if not matched():
+        missing = [s.topic_name for s in subs if s.get_publisher_count() == 0]
+        print(f"[walk] no publisher after {wait:.0f} s for {missing}: driving anyway", flush=True)
+    driver.release()
 
 
 @dataclass
@@ -284,6 +320,7 @@ def run_profile_on_graph(
                 )
 
         try:
+            _release_when_matched(driver, observer, stall_timeout)
             drive(
                 observer.spin,
                 lambda: driver.now_ns,
