@@ -429,3 +429,40 @@ def test_realtime_pipelined_applies_command_k_during_k1_to_k2(ros) -> None:
     assert all(seen[k] <= yaw[newest[k]] + 1e-12 for k in ticks)
     assert len(ticks) - len(match) <= bridge.counts["overruns"]
     assert seen[1] == pytest.approx(seen[0])  # tick 1 was simulated before any command
+
+
+def test_realtime_holds_the_walking_pose_when_commands_stop(ros) -> None:
+    """Real time: the joint commands stop (a dead ``ik``) → after ``command_hold_timeout`` the
+    bridge commands the walking pose (the pose the robot spawns in), counts it once and says
+    who publishes; commands coming back drive the robot again. Kinematic mock world: its
+    joints are the targets."""
+    executor, add = ros
+    bridge = add(_bridge({"mode": "realtime", "command_hold_timeout": 0.2}, MockWorld))
+    alive = [True]
+
+    class Stoppable(Commander):
+        def _cb(self, msg: JointState) -> None:
+            if alive[0]:
+                super()._cb(msg)
+
+    commander = add(Stoppable(lambda k: (["HeadYaw", "LKneePitch"], [0.5, 1.2])))
+
+    def joints() -> dict[str, float]:
+        o = bridge.obs
+        return dict(zip(o.joint_names, o.q, strict=True))
+
+    _spin_until(executor, lambda: len(commander.states) >= 30, 20.0)
+    assert joints()["HeadYaw"] == pytest.approx(0.5) and bridge.counts["command_losses"] == 0
+    alive[0] = False  # the commander goes silent
+    _spin_until(executor, lambda: bridge.counts["command_losses"] == 1, 20.0)
+    _spin_until(executor, lambda: False, 0.3)  # generous: a few ticks of the held pose
+    held = joints()
+    print(f"held: HeadYaw {held['HeadYaw']:.3f}, LKneePitch {held['LKneePitch']:.3f}")
+    assert bridge.counts["command_losses"] == 1 and bridge._holding
+    for name in ("HeadYaw", "LKneePitch"):
+        assert held[name] == pytest.approx(POSE[name], abs=1e-9)
+    alive[0] = True  # commands back
+    n = len(commander.states)
+    _spin_until(executor, lambda: len(commander.states) >= n + 20, 20.0)
+    assert not bridge._holding and joints()["HeadYaw"] == pytest.approx(0.5)
+    assert bridge.counts["command_losses"] == 1
