@@ -7,6 +7,14 @@ pattern generator unclamped) and prints, per command, whether the robot fell and
 achieved body-frame velocity over the second half of the walk. The ``cmd_limits`` in
 ``config/walk.yaml`` and the envelope of :mod:`walk_control.core.velocity_command` come
 from these numbers (docs/operations.md, Commands).
+
+``--surface``: instead, the most demanding commands the shipped filter accepts — the 26
+directions of the cube (axes, edges, corners; each axis in units of its limit) scaled onto
+the shipped ``cmd_limits`` ellipsoid — each checked against the acceptance rule of
+``nao-walk experiment speed``: no fall and every commanded axis within 10 % (an axis
+commanded 0 within 0.01 m/s or 0.05 rad/s). The turning rate is the least-squares slope of
+the yaw over the second half (its end points alone swing ±5 % with the step phase in a 4 s
+window).
 """
 
 from __future__ import annotations
@@ -53,8 +61,39 @@ def achieved(log, t0: float) -> tuple[float, float, float]:
     v = np.gradient(xy, tk, axis=0)
     c, s = np.cos(yaw), np.sin(yaw)
     vb = np.stack([c * v[:, 0] + s * v[:, 1], -s * v[:, 0] + c * v[:, 1]], axis=1)
-    w = (yaw[-1] - yaw[0]) / (tk[-1] - tk[0])
+    w = np.polyfit(tk, yaw, 1)[0]  # the slope: the step phase at the ends does not count
     return float(vb[:, 0].mean()), float(vb[:, 1].mean()), float(w)
+
+
+def surface_commands() -> list[tuple[float, float, float]]:
+    """The 26 cube directions scaled onto the shipped ``cmd_limits`` ellipsoid."""
+    import itertools
+
+    from walk_control.core.velocity_command import envelope_clamp
+
+    shipped = VelocityCommandParams.from_file()
+    out = []
+    for d in itertools.product((-1.0, 0.0, 1.0), repeat=3):
+        if any(d):  # the direction in units of each axis' limit, then onto the surface
+            v_x_lim = shipped.v_x if d[0] >= 0 else shipped.v_x_backward
+            lims = (v_x_lim, shipped.v_y, shipped.omega)
+            raw = (10.0 * v * lim for v, lim in zip(d, lims, strict=True))
+            cmd, _ = envelope_clamp(shipped, *raw)
+            out.append(tuple(round(v, 4) for v in cmd))
+    return out
+
+
+def tracks(cmd: tuple[float, float, float], got: tuple[float, float, float]) -> bool:
+    """The speed experiment's rule per axis: within 10 %, or near 0 when commanded 0."""
+    for c, a, zero_tol in zip(cmd, got, (0.01, 0.01, 0.05), strict=True):
+        if not math.isfinite(a):
+            return False
+        if c == 0.0:
+            if abs(a) > zero_tol:
+                return False
+        elif abs(a - c) > 0.1 * abs(c):
+            return False
+    return True
 
 
 def walk(cmd: tuple[float, float, float], duration: float) -> tuple[bool, float, tuple]:
@@ -68,17 +107,29 @@ def walk(cmd: tuple[float, float, float], duration: float) -> tuple[bool, float,
 def main(argv: list[str] | None = None) -> int:
     p = argparse.ArgumentParser(description=__doc__.splitlines()[0])
     p.add_argument("--duration", type=float, default=10.0)
+    p.add_argument(
+        "--surface",
+        action="store_true",
+        help="the 26 directions on the shipped cmd_limits ellipsoid, with the tracking rule",
+    )
     p.add_argument("commands", nargs="*", help="v_x,v_y,omega (default: a grid)")
     args = p.parse_args(argv)
-    cmds = [tuple(float(v) for v in c.split(",")) for c in args.commands] or list(GRID)
+    cmds = [tuple(float(v) for v in c.split(",")) for c in args.commands]
+    if not cmds:
+        cmds = surface_commands() if args.surface else list(GRID)
     print(f"{'command (v_x, v_y, ω)':>26}  fell   at [s]   achieved (v_x, v_y, ω) 2nd half")
+    bad = 0
     for cmd in cmds:
-        fell, t_fall, (ax, ay, aw) = walk(cmd, args.duration)
+        fell, t_fall, got = walk(cmd, args.duration)
+        ok = not fell and tracks(cmd, got)
+        bad += not ok
         print(
             f"({cmd[0]:+.3f}, {cmd[1]:+.3f}, {cmd[2]:+.3f})  {'FELL' if fell else 'ok  '}  "
-            f"{t_fall:6.2f}   ({ax:+.3f}, {ay:+.3f}, {aw:+.3f})",
+            f"{t_fall:6.2f}   ({got[0]:+.3f}, {got[1]:+.3f}, {got[2]:+.3f})"
+            f"  {'tracks' if ok else 'MISSES'}",
             flush=True,
         )
+    print(f"{len(cmds) - bad} of {len(cmds)} commands walked and tracked", flush=True)
     return 0
 
 
