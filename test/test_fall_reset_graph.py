@@ -162,7 +162,7 @@ def test_walks_again_after_a_fall_and_reset(tmp_path: Path) -> None:
     run1, run2 = d.runs
     print(f"runs {d.runs}, falls stamped {[t * 1e-9 for t in d.fall_ns]} s, epochs {d.epochs}")
     for n in walking_nodes:
-        keys = ("falls", "restarts", "fallen_ticks")
+        keys = ("falls", "restarts", "fallen_ticks", "cmd_dropped_on_restart")
         print(
             f"  {n}: after fall {[after_fall[n].get(k) for k in keys]}, "
             f"end {[d.diag[n].get(k) for k in keys]}"
@@ -180,6 +180,8 @@ def test_walks_again_after_a_fall_and_reset(tmp_path: Path) -> None:
     assert dx > 0.7 * 0.1 * WALK_AGAIN_S
     for n in walking_nodes:
         assert d.counter(n, "falls") == 1 and d.counter(n, "restarts") >= 1, (n, d.diag[n])
+    # the old run's commands still queued at the reset (sent ahead) do not leak into the new
+    assert d.counter("pattern_generator", "cmd_dropped_on_restart") >= 1
     ik_log = (tmp_path / "ik.log").read_text(errors="replace")
     assert ik_log.count("not reachable") < 10, "ik kept solving for the fallen robot"
     assert run2 != run1

@@ -281,6 +281,23 @@ def test_republished_clock_and_stamped_cmd_vel(graph) -> None:
     assert pg.filter.current(0.03).v_x == 0.1
 
 
+def test_restart_drops_the_old_runs_stamped_commands(graph) -> None:
+    """After a reset to 0 the queue keeps only commands that can be the new run's (within
+    the restart window of its first tick), and the wait for commands starts again."""
+    executor, make = graph
+    pg, drv = make(cmd_vel_stamped=True, wait_for_commands=True)
+    for ns in (4_500_000_000, 4_550_000_000, 20_000_000):  # two of the old run, one new
+        msg = TwistStamped()
+        msg.header.stamp.sec, msg.header.stamp.nanosec = divmod(ns, 1_000_000_000)
+        msg.twist.linear.x = 0.1
+        drv.cmd.publish(msg)
+    assert spin_until(executor, lambda: pg.counters["cmd_received"] == 3, 2.0)
+    pg.on_restart(0)
+    assert [e[0] for e in pg._cmd_queue] == [20_000_000]
+    assert pg.counters["cmd_dropped_on_restart"] == 2
+    assert pg.missing(30_000_000) == ["command"] and pg.missing(20_000_000) == []
+
+
 @pytest.mark.parametrize("in_place", [True, False])
 def test_step_in_place(graph, in_place: bool) -> None:
     """step_in_place=true: a zero /cmd_vel keeps (starts) stepping on the spot (6.5); false:

@@ -25,9 +25,9 @@ restart wait for their clock. A re-published ``/clock`` t_k (bridge watchdog) re
 tick k's messages; a clock going backwards restarts the plan (simulation reset).
 
 Counters (``node.counters``, also on ``/diagnostics``): ``ticks``, ``planned_ahead``,
-``republished``,
-``restarts``, ``cmd_received``, ``cmd_rejected`` (NaN/inf), ``cmd_clamped`` (beyond the
-limits), ``cmd_timeouts``, ``modification_timeouts``, ``modifications_applied``,
+``republished``, ``restarts``, ``cmd_received``, ``cmd_rejected`` (NaN/inf), ``cmd_clamped``
+(beyond the limits), ``cmd_dropped_on_restart`` (the old run's stamped commands),
+``cmd_timeouts``, ``modification_timeouts``, ``modifications_applied``,
 ``modifications_refused``, ``modifications_late``, ``modifications_duplicate``,
 ``retimes_applied``, ``retimes_refused`` (catching steps), ``bad_modification_msgs``,
 ``plan_errors``.
@@ -137,6 +137,12 @@ class PatternNodeParams:
         require_int_at_least("markers_every", self.markers_every, 0)
 
 
+#: After a restart (``/sim/reset``) only stamped commands within this window of the new run's
+#: first tick can be the new run's: the rest of the queue is the old run's (a command carries
+#: no run id, and the new run's first commands may arrive before the node sees the reset).
+RESTART_COMMAND_WINDOW_NS = 500_000_000
+
+
 class PatternGeneratorNode(LockstepNode):
     """See the module docstring; ``stage`` (:class:`PatternStage`) and ``filter`` are public."""
 
@@ -148,6 +154,7 @@ class PatternGeneratorNode(LockstepNode):
             "cmd_received",
             "cmd_scheduled",
             "cmd_late",
+            "cmd_dropped_on_restart",
             "modifications_applied",
             "modifications_refused",
             "modifications_late",
@@ -300,8 +307,13 @@ class PatternGeneratorNode(LockstepNode):
         self.filter.reset()
         self._mod_k = None
         self._t_filter = 0.0
-        # commands stamped before the new time are from the old run
-        self._cmd_queue = [e for e in self._cmd_queue if e[0] >= stamp_ns]
+        # commands stamped before the new time are from the old run, and so are those stamped
+        # too far past it to have been sent for the new run yet (a driver sends a few ticks
+        # ahead, driver.CMD_LEAD_TICKS; the old run's queue ends near its last tick)
+        horizon = stamp_ns + RESTART_COMMAND_WINDOW_NS
+        kept = [e for e in self._cmd_queue if stamp_ns <= e[0] <= horizon]
+        self.counters["cmd_dropped_on_restart"] += len(self._cmd_queue) - len(kept)
+        self._cmd_queue = kept
         self._cmd_max_ns = max((e[0] for e in self._cmd_queue), default=-1)
 
     # ------------------------------------------------------------------ joining a walk
