@@ -75,6 +75,36 @@ def test_shipped_envelope_scales_the_corner_that_toppled_the_robot() -> None:
         assert (out.v_x, out.v_y, out.omega) == cmd and not out.clamped
 
 
+def test_fast_forward_region_is_a_second_ellipsoid() -> None:
+    """With ``fast_v_x`` the envelope is the union of the two ellipsoids: fast forward alone
+    passes, a fast command with turning is scaled by the larger factor of the two (onto the
+    turning ellipsoid when that keeps more), direction kept; backward is unaffected."""
+    p = VelocityCommandParams(
+        v_x=0.2, v_x_backward=0.18, v_y=0.12, omega=0.5, fast_v_x=0.32, fast_v_y=0.02,
+        fast_omega=0.1,
+    )  # fmt: skip
+    f = VelocityCommandFilter(p, warn=lambda _t: None)
+
+    def cmd(*v: float) -> tuple[float, float, float]:
+        o = f.update(0.0, *v)
+        return (o.v_x, o.v_y, o.omega)
+
+    assert cmd(0.3, 0.0, 0.0) == (0.3, 0.0, 0.0)  # inside the fast region only
+    assert cmd(0.25, 0.005, 0.03) == (0.25, 0.005, 0.03)
+    assert cmd(0.5, 0.0, 0.0) == pytest.approx((0.32, 0.0, 0.0))
+    assert cmd(1e308, 0.0, 0.0) == pytest.approx((0.32, 0.0, 0.0))  # no overflow
+    # forward with strong turning: the turning ellipsoid keeps more of it
+    got = cmd(0.32, 0.0, 0.5)
+    assert _norm(p, got) == pytest.approx(1.0) and got[2] / got[0] == pytest.approx(0.5 / 0.32)
+    # a little turning at speed: the fast ellipsoid keeps more
+    got = cmd(0.32, 0.0, 0.1)
+    fast = math.hypot(got[0] / 0.32, got[2] / 0.1)
+    assert fast == pytest.approx(1.0) and got[0] > 0.2 and f.current(0.0).clamped
+    assert cmd(-0.3, 0.0, 0.0) == pytest.approx((-0.18, 0.0, 0.0))  # backward: as before
+    with pytest.raises(ParameterError, match="fast_v_x"):
+        VelocityCommandParams(v_x=0.2, fast_v_x=0.15)
+
+
 @pytest.mark.parametrize(
     "bad",
     [(math.nan, 0.0, 0.0), (0.0, math.inf, 0.0), (0.0, 0.0, -math.inf), (0.0, 0.0, "0.1")],

@@ -59,6 +59,21 @@ class VelocityCommandParams:
     omega: float = field(
         default=0.5, metadata={"range": (0.0, 5.0), "doc": "max |ω| (yaw rate) [rad/s]"}
     )
+    fast_v_x: float = field(
+        default=0.0,
+        metadata={
+            "range": (0.0, 1.0),
+            "doc": "forward limit of the fast-forward region [m/s]: a second, narrow "
+            "ellipsoid through (fast_v_x, fast_v_y, fast_omega); a command inside either is "
+            "accepted (0: no such region)",
+        },
+    )
+    fast_v_y: float = field(
+        default=0.0, metadata={"range": (0.0, 1.0), "doc": "|v_y| limit of the fast region"}
+    )
+    fast_omega: float = field(
+        default=0.0, metadata={"range": (0.0, 5.0), "doc": "|ω| limit of the fast region"}
+    )
     timeout: float = field(
         default=0.5,
         metadata={"range": (0.01, 60.0), "doc": "no valid command for this long → zero [s]"},
@@ -73,6 +88,14 @@ class VelocityCommandParams:
         require_nonnegative(PREFIX + "v_x_backward", self.v_x_backward)
         require_nonnegative(PREFIX + "v_y", self.v_y)
         require_nonnegative(PREFIX + "omega", self.omega)
+        require_nonnegative(PREFIX + "fast_v_x", self.fast_v_x)
+        require_nonnegative(PREFIX + "fast_v_y", self.fast_v_y)
+        require_nonnegative(PREFIX + "fast_omega", self.fast_omega)
+        if self.fast_v_x and not self.fast_v_x > self.v_x:
+            raise ParameterError(
+                f"{PREFIX}fast_v_x must exceed {PREFIX}v_x ({self.v_x}) or be 0, "
+                f"got {self.fast_v_x}"
+            )
         require_positive(PREFIX + "timeout", self.timeout)
         require_nonnegative(PREFIX + "warn_period", self.warn_period)
 
@@ -240,7 +263,32 @@ def envelope_clamp(
     p: VelocityCommandParams, v_x: float, v_y: float, omega: float
 ) -> tuple[tuple[float, float, float], list[str]]:
     """``(v_x, v_y, ω)`` scaled by one factor onto the envelope if outside (direction kept),
-    and the non-zero axes of a scaled command. An axis with limit 0 is dropped first."""
+    and the non-zero axes of a scaled command. An axis with limit 0 is dropped first.
+
+    With a fast-forward region (``fast_v_x`` > 0) the envelope is the union of the two
+    ellipsoids: forward alone sustains more than forward with turning or sideways (one
+    ellipsoid through the fast forward limit accepts corners that fall), so a forward
+    command is scaled by the larger of the two factors."""
+    out, names = _ellipsoid_clamp(p, v_x, v_y, omega)
+    if not names or p.fast_v_x <= 0.0 or not v_x > 0.0:
+        return out, names
+    lims = (p.fast_v_x, p.fast_v_y, p.fast_omega)
+    vals = (v_x, v_y, omega)
+    if any(v != 0.0 and lim <= 0.0 for v, lim in zip(vals, lims, strict=True)):
+        return out, names  # an axis the fast region does not allow
+    big = max(abs(v) for v in vals)  # normalised first: 1e308 must not overflow the norm
+    unit = [v / big for v in vals]
+    m = math.sqrt(sum((u / lim) ** 2 for u, lim in zip(unit, lims, strict=True) if u != 0.0))
+    if big * m <= 1.0:
+        return (v_x + 0.0, v_y + 0.0, omega + 0.0), []
+    fast = (unit[0] / m + 0.0, unit[1] / m + 0.0, unit[2] / m + 0.0)  # on the fast surface
+    return (fast, names) if fast[0] > out[0] else (out, names)
+
+
+def _ellipsoid_clamp(
+    p: VelocityCommandParams, v_x: float, v_y: float, omega: float
+) -> tuple[tuple[float, float, float], list[str]]:
+    """The clamp onto the ellipsoid through ``v_x``/``v_x_backward``, ``v_y``, ``omega``."""
     lim_x = p.v_x if v_x >= 0 else p.v_x_backward
     vals = [v_x, v_y, omega]
     lims = (lim_x, p.v_y, p.omega)
