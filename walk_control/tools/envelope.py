@@ -65,14 +65,24 @@ def achieved(log, t0: float) -> tuple[float, float, float]:
     return float(vb[:, 0].mean()), float(vb[:, 1].mean()), float(w)
 
 
-def surface_commands() -> list[tuple[float, float, float]]:
-    """The 26 cube directions scaled onto the shipped ``cmd_limits`` ellipsoid."""
+def surface_commands(
+    shipped: VelocityCommandParams | None = None,
+) -> list[tuple[float, float, float]]:
+    """The 26 cube directions scaled onto the ``cmd_limits`` ellipsoid (default: shipped),
+    and with a fast-forward region the 9 forward directions of its own limits scaled onto
+    the envelope (the union)."""
     import itertools
 
     from walk_control.core.velocity_command import envelope_clamp
 
-    shipped = VelocityCommandParams.from_file()
+    shipped = shipped or VelocityCommandParams.from_file()
     out = []
+    if shipped.fast_v_x > 0.0:
+        fast = (shipped.fast_v_x, shipped.fast_v_y, shipped.fast_omega)
+        for a, b in itertools.product((-1.0, 0.0, 1.0), repeat=2):
+            raw = (10.0 * fast[0], 10.0 * a * fast[1], 10.0 * b * fast[2])
+            cmd, _ = envelope_clamp(shipped, *raw)
+            out.append(tuple(round(v, 4) for v in cmd))
     for d in itertools.product((-1.0, 0.0, 1.0), repeat=3):
         if any(d):  # the direction in units of each axis' limit, then onto the surface
             v_x_lim = shipped.v_x if d[0] >= 0 else shipped.v_x_backward
@@ -80,7 +90,7 @@ def surface_commands() -> list[tuple[float, float, float]]:
             raw = (10.0 * v * lim for v, lim in zip(d, lims, strict=True))
             cmd, _ = envelope_clamp(shipped, *raw)
             out.append(tuple(round(v, 4) for v in cmd))
-    return out
+    return list(dict.fromkeys(out))  # the fast region's axis point is also the cube's
 
 
 def tracks(cmd: tuple[float, float, float], got: tuple[float, float, float]) -> bool:
@@ -112,9 +122,22 @@ def main(argv: list[str] | None = None) -> int:
         action="store_true",
         help="the 26 directions on the shipped cmd_limits ellipsoid, with the tracking rule",
     )
+    p.add_argument(
+        "--fast",
+        metavar="V_X,V_Y,OMEGA",
+        help="with --surface: only the fast-forward region with these limits (not shipped)",
+    )
     p.add_argument("commands", nargs="*", help="v_x,v_y,omega (default: a grid)")
     args = p.parse_args(argv)
     cmds = [tuple(float(v) for v in c.split(",")) for c in args.commands]
+    if not cmds and args.surface and args.fast:
+        import dataclasses
+
+        fx, fy, fw = (float(v) for v in args.fast.split(","))
+        trial = dataclasses.replace(
+            VelocityCommandParams.from_file(), fast_v_x=fx, fast_v_y=fy, fast_omega=fw
+        )
+        cmds = [c for c in surface_commands(trial) if c[0] > trial.v_x]
     if not cmds:
         cmds = surface_commands() if args.surface else list(GRID)
     print(f"{'command (v_x, v_y, ω)':>26}  fell   at [s]   achieved (v_x, v_y, ω) 2nd half")
