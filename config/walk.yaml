@@ -92,7 +92,7 @@ swing_leg:
       one_sided: true          # only a growing capture-point deviation modifies: without it the
                                # robot righting itself undoes the step it took (push at 6.31 s:
                                # -6.9 cm then +3.6 cm within 0.1 s, falls)
-      fast_t_ss: 0.26          # [s] steps with this single support (the fast forward level,
+      fast_t_ss: [0.26]        # [s] steps with one of these single supports (the fast forward level,
                                # pattern_generator speed_t_ss) use the fast deadband: at 0.3 m/s
                                # undisturbed walking deviates in a per-step pattern of +-6 mm
                                # sagittal, +-2.7 mm lateral (the base gait's steps keep 5 mm)

@@ -104,7 +104,7 @@ def test_fast_forward_level_only_above_the_base_gait_forward() -> None:
     wp = load_walk_params()
     p, fast = wp.pattern, wp.tipping.fast_t_ss
     last, first = p.levels[-1], p.levels[1]
-    assert last.n_ss * p.dt == pytest.approx(fast)
+    assert any(last.n_ss * p.dt == pytest.approx(f) for f in fast)
     assert p.level_for((0.3, 0.0, 0.0)) == last
     for v in [(-0.05 / 0.28, 0.0, 0.0), (0.0, 0.14, 0.0), (0.0, 0.0, -0.89), (0.11, 0.11, 0.0)]:
         assert p.level_for(v) == first

@@ -135,7 +135,7 @@ def test_implausible_deviation_is_rejected_not_used() -> None:
 def test_the_fast_gait_has_its_own_deadband() -> None:
     """A ±8 mm sagittal sway (the fast forward gait's steady pattern) modifies with the base
     deadband and not with the fast one; the base deadband is unchanged for other steps."""
-    p = TippingParams(deadband=0.005, fast_t_ss=0.26, fast_deadband_sagittal=0.012)
+    p = TippingParams(deadband=0.005, fast_t_ss=(0.26,), fast_deadband_sagittal=0.012)
     totals = {}
     # walking along world x, then along world y (stance foot yaw pi/2): the fast deadband is
     # along the foot, whichever way it points
@@ -165,7 +165,12 @@ def test_the_fast_gait_has_its_own_deadband() -> None:
 
 @pytest.mark.parametrize(
     "kw",
-    [{"fast_t_ss": -0.1}, {"fast_deadband_sagittal": -0.001}, {"fast_deadband_lateral": math.nan}],
+    [
+        {"fast_t_ss": (-0.1,)},
+        {"fast_t_ss": (0.0,)},
+        {"fast_deadband_sagittal": -0.001},
+        {"fast_deadband_lateral": math.nan},
+    ],
 )
 def test_fast_deadband_params_are_validated(kw) -> None:
     with pytest.raises(ParameterError):
@@ -178,6 +183,6 @@ def test_fast_deadband_never_applies_to_the_base_gait() -> None:
     from walk_control.core.stages import WalkParams, load_walk_params
 
     p = load_walk_params()
-    assert p.tipping.fast_t_ss in p.pattern.speed_t_ss  # the shipped fast forward level
+    assert set(p.tipping.fast_t_ss) <= set(p.pattern.speed_t_ss)  # the shipped faster levels
     with pytest.raises(ParameterError, match="base gait"):
-        WalkParams(tipping=replace(p.tipping, fast_t_ss=p.pattern.t_ss))
+        WalkParams(tipping=replace(p.tipping, fast_t_ss=(0.26, p.pattern.t_ss)))

@@ -170,9 +170,9 @@ class WalkParams:
         require_positive("com_height", self.com_height)
         require_positive("gravity", self.gravity)
         require_int_at_least("measurement_delay", self.measurement_delay, 0)
-        if abs(self.tipping.fast_t_ss - self.pattern.t_ss) < 1e-9:
+        if any(abs(f - self.pattern.t_ss) < 1e-9 for f in self.tipping.fast_t_ss):
             raise ParameterError(
-                f"swing_leg tipping.fast_t_ss ({self.tipping.fast_t_ss}) must differ from the "
+                f"swing_leg tipping.fast_t_ss ({self.tipping.fast_t_ss}) must not contain the "
                 f"base gait's t_ss ({self.pattern.t_ss}): the base gait keeps its deadband"
             )
         if self.pattern.horizon_samples < self.preview_samples + 1:
@@ -978,9 +978,9 @@ class SwingLegStage:
 
     def _fast_step(self, k: int, timeline: FootTimeline) -> float | None:
         """If the next footstep (in the air or about to lift off) is the fast gait's (its
-        single support is ``tipping.fast_t_ss``, the tipping deadband's rule): the yaw of
-        the foot it is placed from; else ``None``."""
-        if not self.tipping.params.fast_t_ss > 0:
+        single support is one of ``tipping.fast_t_ss``, the tipping deadband's rule): the
+        yaw of the foot it is placed from; else ``None``."""
+        if not self.tipping.params.fast_t_ss:
             return None
         nxt = timeline.future_keyframes(k, 1)
         if not nxt:

@@ -26,10 +26,11 @@ step that caused it (both measured, §8 of the design log):
   magnitude; a shrinking deviation (the robot righting itself, caught by the step it took)
   is left to the controller, as the dissertation leaves errors to it that Fig. 5.5 rejects.
 
-The deadband is that of the gait being walked: steps whose single support lasts
-``fast_t_ss`` (the fast forward level of the speed-dependent gait, ``pattern_generator:
+The deadband is that of the gait being walked: steps whose single support is one of
+``fast_t_ss`` (the faster levels of the speed-dependent gait, ``pattern_generator:
 speed_t_ss``) use ``fast_deadband_sagittal`` / ``_lateral``, along and across the stance
-foot of that step (the base deadband is the same on both world axes). At 0.3 m/s forward the
+foot of that step (the base deadband is the same on both world axes; a catching step's
+shortened single support is none of them). At 0.3 m/s forward the
 deviation of undisturbed walking is a per-step pattern of ±6 mm sagittal (±2.7 mm lateral),
 above the 5 mm set for 0.1 m/s: with one-sided increments every step's rising half moved
 the feet back (docs/speed.md). The base gait's steps (0.30 s) keep ``deadband``.
@@ -81,11 +82,11 @@ class TippingParams:
     one_sided: bool = field(
         default=True, metadata={"doc": "only a growing capture-point deviation modifies"}
     )
-    fast_t_ss: float = field(
-        default=0.0,
+    fast_t_ss: tuple[float, ...] = field(
+        default=(),
         metadata={
-            "doc": "[s] steps with this single support use fast_deadband_* "
-            "(0: every step uses deadband)"
+            "doc": "[s] steps with one of these single supports (the faster levels of the "
+            "speed-dependent gait) use fast_deadband_* (empty: every step uses deadband)"
         },
     )
     fast_deadband_sagittal: float = field(
@@ -110,7 +111,8 @@ class TippingParams:
         if not (isinstance(self.pole, int | float) and 0.0 <= self.pole < 1.0):
             raise ParameterError(f"tipping.pole must be in [0, 1), got {self.pole!r}")
         require_nonnegative("tipping.deadband", self.deadband)
-        require_nonnegative("tipping.fast_t_ss", self.fast_t_ss)
+        for t in self.fast_t_ss:
+            require_positive("tipping.fast_t_ss", t)
         require_nonnegative("tipping.fast_deadband_sagittal", self.fast_deadband_sagittal)
         require_nonnegative("tipping.fast_deadband_lateral", self.fast_deadband_lateral)
         require_positive("tipping.max_deviation", self.max_deviation)
@@ -176,8 +178,7 @@ class TippingObserver:
 
     def fast(self, t_ss: float | None) -> bool:
         """Does a step with single support ``t_ss`` [s] walk the fast gait's deadband?"""
-        f = self.params.fast_t_ss
-        return t_ss is not None and f > 0 and abs(t_ss - f) < 1e-9
+        return t_ss is not None and any(abs(t_ss - f) < 1e-9 for f in self.params.fast_t_ss)
 
     def update(
         self, com_imu: np.ndarray | None, model_com_next: np.ndarray, fast: float | None = None
