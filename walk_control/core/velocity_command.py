@@ -59,6 +59,14 @@ class VelocityCommandParams:
     omega: float = field(
         default=0.5, metadata={"range": (0.0, 5.0), "doc": "max |ω| (yaw rate) [rad/s]"}
     )
+    exponent: float = field(
+        default=2.0,
+        metadata={
+            "range": (1.0, 2.0),
+            "doc": "e of the envelope (|v_x/V_x|^e + |v_y/V_y|^e + |ω/Ω|^e <= 1): 2 is the "
+            "ellipsoid, below 2 the combinations shrink and the axis limits stay",
+        },
+    )
     fast_v_x: float = field(
         default=0.0,
         metadata={
@@ -88,6 +96,8 @@ class VelocityCommandParams:
         require_nonnegative(PREFIX + "v_x_backward", self.v_x_backward)
         require_nonnegative(PREFIX + "v_y", self.v_y)
         require_nonnegative(PREFIX + "omega", self.omega)
+        if not 1.0 <= self.exponent <= 2.0:
+            raise ParameterError(f"{PREFIX}exponent must be in [1, 2], got {self.exponent!r}")
         require_nonnegative(PREFIX + "fast_v_x", self.fast_v_x)
         require_nonnegative(PREFIX + "fast_v_y", self.fast_v_y)
         require_nonnegative(PREFIX + "fast_omega", self.fast_omega)
@@ -302,7 +312,9 @@ def _ellipsoid_clamp(
         return (0.0, 0.0, 0.0), names
     # normalised by the largest value first: 1e308 must not overflow the norm
     unit = [v / big for v in vals]
-    n = math.sqrt(sum((u / lim) ** 2 for u, lim in zip(unit, lims, strict=True) if u != 0.0))
+    e = p.exponent
+    terms = (abs(u / lim) ** e for u, lim in zip(unit, lims, strict=True) if u != 0.0)
+    n = sum(terms) ** (1.0 / e)
     if big * n <= 1.0 and not dropped:
         return (v_x + 0.0, v_y + 0.0, omega + 0.0), []  # + 0.0 turns -0.0 into 0.0
     if big * n <= 1.0:  # only an axis with limit 0 was dropped

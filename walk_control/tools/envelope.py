@@ -123,21 +123,29 @@ def main(argv: list[str] | None = None) -> int:
         help="the 26 directions on the shipped cmd_limits ellipsoid, with the tracking rule",
     )
     p.add_argument(
-        "--fast",
-        metavar="V_X,V_Y,OMEGA",
-        help="with --surface: only the fast-forward region with these limits (not shipped)",
+        "--limits",
+        metavar="KEY=VALUE",
+        nargs="+",
+        default=[],
+        help="with --surface: try these cmd_limits (e.g. exponent=1.5 fast_v_x=0.32) instead "
+        "of the shipped ones",
+    )
+    p.add_argument(
+        "--only-fast", action="store_true", help="with --surface: only the fast region's points"
     )
     p.add_argument("commands", nargs="*", help="v_x,v_y,omega (default: a grid)")
     args = p.parse_args(argv)
     cmds = [tuple(float(v) for v in c.split(",")) for c in args.commands]
-    if not cmds and args.surface and args.fast:
+    if not cmds and args.surface:
         import dataclasses
 
-        fx, fy, fw = (float(v) for v in args.fast.split(","))
-        trial = dataclasses.replace(
-            VelocityCommandParams.from_file(), fast_v_x=fx, fast_v_y=fy, fast_omega=fw
+        kv = dict(item.split("=", 1) for item in args.limits)
+        limits = dataclasses.replace(
+            VelocityCommandParams.from_file(), **{k: float(v) for k, v in kv.items()}
         )
-        cmds = [c for c in surface_commands(trial) if c[0] > trial.v_x]
+        cmds = surface_commands(limits)
+        if args.only_fast:
+            cmds = [c for c in cmds if c[0] > limits.v_x]
     if not cmds:
         cmds = surface_commands() if args.surface else list(GRID)
     print(f"{'command (v_x, v_y, ω)':>26}  fell   at [s]   achieved (v_x, v_y, ω) 2nd half")
