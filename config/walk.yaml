@@ -59,6 +59,14 @@ pattern_generator:
       omega: 0.5               # [rad/s] max |omega|. Turning alone sustains 1.0 (-> 0.909, the
                                # fast level's 0.89 bound), but the ellipsoid through 0.9 scales
                                # (0.25, 0, -0.5) to (0.183, 0, -0.366), which falls at 5.6 s
+      exponent: 1.5            # |v_x/V_x|^e + |v_y/V_y|^e + |w/W|^e <= 1: the axes stay, the
+                               # combinations shrink (corners to 83 %). Its 26-direction surface
+                               # walked 20 s each: 24 track (2 was 22: the forward-left diagonal
+                               # missed by 19 %); docs/operations.md, Commands
+      fast_v_x: 0.32           # [m/s] the fast-forward region: a second, narrow ellipsoid
+      fast_v_y: 0.03           # through (0.32, 0.03, 0.15); a command inside either is taken.
+      fast_omega: 0.15         # Its surface walked 20 s each: 0.32 -> 0.318, (0.226, +-0.021, 0)
+                               # and (0.226, 0, +-0.106) within 4 % (tools/envelope.py --surface)
       timeout: 0.5             # [s] no valid command this long -> zero command (stop)
       warn_period: 1.0         # [s] rate limit of the filter's warnings
 swing_leg:

@@ -69,7 +69,9 @@ def test_shipped_envelope_scales_the_corner_that_toppled_the_robot() -> None:
     out = f.update(0.0, 0.25, 0.0, -0.5)
     print(p, out)
     assert out.omega / out.v_x == pytest.approx(-2.0)
-    assert out.v_x == pytest.approx(0.156, abs=1e-3) and out.clamped
+    e = p.exponent  # on the shipped surface, inside the ellipsoid's (0.156, -0.312)
+    assert (out.v_x / p.v_x) ** e + (-out.omega / p.omega) ** e == pytest.approx(1.0)
+    assert out.v_x <= 0.156 + 1e-3 and out.clamped
     for cmd in ((0.1, 0.0, 0.0), (0.0, 0.05, 0.0), (0.0, 0.0, 0.3), (0.07, 0.035, 0.0)):
         out = f.update(1.0, *cmd)
         assert (out.v_x, out.v_y, out.omega) == cmd and not out.clamped

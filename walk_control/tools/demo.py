@@ -25,6 +25,8 @@ from walk_control.tools.walk_report import (
 DEMO_PROFILE: tuple[Segment, ...] = (
     Segment("stand", 1.0, (0.0, 0.0, 0.0)),
     Segment("forward", 10.0, (0.1, 0.0, 0.0)),
+    # the top forward speed the filter takes (cmd_limits fast_v_x, docs/speed.md)
+    Segment("fast forward", 8.0, (0.32, 0.0, 0.0)),
     Segment("sideways", 8.0, (0.0, 0.05, 0.0)),
     Segment("turn", 10.0, (0.0, 0.0, 0.3)),
     Segment("diagonal", 8.0, (0.07, 0.035, 0.0)),
