@@ -228,3 +228,22 @@ def test_warnings_after_time_goes_back_and_kept_command_after_timeout() -> None:
     f.update(3.5, math.nan, 0.0, 0.0)
     print(warnings[-1])
     assert "keeping (0.000, 0.000, 0.000) (timed out)" in warnings[-1]
+
+
+def test_envelope_surface_points_and_tracking_rule() -> None:
+    """The envelope tool's surface: 26 cube directions on the shipped envelope (each passes
+    the filter unchanged, and 1 % more along it is clamped), plus the fast region's own
+    forward points; the tracking rule is the speed experiment's."""
+    from walk_control.core.velocity_command import envelope_clamp
+    from walk_control.tools.envelope import surface_commands, tracks
+
+    p = VelocityCommandParams.from_file()
+    pts = surface_commands(p)
+    assert len(pts) == len(set(pts)) >= 26 and (p.fast_v_x, 0.0, 0.0) in pts
+    for c in pts:
+        assert envelope_clamp(p, *c)[0] == pytest.approx(c, abs=1e-4)
+        assert envelope_clamp(p, *(1.01 * v for v in c))[1], c  # just outside: clamped
+    assert tracks((0.2, 0.0, 0.5), (0.185, 0.009, 0.54))
+    assert not tracks((0.2, 0.0, 0.5), (0.17, 0.0, 0.5))  # 15 % short
+    assert not tracks((0.2, 0.0, 0.0), (0.2, 0.02, 0.0))  # drifts sideways
+    assert not tracks((0.2, 0.0, 0.0), (math.nan, 0.0, 0.0))
