@@ -11,6 +11,7 @@ from walk_control.core.params import ParameterError
 from walk_control.core.velocity_command import (
     VelocityCommandFilter,
     VelocityCommandParams,
+    envelope_clamp,
 )
 
 P = VelocityCommandParams(v_x=0.1, v_y=0.05, omega=0.4, timeout=0.5, warn_period=1.0)
@@ -103,8 +104,12 @@ def test_fast_forward_region_is_a_second_ellipsoid() -> None:
     fast = math.hypot(got[0] / 0.32, got[2] / 0.1)
     assert fast == pytest.approx(1.0) and got[0] > 0.2 and f.current(0.0).clamped
     assert cmd(-0.3, 0.0, 0.0) == pytest.approx((-0.18, 0.0, 0.0))  # backward: as before
+    # a fast region inside the ellipsoid is redundant, not an error (an opened filter, or
+    # v_x raised at run time past it, must still be valid)
+    wide = VelocityCommandParams(v_x=1.0, fast_v_x=0.32, fast_v_y=0.03, fast_omega=0.15)
+    assert envelope_clamp(wide, 0.9, 0.0, 0.0) == ((0.9, 0.0, 0.0), [])
     with pytest.raises(ParameterError, match="fast_v_x"):
-        VelocityCommandParams(v_x=0.2, fast_v_x=0.15)
+        VelocityCommandParams(fast_v_x=-0.1)
 
 
 @pytest.mark.parametrize(
@@ -234,7 +239,6 @@ def test_envelope_surface_points_and_tracking_rule() -> None:
     """The envelope tool's surface: 26 cube directions on the shipped envelope (each passes
     the filter unchanged, and 1 % more along it is clamped), plus the fast region's own
     forward points; the tracking rule is the speed experiment's."""
-    from walk_control.core.velocity_command import envelope_clamp
     from walk_control.tools.envelope import surface_commands, tracks
 
     p = VelocityCommandParams.from_file()

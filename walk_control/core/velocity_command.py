@@ -101,11 +101,6 @@ class VelocityCommandParams:
         require_nonnegative(PREFIX + "fast_v_x", self.fast_v_x)
         require_nonnegative(PREFIX + "fast_v_y", self.fast_v_y)
         require_nonnegative(PREFIX + "fast_omega", self.fast_omega)
-        if self.fast_v_x and not self.fast_v_x > self.v_x:
-            raise ParameterError(
-                f"{PREFIX}fast_v_x must exceed {PREFIX}v_x ({self.v_x}) or be 0, "
-                f"got {self.fast_v_x}"
-            )
         require_positive(PREFIX + "timeout", self.timeout)
         require_nonnegative(PREFIX + "warn_period", self.warn_period)
 
