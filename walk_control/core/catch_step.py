@@ -43,7 +43,14 @@ from walk_control.core.params import (
 SECTION = "swing_leg"
 PREFIX = "catch_step."
 
-__all__ = ["CatchStepParams", "Retime", "decide_catch", "load_catch_step_params"]
+__all__ = [
+    "Anchor",
+    "CatchStepParams",
+    "Retime",
+    "decide_catch",
+    "decide_reanchor",
+    "load_catch_step_params",
+]
 
 
 @dataclass(frozen=True)
@@ -72,16 +79,35 @@ class CatchStepParams:
         default=False,
         metadata={"doc": "no phase-1 tilt compensation (5.5) of the catching foot"},
     )
+    sector: float = field(
+        default=math.pi,
+        metadata={
+            "doc": "[rad] trigger only on a deviation within this angle of backward (robot"
+            " frame; pi: any direction)"
+        },
+    )
+    reanchor: bool = field(
+        default=False,
+        metadata={"doc": "move a touchdown off its plan (and all later steps) to where it is"},
+    )
+    reanchor_min: float = field(
+        default=0.02,
+        metadata={"doc": "[m] re-anchor only a touchdown at least this far off its plan"},
+    )
 
     def __post_init__(self) -> None:
-        for name in ("enabled", "only_in_swing", "orientation_yields"):
+        for name in ("enabled", "only_in_swing", "orientation_yields", "reanchor"):
             if not isinstance(getattr(self, name), bool):
                 raise ParameterError(f"catch_step.{name} must be a bool")
-        for name in ("threshold", "single_support", "double_support"):
+        for name in ("threshold", "single_support", "double_support", "reanchor_min"):
             v = getattr(self, name)
             if not isinstance(v, int | float) or not math.isfinite(v):
                 raise ParameterError(f"catch_step.{name} must be a finite number, got {v!r}")
             require_positive(f"catch_step.{name}", v)
+        if not (
+            isinstance(self.sector, int | float) and 0.0 < self.sector <= math.pi
+        ) or isinstance(self.sector, bool):
+            raise ParameterError(f"catch_step.sector must be in (0, pi], got {self.sector!r}")
         if not self.single_support >= 0.02:
             raise ParameterError(
                 f"catch_step.single_support must be >= 0.02 s, got {self.single_support}"
@@ -123,6 +149,8 @@ def decide_catch(
     if not (math.hypot(float(cp[0]), float(cp[1])) > params.threshold):
         return None
     kk = k + 1  # the sample whose feet this tick commands
+    if params.sector < math.pi and not _within_sector(params.sector, timeline, kk, cp):
+        return None
     if params.only_in_swing and timeline.phase(kk) is SupportPhase.DOUBLE:
         return None
     if timeline.is_standing(kk):
@@ -138,4 +166,58 @@ def decide_catch(
         if touchdown >= td.k:
             return None
         return Retime(td.side, td.k, liftoff, touchdown)
+    return None
+
+
+def _within_sector(sector: float, timeline: FootTimeline, kk: int, cp: np.ndarray) -> bool:
+    """The deviation ``cp`` (world) points within ``sector`` of the robot's backward
+    direction (the heading: the circular mean of the two feet's planned yaws at ``kk``)."""
+    a = timeline.ground_keyframe(Side.LEFT, kk).yaw
+    b = timeline.ground_keyframe(Side.RIGHT, kk).yaw
+    heading = math.atan2(math.sin(a) + math.sin(b), math.cos(a) + math.cos(b))
+    c, s = math.cos(heading), math.sin(heading)
+    x, y = c * float(cp[0]) + s * float(cp[1]), -s * float(cp[0]) + c * float(cp[1])
+    off_backward = math.pi - abs(math.atan2(y, x))  # 0: straight back, pi: straight ahead
+    return off_backward <= sector
+
+
+class Anchor(NamedTuple):
+    """The footstep of ``side`` that landed at ``touchdown_k`` is really at ``xy`` (world, the
+    plan's frame): :meth:`PatternStage.reanchor`."""
+
+    side: Side
+    touchdown_k: int
+    xy: tuple[float, float]
+
+
+def decide_reanchor(
+    params: CatchStepParams,
+    k: int,
+    timeline: FootTimeline,
+    landed_in_other: np.ndarray | None,
+) -> Anchor | None:
+    """The re-anchoring of tick ``k``: a foot that lands at sample ``k + 1`` (the end of its
+    swing) and is, by the measured joint angles, more than ``reanchor_min`` off that footstep
+    relative to the other sole (``landed_in_other``: ``(x, y)`` of each sole in the other's
+    frame, rows left in right, right in left, from the forward kinematics of the joints
+    measured at ``k``, :func:`~walk_control.core.stages.soles_in_each_other`); ``None``
+    otherwise."""
+    if not (params.enabled and params.reanchor) or landed_in_other is None:
+        return None
+    kk = k + 1
+    rel = np.asarray(landed_in_other, dtype=float).reshape(2, 2)
+    for row, side in enumerate((Side.LEFT, Side.RIGHT)):
+        sw = timeline.swing(side, k)
+        if sw is None or sw.touchdown.k != kk:
+            continue
+        td = sw.touchdown
+        other = timeline.ground_keyframe(side.other, k)
+        c, s = math.cos(other.yaw), math.sin(other.yaw)
+        lx, ly = float(rel[row, 0]), float(rel[row, 1])
+        if not (math.isfinite(lx) and math.isfinite(ly)):
+            return None
+        x, y = other.x + c * lx - s * ly, other.y + s * lx + c * ly
+        if math.hypot(x - td.x, y - td.y) > params.reanchor_min:
+            return Anchor(side, kk, (x, y))
+        return None
     return None
