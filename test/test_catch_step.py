@@ -6,11 +6,9 @@ import numpy as np
 import pytest
 
 from walk_control.core.catch_step import (
-    Anchor,
     CatchStepParams,
     Retime,
     decide_catch,
-    decide_reanchor,
     load_catch_step_params,
 )
 from walk_control.core.foot_timeline import FootTimeline
@@ -51,8 +49,7 @@ def test_params_validation_and_file() -> None:
         {"enabled": 1},
         {"sector": 0.0},
         {"sector": 3.2},
-        {"reanchor_min": 0.0},
-        {"reanchor": 1},
+        {"follow_up": -0.1},
     ):
         with pytest.raises(ParameterError, match="catch_step"):
             CatchStepParams(**bad)
@@ -146,64 +143,7 @@ def test_sector_triggers_only_on_a_deviation_towards_the_back() -> None:
     narrow = CatchStepParams(**{**vars(ON), "sector": np.pi / 4 - 0.01})
     assert decide_catch(narrow, k, tl, np.array([-0.03, 0.03]), DT) is None
     assert decide_catch(ON, k, tl, np.array([0.05, 0.0]), DT) is not None  # any direction
-
-
-def _landing_next(ps: PatternStage, k0: int) -> tuple[int, FootTimeline, Side]:
-    """Walk on from ``k0`` to the first tick whose next sample is a touchdown."""
-    for k in range(k0, k0 + 60):
-        _, tl = ps.tick(k, (0.1, 0.0, 0.0))
-        for side in (Side.LEFT, Side.RIGHT):
-            sw = tl.swing(side, k)
-            if sw is not None and sw.touchdown.k == k + 1:
-                return k, tl, side
-    raise AssertionError("no touchdown")
-
-
-def test_reanchor_moves_the_landing_footstep_and_every_later_one() -> None:
-    """The foot landing at the next sample moves to where it is, all later footsteps with it;
-    its ``s_i`` stays, the reference ZMP of the first samples (from the previous foot) stays,
-    the single support on it and everything after shifts by the offset."""
-    ps, _ = _walk(400)
-    k, _, side = _landing_next(ps, 400)
-    before = {f.index: f for f in ps.plan.footsteps()}
-    ref0, _ = ps.zmp.window(ps.plan, k, 100)
-    landing = next(f for f in ps.plan.footsteps() if f.k_land == k + 1)
-    off = np.array([0.04, -0.01])
-    got = ps.reanchor(side, k + 1, landing.xy + off)
-    np.testing.assert_allclose(got, off, atol=1e-12)
-    after = {f.index: f for f in ps.plan.footsteps()}
-    for i, f in after.items():
-        if i >= landing.index:
-            np.testing.assert_allclose(f.xy, before[i].xy + off, atol=1e-12)
-            assert f.mod == before[i].mod and f.k_land == before[i].k_land
-    ref1, _ = ps.zmp.window(ps.plan, k, 100)
-    np.testing.assert_allclose(ref1[:2], ref0[:2], atol=1e-12)  # now and the touchdown
-    seg = ps.plan.segment_at(k + 1)
-    ss = seg.k_ss - k
-    np.testing.assert_allclose(ref1[ss:], ref0[ss:] + off, atol=1e-12)
-    with pytest.raises(ValueError):
-        ps.reanchor(side, k + 1 + 38, landing.xy)  # not the next touchdown
-    _, tl2 = ps.tick(k + 1, (0.1, 0.0, 0.0))
-    np.testing.assert_allclose(tl2.ground_pose(side, k + 1)[:2], landing.xy + off, atol=1e-12)
-
-
-def test_decide_reanchor_from_the_measured_soles() -> None:
-    """A touchdown at the next sample more than ``reanchor_min`` off its plan, relative to the
-    other sole, gives its real position; on plan, off, or no landing: nothing."""
-    ps, _ = _walk(400)
-    k, tl, side = _landing_next(ps, 400)
-    td = tl.swing(side, k).touchdown
-    other = tl.ground_keyframe(side.other, k)
-    planned = np.array([td.x - other.x, td.y - other.y])  # straight walk: yaw 0
-    assert abs(other.yaw) < 1e-9
-    rel = np.zeros((2, 2))
-    row = 0 if side is Side.LEFT else 1
-    rel[row] = planned
-    on = CatchStepParams(reanchor=True)
-    assert decide_reanchor(on, k, tl, rel) is None
-    rel[row] = planned + np.array([0.05, 0.0])
-    a = decide_reanchor(on, k, tl, rel)
-    assert a == Anchor(side, k + 1, (td.x + 0.05, td.y))
-    assert decide_reanchor(CatchStepParams(), k, tl, rel) is None  # off (shipped)
-    assert decide_reanchor(on, k, tl, None) is None
-    assert decide_reanchor(on, k - 5, tl.at(k - 5), rel) is None  # not landing next
+    # a catch triggered at most follow_up (0.3 s) ago: the next one follows any direction
+    fwd = np.array([0.05, 0.0])
+    assert decide_catch(back, k, tl, fwd, DT, last_trigger_k=k - 30) is not None
+    assert decide_catch(back, k, tl, fwd, DT, last_trigger_k=k - 31) is None

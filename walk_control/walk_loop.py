@@ -37,7 +37,6 @@ from walk_control.core.stages import (
     WalkParams,
     load_feedback_params,
     load_walk_params,
-    soles_in_each_other,
 )
 from walk_control.core.velocity_command import VelocityCommandFilter, VelocityCommandParams
 
@@ -66,7 +65,6 @@ class WalkLog:
     joint_commands: list[np.ndarray] = field(default_factory=list)
     modifications: list[tuple[float, int, float, float]] = field(default_factory=list)
     retimes: list[tuple[float, int, int, int, int]] = field(default_factory=list)  # catch_step
-    reanchors: list[tuple[float, int, float, float]] = field(default_factory=list)  # catch_step
     unreachable: int = 0
     fell: bool = False
     fall_time: float = math.nan
@@ -78,7 +76,7 @@ class WalkLog:
     def arrays(self) -> dict[str, np.ndarray]:
         out = {}
         for k, v in self.__dict__.items():
-            if isinstance(v, list) and v and k not in ("modifications", "retimes", "reanchors"):
+            if isinstance(v, list) and v and k not in ("modifications", "retimes"):
                 out[k] = np.asarray(v)
         return out
 
@@ -169,7 +167,6 @@ def run_walk(
                 imu_com=c.com_imu,
                 model_com=c.state_next[0],
                 imu_roll=roll,
-                landed_in_other=soles_in_each_other(ctrl.kin, q),
             )
             if out.modification is not None:
                 pattern.apply_modification(*out.modification.target)
@@ -177,9 +174,6 @@ def run_walk(
             if out.retime is not None:
                 pattern.retime(*out.retime)
                 log.retimes.append((t, *out.retime))
-            if out.anchor is not None:
-                offset = pattern.reanchor(*out.anchor)
-                log.reanchors.append((t, int(out.anchor.side), *offset))
             targets = out.targets(c.state_next[0])
             t_swing = time.perf_counter()
             side = ik.hip_yaw_side(k, received, targets)

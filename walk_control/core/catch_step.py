@@ -43,14 +43,7 @@ from walk_control.core.params import (
 SECTION = "swing_leg"
 PREFIX = "catch_step."
 
-__all__ = [
-    "Anchor",
-    "CatchStepParams",
-    "Retime",
-    "decide_catch",
-    "decide_reanchor",
-    "load_catch_step_params",
-]
+__all__ = ["CatchStepParams", "Retime", "decide_catch", "load_catch_step_params"]
 
 
 @dataclass(frozen=True)
@@ -82,24 +75,25 @@ class CatchStepParams:
     sector: float = field(
         default=math.pi,
         metadata={
-            "doc": "[rad] trigger only on a deviation within this angle of backward (robot"
-            " frame; pi: any direction)"
+            "doc": "[rad] a first trigger needs a deviation within this angle of backward"
+            " (robot frame; pi: any direction)"
         },
     )
-    reanchor: bool = field(
-        default=False,
-        metadata={"doc": "move a touchdown off its plan (and all later steps) to where it is"},
-    )
-    reanchor_min: float = field(
-        default=0.02,
-        metadata={"doc": "[m] re-anchor only a touchdown at least this far off its plan"},
+    follow_up: float = field(
+        default=0.3,
+        metadata={"doc": "[s] this long after a catching step's trigger any direction triggers"},
     )
 
     def __post_init__(self) -> None:
-        for name in ("enabled", "only_in_swing", "orientation_yields", "reanchor"):
+        for name in ("enabled", "only_in_swing", "orientation_yields"):
             if not isinstance(getattr(self, name), bool):
                 raise ParameterError(f"catch_step.{name} must be a bool")
-        for name in ("threshold", "single_support", "double_support", "reanchor_min"):
+        for name in (
+            "threshold",
+            "single_support",
+            "double_support",
+            "follow_up",
+        ):
             v = getattr(self, name)
             if not isinstance(v, int | float) or not math.isfinite(v):
                 raise ParameterError(f"catch_step.{name} must be a finite number, got {v!r}")
@@ -138,19 +132,25 @@ def decide_catch(
     timeline: FootTimeline,
     capture_point_error: np.ndarray,
     dt: float,
+    last_trigger_k: int | None = None,
 ) -> Retime | None:
     """The catching step of tick ``k`` (see the module), ``None`` if none is due.
 
     A step already as short as ``single_support`` is not re-timed again, so a disturbance
-    re-times each step at most once."""
+    re-times each step at most once. The deviation's direction must be within ``sector`` of
+    the robot's backward direction unless the last catching step was triggered (tick
+    ``last_trigger_k``) at most ``follow_up`` ago: the sector picks the disturbances that
+    start a catch, the catch then follows the deviation wherever it turns."""
     if not params.enabled:
         return None
     cp = np.asarray(capture_point_error, dtype=float).reshape(2)
     if not (math.hypot(float(cp[0]), float(cp[1])) > params.threshold):
         return None
     kk = k + 1  # the sample whose feet this tick commands
-    if params.sector < math.pi and not _within_sector(params.sector, timeline, kk, cp):
-        return None
+    follows = last_trigger_k is not None and (k - last_trigger_k) * dt <= params.follow_up + 1e-9
+    if not follows and params.sector < math.pi:
+        if not _within_sector(params.sector, timeline, kk, cp):
+            return None
     if params.only_in_swing and timeline.phase(kk) is SupportPhase.DOUBLE:
         return None
     if timeline.is_standing(kk):
@@ -179,45 +179,3 @@ def _within_sector(sector: float, timeline: FootTimeline, kk: int, cp: np.ndarra
     x, y = c * float(cp[0]) + s * float(cp[1]), -s * float(cp[0]) + c * float(cp[1])
     off_backward = math.pi - abs(math.atan2(y, x))  # 0: straight back, pi: straight ahead
     return off_backward <= sector
-
-
-class Anchor(NamedTuple):
-    """The footstep of ``side`` that landed at ``touchdown_k`` is really at ``xy`` (world, the
-    plan's frame): :meth:`PatternStage.reanchor`."""
-
-    side: Side
-    touchdown_k: int
-    xy: tuple[float, float]
-
-
-def decide_reanchor(
-    params: CatchStepParams,
-    k: int,
-    timeline: FootTimeline,
-    landed_in_other: np.ndarray | None,
-) -> Anchor | None:
-    """The re-anchoring of tick ``k``: a foot that lands at sample ``k + 1`` (the end of its
-    swing) and is, by the measured joint angles, more than ``reanchor_min`` off that footstep
-    relative to the other sole (``landed_in_other``: ``(x, y)`` of each sole in the other's
-    frame, rows left in right, right in left, from the forward kinematics of the joints
-    measured at ``k``, :func:`~walk_control.core.stages.soles_in_each_other`); ``None``
-    otherwise."""
-    if not (params.enabled and params.reanchor) or landed_in_other is None:
-        return None
-    kk = k + 1
-    rel = np.asarray(landed_in_other, dtype=float).reshape(2, 2)
-    for row, side in enumerate((Side.LEFT, Side.RIGHT)):
-        sw = timeline.swing(side, k)
-        if sw is None or sw.touchdown.k != kk:
-            continue
-        td = sw.touchdown
-        other = timeline.ground_keyframe(side.other, k)
-        c, s = math.cos(other.yaw), math.sin(other.yaw)
-        lx, ly = float(rel[row, 0]), float(rel[row, 1])
-        if not (math.isfinite(lx) and math.isfinite(ly)):
-            return None
-        x, y = other.x + c * lx - s * ly, other.y + s * lx + c * ly
-        if math.hypot(x - td.x, y - td.y) > params.reanchor_min:
-            return Anchor(side, kk, (x, y))
-        return None
-    return None

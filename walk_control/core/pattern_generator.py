@@ -634,36 +634,6 @@ class PatternGenerator:
             return self.plan
         raise ValueError(f"footstep {footstep_index} is not a committed future step")
 
-    def reanchor(self, footstep_index: int, offset_xy: np.ndarray) -> Plan:
-        """Move footstep ``footstep_index``, which lands at the next sample, by ``offset_xy``
-        to where the foot really is, and every later footstep with it (they are planned from
-        it). Unlike :meth:`apply_modification` its ``s_i`` (``Footstep.mod``) is unchanged:
-        the reference ZMP (5.2) of the double support after it does not shift its start (the
-        previous foot), it runs from the previous foot to the real one; the single support
-        and everything after it move by ``offset_xy``. ``ValueError`` (plan unchanged) if that
-        footstep does not land at the next sample."""
-        if self._plan is None:
-            raise RuntimeError("call update() first")
-        off = np.asarray(offset_xy, dtype=float).reshape(2)
-        if not np.all(np.isfinite(off)):
-            raise ValueError(f"offset must be finite, got {off}")
-        k_now = self._plan.k_now
-        for j, seg in enumerate(self._committed):
-            to = seg.swing_to
-            if to is None or to.index != footstep_index:
-                continue
-            if seg.k_end != k_now + 1:
-                raise ValueError(f"footstep {footstep_index} does not land at {k_now + 1}")
-            moved = replace(to, x=to.x + float(off[0]), y=to.y + float(off[1]))
-            self._committed[j] = replace(seg, swing_to=moved)
-            self._committed = self._replay(
-                self._committed[: j + 1], self._committed[j + 1 :], True
-            )
-            self.revision += 1
-            self._plan = self._reforecast(self._plan)
-            return self.plan
-        raise ValueError(f"footstep {footstep_index} is not a committed future step")
-
     def _reforecast(self, old: Plan) -> Plan:
         """Rebuild the forecast after a modification, keeping the forecast's decisions."""
         likes = [s for s in old.segments if not s.committed]

@@ -45,11 +45,9 @@ from typing import NamedTuple
 import numpy as np
 
 from walk_control.core.catch_step import (
-    Anchor,
     CatchStepParams,
     Retime,
     decide_catch,
-    decide_reanchor,
     load_catch_step_params,
 )
 from walk_control.core.foot_timeline import FootTimeline, Swing
@@ -402,20 +400,6 @@ def feet_of_sample(timeline: FootTimeline, k: int) -> SampleFeet:
     return SampleFeet(stance, soles[0], soles[1], swinging)
 
 
-def soles_in_each_other(kin: NaoKinematics, q: Mapping[str, float]) -> np.ndarray | None:
-    """``(x, y)`` of the left sole in the right sole's frame and of the right in the left's
-    (rows), from the forward kinematics of the measured joints ``q`` (what the feet really
-    are to each other while both are on the ground); ``None`` for unusable joint angles."""
-    try:
-        st = kin.state(q)
-    except ValueError:
-        return None
-    L, R = st.sole_in_torso["left"], st.sole_in_torso["right"]
-    left_in_right = np.linalg.solve(R, L)[:2, 3]
-    right_in_left = np.linalg.solve(L, R)[:2, 3]
-    return np.array([left_in_right, right_in_left])
-
-
 # -- pattern generator (5.1, 5.2) ---------------------------------------------------------------
 
 #: ``/walk/support_phase`` values.
@@ -438,8 +422,6 @@ class PatternStage:
         self.modifications_refused = 0
         self.retimes_applied = 0
         self.retimes_refused = 0
-        self.reanchors_applied = 0
-        self.reanchors_refused = 0
         self.phases: np.ndarray | None = None  # SupportPhase per sample of the last window
         self.timeline: FootTimeline | None = None
         self._timeline_segments: tuple = ()  # the plan segments self.timeline was built from
@@ -560,33 +542,6 @@ class PatternStage:
         raise ModificationRefusedError(
             f"no future {side.name.lower()} footstep landing at sample {touchdown_k} "
             f"(now {plan.k_now}) to re-time"
-        )
-
-    def reanchor(self, side: Side | int, touchdown_k: int, real_xy: np.ndarray) -> np.ndarray:
-        """Move the footstep of ``side`` landing at ``touchdown_k`` (the next sample) to
-        ``real_xy``, where the foot really is, and every later footstep with it
-        (:meth:`PatternGenerator.reanchor`); returns the offset. Raises
-        :class:`ModificationRefusedError` (plan unchanged) if that footstep does not land at
-        the next sample, or ``real_xy`` is not finite or farther than ``2 p_max_m`` from it."""
-        xy = np.asarray(real_xy, dtype=float).reshape(2)
-        plan = self.plan
-        side = Side(int(side))
-        for f in plan.footsteps():
-            if f.side is side and f.k_land == int(touchdown_k) == plan.k_now + 1:
-                offset = xy - f.xy
-                if not (float(np.hypot(*offset)) <= 2.0 * self.params.modification.p_max_m):
-                    break
-                try:
-                    self.pattern.reanchor(f.index, offset)
-                except ValueError as exc:
-                    self.reanchors_refused += 1
-                    raise ModificationRefusedError(str(exc)) from None
-                self.reanchors_applied += 1
-                return offset
-        self.reanchors_refused += 1
-        raise ModificationRefusedError(
-            f"no {side.name.lower()} footstep landing at sample {touchdown_k} to re-anchor "
-            f"to {xy} (now {plan.k_now})"
         )
 
     def phase_name(self, kk: int | None = None) -> str:
@@ -836,8 +791,6 @@ class SwingLegOutput(NamedTuple):
     modification: FootstepModification | None
     #: a catching step (:mod:`walk_control.core.catch_step`), applied after ``modification``
     retime: Retime | None = None
-    #: a touchdown off its plan (:func:`~walk_control.core.catch_step.decide_reanchor`)
-    anchor: Anchor | None = None
 
     def targets(self, com_xy: np.ndarray) -> FootTargets:
         """The foot targets with the CoM of ``x̂_{k+1}`` at ``c_z`` (``/walk/foot_targets``)."""
@@ -872,6 +825,7 @@ class SwingLegStage:
         self._swings: dict[tuple[Side, int], tuple[SwingTrajectory, float]] = {}
         self._accumulated: dict[tuple[Side, int], np.ndarray] = {}
         self._catching: set[tuple[Side, int]] = set()  # (foot, touchdown) of catching steps
+        self._last_catch_k: int | None = None  # tick of the last catching step's trigger
         # last step's details (for the nodes and tests)
         self.support_side: Side = Side.LEFT
         self.swing_phase: float | None = None
@@ -929,17 +883,11 @@ class SwingLegStage:
         timeline: FootTimeline,
         torso_tilt: tuple[float, float] | None,
         imu_roll: float | None = None,
-        anchor: Anchor | None = None,
     ) -> tuple[np.ndarray, np.ndarray, float]:
         """Feet (world 6-D) and CoM height ``c_z`` for sample ``k+1``; ``imu_roll`` [rad]
-        (the torso roll at ``k``) feeds the sole-height estimate (:mod:`.sole_height`);
-        ``anchor``: the foot landing at ``k+1`` is where it says, not where the timeline has
-        it (:func:`~walk_control.core.catch_step.decide_reanchor`)."""
+        (the torso roll at ``k``) feeds the sole-height estimate (:mod:`.sole_height`)."""
         kk = k + 1
         left, right, sw = timeline.feet(kk)
-        if anchor is not None and anchor.touchdown_k == kk:
-            foot = left if anchor.side is Side.LEFT else right
-            foot[0], foot[1] = anchor.xy
         self.sole_height.update(imu_roll, sw is None, left, right)
         self.left_planned, self.right_planned = left.copy(), right.copy()
         s = None
@@ -983,7 +931,6 @@ class SwingLegStage:
         imu_com: np.ndarray | None = None,
         model_com: np.ndarray | None = None,
         imu_roll: float | None = None,
-        landed_in_other: np.ndarray | None = None,
     ) -> SwingLegOutput:
         """Feet and CoM height for sample ``k+1``, then the modification: decided by Fig. 5.5
         from ``e_T`` (``None`` ``controller_error``: no decision this tick), or — for a
@@ -993,10 +940,7 @@ class SwingLegStage:
         of ``x̂_{k+1}``) when ``params.tipping.enabled``, else ``controller_error`` (``e_k``,
         4.5). Both CoMs are fed every tick they come. ``imu_roll``: the torso roll at ``k``
         for the sole-height estimate (``None``: none)."""
-        anchor = None
-        if self.step_modification and not controller_adapts and self.params.tipping.enabled:
-            anchor = decide_reanchor(self.params.catch, k, timeline, landed_in_other)
-        left, right, com_height = self.feet(k, timeline, torso_tilt, imu_roll, anchor)
+        left, right, com_height = self.feet(k, timeline, torso_tilt, imu_roll)
         e_T = None if controller_error is None else np.asarray(controller_error, dtype=float)
         if model_com is not None:
             e_tip = self.tipping.update(imu_com, model_com, self._fast_step(k, timeline))
@@ -1016,15 +960,23 @@ class SwingLegStage:
             mod = self.decide(k, timeline, e_T)
             if self.params.tipping.enabled:
                 retime = self.catch(k, timeline)
-        return SwingLegOutput(left, right, com_height, mod, retime, anchor)
+        return SwingLegOutput(left, right, com_height, mod, retime)
 
     def catch(self, k: int, timeline: FootTimeline) -> Retime | None:
         """The catching step of tick ``k`` (:func:`~walk_control.core.catch_step.decide_catch`
         from the tipping observer's capture-point deviation); its footstep's ``s_i`` and its
         orientation rule move to the new touchdown."""
-        r = decide_catch(self.params.catch, k, timeline, self.tipping.capture_point_error, self.dt)
+        r = decide_catch(
+            self.params.catch,
+            k,
+            timeline,
+            self.tipping.capture_point_error,
+            self.dt,
+            self._last_catch_k,
+        )
         if r is None:
             return None
+        self._last_catch_k = k
         old, new = (r.side, r.touchdown_k), (r.side, r.new_touchdown_k)
         if old in self._accumulated:
             self._accumulated[new] = self._accumulated.pop(old)
