@@ -111,6 +111,11 @@ swing_leg:
                                # only after its touchdown)
       orientation_yields: false  # true: no phase-1 tilt compensation (5.5) of the catching
                                # foot (measured: no better, chapter6.md §18)
+      sector: 2.1              # [rad] a first trigger needs the deviation within 120 deg of
+                               # straight back (robot frame): forward pushes get no catching
+                               # step (it cost them 0.1-0.4 N s, chapter6.md §21); 3.14159 = any
+      follow_up: 0.3           # [s] this long after a trigger any direction triggers (a catch
+                               # sequence follows the deviation; triggers come 0.17-0.28 s apart)
     sole_height:               # the soles' height difference from the IMU roll in double support
       enabled: false           # (walk_control.core.sole_height; docs/chapter6.md §20: the 6.4
                                # model-error arm with sensors turns it on)
