@@ -8,7 +8,11 @@ the next step instead:
 
 - trigger: while walking (with ``only_in_swing`` only while a foot swings) the tipping
   observer's capture-point deviation ``|c_δ + ċ_δ/ω|``
-  (:attr:`TippingObserver.capture_point_error`) exceeds ``threshold``;
+  (:attr:`TippingObserver.capture_point_error`) exceeds ``threshold``, and its direction in
+  the robot frame lies within ``sector`` of straight back — unless the last catching step
+  was triggered at most ``follow_up`` ago (a catch sequence follows the deviation wherever it
+  turns). The catch helps the pushes whose deviation starts backward or sideways and costs
+  the forward ones (docs/chapter6.md §21);
 - the step re-timed is the first footstep that has not lifted off (after a swinging foot,
   the next one): its double support ends ``double_support`` after the other foot's
   touchdown (at most as planned), its single support lasts ``single_support`` instead of
