@@ -47,6 +47,9 @@ def test_params_validation_and_file() -> None:
         {"single_support": 0.01},
         {"double_support": -0.01},
         {"enabled": 1},
+        {"sector": 0.0},
+        {"sector": 3.2},
+        {"follow_up": -0.1},
     ):
         with pytest.raises(ParameterError, match="catch_step"):
             CatchStepParams(**bad)
@@ -124,3 +127,23 @@ def test_swing_leg_stage_retimes_and_the_orientation_controller_yields() -> None
     left2, right2, _ = stage2.feet(kk, tl, (0.0, -0.2))
     swing2 = left2 if out.retime.side is Side.LEFT else right2
     assert abs(swing2[4]) > 0.15  # without the rule phase 1 turns it
+
+
+def test_sector_triggers_only_on_a_deviation_towards_the_back() -> None:
+    """``sector``: the deviation's direction in the robot frame must lie within that angle of
+    straight back; ``pi`` (the default) takes any direction."""
+    _, tl = _walk(400)
+    k = next(k for k in range(399, 440) if _in_swing(tl.at(k), k))
+    tl = tl.at(k)
+    back = CatchStepParams(**{**vars(ON), "sector": np.pi / 2})
+    assert decide_catch(back, k, tl, BACK, DT) is not None
+    assert decide_catch(back, k, tl, np.array([-0.03, -0.03]), DT) is not None  # 135 deg off
+    assert decide_catch(back, k, tl, np.array([0.05, 0.0]), DT) is None  # forward
+    assert decide_catch(back, k, tl, np.array([0.0, -0.05]), DT) is not None  # right: 90 deg
+    narrow = CatchStepParams(**{**vars(ON), "sector": np.pi / 4 - 0.01})
+    assert decide_catch(narrow, k, tl, np.array([-0.03, 0.03]), DT) is None
+    assert decide_catch(ON, k, tl, np.array([0.05, 0.0]), DT) is not None  # any direction
+    # a catch triggered at most follow_up (0.3 s) ago: the next one follows any direction
+    fwd = np.array([0.05, 0.0])
+    assert decide_catch(back, k, tl, fwd, DT, last_trigger_k=k - 30) is not None
+    assert decide_catch(back, k, tl, fwd, DT, last_trigger_k=k - 31) is None

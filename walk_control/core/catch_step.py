@@ -8,7 +8,11 @@ the next step instead:
 
 - trigger: while walking (with ``only_in_swing`` only while a foot swings) the tipping
   observer's capture-point deviation ``|c_δ + ċ_δ/ω|``
-  (:attr:`TippingObserver.capture_point_error`) exceeds ``threshold``;
+  (:attr:`TippingObserver.capture_point_error`) exceeds ``threshold``, and its direction in
+  the robot frame lies within ``sector`` of straight back — unless the last catching step
+  was triggered at most ``follow_up`` ago (a catch sequence follows the deviation wherever it
+  turns). The catch helps the pushes whose deviation starts backward or sideways and costs
+  the forward ones (docs/chapter6.md §21);
 - the step re-timed is the first footstep that has not lifted off (after a swinging foot,
   the next one): its double support ends ``double_support`` after the other foot's
   touchdown (at most as planned), its single support lasts ``single_support`` instead of
@@ -72,16 +76,36 @@ class CatchStepParams:
         default=False,
         metadata={"doc": "no phase-1 tilt compensation (5.5) of the catching foot"},
     )
+    sector: float = field(
+        default=math.pi,
+        metadata={
+            "doc": "[rad] a first trigger needs a deviation within this angle of backward"
+            " (robot frame; pi: any direction)"
+        },
+    )
+    follow_up: float = field(
+        default=0.3,
+        metadata={"doc": "[s] this long after a catching step's trigger any direction triggers"},
+    )
 
     def __post_init__(self) -> None:
         for name in ("enabled", "only_in_swing", "orientation_yields"):
             if not isinstance(getattr(self, name), bool):
                 raise ParameterError(f"catch_step.{name} must be a bool")
-        for name in ("threshold", "single_support", "double_support"):
+        for name in (
+            "threshold",
+            "single_support",
+            "double_support",
+            "follow_up",
+        ):
             v = getattr(self, name)
             if not isinstance(v, int | float) or not math.isfinite(v):
                 raise ParameterError(f"catch_step.{name} must be a finite number, got {v!r}")
             require_positive(f"catch_step.{name}", v)
+        if not (
+            isinstance(self.sector, int | float) and 0.0 < self.sector <= math.pi
+        ) or isinstance(self.sector, bool):
+            raise ParameterError(f"catch_step.sector must be in (0, pi], got {self.sector!r}")
         if not self.single_support >= 0.02:
             raise ParameterError(
                 f"catch_step.single_support must be >= 0.02 s, got {self.single_support}"
@@ -112,17 +136,25 @@ def decide_catch(
     timeline: FootTimeline,
     capture_point_error: np.ndarray,
     dt: float,
+    last_trigger_k: int | None = None,
 ) -> Retime | None:
     """The catching step of tick ``k`` (see the module), ``None`` if none is due.
 
     A step already as short as ``single_support`` is not re-timed again, so a disturbance
-    re-times each step at most once."""
+    re-times each step at most once. The deviation's direction must be within ``sector`` of
+    the robot's backward direction unless the last catching step was triggered (tick
+    ``last_trigger_k``) at most ``follow_up`` ago: the sector picks the disturbances that
+    start a catch, the catch then follows the deviation wherever it turns."""
     if not params.enabled:
         return None
     cp = np.asarray(capture_point_error, dtype=float).reshape(2)
     if not (math.hypot(float(cp[0]), float(cp[1])) > params.threshold):
         return None
     kk = k + 1  # the sample whose feet this tick commands
+    follows = last_trigger_k is not None and (k - last_trigger_k) * dt <= params.follow_up + 1e-9
+    if not follows and params.sector < math.pi:
+        if not _within_sector(params.sector, timeline, kk, cp):
+            return None
     if params.only_in_swing and timeline.phase(kk) is SupportPhase.DOUBLE:
         return None
     if timeline.is_standing(kk):
@@ -139,3 +171,15 @@ def decide_catch(
             return None
         return Retime(td.side, td.k, liftoff, touchdown)
     return None
+
+
+def _within_sector(sector: float, timeline: FootTimeline, kk: int, cp: np.ndarray) -> bool:
+    """The deviation ``cp`` (world) points within ``sector`` of the robot's backward
+    direction (the heading: the circular mean of the two feet's planned yaws at ``kk``)."""
+    a = timeline.ground_keyframe(Side.LEFT, kk).yaw
+    b = timeline.ground_keyframe(Side.RIGHT, kk).yaw
+    heading = math.atan2(math.sin(a) + math.sin(b), math.cos(a) + math.cos(b))
+    c, s = math.cos(heading), math.sin(heading)
+    x, y = c * float(cp[0]) + s * float(cp[1]), -s * float(cp[0]) + c * float(cp[1])
+    off_backward = math.pi - abs(math.atan2(y, x))  # 0: straight back, pi: straight ahead
+    return off_backward <= sector

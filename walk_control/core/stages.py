@@ -825,6 +825,7 @@ class SwingLegStage:
         self._swings: dict[tuple[Side, int], tuple[SwingTrajectory, float]] = {}
         self._accumulated: dict[tuple[Side, int], np.ndarray] = {}
         self._catching: set[tuple[Side, int]] = set()  # (foot, touchdown) of catching steps
+        self._last_catch_k: int | None = None  # tick of the last catching step's trigger
         # last step's details (for the nodes and tests)
         self.support_side: Side = Side.LEFT
         self.swing_phase: float | None = None
@@ -965,9 +966,17 @@ class SwingLegStage:
         """The catching step of tick ``k`` (:func:`~walk_control.core.catch_step.decide_catch`
         from the tipping observer's capture-point deviation); its footstep's ``s_i`` and its
         orientation rule move to the new touchdown."""
-        r = decide_catch(self.params.catch, k, timeline, self.tipping.capture_point_error, self.dt)
+        r = decide_catch(
+            self.params.catch,
+            k,
+            timeline,
+            self.tipping.capture_point_error,
+            self.dt,
+            self._last_catch_k,
+        )
         if r is None:
             return None
+        self._last_catch_k = k
         old, new = (r.side, r.touchdown_k), (r.side, r.new_touchdown_k)
         if old in self._accumulated:
             self._accumulated[new] = self._accumulated.pop(old)
