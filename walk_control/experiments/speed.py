@@ -36,6 +36,8 @@ OPEN_FILTER = {
         "cmd_limits.v_x_backward": 1.0,
         "cmd_limits.v_y": 1.0,
         "cmd_limits.omega": 5.0,
+        # the fast-forward region lies inside the open ellipsoid (it must exceed v_x or be 0)
+        "cmd_limits.fast_v_x": 0.0,
     }
 }
 #: direction name → (unit command (v_x, v_y, ω), upper bound of the search, resolution)
