@@ -26,8 +26,8 @@ pattern_generator:
     speed_max_step_x: [0.058, 0.095]   # [m] forward step per level (0.207, 0.339 m/s)
     speed_max_step_x_backward: [0.05, 0.05]  # [m] (0.18 m/s)
     speed_max_step_y: [0.08, 0.08]     # [m] lateral opening (0.14 m/s)
-    speed_max_step_yaw: [0.5, 0.5]     # [rad] (0.89 rad/s; 0.8 rad per step fell turning at
-                                       # 1.0 rad/s)
+    speed_max_step_yaw: [0.9, 0.9]     # [rad] (1.61 rad/s: 1.5 -> 1.51 both ways, 20 s; only
+                                       # |w| > 0.89 uses more than 0.5, docs/speed.md, Turning)
     max_acc_x: 0.3             # [m/s^2] acceleration limit of the planned velocity
     max_acc_y: 0.2             # [m/s^2]
     max_acc_yaw: 1.0           # [rad/s^2]
