@@ -16,18 +16,22 @@ pattern_generator:
     speed_gait_enabled: true   # faster gait levels above the base gait's step limits: each
                                # step takes the slowest level whose limits contain its planned
                                # velocity (below 0.21 m/s forward the base gait, bit-identical)
-    # Two faster levels, T = 0.28 s each: the first carries backward, sideways and turning
-    # (its forward step 0.058 m stays below the base gait's 0.21 m/s), the second forward
-    # above 0.21 m/s: a longer single support and a 0.02 s double support (0.24/0.04 fell at
-    # 0.32-0.34 m/s, 0.26/0.02 walks 0.34; docs/speed.md). Its 0.095 m step bounds forward at
+    # Three faster levels, T = 0.28 s each: the first carries backward, sideways and turning
+    # to 0.89 rad/s (its forward step 0.058 m stays below the base gait's 0.21 m/s), the second
+    # forward above 0.21 m/s: a longer single support and a 0.02 s double support (0.24/0.04 fell
+    # at 0.32-0.34 m/s, 0.26/0.02 walks 0.34; docs/speed.md). Its 0.095 m step bounds forward at
     # 0.339 m/s, the speed the gait sustains (0.10 m: 0.35 m/s fell in every variant tried).
-    speed_t_ss: [0.24, 0.26]   # [s] T_ss per faster level (multiples of dt)
-    speed_t_ds: [0.04, 0.02]   # [s] T_ds per faster level
-    speed_max_step_x: [0.058, 0.095]   # [m] forward step per level (0.207, 0.339 m/s)
-    speed_max_step_x_backward: [0.05, 0.05]  # [m] (0.18 m/s)
-    speed_max_step_y: [0.08, 0.08]     # [m] lateral opening (0.14 m/s)
-    speed_max_step_yaw: [0.9, 0.9]     # [rad] (1.61 rad/s: 1.5 -> 1.51 both ways, 20 s; only
-                                       # |w| > 0.89 uses more than 0.5, docs/speed.md, Turning)
+    # The third turns faster than 0.89 rad/s: the first's timing, a 0.9 rad opening on a
+    # 0.14 m stance (at 0.10 m the opened heel overlaps the other sole by up to 4.8 cm^2 at
+    # 1.5 rad/s); its other limits equal the second's (docs/speed.md, Turning to 1.5 rad/s).
+    speed_t_ss: [0.24, 0.26, 0.24]   # [s] T_ss per faster level (multiples of dt)
+    speed_t_ds: [0.04, 0.02, 0.04]   # [s] T_ds per faster level
+    speed_max_step_x: [0.058, 0.095, 0.095]   # [m] forward step per level (0.207, 0.339 m/s)
+    speed_max_step_x_backward: [0.05, 0.05, 0.05]  # [m] (0.18 m/s)
+    speed_max_step_y: [0.08, 0.08, 0.08]     # [m] lateral opening (0.14 m/s)
+    speed_max_step_yaw: [0.5, 0.5, 0.9]      # [rad] (0.89, 0.89, 1.61 rad/s: 1.5 -> 1.51
+                                             # both ways, 20 s)
+    speed_foot_width: [0.10, 0.10, 0.14]     # [m] lateral distance of the sole origins
     max_acc_x: 0.3             # [m/s^2] acceleration limit of the planned velocity
     max_acc_y: 0.2             # [m/s^2]
     max_acc_yaw: 1.0           # [rad/s^2]

@@ -84,6 +84,8 @@ def test_acceleration_limit_holds_across_levels() -> None:
         (dict(speed_max_step_x=(0.05,)), "last gait level"),
         (dict(speed_max_step_yaw=(2.0,)), "pi/2"),
         (dict(speed_max_step_y=(-0.01,)), "speed_max_step_y"),
+        (dict(speed_foot_width=(0.10, 0.12)), "speed_foot_width"),
+        (dict(speed_foot_width=(0.0,)), "speed_foot_width"),
     ],
 )
 def test_bad_speed_gait_is_a_clear_error(change: dict, match: str) -> None:
@@ -103,9 +105,9 @@ def test_fast_forward_level_only_above_the_base_gait_forward() -> None:
     level, and 0.1 m/s (Chapter 6) never walks a step with the fast deadband's T_ss."""
     wp = load_walk_params()
     p, fast = wp.pattern, wp.tipping.fast_t_ss
-    last, first = p.levels[-1], p.levels[1]
-    assert any(last.n_ss * p.dt == pytest.approx(f) for f in fast)
-    assert p.level_for((0.3, 0.0, 0.0)) == last
+    forward, first = p.levels[2], p.levels[1]
+    assert any(forward.n_ss * p.dt == pytest.approx(f) for f in fast)
+    assert p.level_for((0.3, 0.0, 0.0)) == forward
     for v in [(-0.05 / 0.28, 0.0, 0.0), (0.0, 0.14, 0.0), (0.0, 0.0, -0.89), (0.11, 0.11, 0.0)]:
         assert p.level_for(v) == first
     for v in [(0.1, 0.0, 0.0), (0.0, 0.05, 0.0), (-0.1, 0.0, 0.0)]:
@@ -145,3 +147,61 @@ def test_changing_speed_while_walking_is_smooth() -> None:
     p = load_walk_params().pattern
     if top > p.levels[0].max_velocity[0] or back > p.levels[0].max_velocity[1]:
         assert {lvl.n_ss + lvl.n_ds for lvl in p.levels} <= runs  # both step periods
+
+
+def _without_turning_level(p: PatternParams) -> PatternParams:
+    """The shipped gait with its last (turning) level removed."""
+    from dataclasses import replace
+
+    fields = (*PatternParams._SPEED_FIELDS, "speed_foot_width")
+    return replace(p, **{f: getattr(p, f)[:-1] for f in fields})
+
+
+def test_turning_level_only_above_the_first_faster_levels_turn() -> None:
+    """Shipped: turning faster than the first faster level's 0.89 rad/s takes the turning
+    level (a 0.9 rad opening, the wider stance); every command the levels below carry plans
+    float for float as without it (the demo's 0.3 rad/s turn, 0.1 m/s, fast forward, ...)."""
+    p = load_walk_params().pattern
+    turning, first = p.levels[-1], p.levels[1]
+    assert turning.max_velocity[3] > 1.5 > first.max_velocity[3]
+    assert turning.foot_width > first.foot_width == p.foot_width
+    assert p.level_for((0.0, 0.0, 1.5)) == turning == p.level_for((0.0, 0.0, -1.5))
+    assert p.level_for((0.0, 0.0, 0.89)) == first
+    below = _without_turning_level(p)
+    for v in [
+        (0.1, 0.0, 0.0),
+        (0.0, 0.0, 0.3),
+        (0.0, 0.0, -0.89),
+        (0.3, 0.0, 0.0),
+        (-0.18, 0.0, 0.0),
+        (0.0, 0.14, 0.0),
+        (0.1, 0.05, 0.3),
+    ]:
+        assert _steps(p, lambda k, v=v: v, 900) == _steps(below, lambda k, v=v: v, 900)
+
+
+def test_fast_turning_opens_the_outer_foot_on_the_wide_stance() -> None:
+    """1.5 rad/s: every step of the turning level turns the walk by 2 ω T over a step pair
+    (the outer foot opens 0.84 rad, the inner one closes parallel) and lands at the level's
+    own width from the walk centre; after a stop the robot stands at the nominal width."""
+    p = load_walk_params().pattern
+    turning = p.levels[-1]
+    w, T = 1.5, turning.period
+    steps = _steps(p, lambda k: (0.0, 0.0, w) if k < 1200 else (0.0, 0.0, 0.0), 1700)
+    fast = [s for s in steps if s.velocity[2] == pytest.approx(w)]
+    assert len(fast) > 10
+    for s in fast:
+        st, to = s.stance, s.swing_to
+        opening = to.yaw - st.yaw
+        assert opening == pytest.approx(2 * w * T if int(to.side) > 0 else 0.0)
+        # the lateral distance of the sole origins across the walk centre's frame
+        c = st.yaw + 0.5 * opening
+        d = -np.sin(c) * (to.x - st.x) + np.cos(c) * (to.y - st.y)
+        assert abs(d) == pytest.approx(turning.foot_width * np.cos(0.5 * opening))
+    pg = PatternGenerator(p)  # stopped: standing at the nominal width again
+    for k in range(1700):
+        stand = pg.update(k, (0.0, 0.0, w) if k < 1200 else (0.0, 0.0, 0.0)).segments[0]
+    assert stand.kind is SegmentKind.STAND
+    assert np.hypot(stand.left.x - stand.right.x, stand.left.y - stand.right.y) == pytest.approx(
+        p.foot_width
+    )

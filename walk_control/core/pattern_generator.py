@@ -78,6 +78,7 @@ class GaitLevel:
     max_step_x_backward: float
     max_step_y: float
     max_step_yaw: float
+    foot_width: float  # [m] lateral distance of the sole origins (w of the footstep rule)
 
     @property
     def period(self) -> float:
@@ -167,6 +168,13 @@ class PatternParams:
     speed_max_step_yaw: tuple[float, ...] = field(
         default=(0.5,), metadata={"doc": "[rad] turning opening per faster level"}
     )
+    speed_foot_width: tuple[float, ...] = field(
+        default=(),
+        metadata={
+            "doc": "[m] lateral distance of the sole origins per faster level (empty: "
+            "foot_width for every level)"
+        },
+    )
     max_acc_x: float = field(
         default=0.3, metadata={"doc": "[m/s²] limit of the planned v_x change"}
     )
@@ -243,6 +251,14 @@ class PatternParams:
             raise ParameterError(
                 f"speed_max_step_yaw must be < pi/2, got {self.speed_max_step_yaw}"
             )
+        if self.speed_foot_width:
+            if len(self.speed_foot_width) != n:
+                raise ParameterError(
+                    f"speed_foot_width must be empty or have the length of speed_t_ss ({n}), "
+                    f"got {len(self.speed_foot_width)}"
+                )
+            for i, w in enumerate(self.speed_foot_width):
+                require_positive(f"speed_foot_width[{i}]", w)
         levels = self.levels
         top = levels[-1].max_velocity
         for i, lvl in enumerate(levels[:-1]):
@@ -263,13 +279,17 @@ class PatternParams:
             self.max_step_x_backward,
             self.max_step_y,
             self.max_step_yaw,
+            self.foot_width,
         )
         if not self.speed_gait_enabled:
             return (base,)
+        widths = self.speed_foot_width or (self.foot_width,) * len(self.speed_t_ss)
         fast = tuple(
-            GaitLevel(round(ss / self.dt), round(ds / self.dt), self.dt, *limits)
-            for ss, ds, *limits in zip(
-                *(getattr(self, name) for name in self._SPEED_FIELDS), strict=True
+            GaitLevel(round(ss / self.dt), round(ds / self.dt), self.dt, *limits, w)
+            for (ss, ds, *limits), w in zip(
+                zip(*(getattr(self, name) for name in self._SPEED_FIELDS), strict=True),
+                widths,
+                strict=True,
             )
         )
         return (base, *fast)
@@ -361,8 +381,9 @@ class PatternGenerator:
         """Swing-foot footprint from the stance foot (module docstring's footstep rule), with
         the period ``T`` of the step's gait level."""
         p = self.params
-        T = p.level_for(v).period
-        half = p.foot_width / 2
+        level = p.level_for(v)
+        T = level.period
+        half = level.foot_width / 2  # the step's own width (a turning level may be wider)
         swing = stance.side.other
         sigma = int(swing)
         cx, cy, cyaw = _pose_compose(
