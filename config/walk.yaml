@@ -60,9 +60,10 @@ pattern_generator:
                                # (0.32, 0, +-0.5) to (0.226, 0, +-0.354): falls at 7.1 / 5.5 s
       v_x_backward: 0.18       # [m/s] backward |v_x| (-0.20 -> -0.181: the fast level's bound)
       v_y: 0.12                # [m/s] max |v_y| (right 0.12 -> 0.122, 0.16 -> 0.143; left 0.16)
-      omega: 0.5               # [rad/s] max |omega|. Turning alone sustains 1.0 (-> 0.909, the
-                               # fast level's 0.89 bound), but the ellipsoid through 0.9 scales
-                               # (0.25, 0, -0.5) to (0.183, 0, -0.366), which falls at 5.6 s
+      omega: 0.5               # [rad/s] max |omega|. Turning alone sustains 1.6 (the turning
+                               # level, docs/speed.md), but the ellipsoid through 0.9 scaled
+                               # (0.25, 0, -0.5) to (0.183, 0, -0.366), which fell at 5.6 s
+                               # (before the orientation fix; the surface is to be re-measured)
       exponent: 1.5            # |v_x/V_x|^e + |v_y/V_y|^e + |w/W|^e <= 1: the axes stay, the
                                # combinations shrink (corners to 83 %). Its 26-direction surface
                                # walked 20 s each: 24 track (2 was 22: the forward-left diagonal

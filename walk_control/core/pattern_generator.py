@@ -26,7 +26,8 @@ Footstep rule (per step, ``T = T_ss + T_ds``, ``σ = +1`` left / ``−1`` right 
   and longer steps). Each step takes the first level whose step limits contain its planned
   velocity: steps lengthen first, the cadence rises only where the step length ends. Below the
   base level's limits (0.21 m/s forward with the shipped values) the walk is exactly the base
-  gait; the step length is ``v_x T`` of the step's own level,
+  gait; the step length is ``v_x T`` of the step's own level, and ``w`` its own width
+  (``speed_foot_width``: a turning level stands wider so the opened heel clears the other sole),
 - a zero command makes the next *newly planned* step the closing step (feet side by side at the
   nominal width) with no deceleration limit (5.1, "Stoppen ist jederzeit möglich").
 
