@@ -61,11 +61,24 @@ _LOAD_FLAGS = p.URDF_USE_INERTIA_FROM_FILE
 
 
 def _load_robot(
-    client: int, extra: float = 0.0, fixed: bool = False, right_extra: float = 0.0
+    client: int,
+    extra: float = 0.0,
+    fixed: bool = False,
+    right_extra: float = 0.0,
+    self_collision: bool = False,
 ) -> int:
     path = primitive_urdf_path(left_sole_extra=extra, right_sole_extra=right_extra)
+    flags = _LOAD_FLAGS | (p.URDF_USE_SELF_COLLISION if self_collision else 0)
     with _quiet_stdout():
-        return p.loadURDF(str(path), useFixedBase=fixed, flags=_LOAD_FLAGS, physicsClientId=client)
+        return p.loadURDF(str(path), useFixedBase=fixed, flags=flags, physicsClientId=client)
+
+
+def _only_feet_collide(robot: int, n_links: int, feet: tuple[int, int], client: int) -> None:
+    """Disable every self-collision pair of ``robot`` except the two feet (sole boxes)."""
+    for i in range(-1, n_links):
+        for j in range(i + 1, n_links):
+            if {i, j} != set(feet):
+                p.setCollisionFilterPair(robot, robot, i, j, 0, physicsClientId=client)
 
 
 class _Kin:
@@ -177,9 +190,16 @@ class NaoWorld(World):
         )
         plane_col = p.createCollisionShape(p.GEOM_PLANE, physicsClientId=c)
         self.plane = p.createMultiBody(0, plane_col, physicsClientId=c)
-        self.robot = _load_robot(c, extra=prm.left_sole_extra, right_extra=prm.right_sole_extra)
+        self.robot = _load_robot(
+            c,
+            extra=prm.left_sole_extra,
+            right_extra=prm.right_sole_extra,
+            self_collision=prm.foot_collision,
+        )
         kin = self.kin = _Kin(self.robot, c)
         self._foot_links = [kin.link_index["l_ankle"], kin.link_index["r_ankle"]]
+        if prm.foot_collision:
+            _only_feet_collide(self.robot, kin.n_links, tuple(self._foot_links), c)
         self._all_links = list(range(kin.n_links))
         self._base_inv = p.invertTransform(kin.base_inertial_pos, kin.base_inertial_orn)
         self._imu_T = kin.frames[IMU_FRAME][1]
@@ -422,7 +442,9 @@ class NaoWorld(World):
             T = self._sole_T[k]
             sole_pose.append((np.array(ls[4]) + R @ T[:3, 3], R @ T[:3, :3]))
         # contacts (link, point on the robot, normal on it, normal force) → FSRs
-        contacts = p.getContactPoints(bodyA=self.robot, physicsClientId=c)
+        contacts = [  # with the robot's self-contacts (foot_collision) left out
+            cp for cp in p.getContactPoints(bodyA=self.robot, physicsClientId=c) if cp[2] != cp[1]
+        ]
         foot_f, foot_p = sensors.foot_contacts(
             ((cp[3], cp[5], cp[7], cp[9]) for cp in contacts), self._foot_links, sole_pose
         )
@@ -491,6 +513,7 @@ class NaoWorld(World):
         return [
             (cp[3], np.array(cp[5]), float(cp[9]))
             for cp in p.getContactPoints(bodyA=self.robot, physicsClientId=self.client)
+            if cp[2] != cp[1]  # not a self-contact (foot_collision)
         ]
 
     def render(self, width: int = 320, height: int = 240) -> np.ndarray:

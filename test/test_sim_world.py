@@ -249,6 +249,24 @@ def test_same_seed_bit_identical(pose: dict[str, float]) -> None:
     assert not np.array_equal(a, c)
 
 
+def test_foot_collision_changes_nothing_while_the_feet_are_apart(pose: dict[str, float]) -> None:
+    """``foot_collision`` (off by default) only adds the sole-to-sole pair: standing, the
+    streams are bit-identical with and without it."""
+    assert load_sim_params().foot_collision is False
+
+    def run(on: bool) -> np.ndarray:
+        w = NaoWorld(dataclasses.replace(load_sim_params(), foot_collision=on, settle_time=0.1))
+        o = w.reset(0)
+        rows = []
+        for _ in range(100):
+            o = w.step(pose)
+            rows.append(np.concatenate([o.q, o.fsr, o.truth.com]))
+        w.close()
+        return np.array(rows)
+
+    assert np.array_equal(run(False), run(True))
+
+
 def test_fsr_distribution_preserves_sum_and_cop() -> None:
     """Bilinear FSR split: sum and CoP exact inside the FSR quad; outside, CoP on its edge."""
     frames = fixed_frame_offsets((*LEFT_FSR_FRAMES, "l_sole"))

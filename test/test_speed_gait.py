@@ -205,3 +205,30 @@ def test_fast_turning_opens_the_outer_foot_on_the_wide_stance() -> None:
     assert np.hypot(stand.left.x - stand.right.x, stand.left.y - stand.right.y) == pytest.approx(
         p.foot_width
     )
+
+
+def test_turning_level_keeps_colliding_feet_apart() -> None:
+    """Closed loop, the sim's soles colliding (``foot_collision``): at 1.5 rad/s the turning
+    level's wide stance walks; the same level on the 0.10 m stance steps on its own foot and
+    falls (docs/speed.md, Turning to 1.5 rad/s)."""
+    from dataclasses import replace
+
+    from sim_bridge.params import load_sim_params
+    from walk_control.tools.envelope import WIDE
+    from walk_control.walk_loop import run_walk
+
+    sim = replace(load_sim_params(), foot_collision=True)
+    wp = load_walk_params()
+    n = len(wp.pattern.speed_t_ss)
+    narrow = replace(
+        wp, pattern=replace(wp.pattern, speed_foot_width=(wp.pattern.foot_width,) * n)
+    )
+    for params, falls in ((wp, False), (narrow, True)):
+        log = run_walk(
+            lambda t: (0.0, 0.0, 1.5),
+            5.0,
+            sim_params=sim,
+            planner_params=params,
+            command_limits=WIDE,
+        )
+        assert log.fell is falls
