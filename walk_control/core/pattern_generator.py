@@ -26,7 +26,8 @@ Footstep rule (per step, ``T = T_ss + T_ds``, ``σ = +1`` left / ``−1`` right 
   and longer steps). Each step takes the first level whose step limits contain its planned
   velocity: steps lengthen first, the cadence rises only where the step length ends. Below the
   base level's limits (0.21 m/s forward with the shipped values) the walk is exactly the base
-  gait; the step length is ``v_x T`` of the step's own level,
+  gait; the step length is ``v_x T`` of the step's own level, and ``w`` its own width
+  (``speed_foot_width``: a turning level stands wider so the opened heel clears the other sole),
 - a zero command makes the next *newly planned* step the closing step (feet side by side at the
   nominal width) with no deceleration limit (5.1, "Stoppen ist jederzeit möglich").
 
@@ -78,6 +79,7 @@ class GaitLevel:
     max_step_x_backward: float
     max_step_y: float
     max_step_yaw: float
+    foot_width: float  # [m] lateral distance of the sole origins (w of the footstep rule)
 
     @property
     def period(self) -> float:
@@ -167,6 +169,13 @@ class PatternParams:
     speed_max_step_yaw: tuple[float, ...] = field(
         default=(0.5,), metadata={"doc": "[rad] turning opening per faster level"}
     )
+    speed_foot_width: tuple[float, ...] = field(
+        default=(),
+        metadata={
+            "doc": "[m] lateral distance of the sole origins per faster level (empty: "
+            "foot_width for every level)"
+        },
+    )
     max_acc_x: float = field(
         default=0.3, metadata={"doc": "[m/s²] limit of the planned v_x change"}
     )
@@ -243,6 +252,14 @@ class PatternParams:
             raise ParameterError(
                 f"speed_max_step_yaw must be < pi/2, got {self.speed_max_step_yaw}"
             )
+        if self.speed_foot_width:
+            if len(self.speed_foot_width) != n:
+                raise ParameterError(
+                    f"speed_foot_width must be empty or have the length of speed_t_ss ({n}), "
+                    f"got {len(self.speed_foot_width)}"
+                )
+            for i, w in enumerate(self.speed_foot_width):
+                require_positive(f"speed_foot_width[{i}]", w)
         levels = self.levels
         top = levels[-1].max_velocity
         for i, lvl in enumerate(levels[:-1]):
@@ -263,13 +280,17 @@ class PatternParams:
             self.max_step_x_backward,
             self.max_step_y,
             self.max_step_yaw,
+            self.foot_width,
         )
         if not self.speed_gait_enabled:
             return (base,)
+        widths = self.speed_foot_width or (self.foot_width,) * len(self.speed_t_ss)
         fast = tuple(
-            GaitLevel(round(ss / self.dt), round(ds / self.dt), self.dt, *limits)
-            for ss, ds, *limits in zip(
-                *(getattr(self, name) for name in self._SPEED_FIELDS), strict=True
+            GaitLevel(round(ss / self.dt), round(ds / self.dt), self.dt, *limits, w)
+            for (ss, ds, *limits), w in zip(
+                zip(*(getattr(self, name) for name in self._SPEED_FIELDS), strict=True),
+                widths,
+                strict=True,
             )
         )
         return (base, *fast)
@@ -361,8 +382,9 @@ class PatternGenerator:
         """Swing-foot footprint from the stance foot (module docstring's footstep rule), with
         the period ``T`` of the step's gait level."""
         p = self.params
-        T = p.level_for(v).period
-        half = p.foot_width / 2
+        level = p.level_for(v)
+        T = level.period
+        half = level.foot_width / 2  # the step's own width (a turning level may be wider)
         swing = stance.side.other
         sigma = int(swing)
         cx, cy, cyaw = _pose_compose(
