@@ -387,3 +387,25 @@ def test_run_node_clean_shutdown_on_signal(sig: signal.Signals, tmp_path) -> Non
     assert "Traceback" not in out
     # destroy_node ran with a valid context: its final log line made it, rosout was fine
     assert "talker: sent" in out and "Failed to publish" not in out
+
+
+def test_start_gate_opens_after_a_run_of_command_stamps() -> None:
+    """StartGate (the pattern generator's start_ready_ticks): open after ``ready`` ticks of
+    /joint_commands stamps in a row; a gap of more than ``max_gap`` ticks or a stamp going
+    back (a new run) starts the count again; open stays open until reset; 0: open at once."""
+    from walk_control.nodes.sync import StartGate
+
+    dt = 10_000_000
+    assert StartGate(0, dt).open
+    gate = StartGate(5, dt, max_gap=2)
+    assert not any(gate.observe(k * dt) for k in (0, 1, 2))  # 3 ticks
+    assert not gate.observe(6 * dt)  # a gap of 4 ticks: counting again from tick 6
+    assert not any(gate.observe(k * dt) for k in (7, 8, 9))
+    assert not gate.observe(2 * dt)  # back in time: a new run from tick 2
+    assert not any(gate.observe(k * dt) for k in (3, 5))  # a gap of 2 is still the run
+    assert gate.observe(6 * dt) and gate.opened_at == 6 * dt  # ticks 2..6
+    assert gate.observe(100 * dt)  # stays open
+    gate.reset()
+    assert not gate.open and gate.opened_at is None
+    with pytest.raises(ValueError):
+        StartGate(-1, dt)

@@ -329,3 +329,55 @@ def test_plan_ahead_publishes_tick_k_before_its_clock(graph, plan_ahead: bool) -
     assert pg.counters["republished"] == 1
     ref = zmp_reference_from_cloud(drv.refs[39], pg.planner_params.preview_samples + 1)
     assert np.all(np.isfinite(ref))
+
+
+@pytest.mark.parametrize("ready", [0, 20])
+def test_start_gate_stands_until_the_chain_commands_the_robot(graph, ready: int) -> None:
+    """``start_ready_ticks`` (the real-time overlay): a walk command that comes while no
+    /joint_commands reach the pattern generator (the chain is not up: real time steps on)
+    plans no step — the plan stands, counted ``start_held`` — however long that lasts; once
+    the commands of ``ready`` ticks in a row came, the walk begins. A gap longer than
+    ``max_gap`` ticks starts the count again. 0 (lockstep, the default): walks at once."""
+    from sensor_msgs.msg import JointState
+
+    executor, make = graph
+    pg, drv = make(start_ready_ticks=ready)
+    jc = drv.create_publisher(JointState, "/joint_commands", LOCKSTEP_QOS)
+    if ready:
+        spin_until(executor, lambda: jc.get_subscription_count() > 0, 5.0)
+
+    def joint_commands(k: int) -> None:
+        msg = JointState()
+        msg.header.stamp = sample_time(k, DT)
+        msg.name, msg.position = ["HeadYaw"], [0.0]
+        jc.publish(msg)
+        settle(executor, 3)
+
+    def steps(k: int) -> list:
+        return timeline_from_path(drv.steps[k], DT).future_steps(k)
+
+    drv.cmd.publish(twist(0.1))
+    settle(executor)
+    late = 250  # the chain comes 2.5 s late (e.g. a node waiting for a take-over)
+    for k in range(late):
+        drv.cmd.publish(twist(0.1))
+        assert tick(executor, drv, k), k
+        if k in (100, 110):  # a short burst, then a gap: not a running chain
+            joint_commands(k)
+    if not ready:
+        assert steps(late - 1) and pg.counters["start_held"] == 0
+        assert pg.start_gate.open
+        return
+    assert not steps(late - 1) and pg.stage.phase_name(late - 1) == "stand"
+    assert pg.counters["start_held"] == late and not pg.start_gate.open
+    opened = None
+    for k in range(late, late + 60):
+        drv.cmd.publish(twist(0.1))
+        assert tick(executor, drv, k), k
+        joint_commands(k)  # the ik answers tick k
+        if opened is None and pg.start_gate.open:
+            opened = k
+    print(f"gate opened at tick {opened} (t = {pg.start_gate.opened_at}), {pg.counters}")
+    assert opened is not None and late + ready - 1 <= opened <= late + ready + 1
+    assert steps(late + 59), "walks once the chain commands the robot"
+    assert pg._gate_sub is None  # no /joint_commands read once open

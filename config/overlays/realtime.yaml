@@ -24,6 +24,9 @@ pattern_generator:
   ros__parameters:
     # a late swing leg must not stall the plan: a late modification is applied (counted) next
     wait_for_modification: false
+    # the bridge runs from its first subscriber on, the walk nodes come up one by one: stand
+    # until the chain has commanded the robot for 0.5 s (/joint_commands of 50 ticks in a row)
+    start_ready_ticks: 50
     sched_priority: 60
 zmp_controller:
   ros__parameters:

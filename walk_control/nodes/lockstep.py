@@ -221,6 +221,7 @@ class LockstepNode(LeanNode):
                 "takeovers",
                 "join_refused",
                 "takeover_timeouts",
+                "takeover_superseded",
                 "bad_takeover_msgs",
                 "recomputed",
                 *counters,
@@ -699,9 +700,15 @@ class LockstepNode(LeanNode):
             # waiting one goes on without what it waited for rather than stalling the chain
             old, old_msgs = self._waiting
             self._waiting = None
-            for key in self._missing(old):
-                self.counters[f"{key}_superseded"] += 1
-            self._fire(old, old_msgs)
+            missing = self._missing(old)
+            if "takeover" in missing:
+                # the first tick waits for the hand-over (bounded by TAKEOVER_WAIT, not by the
+                # wall timeout): the newer tick replaces it and is the first tick decided
+                self.counters["takeover_superseded"] += 1
+            else:
+                for key in missing:
+                    self.counters[f"{key}_superseded"] += 1
+                self._fire(old, old_msgs)
         if self._missing(stamp_ns):
             self._waiting = (stamp_ns, msgs)
             self._waiting_since = time.monotonic()

@@ -49,7 +49,7 @@ from typing import Any, ClassVar
 from geometry_msgs.msg import Twist, TwistStamped
 from nav_msgs.msg import Path
 from rosgraph_msgs.msg import Clock as ClockMsg
-from sensor_msgs.msg import PointCloud2
+from sensor_msgs.msg import JointState, PointCloud2
 from std_msgs.msg import Header, String
 from visualization_msgs.msg import MarkerArray
 
@@ -66,6 +66,8 @@ from walk_control.nodes.common import (
     run_node,
 )
 from walk_control.nodes.lockstep import Input, LockstepNode, Outputs
+from walk_control.nodes.sync import StartGate
+from walk_control.nodes.wire.cdr import is_little_endian, read_stamp_ns
 from walk_control.nodes.wire.footsteps import FootstepsCache, timeline_to_path
 from walk_control.nodes.wire.markers import markers_msg
 from walk_control.nodes.wire.pattern_state import (
@@ -130,9 +132,19 @@ class PatternNodeParams:
         default=False,
         metadata={"doc": "keep stepping at zero speed while commands arrive (6.5 pendulum)"},
     )
+    start_ready_ticks: int = field(
+        default=0,
+        metadata={
+            "range": (0, 100000),
+            "doc": "stand (command taken as zero) until /joint_commands of this many ticks in "
+            "a row were seen: the chain commands the robot (real time; 0: off, lockstep)",
+            "read_only": True,
+        },
+    )
 
     def __post_init__(self) -> None:
         require_int_at_least("preview_samples", self.preview_samples, 1)
+        require_int_at_least("start_ready_ticks", self.start_ready_ticks, 0)
         require_nonnegative("modification_timeout", self.modification_timeout)
         require_int_at_least("markers_every", self.markers_every, 0)
 
@@ -156,6 +168,7 @@ class PatternGeneratorNode(LockstepNode):
             "retimes_refused",
             "bad_modification_msgs",
             "plan_errors",
+            "start_held",
         )
         normal = ("cmd_received", "cmd_accepted", "modifications_applied")
         super().__init__(NODE_NAME, counters=counters, normal=normal, **kwargs)
@@ -219,6 +232,10 @@ class PatternGeneratorNode(LockstepNode):
         else:
             self.create_subscription(Twist, "/cmd_vel", self._on_cmd, RELIABLE_QOS)
         self._apply_node_params()
+        # the start gate (real time): no walk before the chain commands the robot
+        self.start_gate = StartGate(self.node_params.start_ready_ticks, dt_ns(self.dt))
+        self._gate_sub: Any = None
+        self._arm_start_gate()
         inputs = (
             Input("/clock", ClockMsg, restart=True, stamp=_clock_stamp),
             Input(
@@ -249,6 +266,30 @@ class PatternGeneratorNode(LockstepNode):
         self.wait_timeout = p.modification_timeout
         self.wait_for_previous = p.wait_for_modification
         self.fire_ahead = p.plan_ahead
+
+    # ------------------------------------------------------------------ start gate
+    def _arm_start_gate(self) -> None:
+        """Close the gate; while closed, read the stamps of ``/joint_commands`` (raw bytes:
+        only the stamp), unsubscribed once it opens."""
+        self.start_gate.reset()
+        if self.start_gate.open or self._gate_sub is not None:
+            return
+        self._gate_sub = self.create_subscription(
+            JointState, "/joint_commands", self._on_joint_commands, LOCKSTEP_QOS, raw=True
+        )
+
+    def _on_joint_commands(self, data: bytes) -> None:
+        if self.start_gate.open or not is_little_endian(data) or len(data) < 12:
+            return
+        if self.start_gate.observe(read_stamp_ns(data)):
+            t = (self.start_gate.opened_at or 0) * 1e-9
+            self.get_logger().info(
+                f"the walk commands the robot ({self.start_gate.ready_ticks} ticks of "
+                f"/joint_commands up to t = {t:.2f} s): walk commands apply"
+            )
+            sub, self._gate_sub = self._gate_sub, None
+            if sub is not None:
+                self.destroy_subscription(sub)
 
     # ------------------------------------------------------------------ commands
     def _on_cmd(self, tw: Twist) -> None:
@@ -297,6 +338,7 @@ class PatternGeneratorNode(LockstepNode):
     # ------------------------------------------------------------------ lockstep hooks
     def on_restart(self, stamp_ns: int) -> None:
         self.stage = PatternStage(self.planner_params)
+        self._arm_start_gate()  # a new run: the chain shows itself again
         self.filter.reset()
         self._mod_k = None
         self._t_filter = 0.0
@@ -407,6 +449,15 @@ class PatternGeneratorNode(LockstepNode):
         walk = True if self.node_params.step_in_place and not cmd.timed_out else None
         v = (cmd.v_x, cmd.v_y, cmd.omega)
         if self.fallen:  # no more steps: the plan comes to a stand (until /sim/reset)
+            v, walk = (0.0, 0.0, 0.0), None
+        elif not self.start_gate.open:  # the chain does not command the robot yet: stand
+            if v != (0.0, 0.0, 0.0) or walk:
+                self.counters["start_held"] += 1
+                self.log.warning(
+                    "start_held",
+                    "walk command held: no /joint_commands of "
+                    f"{self.start_gate.ready_ticks} ticks in a row yet (the chain is not up)",
+                )
             v, walk = (0.0, 0.0, 0.0), None
         try:
             ref, timeline = self.stage.tick(k, v, walk)

@@ -187,3 +187,47 @@ class ClockFilter:
             del self._chains[next(iter(self._chains))]
         self.rejected += 1
         return False
+
+
+class StartGate:
+    """When a walk may leave its stand (pure; the pattern generator's ``start_ready_ticks``).
+
+    Real time: the bridge steps on the wall clock from its first subscriber on, whether or not
+    the walk chain answers, and the walk nodes come up one by one (DDS discovery, a node
+    waiting for a take-over). A walk command planned before the chain commands the robot
+    starts a plan the robot does not follow (it stands in the bridge's pose while the model
+    walks), and the first commands that do arrive put the robot into a step. Criterion: the
+    gate opens once ``/joint_commands`` (the end of the chain) have been seen for
+    ``ready_ticks`` ticks of stamp time in a row (a gap of more than ``max_gap`` ticks starts
+    the count again; a stamp going back, a new run, too); ``ready_ticks`` 0: always open. Once
+    open it stays open until :meth:`reset`. In lockstep the bridge never steps without the
+    walk's command, so the robot is under the walk from tick 0 and no gate is needed (0)."""
+
+    def __init__(self, ready_ticks: int, dt_ns: int, max_gap: int = 5) -> None:
+        if ready_ticks < 0 or dt_ns <= 0 or max_gap < 1:
+            raise ValueError(f"StartGate({ready_ticks}, {dt_ns}, {max_gap})")
+        self.ready_ticks = int(ready_ticks)
+        self.dt_ns = int(dt_ns)
+        self.max_gap = int(max_gap)
+        self.reset()
+
+    def reset(self) -> None:
+        """Closed again (a new run): the chain has to show itself anew."""
+        self.open = self.ready_ticks == 0
+        self.opened_at: Stamp | None = None
+        self._first: Stamp | None = None  # the first stamp of the current run of commands
+        self._last: Stamp | None = None
+
+    def observe(self, stamp: Stamp) -> bool:
+        """A ``/joint_commands`` stamp; returns whether the gate is open (now or before)."""
+        if self.open:
+            return True
+        last = self._last
+        if last is None or stamp < last or stamp - last > self.max_gap * self.dt_ns:
+            self._first = stamp  # the first of a new run
+        self._last = stamp
+        assert self._first is not None
+        if (stamp - self._first) // self.dt_ns + 1 >= self.ready_ticks:
+            self.open = True
+            self.opened_at = stamp
+        return self.open
