@@ -124,6 +124,7 @@ class NaoKinematics:
         self._sole_fid = {side: m.getFrameId(f) for side, f in SOLE_FRAMES.items()}
         self._fsr_in_sole = {side: self._static_fsr_positions(side) for side in SIDES}
         self._last_key: bytes = b""
+        self._last_q: dict[str, float] | None = None  # the dict of the cached state
         self._state: KinematicState | None = None
 
     # ------------------------------------------------------------------ joint vectors
@@ -177,6 +178,13 @@ class NaoKinematics:
     # ------------------------------------------------------------------ forward kinematics
     def state(self, q: JointAngles) -> KinematicState:
         """FK + CoM of configuration ``q`` (eq. 4.1), cached for the last ``q``."""
+        last = self._last_q
+        if last is not None and type(q) is dict and q == last and self._state is not None:
+            # the same angles again (the controller's measurement, then the IK's c_b): one C
+            # comparison instead of rebuilding the configuration vector. Equal floats give an
+            # equal vector (-0.0 == 0.0 gives the cached state: the same point).
+            return self._state
+        self._last_q = None
         qv = self.q_vector(q)
         key = qv.tobytes()
         if self._state is not None and key == self._last_key:
@@ -193,6 +201,8 @@ class NaoKinematics:
         com.setflags(write=False)
         self._last_key = key
         self._state = KinematicState(q=qv, com_torso=com, sole_in_torso=soles)
+        if type(q) is dict:
+            self._last_q = dict(q)  # a copy: the caller's dict may change
         return self._state
 
     def com_in_torso(self, q: JointAngles) -> np.ndarray:

@@ -48,6 +48,7 @@ samples ``k`` (``t = k dt``) so that phase boundaries never suffer rounding.
 
 from __future__ import annotations
 
+import functools
 import math
 from dataclasses import dataclass, field, replace
 from pathlib import Path
@@ -252,9 +253,10 @@ class PatternParams:
                     f"(v_x+, v_x-, v_y, omega): level {i} {lvl.max_velocity} > last {top}"
                 )
 
-    @property
+    @functools.cached_property
     def levels(self) -> tuple[GaitLevel, ...]:
-        """The gait levels, slowest first: the base gait, then (if enabled) the ``speed_*``."""
+        """The gait levels, slowest first: the base gait, then (if enabled) the ``speed_*``
+        (built once per parameter set: asked several times per tick)."""
         base = GaitLevel(
             self.n_ss,
             self.n_ds,
@@ -295,7 +297,7 @@ class PatternParams:
         """``T = T_ss + T_ds``: time between two footsteps (half the cycle of 5.1)."""
         return (self.n_ss + self.n_ds) * self.dt
 
-    @property
+    @functools.cached_property
     def max_velocity(self) -> tuple[float, float, float, float]:
         """Velocity bounds implied by the per-step limits: (v_x+, v_x−, |v_y|, |ω|) of the
         fastest gait level (the base gait without the speed-dependent gait)."""
@@ -328,6 +330,10 @@ class PatternGenerator:
         self._mods: dict[int, np.ndarray] = {}
         self._k_last: int | None = None
         self._plan: Plan | None = None
+        # the forecast after the committed segments and what it was made from (_forecast)
+        self._forecast_key: tuple | None = None
+        self._forecast_base: Segment | None = None
+        self._forecast_segs: list[Segment] = []
         #: counts changes of the committed segments and modifications (:meth:`snapshot`)
         self.revision = 0
 
@@ -540,10 +546,19 @@ class PatternGenerator:
             self.revision += 1
 
     def _forecast(self, k: int, cmd: np.ndarray, stop: bool) -> Plan:
-        segs = list(self._committed)
+        """The committed segments and the forecast after them up to the horizon. The forecast
+        depends only on the last committed segment, the command, ``stop`` and the
+        modifications (``revision``): while those stay, last tick's forecast segments are
+        reused (the same objects, also for the reference's segment cache) and only extended."""
+        key = (self.revision, cmd.tolist(), stop)
+        base = self._committed[-1]
+        same = key == self._forecast_key and base is self._forecast_base
+        segs = [*self._committed, *(self._forecast_segs if same else ())]
         need = k + self.params.horizon_samples + self.params.margin_samples
         while segs[-1].k_end <= need:
             segs.append(self._next(segs[-1], cmd, stop))
+        self._forecast_key, self._forecast_base = key, base
+        self._forecast_segs = segs[len(self._committed) :]
         return Plan(k_now=k, segments=tuple(segs), dt=self.params.dt)
 
     def _to_sample(self, k: int | float) -> int:

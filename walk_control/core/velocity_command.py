@@ -264,4 +264,6 @@ def envelope_clamp(
 
 def _is_finite_number(v: object) -> bool:
     """A real number (numpy scalars included, bools and strings not) that is finite."""
+    if type(v) is float:  # the usual case, without the ABC check
+        return math.isfinite(v)
     return isinstance(v, numbers.Real) and not isinstance(v, bool) and math.isfinite(v)
