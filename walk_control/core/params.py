@@ -236,6 +236,20 @@ def require_int_at_least(name: str, value: int, lo: int) -> None:
         raise ParameterError(f"{name} must be an integer >= {lo}, got {value!r}")
 
 
+def all_finite(*arrays: Any) -> bool:
+    """Whether every value of the float arrays is finite, for the hot paths: one float sum
+    (a NaN or an inf makes it non-finite) instead of a numpy call per array; the exact check
+    only when the sum is not finite (finite values that overflow)."""
+    total = 0.0
+    for a in arrays:
+        total += sum(a.ravel().tolist())
+    if math.isfinite(total):
+        return True
+    import numpy as np
+
+    return all(bool(np.isfinite(a).all()) for a in arrays)
+
+
 def require_finite(name: str, value: Any) -> None:
     """Raise unless every entry of ``value`` (scalar or sequence) is a finite number."""
     import numpy as np

@@ -20,6 +20,7 @@ import numpy as np
 from walk_control.core.kinematics import check_pose, pose_inverse
 from walk_control.core.params import (
     ParameterError,
+    all_finite,
     config_path,
     from_mapping,
     load_section,
@@ -80,8 +81,7 @@ def robot_frame(
     else:
         yaw = mean_yaw(yaw_of(TL), yaw_of(TR)) if torso_yaw is None else float(torso_yaw)
         R_t = rot_z(yaw)
-    if not math.isfinite(float(c.sum() + c_b.sum() + TL.sum() + TR.sum() + R_t.sum())):
-        # one NaN/inf makes the sum non-finite (a finite overflow only gets here to pass)
+    if not all_finite(c, c_b, TL, TR, R_t):
         for name, v in (("com_target_world", c), ("com_in_robot_measured", c_b), ("left", TL)):
             if not np.isfinite(v).all():
                 raise ValueError(f"{name} is not finite: {v}")

@@ -26,6 +26,7 @@ import numpy as np
 from walk_control.core.kinematics import check_pose
 from walk_control.core.lipm import zmp_from_com
 from walk_control.core.params import (
+    all_finite,
     config_path,
     from_mapping,
     load_section,
@@ -109,7 +110,7 @@ def zmp_from_fsr(
     r = _default_fsr_positions() if fsr_positions is None else np.asarray(fsr_positions, float)
     if r.shape != (8, 3):
         raise ValueError(f"fsr_positions must have shape (8, 3), got {r.shape}")
-    if not (np.isfinite(f).all() and np.isfinite(TL).all() and np.isfinite(TR).all()):
+    if not all_finite(f, TL, TR):
         return None
     w = [max(v, 0.0) for v in f.tolist()]
     if feet == "left":
@@ -231,7 +232,7 @@ def com_from_imu(
         g_meas = _world_up_in_torso(torso_orientation_world)  # all tilt_rotation needs
     except ValueError:
         return None
-    if not (np.isfinite(c_s).all() and np.isfinite(S).all() and np.isfinite(P).all()):
+    if not all_finite(c_s, S, P):
         return None
     if g_meas is None:
         return None

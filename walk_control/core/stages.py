@@ -62,6 +62,7 @@ from walk_control.core.orientation import (
 )
 from walk_control.core.params import (
     ParameterError,
+    all_finite,
     config_path,
     from_mapping,
     load_section,
@@ -468,7 +469,7 @@ class PatternStage:
         ``walk``: see :meth:`PatternGenerator.update` (``True``: step in place at zero speed).
         """
         cmd = np.asarray(command, dtype=float).reshape(3)
-        if not np.isfinite(cmd).all():
+        if not all_finite(cmd):
             self.rejected_commands += 1
             _LOG.warning("non-finite command %s rejected, keeping %s", cmd, self._last_command)
             cmd = self._last_command
@@ -821,7 +822,9 @@ class SwingLegStage:
             p.tipping, p.measurement_delay, self.dt, p.com_height, p.gravity
         )
         self.sole_height = SoleHeightEstimator(p.sole_height)
-        self.gain_table = None if gain_table is None else np.asarray(gain_table, dtype=float)
+        self.gain_table = None if gain_table is None else np.array(gain_table, dtype=float)
+        if self.gain_table is not None:
+            self.gain_table.setflags(write=False)  # constant: its finiteness checked once
         self._swings: dict[tuple[Side, int], tuple[SwingTrajectory, float]] = {}
         self._accumulated: dict[tuple[Side, int], np.ndarray] = {}
         self._catching: set[tuple[Side, int]] = set()  # (foot, touchdown) of catching steps

@@ -50,6 +50,7 @@ import numpy as np
 
 from walk_control.core.params import (
     ParameterError,
+    all_finite,
     from_mapping,
     require_int_at_least,
     require_nonnegative,
@@ -247,6 +248,7 @@ class StepModifier:
         self.params = params or StepModificationParams()
         self.dt = dt
         self.last_rejections: list[Rejection] = []
+        self._finite_table: np.ndarray | None = None  # a read-only gain table found finite
 
     def feasible(self, c: Candidate, new_xy: np.ndarray) -> str | None:
         """``None`` if the foot at ``new_xy`` is reachable from its previous foot, else why."""
@@ -277,7 +279,13 @@ class StepModifier:
         if e.shape != (3, 2):
             raise ValueError(f"error must have shape (3, 2), got {e.shape}")
         n_rows = _table_rows(gain_table)
-        if not (np.isfinite(e).all() and np.isfinite(gain_table).all()):
+        if gain_table is not self._finite_table:  # checked once per (read-only) table
+            if not np.isfinite(gain_table).all():
+                self.last_rejections.append(Rejection(-1, "non-finite error or gain table"))
+                return None
+            if not getattr(getattr(gain_table, "flags", None), "writeable", True):
+                self._finite_table = gain_table
+        if not all_finite(e):
             self.last_rejections.append(Rejection(-1, "non-finite error or gain table"))
             return None
         columns = e.T.tolist()  # e_T per axis: (c, ċ, p) of x, then of y
