@@ -384,6 +384,28 @@ class SampleFeet(NamedTuple):
     swinging: str | None
 
 
+#: ground sole poses by (x, y, yaw): a foot stays where it landed for many ticks
+_GROUND_SOLES: dict[tuple[float, float, float, float], np.ndarray] = {}
+
+
+def _ground_sole(x: float, y: float, yaw: float) -> np.ndarray:
+    """The 4×4 of a sole on the ground (read-only, shared: built once per footprint). The
+    key tells -0.0 from 0.0 (the matrix keeps the sign); a zero x or y is not cached."""
+    if x == 0.0 or y == 0.0:
+        T = pose_to_matrix((x, y, 0.0, 0.0, 0.0, yaw))
+        T.setflags(write=False)
+        return T
+    key = (x, y, yaw, math.copysign(1.0, yaw))
+    T = _GROUND_SOLES.get(key)
+    if T is None:
+        if len(_GROUND_SOLES) >= 64:
+            _GROUND_SOLES.clear()
+        T = pose_to_matrix((x, y, 0.0, 0.0, 0.0, yaw))
+        T.setflags(write=False)
+        _GROUND_SOLES[key] = T
+    return T
+
+
 def feet_of_sample(timeline: FootTimeline, k: int) -> SampleFeet:
     """Stance side (``"left"``/``"right"``) and planned world soles (4×4) of sample ``k``:
     :meth:`FootTimeline.support_side` (in DS the foot of the last single support) and the
@@ -392,7 +414,7 @@ def feet_of_sample(timeline: FootTimeline, k: int) -> SampleFeet:
     soles = []
     for side in (Side.LEFT, Side.RIGHT):
         kf = timeline.ground_keyframe(side, k)
-        soles.append(pose_to_matrix((kf.x, kf.y, 0.0, 0.0, 0.0, kf.yaw)))  # on the ground
+        soles.append(_ground_sole(kf.x, kf.y, kf.yaw))
     swinging = None
     if timeline.swing(Side.LEFT, k) is not None:
         swinging = "left"
