@@ -26,3 +26,13 @@ def test_bench_loop_reports_every_stage(capsys) -> None:
     bench_loop.print_result(r)
     out = capsys.readouterr().out
     assert "all four stages" in out and all(name in out for name in bench_loop.STAGES)
+
+
+def test_bench_loop_cpu_time(capsys) -> None:
+    """``--cpu``: the stages timed with ``time.process_time``; the walk is the same."""
+    wall, cpu = bench_loop.run(0.3, 0.1, skip=0.1), bench_loop.run(0.3, 0.1, skip=0.1, cpu=True)
+    assert wall["clock"] == "wall" and cpu["clock"] == "cpu"
+    assert cpu["ticks"] == wall["ticks"] and not cpu["fell"]
+    assert all(v["median_ms"] >= 0.0 for v in cpu["stages"].values())
+    assert bench_loop.main(["--seconds", "0.3", "--skip", "0.1", "--cpu"]) == 0
+    assert "cpu time" in capsys.readouterr().out

@@ -100,6 +100,7 @@ def run_walk(
     ik_params: LegIKParams | None = None,
     arm_params: ArmSwingParams | None = None,
     step_in_place: bool = False,
+    timer: Callable[[], float] = time.perf_counter,
 ) -> WalkLog:
     """Walk ``profile(t) -> (v_x, v_y, ω)`` for ``duration`` s; returns the log.
 
@@ -110,7 +111,9 @@ def run_walk(
     ZMP/IP controller with Fig. 5.5) or ``mpc`` (its footstep variables are the modification;
     ``modification`` false keeps the feet where planned), as ``zmp_controller``'s parameter.
     ``step_in_place``: a zero command keeps stepping (the pattern generator node's
-    ``step_in_place``, 6.5). Parameters left ``None`` come from the shipped config files
+    ``step_in_place``, 6.5). ``timer``: the clock of ``compute_s``/``stage_s``
+    (``time.process_time``: CPU time, which hardly depends on the machine's load). Parameters
+    left ``None`` come from the shipped config files
     (``controller_params`` is the preview controller's; it also gives G_e of Fig. 5.5).
     """
     from dataclasses import replace
@@ -139,16 +142,16 @@ def run_walk(
         targets: FootTargets | None = None  # the foot targets of the previous tick
         for k in range(n):
             t = k * dt
-            tic = time.perf_counter()
+            tic = timer()
             cmd = commands.update(t, *profile(t))
             ref, timeline = pattern.tick(k, (cmd.v_x, cmd.v_y, cmd.omega), walk=walk)
             received = timeline.transported()  # /walk/footsteps as the other nodes read it
-            t_pattern = time.perf_counter()
+            t_pattern = timer()
             q = {n: v for n, v in zip(obs.joint_names, obs.q.tolist(), strict=True) if n in known}
             meas = Measurement(q, obs.imu_orientation, obs.acc, obs.fsr)
             feet, _ = ctrl.feet(k, received, targets)
             c = ctrl.step_sample(ref, feet, meas, received)
-            t_controller = time.perf_counter()
+            t_controller = timer()
             # as the swing_leg node: an unusable orientation gives no tilt compensation
             tilt = None
             if use_imu_tilt:
@@ -175,10 +178,10 @@ def run_walk(
                 pattern.retime(*out.retime)
                 log.retimes.append((t, *out.retime))
             targets = out.targets(c.state_next[0])
-            t_swing = time.perf_counter()
+            t_swing = timer()
             side = ik.hip_yaw_side(k, received, targets)
             res = ik.step_targets(targets, q, side)
-            toc = time.perf_counter()
+            toc = timer()
             log.compute_s.append(toc - tic)
             log.stage_s.append(
                 (t_pattern - tic, t_controller - t_pattern, t_swing - t_controller, toc - t_swing)

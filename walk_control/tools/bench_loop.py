@@ -5,8 +5,9 @@ call each per 10 ms tick, the simulated Nao in lockstep) for ``--seconds`` at ``
 prints the compute time per tick (median, p99, max) of the whole walk and of each stage
 (pattern generator, ZMP/IP controller with observer, swing leg with step modification and
 orientation control, IK) — the simulator's step is not counted. ``--repeat`` runs it again
-(the spread of the medians shows the machine's noise). Target (issue 16): the whole walk
-≤ 0.5 ms median per tick. Printed, never asserted.
+(the spread of the medians shows the machine's noise); ``--cpu`` times the stages in CPU
+time (``time.process_time``), which a shared machine's load hardly changes. Target (issue
+16): the whole walk ≤ 0.5 ms median per tick. Printed, never asserted.
 """
 
 from __future__ import annotations
@@ -29,6 +30,11 @@ def _parser() -> argparse.ArgumentParser:
     p.add_argument("--repeat", type=int, default=1, help="runs (each printed)")
     p.add_argument("--skip", type=float, default=1.0, help="[s] start-up not counted")
     p.add_argument("--json", type=Path, default=None, help="also write the numbers here")
+    p.add_argument(
+        "--cpu",
+        action="store_true",
+        help="CPU time (time.process_time) instead of wall time: hardly depends on the load",
+    )
     return p
 
 
@@ -43,16 +49,20 @@ def _stats_ms(values: np.ndarray) -> dict[str, float]:
     }
 
 
-def run(seconds: float, speed: float, skip: float = 1.0) -> dict[str, Any]:
-    """One walk; the per-tick figures from ``skip`` seconds on."""
+def run(seconds: float, speed: float, skip: float = 1.0, cpu: bool = False) -> dict[str, Any]:
+    """One walk; the per-tick figures from ``skip`` seconds on (``cpu``: CPU time)."""
+    import time
+
     from walk_control.walk_loop import run_walk
 
-    log = run_walk(lambda t: (speed, 0.0, 0.0), seconds)
+    timer = time.process_time if cpu else time.perf_counter
+    log = run_walk(lambda t: (speed, 0.0, 0.0), seconds, timer=timer)
     first = min(round(skip / 0.01), max(len(log.compute_s) - 1, 0))
     stages = np.asarray(log.stage_s, dtype=float).reshape(-1, len(STAGES))[first:]
     return {
         "seconds": seconds,
         "speed": speed,
+        "clock": "cpu" if cpu else "wall",
         "ticks": len(log.compute_s) - first,
         "fell": log.fell,
         "total": _stats_ms(np.asarray(log.compute_s)[first:]),
@@ -63,7 +73,7 @@ def run(seconds: float, speed: float, skip: float = 1.0) -> dict[str, Any]:
 def print_result(r: dict[str, Any]) -> None:
     print(
         f"loop (ROS-free): {r['seconds']:.0f} s at {r['speed']} m/s, {r['ticks']} ticks, "
-        f"fell={r['fell']}"
+        f"fell={r['fell']}, {r.get('clock', 'wall')} time"
     )
     print("  compute per tick [ms]    median      p99      max   (target: all <= 0.5 median)")
     for name, v in (("all four stages", r["total"]), *r["stages"].items()):
@@ -74,7 +84,7 @@ def main(argv: list[str] | None = None) -> int:
     args = _parser().parse_args(argv if argv is not None else sys.argv[1:])
     results = []
     for _ in range(max(args.repeat, 1)):
-        r = run(args.seconds, args.speed, args.skip)
+        r = run(args.seconds, args.speed, args.skip, args.cpu)
         print_result(r)
         results.append(r)
     if len(results) > 1:
