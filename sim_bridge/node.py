@@ -44,6 +44,7 @@ from __future__ import annotations
 import dataclasses
 import json
 import math
+import struct
 import time
 from collections.abc import Callable, Sequence
 from typing import Any
@@ -83,6 +84,7 @@ from walk_control.nodes.common import (
 )
 from walk_control.nodes.lean import LeanNode
 from walk_control.nodes.wire.cdr import JointStateWriter, clock_cdr
+from walk_control.nodes.wire.decode import joint_state_from_cdr
 from walk_control.nodes.wire.epoch import EPOCH_TOPIC, SimEpoch, epoch_msg
 from walk_control.nodes.wire.ranges import MAX_JOINT_ANGLE
 from walk_control.nodes.wire.sensors import imu_cdr
@@ -246,7 +248,11 @@ class SimBridgeNode(LeanNode):
         self.pub_epoch = self.create_publisher(Header, EPOCH_TOPIC, LATCHED_QOS)
         self.pub_diag = self.create_publisher(DiagnosticArray, "/sim/diagnostics", RELIABLE_QOS)
         # subscriptions
-        self.create_subscription(JointState, "/joint_commands", self._on_command, LOCKSTEP_QOS)
+        # the commands as CDR bytes, read without rclpy's message objects (a 26-joint
+        # JointState: ~20-55 µs instead of ~90-120 µs per tick, walk_control.nodes.wire.decode)
+        self.create_subscription(
+            JointState, "/joint_commands", self._on_command_cdr, LOCKSTEP_QOS, raw=True
+        )
         self.create_subscription(WrenchStamped, "/sim/push", self._on_push, RELIABLE_QOS)
         self.create_subscription(String, "/sim/obstacle", self._on_obstacle, RELIABLE_QOS)
         self.create_subscription(String, "/sim/reset", self._on_reset, RELIABLE_QOS)
@@ -510,7 +516,17 @@ class SimBridgeNode(LeanNode):
             out["rate_hz"] = self._rt_steps / span if span > 0 else math.nan
         return out
 
-    def _on_command(self, msg: JointState) -> None:
+    def _on_command_cdr(self, data: bytes) -> None:
+        try:
+            msg = joint_state_from_cdr(data)
+        except (ValueError, TypeError, IndexError, struct.error) as exc:  # malformed bytes
+            self.world.command_filter.counters.malformed += 1
+            self.log.warning("malformed", f"command rejected: {exc}")
+            return
+        self._on_command(msg)
+
+    def _on_command(self, msg: Any) -> None:
+        """A ``/joint_commands`` message (``JointState`` or its CDR view)."""
         ns = stamp_to_ns(msg.header.stamp)
         trace.mark("sim_bridge.cmd", ns)
         if self.started and ns >= 0 and ns % self.dt_ns == 0:

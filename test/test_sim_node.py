@@ -429,3 +429,25 @@ def test_realtime_pipelined_applies_command_k_during_k1_to_k2(ros) -> None:
     assert all(seen[k] <= yaw[newest[k]] + 1e-12 for k in ticks)
     assert len(ticks) - len(match) <= bridge.counts["overruns"]
     assert seen[1] == pytest.approx(seen[0])  # tick 1 was simulated before any command
+
+
+def test_node_truncated_command_bytes_rejected(ros) -> None:
+    """/joint_commands is read from its CDR bytes: a truncated message is rejected and
+    counted as malformed (logged), the next good one steps."""
+    from rclpy.serialization import serialize_message
+
+    executor, add = ros
+    bridge = add(_bridge({}, MockWorld))
+
+    class RawCommander(Commander):
+        def _cb(self, msg: JointState) -> None:
+            self.states.append(msg)
+            good = JointState(header=msg.header, name=list(POSE), position=list(POSE.values()))
+            data = serialize_message(good)
+            self.pub.publish(data[: len(data) // 2] if len(self.states) == 1 else data)
+
+    add(RawCommander())
+    _spin_until(executor, lambda: bridge.obs.tick >= 3, 20.0)
+    c = bridge.counters()
+    print(c)
+    assert bridge.obs.tick >= 3 and c["cmd_malformed"] == 1 and c["timeouts"] >= 1
