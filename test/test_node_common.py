@@ -407,5 +407,7 @@ def test_start_gate_opens_after_a_run_of_command_stamps() -> None:
     assert gate.observe(100 * dt)  # stays open
     gate.reset()
     assert not gate.open and gate.opened_at is None
+    gate.open_at(7 * dt)  # a node that took a running walk over
+    assert gate.open and gate.opened_at == 7 * dt and gate.observe(0)
     with pytest.raises(ValueError):
         StartGate(-1, dt)

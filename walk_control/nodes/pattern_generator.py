@@ -287,9 +287,14 @@ class PatternGeneratorNode(LockstepNode):
                 f"the walk commands the robot ({self.start_gate.ready_ticks} ticks of "
                 f"/joint_commands up to t = {t:.2f} s): walk commands apply"
             )
-            sub, self._gate_sub = self._gate_sub, None
-            if sub is not None:
-                self.destroy_subscription(sub)
+            self._open_start_gate(self.start_gate.opened_at or 0)
+
+    def _open_start_gate(self, stamp_ns: int) -> None:
+        if not self.start_gate.open:
+            self.start_gate.open_at(stamp_ns)
+        sub, self._gate_sub = self._gate_sub, None
+        if sub is not None:
+            self.destroy_subscription(sub)
 
     # ------------------------------------------------------------------ commands
     def _on_cmd(self, tw: Twist) -> None:
@@ -371,6 +376,7 @@ class PatternGeneratorNode(LockstepNode):
         # next one sent comes, at most driver.CMD_LEAD_TICKS late)
         v = [float(x) for x in state.get("command", (0.0, 0.0, 0.0))]
         self.filter.update(s_ns * 1e-9, *v)
+        self._open_start_gate(stamp_ns)  # the walk runs: the chain commands the robot
         return (
             f"the plan of tick {s_ns * 1e-9:.2f} s, {len(mods)} step-modification messages, "
             f"its command {tuple(round(x, 3) for x in v)}"

@@ -218,6 +218,10 @@ class StartGate:
         self._first: Stamp | None = None  # the first stamp of the current run of commands
         self._last: Stamp | None = None
 
+    def open_at(self, stamp: Stamp) -> None:
+        """Open now: the walk already runs (a node that took a running walk over)."""
+        self.open, self.opened_at = True, stamp
+
     def observe(self, stamp: Stamp) -> bool:
         """A ``/joint_commands`` stamp; returns whether the gate is open (now or before)."""
         if self.open:
