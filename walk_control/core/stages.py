@@ -660,8 +660,8 @@ class ControllerStage:
         if previous_targets is None:
             return feet, True
         if feet.swinging == "left":
-            return feet._replace(left=previous_targets.left), False
-        return feet._replace(right=previous_targets.right), False
+            return SampleFeet(feet.stance, previous_targets.left, feet.right, "left"), False
+        return SampleFeet(feet.stance, feet.left, previous_targets.right, "right"), False
 
     def measure(
         self,
@@ -761,8 +761,13 @@ class ControllerStage:
                 else:
                     y_com = np.full(2, np.nan)
                 # an unavailable measurement gives no correction: use the model's own value
-                y_com = np.where(np.isfinite(y_com), y_com, x_meas[0])
-                y_zmp = np.where(np.isfinite(zmp), zmp, x_meas[2])
+                # (per value, on floats: two numpy calls each cost more)
+                (m0x, m0y), _, (m2x, m2y) = x_meas.tolist()
+                cx, cy = y_com.tolist()
+                zx, zy = zmp.tolist()
+                isf = math.isfinite
+                y_com = np.array([cx if isf(cx) else m0x, cy if isf(cy) else m0y])
+                y_zmp = np.array([zx if isf(zx) else m2x, zy if isf(zy) else m2y])
                 error = self.observer.error(x_meas, y_com, y_zmp)
                 if fb.observer_gain_scale != 1.0:
                     error = fb.observer_gain_scale * error
