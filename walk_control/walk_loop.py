@@ -112,7 +112,7 @@ def run_walk(
     ``modification`` false keeps the feet where planned), as ``zmp_controller``'s parameter.
     ``step_in_place``: a zero command keeps stepping (the pattern generator node's
     ``step_in_place``, 6.5). ``timer``: the clock of ``compute_s``/``stage_s``
-    (``time.process_time``: CPU time, which hardly depends on the machine's load). Parameters
+    (``time.process_time``: CPU time, less noisy than the wall clock under load). Parameters
     left ``None`` come from the shipped config files
     (``controller_params`` is the preview controller's; it also gives G_e of Fig. 5.5).
     """

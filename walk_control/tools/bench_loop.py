@@ -6,7 +6,7 @@ prints the compute time per tick (median, p99, max) of the whole walk and of eac
 (pattern generator, ZMP/IP controller with observer, swing leg with step modification and
 orientation control, IK) — the simulator's step is not counted. ``--repeat`` runs it again
 (the spread of the medians shows the machine's noise); ``--cpu`` times the stages in CPU
-time (``time.process_time``), which a shared machine's load hardly changes. Target (issue
+time (``time.process_time``), less noisy than the wall clock on a shared machine. Target (issue
 16): the whole walk ≤ 0.5 ms median per tick. Printed, never asserted.
 """
 
@@ -33,7 +33,7 @@ def _parser() -> argparse.ArgumentParser:
     p.add_argument(
         "--cpu",
         action="store_true",
-        help="CPU time (time.process_time) instead of wall time: hardly depends on the load",
+        help="CPU time (time.process_time) instead of wall time: less noisy under load",
     )
     return p
 
