@@ -32,6 +32,10 @@ limits), ``cmd_timeouts``, ``modification_timeouts``, ``modifications_applied``,
 ``retimes_applied``, ``retimes_refused`` (catching steps), ``bad_modification_msgs``,
 ``plan_errors``.
 
+Start gate (``start_ready_ticks``, the real-time overlay; docs/operations.md): until
+``/joint_commands`` of that many ticks in a row were seen (the chain commands the robot) the
+command is taken as zero and the plan stands (``start_held``); 0 (default, lockstep): off.
+
 The start of a walk and every command change enter the reference at the far end of the
 preview window: the pattern generator commits every segment that begins within
 ``commit_samples`` (default N + 1) samples, so a START begins ``commit_samples`` after the
