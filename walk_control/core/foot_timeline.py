@@ -170,6 +170,9 @@ class FootTimeline:
         self._rows: list[Row] | None = None
         self._transported: FootTimeline | None = None
         self._swing_memo: dict[tuple[Side, int], Swing | None] = {}
+        # future_keyframes per k: asked twice per tick (the swing leg's fast-step test and
+        # its Fig. 5.5 candidates); immutable keyframes, shared by the `at` copies
+        self._future_memo: dict[int, list] = {}
 
     def transported(self) -> FootTimeline:
         """This timeline as it arrives through ``/walk/footsteps``: each yaw sent as the unit
@@ -405,10 +408,19 @@ class FootTimeline:
     ) -> list[tuple[Keyframe, Keyframe, Keyframe]]:
         """``(lift-off, touchdown, stance)`` keyframes of :meth:`future_steps` (the stance
         foot's keyframe at lift-off), without building arrays."""
+        memo = self._future_memo
+        out = memo.get(k)
+        if out is None:
+            if len(memo) >= 64:
+                memo.clear()
+            memo[k] = out = self._future_keyframes(k)
+        return out[:limit]  # a new list
+
+    def _future_keyframes(self, k: int) -> list[tuple[Keyframe, Keyframe, Keyframe]]:
         pending = [(td.k, lo, td) for side in _SIDES for lo, td in self._pairs(side) if td.k > k]
         pending.sort(key=lambda p: p[0])  # stable: left before right at equal touchdowns
         out = []
-        for _, lo, td in pending[:limit]:
+        for _, lo, td in pending:
             other = td.side.other
             out.append((lo, td, self._feet[other][self._last_at(other, lo.k)]))
         return out
