@@ -19,6 +19,11 @@ default 1) and ``GRAPH_REALTIME_LATE_POLICY`` chooses the arm (``extrapolate``, 
 the naive ``hold``); the injected commands count as the bridge's missed deadlines and are
 printed apart from the others (with the policy's counters).
 
+A late chain (docs/operations.md, Start-up in real time): ``GRAPH_REALTIME_LATE_IK=<s>``
+starts the ``ik`` that many wall seconds after the rest (processes layout only; the driver
+commands from its first ``/clock``), ``GRAPH_REALTIME_START_READY=<ticks>`` overrides the
+overlay's ``start_ready_ticks`` (``0``: the arm without the start gate).
+
 Opt-in (``GRAPH_REALTIME=1``): whether a wall-clock 100 Hz cycle holds depends on the machine's
 load, not only on this code; a timing test that is red for everyone whenever the machine is
 busy hides real failures. Set ``GRAPH_REALTIME_SECONDS`` to shorten or lengthen the walk
@@ -40,6 +45,8 @@ SPEED = 0.1
 FAULT = float(os.environ.get("GRAPH_REALTIME_FAULT", "0") or 0)
 FAULT_TICKS = int(os.environ.get("GRAPH_REALTIME_FAULT_TICKS", "1") or 1)
 LATE_POLICY = os.environ.get("GRAPH_REALTIME_LATE_POLICY", "extrapolate")
+LATE_IK = float(os.environ.get("GRAPH_REALTIME_LATE_IK", "0") or 0)
+START_READY = os.environ.get("GRAPH_REALTIME_START_READY", "")
 
 
 @pytest.mark.slow
@@ -65,6 +72,8 @@ def test_realtime_walk_60s(tmp_path: Path, layout: str) -> None:
     from walk_control.bringup import REALTIME_PARAMS, Graph, default_nodes
     from walk_control.nodes.common import LATCHED_QOS, LOCKSTEP_QOS, RELIABLE_QOS
 
+    if LATE_IK and layout != "processes":
+        pytest.skip("GRAPH_REALTIME_LATE_IK: the processes layout only")
     domain = int(os.environ.get("ROS_DOMAIN_ID", "53"))
     # the bridge last: it starts stepping as soon as someone listens
     specs = default_nodes()
@@ -85,10 +94,21 @@ def test_realtime_walk_60s(tmp_path: Path, layout: str) -> None:
             "fault_delay_ticks": FAULT_TICKS,
         }
     }
+    if START_READY:
+        fault["pattern_generator"] = {"start_ready_ticks": int(START_READY)}
+    late = [s for s in specs if LATE_IK and s.name == "ik"]
+    specs = [s for s in specs if s not in late]
     stack = contextlib.ExitStack()
     if layout == "walk_composed":
         stack.enter_context(
-            Graph(walk, mode="composed", domain_id=domain, params_files=[rt_yaml], spin="thread")
+            Graph(
+                walk,
+                mode="composed",
+                domain_id=domain,
+                params_files=[rt_yaml],
+                spin="thread",
+                params={k: v for k, v in fault.items() if k != "sim_bridge"},
+            )
         )
         specs = bridge_only
     graph = Graph(
@@ -137,7 +157,21 @@ def test_realtime_walk_60s(tmp_path: Path, layout: str) -> None:
         ex = SingleThreadedExecutor(context=ctx)
         ex.add_node(node)
         try:
-            deadline = time.monotonic() + WALK_SECONDS + 40.0
+            if late:  # the rest runs (and the driver commands) while the ik is not there
+                t_late = time.monotonic() + LATE_IK
+                while time.monotonic() < t_late:
+                    ex.spin_once(timeout_sec=0.05)
+                    graph.check()
+                stack.enter_context(
+                    Graph(
+                        late,
+                        mode="processes",
+                        domain_id=domain,
+                        params_files=[rt_yaml],
+                        out_dir=tmp_path / "late",
+                    )
+                )
+            deadline = time.monotonic() + WALK_SECONDS + 40.0 + (30.0 if late else 0.0)
             while not state["fell"] and (
                 state["on"] is None
                 or state["last_ns"] < round((state["on"] + WARMUP_S + WALK_SECONDS) * 1e9)
@@ -156,9 +190,18 @@ def test_realtime_walk_60s(tmp_path: Path, layout: str) -> None:
     diag = state["diag"]
     assert diag, "no /sim/diagnostics received"
     assert state["on"] is not None, "no /joint_commands reached the bridge"
-    t_base, base = next((t, kv) for t, kv in diag if t >= state["on"] + WARMUP_S)
+    t_base, base = next(((t, kv) for t, kv in diag if t >= state["on"] + WARMUP_S), diag[-1])
     t_last, last = diag[-1]
     ticks = int(last["ticks"]) - int(base["ticks"])
+    if ticks <= 0:  # it fell (or ended) before the measured window began
+        print(
+            f"real time, {layout}: commands from {state['on']:.1f} s on; fell={state['fell']} "
+            f"at {state['last_ns'] * 1e-9:.2f} s, before the measured window; late ik "
+            f"{LATE_IK} s, start_ready_ticks {START_READY or 'overlay'}; load avg "
+            f"{os.getloadavg()[0]:.2f}"
+        )
+        assert not state["fell"]
+        pytest.fail("no diagnostics after the warm-up")
     missed = int(last["overruns"]) - int(base["overruns"])
     injected = int(last.get("injected_late", 0)) - int(base.get("injected_late", 0))
 
@@ -178,7 +221,8 @@ def test_realtime_walk_60s(tmp_path: Path, layout: str) -> None:
         f"lag skips {last.get('lag_skips')}); chain latency median {last['latency_median_ms']} ms,"
         f" p99 {last['latency_p99_ms']} ms, n {last['latency_n']}; walked {walked:.2f} m; "
         f"fell={state['fell']}; load avg {os.getloadavg()[0]:.2f}; late policy {LATE_POLICY}, "
-        f"injected late {injected} (fraction {FAULT}, {FAULT_TICKS} ticks), extrapolated "
+        f"injected late {injected} (fraction {FAULT}, {FAULT_TICKS} ticks), "
+        f"late ik {LATE_IK} s, start_ready_ticks {START_READY or 'overlay'}, extrapolated "
         f"{last.get('late_extrapolated')}, held {last.get('late_held')}"
     )
     assert not state["fell"]
