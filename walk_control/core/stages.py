@@ -62,6 +62,7 @@ from walk_control.core.orientation import (
 )
 from walk_control.core.params import (
     ParameterError,
+    all_finite,
     config_path,
     from_mapping,
     load_section,
@@ -383,6 +384,28 @@ class SampleFeet(NamedTuple):
     swinging: str | None
 
 
+#: ground sole poses by (x, y, yaw): a foot stays where it landed for many ticks
+_GROUND_SOLES: dict[tuple[float, float, float, float], np.ndarray] = {}
+
+
+def _ground_sole(x: float, y: float, yaw: float) -> np.ndarray:
+    """The 4×4 of a sole on the ground (read-only, shared: built once per footprint). The
+    key tells -0.0 from 0.0 (the matrix keeps the sign); a zero x or y is not cached."""
+    if x == 0.0 or y == 0.0:
+        T = pose_to_matrix((x, y, 0.0, 0.0, 0.0, yaw))
+        T.setflags(write=False)
+        return T
+    key = (x, y, yaw, math.copysign(1.0, yaw))
+    T = _GROUND_SOLES.get(key)
+    if T is None:
+        if len(_GROUND_SOLES) >= 64:
+            _GROUND_SOLES.clear()
+        T = pose_to_matrix((x, y, 0.0, 0.0, 0.0, yaw))
+        T.setflags(write=False)
+        _GROUND_SOLES[key] = T
+    return T
+
+
 def feet_of_sample(timeline: FootTimeline, k: int) -> SampleFeet:
     """Stance side (``"left"``/``"right"``) and planned world soles (4×4) of sample ``k``:
     :meth:`FootTimeline.support_side` (in DS the foot of the last single support) and the
@@ -391,7 +414,7 @@ def feet_of_sample(timeline: FootTimeline, k: int) -> SampleFeet:
     soles = []
     for side in (Side.LEFT, Side.RIGHT):
         kf = timeline.ground_keyframe(side, k)
-        soles.append(pose_to_matrix((kf.x, kf.y, 0.0, 0.0, 0.0, kf.yaw)))  # on the ground
+        soles.append(_ground_sole(kf.x, kf.y, kf.yaw))
     swinging = None
     if timeline.swing(Side.LEFT, k) is not None:
         swinging = "left"
@@ -468,7 +491,7 @@ class PatternStage:
         ``walk``: see :meth:`PatternGenerator.update` (``True``: step in place at zero speed).
         """
         cmd = np.asarray(command, dtype=float).reshape(3)
-        if not np.isfinite(cmd).all():
+        if not all_finite(cmd):
             self.rejected_commands += 1
             _LOG.warning("non-finite command %s rejected, keeping %s", cmd, self._last_command)
             cmd = self._last_command
@@ -637,8 +660,8 @@ class ControllerStage:
         if previous_targets is None:
             return feet, True
         if feet.swinging == "left":
-            return feet._replace(left=previous_targets.left), False
-        return feet._replace(right=previous_targets.right), False
+            return SampleFeet(feet.stance, previous_targets.left, feet.right, "left"), False
+        return SampleFeet(feet.stance, feet.left, previous_targets.right, "right"), False
 
     def measure(
         self,
@@ -738,8 +761,13 @@ class ControllerStage:
                 else:
                     y_com = np.full(2, np.nan)
                 # an unavailable measurement gives no correction: use the model's own value
-                y_com = np.where(np.isfinite(y_com), y_com, x_meas[0])
-                y_zmp = np.where(np.isfinite(zmp), zmp, x_meas[2])
+                # (per value, on floats: two numpy calls each cost more)
+                (m0x, m0y), _, (m2x, m2y) = x_meas.tolist()
+                cx, cy = y_com.tolist()
+                zx, zy = zmp.tolist()
+                isf = math.isfinite
+                y_com = np.array([cx if isf(cx) else m0x, cy if isf(cy) else m0y])
+                y_zmp = np.array([zx if isf(zx) else m2x, zy if isf(zy) else m2y])
                 error = self.observer.error(x_meas, y_com, y_zmp)
                 if fb.observer_gain_scale != 1.0:
                     error = fb.observer_gain_scale * error
@@ -821,7 +849,9 @@ class SwingLegStage:
             p.tipping, p.measurement_delay, self.dt, p.com_height, p.gravity
         )
         self.sole_height = SoleHeightEstimator(p.sole_height)
-        self.gain_table = None if gain_table is None else np.asarray(gain_table, dtype=float)
+        self.gain_table = None if gain_table is None else np.array(gain_table, dtype=float)
+        if self.gain_table is not None:
+            self.gain_table.setflags(write=False)  # constant: its finiteness checked once
         self._swings: dict[tuple[Side, int], tuple[SwingTrajectory, float]] = {}
         self._accumulated: dict[tuple[Side, int], np.ndarray] = {}
         self._catching: set[tuple[Side, int]] = set()  # (foot, touchdown) of catching steps
