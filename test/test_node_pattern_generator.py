@@ -189,7 +189,9 @@ def test_bad_cmd_vel_rejected_or_clamped_and_counted(graph) -> None:
     # the clamp keeps the direction (onto the envelope): (0.05, -1.0) scales both axes, so
     # v_x counts twice (10.0 and this one), v_y once
     assert d["cmd_clamped_v_x"] == 2 and d["cmd_clamped_v_y"] == 1
-    assert cur.v_y == pytest.approx(-lim.v_y, rel=1e-3) and cur.v_x > 0
+    e = lim.exponent  # on the envelope's surface
+    assert (cur.v_x / lim.v_x) ** e + (-cur.v_y / lim.v_y) ** e == pytest.approx(1.0)
+    assert cur.v_y == pytest.approx(-lim.v_y, rel=1e-2) and cur.v_x > 0
     assert cur.v_x / cur.v_y == pytest.approx(0.05 / -1.0, rel=1e-9)
     assert tick(executor, drv, 0)
     assert spin_until(executor, lambda: drv.diags, 2.0)
