@@ -2,6 +2,8 @@
 
 from __future__ import annotations
 
+from dataclasses import replace
+
 import numpy as np
 import pytest
 
@@ -124,3 +126,33 @@ def test_swing_leg_stage_retimes_and_the_orientation_controller_yields() -> None
     left2, right2, _ = stage2.feet(kk, tl, (0.0, -0.2))
     swing2 = left2 if out.retime.side is Side.LEFT else right2
     assert abs(swing2[4]) > 0.15  # without the rule phase 1 turns it
+
+
+def test_the_mpc_gets_the_catching_step_too() -> None:
+    """With a controller that has footstep variables (the MPC: ``controller_adapts``) the
+    swing leg re-times as for preview control; not with step modification off (the MPC's
+    arm without footstep adaptation)."""
+    params = WalkParams(**{**vars(load_walk_params()), "catch": ON})
+    _, tl = _walk(400)
+    k = next(k for k in range(399, 440) if _in_swing(tl.at(k), k))
+    outs = []
+    for enabled in (True, False):
+        p = WalkParams(
+            **{**vars(params), "modification": replace(params.modification, enabled=enabled)}
+        )
+        stage = SwingLegStage(p, design(load_controller_params()).G_e)
+        stage.tipping.c = BACK.copy()
+        outs.append(
+            stage.step(
+                k,
+                tl.at(k),
+                np.zeros((3, 2)),
+                None,
+                None,
+                True,
+                imu_com=np.zeros(2),
+                model_com=np.zeros(2),
+            )
+        )
+    assert outs[0].retime == decide_catch(ON, k, tl.at(k), BACK, DT) is not None
+    assert outs[1].retime is None

@@ -716,3 +716,44 @@ def test_stage_refuses_a_bad_reference_window_and_walks_on() -> None:
         a = stage.step(out.zmp_ref, tl, None, "left", np.eye(4), np.eye(4))
         b = ref.step(out.zmp_ref, tl, None, "left", np.eye(4), np.eye(4))
         np.testing.assert_array_equal(a.state_next, b.state_next)
+
+
+def test_stage_follows_a_catching_step() -> None:
+    """A catching step (core/catch_step.py) re-times the next footstep not in the air and
+    shifts every later touchdown: the stage's accumulated modifications (the centres of the
+    ``d^F`` boxes) and its pending change follow those footsteps to their new touchdown
+    samples, so the change is not taken for one the plan refused."""
+    from walk_control.core.catch_step import CatchStepParams, decide_catch
+    from walk_control.core.mpc_stage import FootModification, MpcStage
+    from walk_control.core.stages import PatternStage
+    from walk_control.mpc_loop import NO_FEEDBACK
+
+    stage = MpcStage(load_mpc_params(), feedback=NO_FEEDBACK)
+    ps = PatternStage(load_walk_params())
+    for k in range(401):
+        ref, tl = ps.tick(k, (0.1, 0.0, 0.0))
+        stage._follow_retiming(tl)
+        stage.plan_step(ref, tl)
+    r = decide_catch(CatchStepParams(), 400, tl, np.array([-0.05, 0.0]), 0.01)
+    assert r is not None
+    shift = r.new_touchdown_k - r.touchdown_k
+    assert shift < 0
+    retimed = (int(r.side), r.touchdown_k)
+    later = next(f for f in stage._future if f[1] > r.touchdown_k)
+    assert retimed in stage._future
+    td = next(kf for kf in tl.keyframes(r.side) if kf.k == r.touchdown_k)
+    offset = np.array([-0.02, 0.0])
+    stage._mods = {retimed: offset, later: np.array([0.0, 0.01])}
+    stage._pending = (FootModification(*retimed, offset), np.array([td.x, td.y]))
+    applied = stage.modifications_applied
+    ps.retime(*r)
+    ref, tl = ps.tick(401, (0.1, 0.0, 0.0))
+    stage._follow_retiming(tl)
+    assert set(stage._mods) == {(retimed[0], r.new_touchdown_k), (later[0], later[1] + shift)}
+    np.testing.assert_array_equal(stage._mods[(retimed[0], r.new_touchdown_k)], offset)
+    assert stage._pending is not None and stage._pending[0].k_touchdown == r.new_touchdown_k
+    stage._reconcile(tl)  # the plan has the change at the new touchdown: kept
+    assert stage.modifications_applied == applied
+    res, feet, _ = stage.plan_step(ref, tl)
+    assert res.status == "optimal"
+    assert any(f.k_touchdown == r.new_touchdown_k for f in feet)

@@ -46,7 +46,7 @@ from __future__ import annotations
 
 import math
 from collections import deque
-from dataclasses import dataclass
+from dataclasses import dataclass, replace
 
 import numpy as np
 
@@ -151,6 +151,7 @@ class MpcStage:
         self._dl = round(p.swing_deadline / p.dt)
         self.k = 0
         self._mods: dict[tuple[int, int], np.ndarray] = {}
+        self._future: list[tuple[int, int]] = []  # (side, touchdown) the last QP planned with
         self._ext = np.zeros((p.horizon_samples + 2 * p.reference_tail, 2))
         self._n_past = 0  # valid past references at the start of _ext
         self._history: deque[np.ndarray] = deque()
@@ -170,6 +171,7 @@ class MpcStage:
         :meth:`step_sample` starts between the feet)."""
         self.k = 0
         self._mods.clear()
+        self._future = []
         self._n_past = 0
         self._history.clear()
         self._pending = None
@@ -197,6 +199,7 @@ class MpcStage:
             raise ValueError("the MPC needs the foot timeline (its support schedule)")
         if not self.started:
             self.reset(0.5 * (feet.left[:2, 3] + feet.right[:2, 3]))
+        self._follow_retiming(timeline)
         self._reconcile(timeline)
         out = self.step(zmp_ref, timeline, measurement, feet.stance, feet.left, feet.right)
         footstep = None
@@ -218,6 +221,29 @@ class MpcStage:
             footstep=footstep,
             adapts_footsteps=True,
         )
+
+    def _follow_retiming(self, timeline: FootTimeline) -> None:
+        """A catching step (:mod:`~walk_control.core.catch_step`) re-timed a footstep since
+        the last cycle: it and every later footstep land at other samples. Their accumulated
+        modifications (the ``d^F`` boxes' centres) and the pending change follow them; the
+        footsteps are matched in order (a re-timing changes no footstep and no order)."""
+        k1 = self.k + 1
+        before = [f for f in self._future if f[1] > k1]  # the ones not landed at k+1
+        now = [(int(td.side), td.k) for _lo, td, _st in timeline.future_keyframes(k1)]
+        moved: dict[tuple[int, int], tuple[int, int]] = {}
+        for old, new in zip(before, now, strict=False):
+            if old[0] != new[0]:
+                break
+            if old != new:
+                moved[old] = new
+        if not moved:
+            return
+        self._mods = {moved.get(key, key): v for key, v in self._mods.items()}
+        if self._pending is not None:
+            mod, xy = self._pending
+            key = (mod.side, mod.k_touchdown)
+            if key in moved:
+                self._pending = (replace(mod, k_touchdown=moved[key][1]), xy)
 
     def _reconcile(self, timeline: FootTimeline) -> None:
         """The footstep change of the last cycle is in the plan, or forgotten."""
@@ -350,6 +376,7 @@ class MpcStage:
         # forget footsteps that have landed
         for key in [key for key in self._mods if key[1] <= self.k]:
             del self._mods[key]
+        self._future = [(int(f[0]), int(f[1])) for f in sch.foot_id[1:] if f is not None]
         self.k += 1
         return res, tuple(feet), mod
 

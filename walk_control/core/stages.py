@@ -955,6 +955,8 @@ class SwingLegStage:
             # dropped them, docs/experiments.md)
             if footstep is not None and self.modifier.params.enabled:
                 mod = self.forward(k, timeline, footstep)
+            if self.modifier.params.enabled and self.params.tipping.enabled:
+                retime = self.catch(k, timeline)  # its footstep variables move, not time
         elif self.step_modification and e_T is not None:
             mod = self.decide(k, timeline, e_T)
             if self.params.tipping.enabled:
