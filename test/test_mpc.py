@@ -757,3 +757,29 @@ def test_stage_follows_a_catching_step() -> None:
     res, feet, _ = stage.plan_step(ref, tl)
     assert res.status == "optimal"
     assert any(f.k_touchdown == r.new_touchdown_k for f in feet)
+
+
+def test_capture_step_gain_shifts_the_footstep_reference() -> None:
+    """``capture_step_gain``: with a capture-point deviation the next free footstep moves
+    towards it (by about gain · ξ_δ · exp(ω τ), within its ``d^F`` box), with gain 0 the same
+    state keeps the planned feet; the QP stays optimal and the stance foot fixed."""
+    from walk_control.core.mpc_stage import MpcStage
+    from walk_control.mpc_loop import NO_FEEDBACK
+
+    p = load_mpc_params(overrides={"deviation_gain": [0.0, 0.0]})
+    gains = (0.0, 0.5, 50.0)  # 50: far beyond the box, the foot stays inside it
+    stages = {g: MpcStage(p.replace(capture_step_gain=g), feedback=NO_FEEDBACK) for g in gains}
+    moved = {}
+    for k, out in _walk_plans(301):
+        tl = FootTimeline.from_plan(out.plan)
+        for g, s in stages.items():
+            if k == 300:
+                s.tipping.c = np.array([-0.01, 0.0])  # capture point 1 cm behind the model's
+            res, feet, _ = s.plan_step(out.zmp_ref, tl)
+            assert res.status == "optimal"
+            if k == 300:
+                assert np.all(np.abs(res.feet[0] - res.feet_ref[0]) <= p.stance_epsilon + 1e-9)
+                moved[g] = feet[0].adapted - feet[0].planned
+    assert np.all(np.abs(moved[0]) < 1e-3)
+    assert -p.step_backward + 1e-3 < moved[0.5][0] < -0.01 and abs(moved[0.5][1]) < 1e-3
+    assert -p.step_backward - 1e-6 <= moved[50.0][0] < moved[0.5][0]

@@ -205,6 +205,14 @@ class MpcParams:
     deviation_deadband: float = field(
         default=0.005, metadata={"doc": "[m] per-axis |δ| of undisturbed walking, subtracted"}
     )
+    capture_step_gain: float = field(
+        default=0.0,
+        metadata={
+            "doc": "the γ term's reference of every free future foot shifted by gain · ξ_δ · "
+            "exp(ω τ): ξ_δ the tipping observer's capture-point deviation, τ until the next "
+            "footstep's touchdown (0: off)"
+        },
+    )
     observer_q: tuple[float, ...] = (1.0, 1.0, 1.0)  # Q_L diagonal (4.2)
     observer_r: tuple[float, ...] = (1.0, 1.0)  # R_L diagonal
 
@@ -232,6 +240,7 @@ class MpcParams:
             "zmp_y_outer",
             "min_modification",
             "deviation_deadband",
+            "capture_step_gain",
         ):
             require_nonnegative(name, getattr(self, name))
         if not self.zmp_y_inner + self.zmp_y_outer > 0:
@@ -907,8 +916,10 @@ class MpcController:
         com_ref: np.ndarray,
         com_vel_ref: np.ndarray,
         state: np.ndarray | None = None,
+        foot_offset: np.ndarray | None = None,
     ) -> tuple[LdpProblem, _Frame]:
-        """The hard QP of this cycle in least-distance form, and the frame it is posed in."""
+        """The hard QP of this cycle in least-distance form, and the frame it is posed in;
+        ``foot_offset`` (2,) world: added to the γ term's reference of every free foot."""
         p = self.params
         N, M, sg = self.N, self.M, self._sg
         if schedule.N != N or schedule.M != M:
@@ -930,12 +941,16 @@ class MpcController:
         XVl = np.concatenate([(X_ref - o) @ R, V_ref @ R])
         free = schedule.foot_free
         anchor = np.where(free[:, None], schedule.foot_center, schedule.foot_ref)
-        Al = (anchor - o) @ R
+        Al = (anchor - o) @ R  # the d^F boxes' centres
+        target = Al  # the γ term's reference
+        if foot_offset is not None:
+            shift = np.where(free[:, None], np.asarray(foot_offset, float), 0.0)
+            target = Al + shift @ R
         # cost (3.19/3.20) in y = R u: f = R⁻ᵀ b. γ anchors a free foot to its plan *without*
         # its own modification (the d^F box's centre): a modification no longer needed is
         # taken back, none accumulates
         fJ = self._G_x0 @ xl + self._G_XV @ XVl  # (N, 2)
-        f = np.concatenate([fJ[:, 0], fJ[:, 1], -sg * Al[:, 0], -sg * Al[:, 1]])
+        f = np.concatenate([fJ[:, 0], fJ[:, 1], -sg * target[:, 0], -sg * target[:, 1]])
         # ZMP rows (3.26/3.27): lo ≤ e·(A_Z x + B_Z Ẍ − U F − U_c F_c) ≤ hi
         az = self._A_Z @ xl  # (N, 2) free response of the ZMP
         n_const = len(schedule.const_feet)
@@ -1020,14 +1035,17 @@ class MpcController:
         com_vel_ref: np.ndarray,
         observer_error: np.ndarray | None = None,
         state_offset: np.ndarray | None = None,
+        foot_offset: np.ndarray | None = None,
     ) -> MpcStep:
         """One cycle: QP (with fallback) from ``x̂_k``, ``x̂_{k+1} = A x̂_k + B c⃛_k + e_k``.
 
         ``com_ref``/``com_vel_ref`` (N, 2): ``X_ref``/``Ẋ_ref`` of samples ``k+1 .. k+N``
         (:func:`com_reference_filter`). ``state_offset`` (3, 2): the QP is posed from
         ``x̂_k + offset`` (the real state as a separate estimate sees it); the model itself
-        is integrated without it. Bad shapes or non-finite inputs raise ``ValueError``
-        before anything changes; a failed QP never does (fallback, counted).
+        is integrated without it. ``foot_offset`` (2,): shifts the footstep reference of the
+        free feet (:meth:`build_problem`; the ``d^F`` boxes stay). Bad shapes or non-finite
+        inputs raise ``ValueError`` before anything changes; a failed QP never does
+        (fallback, counted).
         """
         e = np.zeros((3, 2)) if observer_error is None else np.asarray(observer_error, float)
         if e.shape != (3, 2) or not np.all(np.isfinite(e)):
@@ -1038,7 +1056,11 @@ class MpcController:
             if off.shape != (3, 2) or not np.all(np.isfinite(off)):
                 raise ValueError(f"state_offset must be finite with shape (3, 2), got {off.shape}")
             x0 = self._x + off
-        hard, fr = self.build_problem(schedule, com_ref, com_vel_ref, state=x0)
+        if foot_offset is not None:
+            foot_offset = np.asarray(foot_offset, dtype=float)
+            if foot_offset.shape != (2,) or not np.all(np.isfinite(foot_offset)):
+                raise ValueError(f"foot_offset must be finite with shape (2,), got {foot_offset}")
+        hard, fr = self.build_problem(schedule, com_ref, com_vel_ref, x0, foot_offset)
         warm = self._warm(schedule, fr)  # also the "shifted" fallback
         y_warm = None if warm is None or not self.params.warm_start else self.encode(*warm, fr)
         self.counts["cycles"] += 1

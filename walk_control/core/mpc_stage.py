@@ -57,6 +57,7 @@ from walk_control.core.mpc import (
     MpcController,
     MpcParams,
     MpcStep,
+    SupportSchedule,
     com_reference_filter,
     load_mpc_params,
     observer_gain,
@@ -336,6 +337,22 @@ class MpcStage:
         dc, dv = self.tipping.deviation
         return np.array([G @ dc, G @ dv, np.zeros(2)])
 
+    def foot_offset(self, sch: SupportSchedule) -> np.ndarray | None:
+        """``gain · ξ_δ · exp(ω τ)`` (``mpc.capture_step_gain``): the tipping observer's
+        capture-point deviation as it grows, with the ZMP where planned, until the next free
+        footstep lands ``τ`` from now (``ξ̇ = ω (ξ − p)``) — the shift of the footstep
+        reference that would put that foot under the deviated capture point (``None``: off,
+        or no free footstep)."""
+        p = self.params
+        if not p.capture_step_gain > 0:
+            return None
+        j = next((j for j in range(1, sch.M) if sch.foot_free[j]), None)
+        if j is None or sch.foot_id[j] is None:
+            return None
+        tau = max(sch.foot_id[j][1] - self.k, 0) * p.dt
+        omega = math.sqrt(p.gravity / p.com_height)
+        return p.capture_step_gain * math.exp(omega * tau) * self.tipping.capture_point_error
+
     def plan_step(
         self, zmp_ref: np.ndarray, timeline: FootTimeline, error: np.ndarray | None = None
     ) -> tuple[MpcStep, tuple[AdaptedFootstep, ...], FootModification | None]:
@@ -351,7 +368,8 @@ class MpcStage:
             swing_deadline_samples=self._dl,
             modifications=self._mods,
         )
-        res = c.step(sch, X_ref, V_ref, error, self.state_offset(float(sch.foot_yaw[0])))
+        offset = self.state_offset(float(sch.foot_yaw[0]))
+        res = c.step(sch, X_ref, V_ref, error, offset, self.foot_offset(sch))
         # the reference of sample k becomes the newest past one (rows shift by one)
         n_past = p.reference_tail - 1
         if n_past > 0:
