@@ -46,5 +46,10 @@ zmp_controller:
                                # first falls; [1.5, 1.0]: the third), docs/chapter6.md §16
       deviation_pole: 0.7      # both poles of that deviation observer (swing_leg tipping.pole)
       deviation_deadband: 0.005  # [m] per axis, subtracted (swing_leg tipping.deadband)
+      capture_step_gain: 0.0   # footstep reference (the γ term) of the free feet shifted by
+                               # gain·ξ_δ·exp(ω τ): the tipping observer's capture-point deviation
+                               # grown until the next touchdown (the d^F boxes stay). 0.3-1.0 did
+                               # not save the left 1.6 / 135°, 225° 2.6 N s pushes (5-6 of 12
+                               # runs, as with 0), docs/chapter6.md §19
       observer_q: [1.0, 1.0, 1.0]  # Q_L (diagonal) of the MPC observer (4.2)
       observer_r: [1.0, 1.0]       # R_L (diagonal)

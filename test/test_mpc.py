@@ -99,6 +99,8 @@ def test_shipped_config_loads_and_validates() -> None:
         ("deviation_gain", (1.0,), "deviation_gain"),
         ("deviation_pole", 1.0, "deviation_pole"),
         ("deviation_deadband", float("nan"), "deviation_deadband"),
+        ("capture_step_gain", -0.1, "capture_step_gain"),
+        ("capture_step_gain", float("inf"), "capture_step_gain"),
     ],
 )
 def test_bad_parameters_are_refused(field: str, value: object, rule: str) -> None:
