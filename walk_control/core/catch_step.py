@@ -18,8 +18,10 @@ the next step instead:
   catching foot up by the measured tilt (so that it lands level): it lands early and
   unlevelled, as the plan puts it relative to the torso.
 
-Part of step modification: off with ``step_modification.enabled: false``. Our addition, not
-the dissertation's (its Fig. 5.5 has fixed timing).
+Part of step modification: off with ``step_modification.enabled: false``. Decided by the swing
+leg for either controller: after Fig. 5.5 with preview control, after forwarding the MPC's
+footstep (whose next QP sees the shorter step in its support schedule; docs/chapter6.md §19).
+Our addition, not the dissertation's (its Fig. 5.5 has fixed timing).
 """
 
 from __future__ import annotations

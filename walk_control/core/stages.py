@@ -934,7 +934,8 @@ class SwingLegStage:
         """Feet and CoM height for sample ``k+1``, then the modification: decided by Fig. 5.5
         from ``e_T`` (``None`` ``controller_error``: no decision this tick), or — for a
         controller with footstep variables (``controller_adapts``, the MPC) — its ``footstep``
-        forwarded; neither with ``step_modification.enabled`` false. ``e_T`` is the tipping
+        forwarded; either way the catching step (:meth:`catch`, with ``tipping.enabled``);
+        none of them with ``step_modification.enabled`` false. ``e_T`` is the tipping
         observer's increment from ``imu_com`` (Fig. 4.2, at ``k``) and ``model_com`` (the CoM
         of ``x̂_{k+1}``) when ``params.tipping.enabled``, else ``controller_error`` (``e_k``,
         4.5). Both CoMs are fed every tick they come. ``imu_roll``: the torso roll at ``k``
