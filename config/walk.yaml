@@ -111,6 +111,10 @@ swing_leg:
                                # only after its touchdown)
       orientation_yields: false  # true: no phase-1 tilt compensation (5.5) of the catching
                                # foot (measured: no better, chapter6.md §18)
+      for_mpc: false           # also with controller: mpc (its next QP sees the shorter step).
+                               # Measured: at preview's grid values the same 26/32 runs survive
+                               # as without, but left and right 1.5 N s fall at one push time
+                               # each (without: 4/4), chapter6.md §19
     sole_height:               # the soles' height difference from the IMU roll in double support
       enabled: false           # (walk_control.core.sole_height; docs/chapter6.md §20: the 6.4
                                # model-error arm with sensors turns it on)

@@ -129,10 +129,11 @@ def test_swing_leg_stage_retimes_and_the_orientation_controller_yields() -> None
 
 
 def test_the_mpc_gets_the_catching_step_too() -> None:
-    """With a controller that has footstep variables (the MPC: ``controller_adapts``) the
-    swing leg re-times as for preview control; not with step modification off (the MPC's
-    arm without footstep adaptation)."""
-    params = WalkParams(**{**vars(load_walk_params()), "catch": ON})
+    """With a controller that has footstep variables (the MPC: ``controller_adapts``) and
+    ``for_mpc`` the swing leg re-times as for preview control; not with step modification off
+    (the MPC's arm without footstep adaptation), not with ``for_mpc`` off (shipped)."""
+    mpc_on = CatchStepParams(**{**vars(ON), "for_mpc": True})
+    params = WalkParams(**{**vars(load_walk_params()), "catch": mpc_on})
     _, tl = _walk(400)
     k = next(k for k in range(399, 440) if _in_swing(tl.at(k), k))
     outs = []
@@ -156,3 +157,11 @@ def test_the_mpc_gets_the_catching_step_too() -> None:
         )
     assert outs[0].retime == decide_catch(ON, k, tl.at(k), BACK, DT) is not None
     assert outs[1].retime is None
+    shipped = SwingLegStage(  # for_mpc off (shipped): preview only
+        WalkParams(**{**vars(params), "catch": ON}), design(load_controller_params()).G_e
+    )
+    shipped.tipping.c = BACK.copy()
+    out = shipped.step(
+        k, tl.at(k), np.zeros((3, 2)), None, None, True, imu_com=np.zeros(2), model_com=np.zeros(2)
+    )
+    assert out.retime is None

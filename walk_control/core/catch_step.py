@@ -19,8 +19,9 @@ the next step instead:
   unlevelled, as the plan puts it relative to the torso.
 
 Part of step modification: off with ``step_modification.enabled: false``. Decided by the swing
-leg for either controller: after Fig. 5.5 with preview control, after forwarding the MPC's
-footstep (whose next QP sees the shorter step in its support schedule; docs/chapter6.md §19).
+leg after Fig. 5.5 with preview control; with ``for_mpc`` also after forwarding the MPC's
+footstep (whose next QP sees the shorter step in its support schedule; off: it cost the MPC
+1.5 N·s sideways, docs/chapter6.md §19).
 Our addition, not the dissertation's (its Fig. 5.5 has fixed timing).
 """
 
@@ -74,9 +75,13 @@ class CatchStepParams:
         default=False,
         metadata={"doc": "no phase-1 tilt compensation (5.5) of the catching foot"},
     )
+    for_mpc: bool = field(
+        default=False,
+        metadata={"doc": "also with the MPC (off: it cost 1.5 N·s sideways, chapter6.md §19)"},
+    )
 
     def __post_init__(self) -> None:
-        for name in ("enabled", "only_in_swing", "orientation_yields"):
+        for name in ("enabled", "only_in_swing", "orientation_yields", "for_mpc"):
             if not isinstance(getattr(self, name), bool):
                 raise ParameterError(f"catch_step.{name} must be a bool")
         for name in ("threshold", "single_support", "double_support"):

@@ -934,8 +934,9 @@ class SwingLegStage:
         """Feet and CoM height for sample ``k+1``, then the modification: decided by Fig. 5.5
         from ``e_T`` (``None`` ``controller_error``: no decision this tick), or — for a
         controller with footstep variables (``controller_adapts``, the MPC) — its ``footstep``
-        forwarded; either way the catching step (:meth:`catch`, with ``tipping.enabled``);
-        none of them with ``step_modification.enabled`` false. ``e_T`` is the tipping
+        forwarded; the catching step (:meth:`catch`, with ``tipping.enabled``; for the MPC
+        only with ``catch_step.for_mpc``); none of them with ``step_modification.enabled``
+        false. ``e_T`` is the tipping
         observer's increment from ``imu_com`` (Fig. 4.2, at ``k``) and ``model_com`` (the CoM
         of ``x̂_{k+1}``) when ``params.tipping.enabled``, else ``controller_error`` (``e_k``,
         4.5). Both CoMs are fed every tick they come. ``imu_roll``: the torso roll at ``k``
@@ -956,7 +957,8 @@ class SwingLegStage:
             # dropped them, docs/experiments.md)
             if footstep is not None and self.modifier.params.enabled:
                 mod = self.forward(k, timeline, footstep)
-            if self.modifier.params.enabled and self.params.tipping.enabled:
+            p = self.params
+            if self.modifier.params.enabled and p.tipping.enabled and p.catch.for_mpc:
                 retime = self.catch(k, timeline)  # its footstep variables move, not time
         elif self.step_modification and e_T is not None:
             mod = self.decide(k, timeline, e_T)
