@@ -129,6 +129,10 @@ swing_leg:
                                # step (it cost them 0.1-0.4 N s, chapter6.md §21); 3.14159 = any
       follow_up: 0.3           # [s] this long after a trigger any direction triggers (a catch
                                # sequence follows the deviation; triggers come 0.17-0.28 s apart)
+      for_mpc: false           # also with controller: mpc (its next QP sees the shorter step).
+                               # Measured: at preview's grid values the same 26/32 runs survive
+                               # as without, but left and right 1.5 N s fall at one push time
+                               # each (without: 4/4), chapter6.md §19
     sole_height:               # the soles' height difference from the IMU roll in double support
       enabled: false           # (walk_control.core.sole_height; docs/chapter6.md §20: the 6.4
                                # model-error arm with sensors turns it on)

@@ -2,6 +2,8 @@
 
 from __future__ import annotations
 
+from dataclasses import replace
+
 import numpy as np
 import pytest
 
@@ -147,3 +149,42 @@ def test_sector_triggers_only_on_a_deviation_towards_the_back() -> None:
     fwd = np.array([0.05, 0.0])
     assert decide_catch(back, k, tl, fwd, DT, last_trigger_k=k - 30) is not None
     assert decide_catch(back, k, tl, fwd, DT, last_trigger_k=k - 31) is None
+
+
+def test_the_mpc_gets_the_catching_step_too() -> None:
+    """With a controller that has footstep variables (the MPC: ``controller_adapts``) and
+    ``for_mpc`` the swing leg re-times as for preview control; not with step modification off
+    (the MPC's arm without footstep adaptation), not with ``for_mpc`` off (shipped)."""
+    mpc_on = CatchStepParams(**{**vars(ON), "for_mpc": True})
+    params = WalkParams(**{**vars(load_walk_params()), "catch": mpc_on})
+    _, tl = _walk(400)
+    k = next(k for k in range(399, 440) if _in_swing(tl.at(k), k))
+    outs = []
+    for enabled in (True, False):
+        p = WalkParams(
+            **{**vars(params), "modification": replace(params.modification, enabled=enabled)}
+        )
+        stage = SwingLegStage(p, design(load_controller_params()).G_e)
+        stage.tipping.c = BACK.copy()
+        outs.append(
+            stage.step(
+                k,
+                tl.at(k),
+                np.zeros((3, 2)),
+                None,
+                None,
+                True,
+                imu_com=np.zeros(2),
+                model_com=np.zeros(2),
+            )
+        )
+    assert outs[0].retime == decide_catch(ON, k, tl.at(k), BACK, DT) is not None
+    assert outs[1].retime is None
+    shipped = SwingLegStage(  # for_mpc off (shipped): preview only
+        WalkParams(**{**vars(params), "catch": ON}), design(load_controller_params()).G_e
+    )
+    shipped.tipping.c = BACK.copy()
+    out = shipped.step(
+        k, tl.at(k), np.zeros((3, 2)), None, None, True, imu_com=np.zeros(2), model_com=np.zeros(2)
+    )
+    assert out.retime is None

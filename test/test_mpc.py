@@ -99,6 +99,8 @@ def test_shipped_config_loads_and_validates() -> None:
         ("deviation_gain", (1.0,), "deviation_gain"),
         ("deviation_pole", 1.0, "deviation_pole"),
         ("deviation_deadband", float("nan"), "deviation_deadband"),
+        ("capture_step_gain", -0.1, "capture_step_gain"),
+        ("capture_step_gain", float("inf"), "capture_step_gain"),
     ],
 )
 def test_bad_parameters_are_refused(field: str, value: object, rule: str) -> None:
@@ -716,3 +718,70 @@ def test_stage_refuses_a_bad_reference_window_and_walks_on() -> None:
         a = stage.step(out.zmp_ref, tl, None, "left", np.eye(4), np.eye(4))
         b = ref.step(out.zmp_ref, tl, None, "left", np.eye(4), np.eye(4))
         np.testing.assert_array_equal(a.state_next, b.state_next)
+
+
+def test_stage_follows_a_catching_step() -> None:
+    """A catching step (core/catch_step.py) re-times the next footstep not in the air and
+    shifts every later touchdown: the stage's accumulated modifications (the centres of the
+    ``d^F`` boxes) and its pending change follow those footsteps to their new touchdown
+    samples, so the change is not taken for one the plan refused."""
+    from walk_control.core.catch_step import CatchStepParams, decide_catch
+    from walk_control.core.mpc_stage import FootModification, MpcStage
+    from walk_control.core.stages import PatternStage
+    from walk_control.mpc_loop import NO_FEEDBACK
+
+    stage = MpcStage(load_mpc_params(), feedback=NO_FEEDBACK)
+    ps = PatternStage(load_walk_params())
+    for k in range(401):
+        ref, tl = ps.tick(k, (0.1, 0.0, 0.0))
+        stage._follow_retiming(tl)
+        stage.plan_step(ref, tl)
+    r = decide_catch(CatchStepParams(), 400, tl, np.array([-0.05, 0.0]), 0.01)
+    assert r is not None
+    shift = r.new_touchdown_k - r.touchdown_k
+    assert shift < 0
+    retimed = (int(r.side), r.touchdown_k)
+    later = next(f for f in stage._future if f[1] > r.touchdown_k)
+    assert retimed in stage._future
+    td = next(kf for kf in tl.keyframes(r.side) if kf.k == r.touchdown_k)
+    offset = np.array([-0.02, 0.0])
+    stage._mods = {retimed: offset, later: np.array([0.0, 0.01])}
+    stage._pending = (FootModification(*retimed, offset), np.array([td.x, td.y]))
+    applied = stage.modifications_applied
+    ps.retime(*r)
+    ref, tl = ps.tick(401, (0.1, 0.0, 0.0))
+    stage._follow_retiming(tl)
+    assert set(stage._mods) == {(retimed[0], r.new_touchdown_k), (later[0], later[1] + shift)}
+    np.testing.assert_array_equal(stage._mods[(retimed[0], r.new_touchdown_k)], offset)
+    assert stage._pending is not None and stage._pending[0].k_touchdown == r.new_touchdown_k
+    stage._reconcile(tl)  # the plan has the change at the new touchdown: kept
+    assert stage.modifications_applied == applied
+    res, feet, _ = stage.plan_step(ref, tl)
+    assert res.status == "optimal"
+    assert any(f.k_touchdown == r.new_touchdown_k for f in feet)
+
+
+def test_capture_step_gain_shifts_the_footstep_reference() -> None:
+    """``capture_step_gain``: with a capture-point deviation the next free footstep moves
+    towards it (by about gain · ξ_δ · exp(ω τ), within its ``d^F`` box), with gain 0 the same
+    state keeps the planned feet; the QP stays optimal and the stance foot fixed."""
+    from walk_control.core.mpc_stage import MpcStage
+    from walk_control.mpc_loop import NO_FEEDBACK
+
+    p = load_mpc_params(overrides={"deviation_gain": [0.0, 0.0]})
+    gains = (0.0, 0.5, 50.0)  # 50: far beyond the box, the foot stays inside it
+    stages = {g: MpcStage(p.replace(capture_step_gain=g), feedback=NO_FEEDBACK) for g in gains}
+    moved = {}
+    for k, out in _walk_plans(301):
+        tl = FootTimeline.from_plan(out.plan)
+        for g, s in stages.items():
+            if k == 300:
+                s.tipping.c = np.array([-0.01, 0.0])  # capture point 1 cm behind the model's
+            res, feet, _ = s.plan_step(out.zmp_ref, tl)
+            assert res.status == "optimal"
+            if k == 300:
+                assert np.all(np.abs(res.feet[0] - res.feet_ref[0]) <= p.stance_epsilon + 1e-9)
+                moved[g] = feet[0].adapted - feet[0].planned
+    assert np.all(np.abs(moved[0]) < 1e-3)
+    assert -p.step_backward + 1e-3 < moved[0.5][0] < -0.01 and abs(moved[0.5][1]) < 1e-3
+    assert -p.step_backward - 1e-6 <= moved[50.0][0] < moved[0.5][0]
