@@ -1,4 +1,4 @@
-"""The soles' height difference from the torso roll in double support (core/sole_height.py)."""
+"""The soles' height difference from the torso roll over the gait cycle (core/sole_height.py)."""
 
 from __future__ import annotations
 
@@ -20,31 +20,30 @@ def _soles(yaw: float = 0.0, width: float = 0.1) -> tuple[np.ndarray, np.ndarray
     return left, right
 
 
-def test_integrates_the_double_support_roll_only() -> None:
-    """Δh grows by gain · w · sin(roll) per double-support tick, whatever the heading; single
-    support, no IMU and a fall-sized roll leave it."""
+def test_integrates_the_roll() -> None:
+    """Δh grows by gain · w · sin(roll) per tick, whatever the heading; no IMU and a fall-sized
+    roll leave it."""
     p = SoleHeightParams(enabled=True, gain=0.05)
     for yaw in (0.0, 1.0, -2.5):
         est = SoleHeightEstimator(p)
         left, right = _soles(yaw)
         for _ in range(10):
-            est.update(0.05, True, left, right)
+            est.update(0.05, left, right)
         assert est.offset == pytest.approx(10 * 0.05 * 0.1 * math.sin(0.05), rel=1e-9)
         before = est.offset
-        est.update(0.05, False, left, right)  # single support
-        est.update(None, True, left, right)  # no IMU this tick
-        est.update(0.5, True, left, right)  # beyond max_roll: a fall
+        est.update(None, left, right)  # no IMU this tick
+        est.update(0.5, left, right)  # beyond max_roll: a fall
         assert est.offset == before and est.rejected == 1
 
 
 def test_off_and_clipped() -> None:
     left, right = _soles()
     off = SoleHeightEstimator(SoleHeightParams(enabled=False))
-    off.update(0.1, True, left, right)
+    off.update(0.1, left, right)
     assert off.offset == 0.0
     est = SoleHeightEstimator(SoleHeightParams(enabled=True, gain=1.0, max_offset=0.01))
     for _ in range(100):
-        est.update(-0.3, True, left, right)
+        est.update(-0.3, left, right)
     assert est.offset == -0.01
 
 

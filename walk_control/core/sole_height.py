@@ -1,4 +1,4 @@
-"""Difference of the two soles' heights, estimated from the torso roll in double support.
+"""Difference of the two soles' heights, estimated from the torso roll over the gait cycle.
 
 The kinematic model puts both soles on the ground with the torso upright. If one leg is
 longer than the model says (a thicker sole, the model error of 6.4, or a floor that is not
@@ -9,18 +9,23 @@ short leg late. None of the Ch. 4 measurements sees this as what it is: the join
 follows the command, and the ZMP innovation it causes is the same size as that of undisturbed
 walking (docs/chapter6.md §4, §20).
 
-The IMU sees it. In a planned double support both soles are meant to be on the ground, so the
-torso roll there is a measurement of the soles' height difference:
+The IMU sees it. With equally long legs the walk is mirror-symmetric, so the torso roll
+averages to zero over a gait cycle; a height difference leans it to the short side in every
+phase. The estimate is an integrator on the roll of every cycle:
 
-    Δh_{k+1} = clip(Δh_k + gain · w_k · sin φ_k, ±max_offset)   (φ_k torso roll, double support)
+    Δh_{k+1} = clip(Δh_k + gain · w_k · sin φ_k, ±max_offset)   (φ_k torso roll)
 
-an integrator that stops when the double-support roll is zero on average. ``Δh`` > 0: the left
-sole stands higher than the model says (the torso rolls right, positive roll). The swing leg
-stage lifts the left sole target by ``Δh/2`` and lowers the right one by ``Δh/2`` in every
-phase, so that the IK makes the left leg shorter by ``Δh`` and the CoM height stays.
+that stops when the roll is zero on average. ``gain`` is small (time constant of the order of
+a gait cycle): ``Δh`` is a property of the robot, not a feedback on the lateral sway.
+Integrating only in double support (the first design) settled 40 % above the true
+difference and, at ``gain`` 0.05, fed the sway back into the leg lengths (docs/chapter6.md
+§21). ``Δh`` > 0: the left sole stands higher than the model says (the torso rolls right,
+positive roll). The swing leg stage lifts the left sole target by ``Δh/2`` and lowers the
+right one by ``Δh/2`` in every phase, so that the IK makes the left leg shorter by ``Δh`` and
+the CoM height stays.
 
 Not in the dissertation (its observer alone compensated this model error in its simulation;
-here it does not, docs/chapter6.md §20). Off by default.
+here it does not, docs/chapter6.md §20).
 """
 
 from __future__ import annotations
@@ -54,8 +59,8 @@ class SoleHeightParams:
         metadata={"doc": "estimate the soles' height difference from the IMU roll"},
     )
     gain: float = field(
-        default=0.05,
-        metadata={"doc": "[1/tick] integrator gain on w sin(roll) in double support"},
+        default=0.02,
+        metadata={"doc": "[1/tick] integrator gain on w sin(roll), every phase"},
     )
     max_offset: float = field(
         default=0.03, metadata={"doc": "[m] clip of the estimated height difference"}
@@ -94,18 +99,12 @@ class SoleHeightEstimator:
     def reset(self) -> None:
         self.offset = 0.0
 
-    def update(
-        self,
-        roll: float | None,
-        double_support: bool,
-        left: np.ndarray,
-        right: np.ndarray,
-    ) -> float:
+    def update(self, roll: float | None, left: np.ndarray, right: np.ndarray) -> float:
         """One cycle: ``roll`` [rad] the torso roll measured at ``k`` (``None``: no IMU),
-        ``double_support`` whether the plan has both soles down, ``left``/``right`` the planned
-        soles (6-D world: x, y, z, roll, pitch, yaw) of that sample. Returns ``Δh``."""
+        ``left``/``right`` the planned soles (6-D world: x, y, z, roll, pitch, yaw) of that
+        sample (their distance across the heading is ``w``). Returns ``Δh``."""
         p = self.params
-        if not p.enabled or roll is None or not double_support:
+        if not p.enabled or roll is None:
             return self.offset
         if not (math.isfinite(roll) and abs(roll) <= p.max_roll):
             self.rejected += 1

@@ -887,7 +887,7 @@ class SwingLegStage:
         (the torso roll at ``k``) feeds the sole-height estimate (:mod:`.sole_height`)."""
         kk = k + 1
         left, right, sw = timeline.feet(kk)
-        self.sole_height.update(imu_roll, sw is None, left, right)
+        self.sole_height.update(imu_roll, left, right)
         self.left_planned, self.right_planned = left.copy(), right.copy()
         s = None
         if sw is not None:

@@ -221,7 +221,7 @@ IN_PLACE = {"pattern_generator": {"step_in_place": True}}
 #: in every left single support is read as tipping and both make the walk fall earlier
 #: (measured, docs/chapter6.md §6, §12). "With sensors": the observer as shipped (joint-angle
 #: CoM and FSR ZMP, eq. 4.1-4.2, gain scale 0.1) and the soles' height difference estimated
-#: from the IMU roll in double support (core/sole_height.py, docs/chapter6.md §20: the
+#: from the IMU roll over the gait cycle (core/sole_height.py, docs/chapter6.md §20-21: the
 #: observer alone, in any tried configuration, falls within 60 s; it even destabilises the
 #: walk on level ground with the FSR-only gains that last longest with the model error).
 MODEL_ERROR_SETUP = {"swing_leg": {"use_imu_tilt": False, "step_modification.enabled": False}}

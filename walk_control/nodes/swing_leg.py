@@ -21,8 +21,8 @@ The ``G_e`` table is designed at start-up from the controller weights of
 ``step_modification.*`` (:class:`StepModificationParams`; ``step_modification.enabled`` turns
 Fig. 5.5 on/off), ``orientation.*`` (:class:`OrientationParams`), ``tipping.*``
 (:class:`TippingParams`; ``measurement_delay`` from ``/**``), ``sole_height.*``
-(:class:`SoleHeightParams`: the soles' height difference from the ``/imu`` roll in double
-support, whatever ``use_imu_tilt`` says), all changeable at run time
+(:class:`SoleHeightParams`: the soles' height difference from the ``/imu`` roll over the
+gait cycle, whatever ``use_imu_tilt`` says), all changeable at run time
 (validated); ``use_imu_tilt`` feeds the measured tilt to the orientation controller (off: no
 compensation, as :func:`walk_control.walk_loop.run_walk` with ``use_imu_tilt=False``).
 
