@@ -112,8 +112,9 @@ swing_leg:
       orientation_yields: false  # true: no phase-1 tilt compensation (5.5) of the catching
                                # foot (measured: no better, chapter6.md §18)
     sole_height:               # the soles' height difference from the IMU roll (gait cycle)
-      enabled: false           # (walk_control.core.sole_height; docs/chapter6.md §20: the 6.4
-                               # model-error arm with sensors turns it on)
+      enabled: false           # (walk_control.core.sole_height; docs/chapter6.md §20-21: the 6.4
+                               # model-error arm with sensors turns it on; on here, the push
+                               # experiment falls 6/20 instead of 3/20 with modification)
       gain: 0.02               # [1/tick] integrator gain on (sole distance) * sin(roll), every
                                # phase (0.05 in double support only: late lateral sways, §21)
       max_offset: 0.03         # [m] clip of the estimate
