@@ -133,10 +133,12 @@ swing_leg:
                                # Measured: at preview's grid values the same 26/32 runs survive
                                # as without, but left and right 1.5 N s fall at one push time
                                # each (without: 4/4), chapter6.md §19
-    sole_height:               # the soles' height difference from the IMU roll in double support
-      enabled: false           # (walk_control.core.sole_height; docs/chapter6.md §20: the 6.4
-                               # model-error arm with sensors turns it on)
-      gain: 0.05               # [1/tick] integrator gain on (sole distance) * sin(roll), DS only
+    sole_height:               # the soles' height difference from the IMU roll (gait cycle)
+      enabled: false           # (walk_control.core.sole_height; docs/chapter6.md §20, §22: the 6.4
+                               # model-error arm with sensors turns it on; on here, the push
+                               # experiment falls 6/20 instead of 3/20 with modification)
+      gain: 0.02               # [1/tick] integrator gain on (sole distance) * sin(roll), every
+                               # phase (0.05 in double support only: late lateral sways, §22)
       max_offset: 0.03         # [m] clip of the estimate
       max_roll: 0.35           # [rad] a larger roll is a fall, not a height difference
     orientation:               # 5.5
