@@ -124,9 +124,11 @@ swing_leg:
                                # only after its touchdown)
       orientation_yields: false  # true: no phase-1 tilt compensation (5.5) of the catching
                                # foot (measured: no better, chapter6.md §18)
-      sector: 2.1              # [rad] a first trigger needs the deviation within 120 deg of
-                               # straight back (robot frame): forward pushes get no catching
-                               # step (it cost them 0.1-0.4 N s, chapter6.md §21); 3.14159 = any
+      sector: 3.141592653589793  # [rad] a first trigger needs the deviation within this angle of
+                               # straight back (robot frame); pi = any direction. 2.1 (120 deg)
+                               # raised the forward grid values 0.1-0.5 N s (chapter6.md §21) but
+                               # undisturbed 0.2 m/s forward then fell at 21.8 s (5 catching
+                               # steps; pi: walks 25 s): not shipped
       follow_up: 0.3           # [s] this long after a trigger any direction triggers (a catch
                                # sequence follows the deviation; triggers come 0.17-0.28 s apart)
       for_mpc: false           # also with controller: mpc (its next QP sees the shorter step).
