@@ -11,8 +11,8 @@ the next step instead:
   (:attr:`TippingObserver.capture_point_error`) exceeds ``threshold``, and its direction in
   the robot frame lies within ``sector`` of straight back — unless the last catching step
   was triggered at most ``follow_up`` ago (a catch sequence follows the deviation wherever it
-  turns). The catch helps the pushes whose deviation starts backward or sideways and costs
-  the forward ones (docs/chapter6.md §21);
+  turns). Shipped: ``sector`` π (any direction). A sector of 120° helped the forward pushes
+  but made the undisturbed 0.2 m/s walk fall (docs/chapter6.md §21);
 - the step re-timed is the first footstep that has not lifted off (after a swinging foot,
   the next one): its double support ends ``double_support`` after the other foot's
   touchdown (at most as planned), its single support lasts ``single_support`` instead of
