@@ -16,6 +16,7 @@ from walk_control.driver import (
     LockstepDriver,
     drive,
     profile_commands,
+    unmatched,
 )
 from walk_control.tools.walk_report import Segment
 
@@ -87,6 +88,16 @@ def test_held_driver_sends_nothing_until_released(seen: list[int]) -> None:
     driver.release()  # once
     on_clock(_clock(last + DT_NS))
     assert sent[-1] == last + DT_NS + LEAD and ticks[-1] == last + DT_NS
+
+
+def test_unmatched_names_the_endpoints_without_a_peer() -> None:
+    pub = SimpleNamespace(topic_name="/cmd_vel", get_subscription_count=lambda: 0)
+    sub = SimpleNamespace(topic_name="/clock", get_publisher_count=lambda: 1)
+    lone = SimpleNamespace(topic_name="/walk/footsteps", get_publisher_count=lambda: 0)
+    assert unmatched([pub], [sub, lone]) == ["/cmd_vel", "/walk/footsteps"]
+    pub.get_subscription_count = lambda: 2
+    lone.get_publisher_count = lambda: 1
+    assert unmatched([pub], [sub, lone]) == []
 
 
 def test_profile_commands_stamp_and_value() -> None:

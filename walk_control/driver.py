@@ -38,6 +38,7 @@ __all__ = [
     "LockstepDriver",
     "drive",
     "profile_commands",
+    "unmatched",
 ]
 
 DT_NS = 10_000_000  # [ns] one control period (100 Hz)
@@ -220,6 +221,13 @@ class GraphObserver:
         if self._own is not None:
             rclpy.try_shutdown(context=self._own)
             self._own = None
+
+
+def unmatched(publishers: Iterable[Any], subscriptions: Iterable[Any]) -> list[str]:
+    """Topics whose endpoint has not found its peer yet: a publisher without a subscriber, a
+    subscription without a publisher (DDS discovery is per pair of endpoints)."""
+    missing = [p.topic_name for p in publishers if p.get_subscription_count() == 0]
+    return missing + [s.topic_name for s in subscriptions if s.get_publisher_count() == 0]
 
 
 def drive(

@@ -112,7 +112,13 @@ def run_on_graph(
     from std_msgs.msg import Header, String
 
     from walk_control.bringup import Graph, default_domain_id
-    from walk_control.driver import CommandFeed, GraphObserver, LockstepDriver, drive
+    from walk_control.driver import (
+        CommandFeed,
+        GraphObserver,
+        LockstepDriver,
+        drive,
+        unmatched,
+    )
     from walk_control.nodes.common import LATCHED_QOS, LOCKSTEP_QOS, RELIABLE_QOS
     from walk_control.nodes.wire.stamps import stamp_to_ns
 
@@ -224,12 +230,7 @@ def run_on_graph(
             """Before the first command: the reset, then the push, each once the bridge runs
             (and counted the one before); then the commands."""
             ph = state["phase"]
-            matched = (
-                pub_reset.get_subscription_count() > 0
-                and pub_push.get_subscription_count() > 0
-                and pub_cmd.get_subscription_count() > 0
-                and com_sub.get_publisher_count() > 0
-            )
+            matched = not unmatched([pub_reset, pub_push, pub_cmd], [com_sub])
             if ph == "reset" and (driver.now_ns >= 0 or state.get("bridge_up")) and matched:
                 if reset is not None:
                     pub_reset.publish(String(data=json.dumps(reset)))

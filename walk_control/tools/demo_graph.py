@@ -29,6 +29,7 @@ from walk_control.driver import (
     LockstepDriver,
     drive,
     profile_commands,
+    unmatched,
 )
 from walk_control.tools.walk_report import Segment, build_report, plot_walk, write_report
 
@@ -86,23 +87,12 @@ class DemoCollector:
         return [(side, *pose) for (side, _), pose in sorted(self.footsteps.items())]
 
 
-#: The per-tick topics the report is built from (the driver waits for their publishers).
-COLLECTED_TOPICS = (
-    "/clock",
-    "/sim/ground_truth/odom",
-    "/sim/ground_truth/com",
-    "/walk/controller_state",
-    "/walk/zmp_reference",
-    "/walk/foot_targets",
-    "/walk/footsteps",
-)
-
-
 def _make_driver(
     segments: Sequence[Segment], collector: DemoCollector, context: Any
-) -> LockstepDriver:
+) -> tuple[LockstepDriver, tuple[list[Any], list[Any]]]:
     """The ``demo_driver`` node: the profile on ``/cmd_vel`` from the first tick on, plus the
-    collector's subscriptions."""
+    collector's subscriptions; returns the driver (held) and the endpoints that must be
+    matched before it commands: ``/cmd_vel`` and the per-tick subscriptions."""
     from diagnostic_msgs.msg import DiagnosticArray
     from geometry_msgs.msg import PointStamped, PoseArray, TwistStamped
     from nav_msgs.msg import Odometry
@@ -177,16 +167,20 @@ def _make_driver(
         for st in msg.status:
             c.diagnostics[st.name] = {kv.key: kv.value for kv in st.values}
 
-    node.create_subscription(Odometry, "/sim/ground_truth/odom", on_truth, LOCKSTEP_QOS)
-    node.create_subscription(PointStamped, "/sim/ground_truth/com", on_com, LOCKSTEP_QOS)
-    node.create_subscription(JointState, "/walk/controller_state", on_ctrl, LOCKSTEP_QOS)
-    node.create_subscription(PointCloud2, "/walk/zmp_reference", on_ref, LOCKSTEP_QOS)
-    node.create_subscription(PoseArray, "/walk/foot_targets", on_feet, LOCKSTEP_QOS)
-    node.create_subscription(PathMsg, "/walk/footsteps", on_steps, LOCKSTEP_QOS)
+    per_tick = [  # the report's data: their publishers must be matched before tick 0
+        (Odometry, "/sim/ground_truth/odom", on_truth),
+        (PointStamped, "/sim/ground_truth/com", on_com),
+        (JointState, "/walk/controller_state", on_ctrl),
+        (PointCloud2, "/walk/zmp_reference", on_ref),
+        (PoseArray, "/walk/foot_targets", on_feet),
+        (PathMsg, "/walk/footsteps", on_steps),
+    ]
+    collected = [driver.subscription]
+    collected += [node.create_subscription(*args, LOCKSTEP_QOS) for args in per_tick]
     node.create_subscription(Header, "/sim/fall", on_fall, LATCHED_QOS)
     node.create_subscription(DiagnosticArray, "/diagnostics", on_diag, RELIABLE_QOS)
     node.create_subscription(DiagnosticArray, "/sim/diagnostics", on_diag, RELIABLE_QOS)
-    return driver
+    return driver, ([pub], collected)
 
 
 def _diag_ms(diag: dict[str, dict[str, str]]) -> tuple[dict[str, dict], dict]:
@@ -210,26 +204,22 @@ def _diag_ms(diag: dict[str, dict[str, str]]) -> tuple[dict[str, dict], dict]:
     return compute, latency
 
 
-def _release_when_matched(driver: LockstepDriver, observer: GraphObserver, wait: float) -> None:
+def _release_when_matched(
+    driver: LockstepDriver,
+    endpoints: tuple[list[Any], list[Any]],
+    observer: GraphObserver,
+    wait: float,
+) -> None:
     """Spin until the driver's ``/cmd_vel`` reaches the pattern generator and each of its
-    lockstep subscriptions has its publisher (discovery is per pair of endpoints), then let
-    it command: the graph waits at tick 0 for that, so no tick's message is lost. Past
-    ``wait`` [s wall] it commands anyway (a graph without some publisher: say so)."""
-    node = driver.node
-    subs = [s for s in node.subscriptions if s.topic_name in COLLECTED_TOPICS]
-    pubs = [p for p in node.publishers if p.topic_name == "/cmd_vel"]
-
-    def matched() -> bool:
-        return all(p.get_subscription_count() > 0 for p in pubs) and all(
-            s.get_publisher_count() > 0 for s in subs
-        )
-
+    per-tick subscriptions has its publisher (``endpoints``), then let it command: the graph
+    waits at tick 0 for that, so no tick's message is lost. Past ``wait`` [s wall] it
+    commands anyway (a graph without some publisher: say so)."""
     t_end = time.perf_counter() + wait
-    while not matched() and time.perf_counter() < t_end:
+    while unmatched(*endpoints) and time.perf_counter() < t_end:
         observer.spin()
-    if not matched():
-        missing = [s.topic_name for s in subs if s.get_publisher_count() == 0]
-        print(f"[walk] no publisher after {wait:.0f} s for {missing}: driving anyway", flush=True)
+    missing = unmatched(*endpoints)
+    if missing:
+        print(f"[walk] no peer after {wait:.0f} s for {missing}: driving anyway", flush=True)
     driver.release()
 
 
@@ -296,7 +286,7 @@ def run_profile_on_graph(
     )
     with graph:
         observer = GraphObserver(graph)
-        driver = _make_driver(segments, collector, observer.context)
+        driver, endpoints = _make_driver(segments, collector, observer.context)
         observer.add(driver.node)
         for extra in extra_nodes(observer.context, graph) if extra_nodes is not None else ():
             observer.add(extra)  # e.g. the fuzz test's publisher of malformed messages
@@ -320,7 +310,7 @@ def run_profile_on_graph(
                 )
 
         try:
-            _release_when_matched(driver, observer, stall_timeout)
+            _release_when_matched(driver, endpoints, observer, stall_timeout)
             drive(
                 observer.spin,
                 lambda: driver.now_ns,
