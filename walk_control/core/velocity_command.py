@@ -20,7 +20,7 @@ from __future__ import annotations
 import logging
 import math
 import numbers
-from collections.abc import Callable
+from collections.abc import Callable, Sequence
 from dataclasses import dataclass, field
 from pathlib import Path
 
@@ -281,9 +281,7 @@ def envelope_clamp(
     vals = (v_x, v_y, omega)
     if any(v != 0.0 and lim <= 0.0 for v, lim in zip(vals, lims, strict=True)):
         return out, names  # an axis the fast region does not allow
-    big = max(abs(v) for v in vals)  # normalised first: 1e308 must not overflow the norm
-    unit = [v / big for v in vals]
-    m = math.sqrt(sum((u / lim) ** 2 for u, lim in zip(unit, lims, strict=True) if u != 0.0))
+    big, unit, m = _ray_norm(vals, lims, 2.0)
     if big * m <= 1.0:
         return (v_x + 0.0, v_y + 0.0, omega + 0.0), []
     fast = (unit[0] / m + 0.0, unit[1] / m + 0.0, unit[2] / m + 0.0)  # on the fast surface
@@ -302,19 +300,27 @@ def _ellipsoid_clamp(
     for i, lim in enumerate(lims):
         if lim <= 0.0 and vals[i] != 0.0:
             vals[i], dropped = 0.0, True
-    big = max(abs(v) for v in vals)
-    if big == 0.0:
+    if max(abs(v) for v in vals) == 0.0:
         return (0.0, 0.0, 0.0), names
-    # normalised by the largest value first: 1e308 must not overflow the norm
-    unit = [v / big for v in vals]
-    e = p.exponent
-    terms = (abs(u / lim) ** e for u, lim in zip(unit, lims, strict=True) if u != 0.0)
-    n = sum(terms) ** (1.0 / e)
+    big, unit, n = _ray_norm(vals, lims, p.exponent)
     if big * n <= 1.0 and not dropped:
         return (v_x + 0.0, v_y + 0.0, omega + 0.0), []  # + 0.0 turns -0.0 into 0.0
     if big * n <= 1.0:  # only an axis with limit 0 was dropped
         return (vals[0] + 0.0, vals[1] + 0.0, vals[2] + 0.0), names
     return (unit[0] / n + 0.0, unit[1] / n + 0.0, unit[2] / n + 0.0), names
+
+
+def _ray_norm(
+    vals: Sequence[float], lims: Sequence[float], e: float
+) -> tuple[float, list[float], float]:
+    """``(big, unit, n)``: the command ``vals`` = ``big · unit`` with ``max |unit| = 1``
+    (normalised first: 1e308 must not overflow the norm), and the envelope norm of ``unit``,
+    ``(Σ |u/lim|^e)^(1/e)`` over its non-zero axes; the command is inside if ``big · n ≤ 1``
+    and ``unit / n`` is its point on the surface."""
+    big = max(abs(v) for v in vals)
+    unit = [v / big for v in vals]
+    s = sum(abs(u / lim) ** e for u, lim in zip(unit, lims, strict=True) if u != 0.0)
+    return big, unit, (math.sqrt(s) if e == 2.0 else s ** (1.0 / e))
 
 
 def _is_finite_number(v: object) -> bool:
