@@ -10,9 +10,10 @@ from these numbers (docs/operations.md, Commands).
 
 ``--surface``: instead, the most demanding commands the shipped filter accepts — the 26
 directions of the cube (axes, edges, corners; each axis in units of its limit) scaled onto
-the shipped ``cmd_limits`` ellipsoid — each checked against the acceptance rule of
+the shipped ``cmd_limits`` ellipsoid — each checked per axis with the tolerance of
 ``nao-walk experiment speed``: no fall and every commanded axis within 10 % (an axis
-commanded 0 within 0.01 m/s or 0.05 rad/s). The turning rate is the least-squares slope of
+commanded 0 within 0.01 m/s or 0.05 rad/s). Per axis, not the experiment's translation
+norm: a combined command must also turn at its rate. The turning rate is the least-squares slope of
 the yaw over the second half (its end points alone swing ±5 % with the step phase in a 4 s
 window).
 """
@@ -94,14 +95,17 @@ def surface_commands(
 
 
 def tracks(cmd: tuple[float, float, float], got: tuple[float, float, float]) -> bool:
-    """The speed experiment's rule per axis: within 10 %, or near 0 when commanded 0."""
+    """Every axis within the speed experiment's tolerance (10 %), or near 0 when commanded
+    0 — per axis (the experiment's norm over the translation would not see the turning)."""
+    from walk_control.experiments.speed import TOLERANCE
+
     for c, a, zero_tol in zip(cmd, got, (0.01, 0.01, 0.05), strict=True):
         if not math.isfinite(a):
             return False
         if c == 0.0:
             if abs(a) > zero_tol:
                 return False
-        elif abs(a - c) > 0.1 * abs(c):
+        elif abs(a - c) > TOLERANCE * abs(c):
             return False
     return True
 
