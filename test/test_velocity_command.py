@@ -238,7 +238,7 @@ def test_warnings_after_time_goes_back_and_kept_command_after_timeout() -> None:
 def test_envelope_surface_points_and_tracking_rule() -> None:
     """The envelope tool's surface: 26 cube directions on the shipped envelope (each passes
     the filter unchanged, and 1 % more along it is clamped), plus the fast region's own
-    forward points; the tracking rule is the speed experiment's."""
+    forward points; the tracking rule is per axis with the speed experiment's tolerance."""
     from walk_control.tools.envelope import surface_commands, tracks
 
     p = VelocityCommandParams.from_file()
