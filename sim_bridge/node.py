@@ -551,16 +551,19 @@ class SimBridgeNode(LeanNode):
             if ns < 0 or (self.started and ns > self.tick_ns + 2 * self.dt_ns):
                 self.counts["future_commands" if ns > 0 else "stale_commands"] += 1
                 return
+            if not targets:  # malformed (None) or empty: commands nothing, not a sign of life
+                if targets is not None:
+                    self._command_problem(targets)  # counted
+                return
             self._last_cmd_wall = time.monotonic()
             if self._holding:
                 self._holding = False
                 self.get_logger().info("joint commands back: the walk drives the robot again")
-            if targets:
-                if self.started and ns < self.tick_ns:  # its deadline has passed
-                    self._late_arrival(ns, targets)
-                else:
-                    self.late.known(ns // self.dt_ns, targets)
-                    self._apply_targets(targets)
+            if self.started and ns < self.tick_ns:  # its deadline has passed
+                self._late_arrival(ns, targets)
+            else:
+                self.late.known(ns // self.dt_ns, targets)
+                self._apply_targets(targets)
             return
         if not self.started:
             return
@@ -579,9 +582,8 @@ class SimBridgeNode(LeanNode):
             self.counts["rejected_commands"] += 1
             self.log.warning("rejected", f"command for tick {self.obs.tick} rejected: {problem}")
             return
-        if targets:
-            self.late.known(self.obs.tick, targets)
-            self._apply_targets(targets)
+        self.late.known(self.obs.tick, targets)
+        self._apply_targets(targets)
         self._step(None)
 
     def _late_arrival(self, ns: int, targets: dict[str, float]) -> None:
@@ -628,6 +630,9 @@ class SimBridgeNode(LeanNode):
         among zeros, clamped and applied, toppled it)."""
         if targets is None:
             return "names and positions differ in length"
+        if not targets:  # no joint at all: not a command (a forged empty one stepped the walk)
+            self.world.command_filter.counters.malformed += 1
+            return "no joint names"
         limits = self.world.command_filter.limits
         for name, value in targets.items():
             if name not in limits:

@@ -412,7 +412,8 @@ def _takeover_reply(i: int, k: int) -> Any:
     return String(data=(*BAD_JSON, forged)[i % (len(BAD_JSON) + 1)])
 
 
-MAKERS = {
+MAKERS = {  # /joint_commands first: its forged commands race the walk's for the same tick
+    "/joint_commands": _command,
     "/joint_states": _joint_state,
     "/imu": _imu,
     "/fsr/raw": _fsr,
@@ -423,7 +424,6 @@ MAKERS = {
     "/walk/controller_state": _state,
     "/walk/step_modification": lambda i, k: _path(i, k, modification=True),
     "/cmd_vel": _twist,
-    "/joint_commands": _command,
     "/sim/reset": _reset,
     "/sim/obstacle": _obstacle,
     "/sim/push": _push,
@@ -484,7 +484,11 @@ def test_fuzz_every_input_topic_of_the_walking_graph(tmp_path: Path) -> None:
         assert "Traceback" not in text, f"{log.name}: {text[text.find('Traceback') :][:2000]}"
     # the robot walked on: the bridge's sim time (the collector in this loaded process may
     # not have taken the last messages before the graph stopped)
-    bridge_t = float(fz.diagnostics.get("sim_bridge", {}).get("time", "nan"))
+    bridge = fz.diagnostics.get("sim_bridge", {})
+    # every tick stepped on the walk's own command: a forged one with the tick's stamp (an
+    # empty JointState stepped 24-28 ticks per run, the walk's command then came late) never
+    assert int(bridge.get("late_commands", "0")) == 0, bridge
+    bridge_t = float(bridge.get("time", "nan"))
     print(f"bridge sim time {bridge_t:.2f} s, collected {rep['duration_s']:.2f} s")
     assert not rep["fell"] and bridge_t >= WALK_S - 0.5
     # the walk's joint commands: finite, inside the joint limits, every joint

@@ -169,23 +169,24 @@ BAD = [
     (["LKneePitch", "HeadYaw"], [3.0, -3.0]),  # both out of limits (within ±2π: clamped)
     (["LHipYawPitch", "RHipYawPitch"], [-0.3, -0.1]),  # mismatched shared motor
     (["LKneePitch", "RKneePitch"], [1.0]),  # malformed
+    ([], []),  # empty: commands nothing (a forged one must not step a walk's tick)
 ]
 
 
 def test_node_bad_commands_rejected_clamped_counted(ros) -> None:
     """Each bad command kind sent over /joint_commands is rejected or clamped and counted:
-    unknown names, NaN/inf and a length mismatch are not used and do not step (the tick is
-    re-published for a usable one); out-of-limit values are clamped, a mismatched shared
-    hip motor resolved, and those steps."""
+    unknown names, NaN/inf, a length mismatch and no joint at all are not used and do not
+    step (the tick is re-published for a usable one); out-of-limit values are clamped, a
+    mismatched shared hip motor resolved, and those steps."""
     executor, add = ros
     bridge = add(_bridge({}, MockWorld))
-    commander = add(Commander(lambda k: BAD[k] if k < len(BAD) else ([], [])))
+    commander = add(Commander(lambda k: BAD[k] if k < len(BAD) else (["HeadPitch"], [0.0])))
     _spin_until(executor, lambda: bridge.obs.tick >= len(BAD) + 2, 20.0)
     c = bridge.counters()
     print(c)
     assert c["cmd_unknown"] == 1 and c["cmd_non_finite"] == 2 and c["cmd_clamped"] == 2
-    assert c["cmd_hip_mismatch"] == 1 and c["cmd_malformed"] == 1
-    assert c["rejected_commands"] == 4 and c["timeouts"] >= 4  # re-published for a good one
+    assert c["cmd_hip_mismatch"] == 1 and c["cmd_malformed"] == 2
+    assert c["rejected_commands"] == 5 and c["timeouts"] >= 5  # re-published for a good one
     limits = bridge.world.joint_limits
     for msg in commander.states:
         for name, q in zip(msg.name, msg.position, strict=True):
