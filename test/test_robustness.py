@@ -209,6 +209,63 @@ def test_epoch_gates_restarts_and_the_stamp_window_protects_the_synchroniser(ech
     assert spin_until(executor, lambda: node.out[-1] == 0) and node.restarted == [0]
 
 
+class SimTimeEcho(Echo):
+    """:class:`Echo` on sim time (``/clock``)."""
+
+    def __init__(self) -> None:
+        LockstepNode.__init__(
+            self, "echo", parameter_overrides=[Parameter("use_sim_time", value=True)]
+        )
+        self.out, self.falls, self.restarted = [], [], []
+        self.listen([Input("/a", PointStamped, restart=True), Input("/b", PointStamped)], dt=0.01)
+
+
+@pytest.mark.parametrize("mode", ["realtime", "lockstep"])
+def test_a_stall_of_more_than_the_stamp_window_in_real_time_is_a_skipped_stretch(
+    ros, mode: str
+) -> None:
+    """Real time: inputs 30 ticks after the last computed one that agree with the sim clock
+    (the node's inputs stalled while the bridge went on) are computed at once, not rejected
+    for 2 s until a resync; a stamp beyond the clock still is. Lockstep: the same jump is
+    rejected (nothing legitimate runs 20 ticks ahead there)."""
+    from rosgraph_msgs.msg import Clock
+
+    from walk_control.nodes.wire.stamps import ns_to_time
+
+    executor, add = ros
+    node = add(SimTimeEcho())
+    drv = add(Node("driver"))
+    pubs = {t: drv.create_publisher(PointStamped, t, LOCKSTEP_QOS) for t in ("/a", "/b")}
+    clock = drv.create_publisher(Clock, "/clock", LOCKSTEP_QOS)
+    epoch = drv.create_publisher(Header, "/sim/epoch", LATCHED_QOS)
+    assert spin_until(executor, lambda: all(p.get_subscription_count() for p in pubs.values()))
+    assert spin_until(executor, lambda: clock.get_subscription_count() > 0)
+    epoch.publish(epoch_msg(SimEpoch(3, False, 0, mode)))
+    assert spin_until(executor, lambda: node.epoch_mode == mode)
+
+    def tick(k: int) -> None:
+        clock.publish(Clock(clock=ns_to_time(k * TICK_NS)))
+        assert spin_until(executor, lambda: node.get_clock().now().nanoseconds == k * TICK_NS)
+        for p in pubs.values():
+            p.publish(_point(k * TICK_NS))
+
+    for k in range(5):
+        tick(k)
+        assert spin_until(executor, lambda k=k: len(node.out) == k + 1)
+    for k in range(5, 35):  # the clock goes on, the inputs stall (ticks 5..33 never come)
+        clock.publish(Clock(clock=ns_to_time(k * TICK_NS)))
+    tick(35)
+    if mode == "realtime":
+        assert spin_until(executor, lambda: node.out[-1] == 35 * TICK_NS)
+        assert node.counters["skipped_ahead"] == 2  # /a and /b of tick 35
+        pubs["/b"].publish(_point(80 * TICK_NS))  # not now by the clock: rejected
+        assert spin_until(executor, lambda: node.counters["stamp_future"] == 1)
+    else:
+        assert spin_until(executor, lambda: node.counters["stamp_future"] == 2)
+        assert node.out[-1] == 4 * TICK_NS and node.counters["skipped_ahead"] == 0
+    assert node.counters["resyncs"] == 0 and node.counters["restarts"] == 0
+
+
 def test_fall_reported_once_and_cleared_by_a_new_epoch(echo) -> None:
     """A fallen epoch sets ``fallen`` and calls on_fall once (repeats ignored, bad epoch
     messages counted); the next run clears it."""

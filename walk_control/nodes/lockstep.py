@@ -161,7 +161,8 @@ class LockstepNode(LeanNode):
     WAIT_CHECK_PERIOD = 0.02
     #: an input stamped more than this many ticks after the reference (the last computed tick,
     #: or the node's sim clock if newer) is rejected before it enters the synchroniser
-    #: (``stamp_future``): in lockstep nothing legitimate is more than 2 ticks ahead
+    #: (``stamp_future``): in lockstep nothing legitimate is more than 2 ticks ahead; in real
+    #: time one that agrees with the node's sim clock is taken (``skipped_ahead``)
     STAMP_WINDOW_TICKS = 20
     #: [s wall] an incomplete tick waiting this long for a required input names the missing
     #: topic and its producer in the log and on ``/diagnostics`` (liveness)
@@ -218,6 +219,7 @@ class LockstepNode(LeanNode):
                 "input_stalls",
                 "falls",
                 "resyncs",
+                "skipped_ahead",
                 "takeovers",
                 "join_refused",
                 "takeover_timeouts",
@@ -440,6 +442,21 @@ class LockstepNode(LeanNode):
         if ref is not None and ns > ref + self.STAMP_WINDOW_TICKS * self.dt_ns:
             if self.join is None and self._matches_clock(ns):
                 return True  # just started while the walk runs: the sim clock says it is now
+            gap_s = (ns - ref) * 1e-9
+            if self.epoch_mode == "realtime" and gap_s <= self.RESYNC_AFTER:
+                if self._matches_clock(ns):
+                    # real time went on while this node's inputs stalled (a hiccup of more
+                    # than 20 ticks): the sim clock says it is now, so the jump is a skipped
+                    # stretch as a shorter one is — not 2 s of rejected inputs until the
+                    # resync (docs/operations.md); a longer outage takes the resync below
+                    self.counters["skipped_ahead"] += 1
+                    self.log.warning(
+                        "skipped_ahead",
+                        f"{topic}: {gap_s:.3f} s of real time passed since tick "
+                        f"{ref * 1e-9:.3f} s without a computed tick: continuing at "
+                        f"{ns * 1e-9:.3f} s",
+                    )
+                    return True
             # a node that computed nothing for RESYNC_AFTER wall seconds while its restart
             # topic kept coming ahead (real time: a producer was away while the bridge went
             # on) takes the new time; forged stamps cannot do it while the chain runs
