@@ -86,6 +86,26 @@ class ViewerProcess:
         return int(self.proc.returncode)
 
 
+def _wait_viewer_in_graph(domain: int, timeout: float) -> None:
+    """Until the viewer's ``/joint_states`` subscription is in the DDS graph of ``domain``."""
+    import rclpy
+    from rclpy.context import Context
+
+    context = Context()
+    rclpy.init(args=[], context=context, domain_id=domain)
+    try:
+        node = rclpy.create_node("viewer_probe", context=context)
+        t0 = time.monotonic()
+        while time.monotonic() - t0 < timeout:
+            subs = node.get_subscriptions_info_by_topic("/joint_states")
+            if any(i.node_name == "walk_viewer" for i in subs):
+                return
+            time.sleep(0.1)
+        raise AssertionError(f"the viewer's subscriptions did not appear within {timeout} s")
+    finally:
+        context.try_shutdown()
+
+
 @dataclass
 class LiveRun:
     viewer: ViewerProcess
@@ -102,6 +122,7 @@ def live_run(tmp_path_factory: pytest.TempPathFactory):
     out = tmp_path_factory.mktemp("viewer")
     viewer = ViewerProcess(["--domain-id", str(DOMAIN)])
     viewer.wait_url(120)
+    _wait_viewer_in_graph(DOMAIN, 60)  # a walk started before it is known would be half seen
     t0 = time.monotonic()
     res = record_walk(
         [Segment("stand", 0.5, (0.0, 0.0, 0.0)), Segment("walk", 3.5, (0.1, 0.0, 0.0))],
@@ -345,9 +366,17 @@ def _slider_moves_robot(b: Browser, key: str) -> float:
     move [m]."""
     from selenium.webdriver.common.keys import Keys
 
+    def where(thumb: object) -> str:  # the slider's state, for the failure message
+        return ", ".join(
+            f"{a} {thumb.get_attribute(a)}"  # type: ignore[attr-defined]
+            for a in ("aria-valuemin", "aria-valuenow", "aria-valuemax")
+        )
+
     before = b.world_matrix(SHIN)
     assert before is not None
-    b.press(b.slider("Time [s]"), getattr(Keys, key))
+    thumb = b.slider("Time [s]")
+    at_first = where(thumb)
+    b.press(thumb, getattr(Keys, key))
     t0 = time.monotonic()
     while time.monotonic() - t0 < 60:
         after = b.world_matrix(SHIN)
@@ -356,7 +385,11 @@ def _slider_moves_robot(b: Browser, key: str) -> float:
         if move > 0.01:
             return move
         time.sleep(0.5)
-    raise AssertionError(f"the robot did not move after {key} on the time slider")
+    text = b.js("return document.body.innerText;")
+    raise AssertionError(
+        f"the robot did not move after {key} on the time slider (slider before: {at_first}; "
+        f"after: {where(b.slider('Time [s]'))}); the page says:\n{text}"
+    )
 
 
 @pytest.fixture(scope="module")
