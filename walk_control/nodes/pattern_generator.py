@@ -46,6 +46,7 @@ from __future__ import annotations
 
 import bisect
 import dataclasses
+import math
 from collections.abc import Mapping
 from dataclasses import dataclass, field
 from typing import Any, ClassVar
@@ -322,6 +323,16 @@ class PatternGeneratorNode(LockstepNode):
             self._on_cmd(msg.twist)
             return
         self.counters["cmd_received"] += 1
+        tw = msg.twist
+        if not all(math.isfinite(v) for v in (tw.linear.x, tw.linear.y, tw.angular.z)):
+            # rejected on arrival (counted and logged by the filter, which keeps its command):
+            # queued, it would count as the command of its tick — a forged one stamped ahead
+            # ended the wait for the real ones (wait_for_commands) and the walk depended on
+            # the load (docs/contracts.md, Rejection rules)
+            self.filter.update(self._t_filter, tw.linear.x, tw.linear.y, tw.angular.z)
+            return
+        if not self._stamp_ok("/cmd_vel", ns):
+            return  # negative, or more than STAMP_WINDOW_TICKS ahead (counted, logged)
         if self._last_planned_ns is not None and ns <= self._last_planned_ns:
             self.counters["cmd_late"] += 1  # its tick is already planned: applies next tick
         self._cmd_seq += 1

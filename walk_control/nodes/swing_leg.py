@@ -63,6 +63,7 @@ from walk_control.nodes.common import (
 from walk_control.nodes.lockstep import Input, LockstepNode, Outputs
 from walk_control.nodes.wire.cdr import path_msg_cdr
 from walk_control.nodes.wire.controller_state import (
+    check_controller_state,
     controller_error_from_msg,
     controller_footstep_from_msg,
     controller_imu_com_from_msg,
@@ -110,7 +111,7 @@ class SwingLegNode(LockstepNode):
                 "/walk/controller_state",
                 JointState,
                 wrap=joint_state_from_cdr,  # typed inputs read from their bytes (wire.decode)
-                check=_check_state,
+                check=check_controller_state,
                 bad="bad_controller_state",
             ),
             Input(
@@ -294,10 +295,6 @@ class SwingLegNode(LockstepNode):
                 path_msg_cdr(modifications_to_path(mods, self.dt, ns_to_time(stamp_ns), retimes)),
             ),
         ]
-
-
-def _check_state(msg: JointState) -> None:
-    controller_error_from_msg(msg)  # ValueError
 
 
 NODE_CLASS = SwingLegNode

@@ -23,6 +23,7 @@ from walk_control.nodes.wire.ranges import MAX_COM_SPEED, MAX_CONTROL_ERROR, WOR
 
 __all__ = [
     "CONTROLLER_STATE_NAMES",
+    "check_controller_state",
     "controller_error_from_msg",
     "controller_footstep_from_msg",
     "controller_imu_com_from_msg",
@@ -114,6 +115,22 @@ def controller_error_from_msg(msg: JointState) -> tuple[np.ndarray, np.ndarray]:
     if not (np.abs(x[[0, 2]]) <= WORLD_EXTENT).all() or not (np.abs(x[1]) <= MAX_COM_SPEED).all():
         raise ValueError("controller_state: x̂_(k+1) outside the physical range")
     return e, x
+
+
+def check_controller_state(msg: JointState) -> None:
+    """The contract check of a received controller state (docs/contracts.md, Rejection
+    rules): every name of :data:`CONTROLLER_STATE_NAMES` in its order (the controller writes
+    them all, NaN where not measured), ``e_k`` / ``x̂_{k+1}`` finite and in range, a footstep
+    well formed; ``ValueError`` otherwise. A message with names missing and zeros elsewhere
+    passed the range checks: a forged all-zero state then put the swing leg's CoM target at
+    the origin (0.18 m behind the robot, which walked on a forged CoM target)."""
+    if tuple(msg.name) != CONTROLLER_STATE_NAMES:
+        raise ValueError(
+            f"controller_state: {len(msg.name)} names, not the {len(CONTROLLER_STATE_NAMES)} "
+            "of the contract in their order"
+        )
+    controller_error_from_msg(msg)
+    controller_footstep_from_msg(msg)
 
 
 def controller_takeover_from_msg(msg: JointState) -> tuple[np.ndarray, np.ndarray]:
