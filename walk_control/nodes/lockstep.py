@@ -176,8 +176,15 @@ class LockstepNode(LeanNode):
     #: [s wall] period of the look at who publishes each flowing input (liveness names them;
     #: a lockstep wait lasts while one of them is there)
     PRODUCER_LOOK_PERIOD = 2.0
-    #: [s wall] how long a malformed message waits for the real one of its tick
+    #: [s wall] how long a malformed message waits for the real one of its tick (from its
+    #: first arrival: more malformed ones of that tick and topic do not renew the wait)
     BAD_GRACE = 0.1
+    #: [s wall] the same in lockstep (``/sim/epoch`` says so): a loaded machine delays the
+    #: real message by more than BAD_GRACE (a producer descheduled for 0.5 s: a forged
+    #: message was used and the same seed gave another walk) — nothing moves while a tick
+    #: waits, so waiting costs wall time only; a real producer that sends a malformed message
+    #: costs its tick this long (docs/operations.md, Fuzzing)
+    BAD_GRACE_LOCKSTEP = 2.0
     #: [s wall] computing nothing this long, a node takes the time of its restart topic
     RESYNC_AFTER = 2.0
     #: [ns] a first tick this long after the run's start: the node joins a running walk (in
@@ -527,17 +534,20 @@ class LockstepNode(LeanNode):
         self._accept(i, ns, msg)
 
     def _hold_bad(self, i: Input, ns: int, msg: Any, reason: str) -> None:
-        """A message failing its contract check waits :attr:`BAD_GRACE` wall seconds for the
-        real one of its tick (which then replaces it: the bad one is counted as rejected);
+        """A message failing its contract check waits :attr:`BAD_GRACE` wall seconds
+        (:attr:`BAD_GRACE_LOCKSTEP` in lockstep) from the first malformed one of its tick and
+        topic for the real one (which then replaces it: the bad one is counted as rejected);
         only if none comes is it passed on, for the node's compute to count and hold."""
         last = self.sync.last_fired
         if not i.previous and last is not None and ns <= last:
             self._reject(i, reason)  # its tick is computed already
             return
         key = (ns, i.topic)
+        since = time.monotonic()
         if key in self._held_bad:
             self._reject(i, self._held_bad[key][2])  # the older malformed one
-        self._held_bad[key] = (msg, time.monotonic(), reason, i)
+            since = self._held_bad[key][1]  # the wait runs from the first one
+        self._held_bad[key] = (msg, since, reason, i)
         while len(self._held_bad) > 20:
             oldest = min(self._held_bad)
             _, _, why, j = self._held_bad.pop(oldest)
@@ -563,7 +573,8 @@ class LockstepNode(LeanNode):
         for ns, topic in self._held_bad:
             held.setdefault(ns, set()).add(topic)
         complete = {ns for ns, topics in held.items() if set(self.sync.required) <= topics}
-        for key in [k for k, v in self._held_bad.items() if now - v[1] > self.BAD_GRACE]:
+        grace = self.BAD_GRACE_LOCKSTEP if self.epoch_mode == "lockstep" else self.BAD_GRACE
+        for key in [k for k, v in self._held_bad.items() if now - v[1] > grace]:
             ns = key[0]
             msg, _, reason, i = self._held_bad[key]
             if not i.previous and last is not None and ns <= last:

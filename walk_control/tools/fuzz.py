@@ -24,7 +24,9 @@ import json
 import math
 import os
 import re
-from collections.abc import Sequence
+import signal
+import threading
+from collections.abc import Callable, Sequence
 from dataclasses import dataclass
 from pathlib import Path
 from typing import Any
@@ -94,6 +96,8 @@ class Fuzzer:
         self.start_tick = start_tick
         self._fuzzed = (start_tick or 0) - 1  # the newest tick fuzzed
         self.record = WalkRecord(n) if record else None
+        self.on_tick: Callable[[int], None] | None = None  # called per new tick, before fuzzing
+        self.stalls = 0
         n.create_subscription(JointState, "/joint_states", self._on_tick, LOCKSTEP_QOS)
         n.create_subscription(JointState, "/joint_commands", self._on_command, LOCKSTEP_QOS)
         for topic in ("/diagnostics", "/sim/diagnostics"):
@@ -114,6 +118,8 @@ class Fuzzer:
         if k <= self.k:  # a re-published tick
             return
         self.k = k
+        if self.on_tick is not None:
+            self.on_tick(k)
         self._fuzz()
 
     def _fuzz(self) -> None:
@@ -530,8 +536,12 @@ class WalkRecord:
         if topic == "/joint_commands":
             self.commands.setdefault(ns, np.array(msg.position, dtype=float))
 
-    def as_json(self) -> dict[str, dict[str, list[str]]]:
-        return {t: {str(k): sorted(v) for k, v in d.items()} for t, d in self.digests.items()}
+    def as_json(self) -> dict[str, dict[str, Any]]:
+        out: dict[str, dict[str, Any]] = {
+            t: {str(k): sorted(v) for k, v in d.items()} for t, d in self.digests.items()
+        }
+        out["commands"] = {str(k): v.tolist() for k, v in self.commands.items()}
+        return out
 
 
 @dataclass
@@ -578,17 +588,34 @@ def run_walk(
     seed: int = 0,
     domain_id: int | None = None,
     stall_timeout: float = 120.0,
+    stall: tuple[str, float, int] | None = None,
 ) -> tuple[Any, Fuzzer]:
     """1 s stand, then 0.1 m/s forward for ``walk_s - 1`` s through the lockstep graph
-    (processes) with the fuzzer in the driving process (silent if not ``fuzz``)."""
+    (processes) with the fuzzer in the driving process (silent if not ``fuzz``).
+
+    ``stall`` ``(node, seconds, every)``: from tick 100 on, at every ``every``-th tick the
+    fuzzer sees, the node's process is stopped (SIGSTOP) for ``seconds`` wall — a loaded
+    machine that descheduled it: its messages of that tick come late."""
     from walk_control.tools.demo_graph import run_profile_on_graph
     from walk_control.tools.walk_report import Segment
 
     fuzzers: list[Fuzzer] = []
 
     def extra(context: Any, graph: Any) -> list[Any]:
-        fuzzers.append(Fuzzer(context, START_TICK if fuzz else None, record=record))
-        return [fuzzers[0].node]
+        fz = Fuzzer(context, START_TICK if fuzz else None, record=record)
+        fuzzers.append(fz)
+        if stall is not None:
+            name, seconds, every = stall
+
+            def on_tick(k: int) -> None:
+                if k >= 100 and k % every == 0:
+                    pid = graph._procs[name].pid
+                    os.kill(pid, signal.SIGSTOP)
+                    threading.Timer(seconds, os.kill, (pid, signal.SIGCONT)).start()
+                    fz.stalls += 1
+
+            fz.on_tick = on_tick
+        return [fz.node]
 
     segments = (Segment("stand", 1.0, (0, 0, 0)), Segment("fwd", walk_s - 1.0, (0.1, 0, 0)))
     run = run_profile_on_graph(
@@ -619,6 +646,14 @@ def log_lines_of_tick(logs: Path, node: str, stamp_ns: int, around: int = 2) -> 
     return out
 
 
+def _load_record(path: Path) -> WalkRecord:
+    rec = WalkRecord.__new__(WalkRecord)
+    data = json.loads(path.read_text())
+    rec.commands = {int(k): np.array(v) for k, v in data.pop("commands", {}).items()}
+    rec.digests = {t: {int(k): set(v) for k, v in d.items()} for t, d in data.items()}
+    return rec
+
+
 def main(argv: Sequence[str] | None = None) -> int:
     ap = argparse.ArgumentParser(
         description=__doc__, formatter_class=argparse.RawTextHelpFormatter
@@ -627,21 +662,33 @@ def main(argv: Sequence[str] | None = None) -> int:
     ap.add_argument("--seed", type=int, default=0)
     ap.add_argument("--out", type=Path, default=Path("/tmp/fuzz-influence"))
     ap.add_argument("--clean", type=Path, help="a clean run's record.json (not run again)")
+    ap.add_argument(
+        "--stall",
+        metavar="NODE:SECONDS:EVERY",
+        help="stop NODE's process for SECONDS wall at every EVERY-th tick from tick 100 on",
+    )
+    ap.add_argument("--arms", default="clean,fuzzed", help="clean,fuzzed | fuzzed | clean")
     args = ap.parse_args(argv)
     domain = int(os.environ.get("ROS_DOMAIN_ID", "120"))
     records: dict[str, WalkRecord] = {}
-    ap_arms = ("clean", "clean2") if os.environ.get("FUZZ_TWO_CLEAN") else ("clean", "fuzzed")
-    for arm in ap_arms:
+    stall = None
+    if args.stall:
+        name, sec, every = args.stall.split(":")
+        stall = (name, float(sec), int(every))
+    arms = tuple(args.arms.split(","))
+    for arm in arms:
         out = args.out / arm
         if arm == "clean" and args.clean is not None:
-            rec = WalkRecord.__new__(WalkRecord)
-            data = json.loads(args.clean.read_text())
-            rec.digests = {t: {int(k): set(v) for k, v in d.items()} for t, d in data.items()}
-            rec.commands = {}
-            records[arm] = rec
+            records[arm] = _load_record(args.clean)
             continue
         run, fz = run_walk(
-            out, args.walk, fuzz=arm == "fuzzed", record=True, seed=args.seed, domain_id=domain
+            out,
+            args.walk,
+            fuzz=arm == "fuzzed",
+            record=True,
+            seed=args.seed,
+            domain_id=domain,
+            stall=stall,
         )
         assert fz.record is not None
         records[arm] = fz.record
@@ -653,12 +700,18 @@ def main(argv: Sequence[str] | None = None) -> int:
         bridge = fz.diagnostics.get("sim_bridge", {})
         print(
             f"[{arm}] fell={run.report['fell']} sim {float(bridge.get('time', 'nan')):.2f} s, "
-            f"wall {run.report['wall_time_s']:.0f} s, sent {sum(fz.sent.values())}"
+            f"wall {run.report['wall_time_s']:.0f} s, sent {sum(fz.sent.values())}, "
+            f"stalls {fz.stalls}"
         )
         for name, values in sorted(fz.diagnostics.items()):
             shown = {k: v for k, v in values.items() if v not in ("0", "0.0") and "ms" not in k}
             print(f"  {name}: {shown}")
-    inf = compare(records[ap_arms[0]], records[ap_arms[1]])
+    if args.clean is not None and "clean" not in arms:
+        arms = ("clean", *arms)
+        records["clean"] = _load_record(args.clean)
+    if len(arms) < 2:
+        return 0
+    inf = compare(records[arms[0]], records[arms[1]])
     print("stamps compared / differing per topic:")
     for topic, _ in CHAIN:
         print(f"  {topic}: {inf.compared[topic]} / {len(inf.differing[topic])}")
