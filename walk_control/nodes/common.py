@@ -58,6 +58,7 @@ from walk_control.nodes.sync import StampSynchronizer
 
 __all__ = [
     "LATCHED_QOS",
+    "LOCKSTEP_INPUT_QOS",
     "LOCKSTEP_QOS",
     "READY_MARKER",
     "RELIABLE_QOS",
@@ -85,6 +86,18 @@ SENSOR_QOS: QoSProfile = qos_profile_sensor_data
 LOCKSTEP_QOS = QoSProfile(
     history=HistoryPolicy.KEEP_LAST,
     depth=10,
+    reliability=ReliabilityPolicy.RELIABLE,
+    durability=DurabilityPolicy.VOLATILE,
+)
+
+#: The readers of a lockstep node's inputs (LockstepNode): LOCKSTEP_QOS with keep last 100.
+#: A burst of malformed messages on a topic (the fuzz test's: ~40 at once when the fuzzer fell
+#: behind) pushed the real message of a tick out of a 10-deep reader queue before the node
+#: took it: the tick waited LATE_WAIT_TIMEOUT (10 s) and went on without it (docs/operations.md,
+#: Fuzzing). Matches every LOCKSTEP_QOS publisher (depth is not part of QoS matching).
+LOCKSTEP_INPUT_QOS = QoSProfile(
+    history=HistoryPolicy.KEEP_LAST,
+    depth=100,
     reliability=ReliabilityPolicy.RELIABLE,
     durability=DurabilityPolicy.VOLATILE,
 )

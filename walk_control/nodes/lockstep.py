@@ -51,7 +51,7 @@ from walk_control import trace
 from walk_control.core.params import ParameterError
 from walk_control.nodes.common import (
     LATCHED_QOS,
-    LOCKSTEP_QOS,
+    LOCKSTEP_INPUT_QOS,
     RELIABLE_QOS,
     RateLimitedLogger,
     declare_dataclass_parameters,
@@ -396,11 +396,11 @@ class LockstepNode(LeanNode):
     def _subscribe(self, i: Input) -> None:
         if i.wrap is not None:
             self.create_subscription(
-                i.msg_type, i.topic, lambda m: self._on_raw(i, m), LOCKSTEP_QOS, raw=True
+                i.msg_type, i.topic, lambda m: self._on_raw(i, m), LOCKSTEP_INPUT_QOS, raw=True
             )
         else:
             self.create_subscription(
-                i.msg_type, i.topic, lambda m: self._on_input(i, m), LOCKSTEP_QOS
+                i.msg_type, i.topic, lambda m: self._on_input(i, m), LOCKSTEP_INPUT_QOS
             )
 
     def mark_received(self, topic: str) -> None:
