@@ -6,7 +6,9 @@ wrong-length arrays, unknown joint names, zero and non-unit quaternions, stamps 
 the future and at zero, malformed JSON on the ``/sim/*`` topics, huge strings) — at least
 ``TARGET`` per topic. Checked (contracts.md, Rejection rules): no node dies or logs a
 traceback, no non-finite or out-of-limit value reaches ``/joint_commands`` from the walk, the
-rejections are counted in ``/diagnostics``, and the robot does not fall.
+rejections are counted in ``/diagnostics``, the robot does not fall — and the walk is the
+same walk as without the fuzzer (the same seed, run first): no forged message changed any
+message the walk published (docs/operations.md, Fuzzing).
 
 The fuzzer is paced by the simulation, not the wall clock: for every tick it sees it sends
 ``PER_TICK`` malformed messages per topic (the ticks it did not see are made up at the next
@@ -24,7 +26,7 @@ from pathlib import Path
 import numpy as np
 import pytest
 
-from walk_control.tools.fuzz import PER_TICK, START_TICK, run_walk
+from walk_control.tools.fuzz import PER_TICK, START_TICK, compare, run_walk
 
 pytestmark = pytest.mark.slow
 
@@ -45,7 +47,11 @@ def test_fuzz_every_input_topic_of_the_walking_graph(tmp_path: Path) -> None:
     from walk_control.core.robot_model import BODY_JOINTS
 
     base = int(os.environ.get("ROS_DOMAIN_ID", "120"))
-    run, fz = run_walk(tmp_path, WALK_S, domain_id=(base + 7) % 200 + 1)
+    domain = (base + 7) % 200 + 1
+    # the same walk (same seed) without the fuzzer: lockstep is deterministic, so every
+    # message of the fuzzed walk must be the same (walk_control.tools.fuzz)
+    _, clean = run_walk(tmp_path / "clean", WALK_S, fuzz=False, record=True, domain_id=domain)
+    run, fz = run_walk(tmp_path / "fuzzed", WALK_S, record=True, domain_id=domain)
     rep = run.report
     print(f"\nsent per topic: {fz.sent}")
     print(
@@ -61,7 +67,7 @@ def test_fuzz_every_input_topic_of_the_walking_graph(tmp_path: Path) -> None:
     assert min(fz.sent.values()) >= need, fz.sent
     # no node died, every one ended cleanly, none logged a traceback
     assert all(ex.clean for ex in run.exits.values()), run.exits
-    for log in (tmp_path / "logs").glob("*.log"):
+    for log in (tmp_path / "fuzzed" / "logs").glob("*.log"):
         text = log.read_text(errors="replace")
         assert "Traceback" not in text, f"{log.name}: {text[text.find('Traceback') :][:2000]}"
     # the robot walked on: the bridge's sim time (the collector in this loaded process may
@@ -73,6 +79,18 @@ def test_fuzz_every_input_topic_of_the_walking_graph(tmp_path: Path) -> None:
     bridge_t = float(bridge.get("time", "nan"))
     print(f"bridge sim time {bridge_t:.2f} s, collected {rep['duration_s']:.2f} s")
     assert not rep["fell"] and bridge_t >= WALK_S - 0.5
+    # no forged message changed the walk: the walk's messages of every tick both records
+    # have are those of the clean run (the first difference names the tick and the topics in
+    # the order of the chain: the first one's producer is the node a forged message reached)
+    assert clean.record is not None and fz.record is not None
+    inf = compare(clean.record, fz.record)
+    print(f"compared per topic: {inf.compared}")
+    assert inf.compared["/joint_commands"] > 200, inf.compared
+    assert inf.first is None, (
+        f"the fuzzed walk differs from the clean one from t = {inf.first[0] * 1e-9:.3f} s on "
+        f"{inf.first[1]} ({ {t: len(v) for t, v in inf.differing.items()} } ticks differ; "
+        f"largest joint command difference {inf.max_command_diff:.3g} rad)"
+    )
     # the walk's joint commands: finite, inside the joint limits, every joint
     limits = NaoKinematics().joint_limits
     assert len(fz.commands) > 200  # those this loaded process received
