@@ -300,6 +300,36 @@ def test_restart_drops_the_old_runs_stamped_commands(graph) -> None:
     assert pg.missing(30_000_000) == ["command"] and pg.missing(20_000_000) == []
 
 
+def test_forged_stamped_commands_do_not_end_the_wait_for_the_real_one(graph) -> None:
+    """A NaN/inf TwistStamped is rejected on arrival and a stamp far ahead (or negative) is
+    rejected: neither is queued, so neither counts as the command of a tick (the fuzz test's
+    forged NaN stamped 100 s ahead ended the wait of every tick: the plan depended on the
+    load)."""
+    executor, make = graph
+    pg, drv = make(cmd_vel_stamped=True, wait_for_commands=True)
+    sent = [(10_000_000, 0.0)]  # the real one of ticks 0 and 1
+    sent += [(30_000_000, math.nan), (100_000_000_000, math.inf), (100_000_000_000, 0.1)]
+    for j, (ns, vx) in enumerate(sent):
+        msg = TwistStamped()
+        msg.header.stamp.sec, msg.header.stamp.nanosec = divmod(ns, 1_000_000_000)
+        msg.twist.linear.x = vx
+        drv.cmd.publish(msg)
+        if j == 0:  # tick 0 computed: the stamp window's reference
+            assert spin_until(executor, lambda: pg.counters["cmd_received"] == 1, 2.0)
+            assert tick(executor, drv, 0)
+    neg = TwistStamped()
+    neg.header.stamp.sec = -5
+    neg.twist.linear.x = 0.1
+    drv.cmd.publish(neg)
+    assert spin_until(executor, lambda: pg.counters["cmd_received"] == 5, 2.0)
+    d = pg.diagnostics()
+    print(d["cmd_rejected"], d["stamp_future"], d["stamp_past"], pg._cmd_queue)
+    assert [e[0] for e in pg._cmd_queue] == [10_000_000] and d["cmd_rejected"] == 2
+    assert d["stamp_future"] == 1 and d["stamp_past"] == 1
+    assert pg.missing(10_000_000) == []
+    assert pg.missing(20_000_000) == ["command"]  # still waits for the real one
+
+
 @pytest.mark.parametrize("in_place", [True, False])
 def test_step_in_place(graph, in_place: bool) -> None:
     """step_in_place=true: a zero /cmd_vel keeps (starts) stepping on the spot (6.5); false:

@@ -292,7 +292,10 @@ def test_conversions_round_trip_and_refusals() -> None:
     clear ValueErrors for unknown frames, missing names and NaN."""
     from walk_control.core.foot_timeline import TimelineError
     from walk_control.core.gait import Side
-    from walk_control.nodes.wire.controller_state import controller_error_from_msg
+    from walk_control.nodes.wire.controller_state import (
+        check_controller_state,
+        controller_error_from_msg,
+    )
     from walk_control.nodes.wire.sensors import tilt_from_imu
     from walk_control.nodes.wire.step_modification import (
         modifications_to_path,
@@ -340,6 +343,14 @@ def test_conversions_round_trip_and_refusals() -> None:
     msg.position = list(msg.position)[: len(msg.name)]
     with pytest.raises(ValueError, match="err_zmp_y"):
         controller_error_from_msg(msg)
+    # the contract check wants every name: a state with the last names missing and zeros
+    # elsewhere passes the range checks of e_k and x̂ (a forged one moved the CoM target)
+    check_controller_state(state_msg(k, x, e))
+    msg = state_msg(k, np.zeros((3, 2)), np.zeros((3, 2)))
+    msg.name, msg.position = list(msg.name)[:-3], [0.0] * (len(msg.name) - 3)
+    controller_error_from_msg(msg)
+    with pytest.raises(ValueError, match="names"):
+        check_controller_state(msg)
     roll, pitch = tilt_from_imu(imu_msg(k, 0.05, -0.1))
     print(f"tilt from the IMU quaternion: roll {roll:.6f}, pitch {pitch:.6f}")
     assert roll == pytest.approx(0.05, abs=1e-12) and pitch == pytest.approx(-0.1, abs=1e-12)

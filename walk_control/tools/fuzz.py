@@ -13,7 +13,10 @@ topics in the order of the chain within a tick: bridge, pattern generator, contr
 leg, IK — the first of them names the node a forged message reached) and the fuzzed run's
 log lines of that tick.
 
-``python -m walk_control.tools.fuzz --walk 8 --out /tmp/fuzz-influence``
+``python -m walk_control.tools.fuzz --walk 8 --out /tmp/fuzz-influence``; ``--stall
+zmp_controller:0.5:20`` stops that node's process for 0.5 s wall at every 20th tick (a loaded
+machine, reproducibly); ``--clean <dir>/clean/record.json --arms fuzzed`` reuses a clean arm;
+``FUZZ_KEEP_RAW=1`` also writes every recorded message (``raw.pkl``: topic, stamp → CDR).
 """
 
 from __future__ import annotations
