@@ -32,6 +32,10 @@ pattern_generator:
     speed_max_step_yaw: [0.5, 0.5, 0.9]      # [rad] (0.89, 0.89, 1.61 rad/s: 1.5 -> 1.51
                                              # both ways, 20 s)
     speed_foot_width: [0.10, 0.10, 0.14]     # [m] lateral distance of the sole origins
+    turn_width_opening: 0.30   # [rad] the stance widens with the per-step opening 2 |w| T above
+    turn_width_gain: 0.20      # this, by 0.2 m per rad (0.116 m at 0.5 rad/s, 0.14 at 0.89), at
+    turn_width_max: 0.14       # most to 0.14 m: with colliding soles 0.5-0.89 rad/s on 0.10 m
+                               # stepped on the other foot and fell (docs/speed.md, Turning)
     max_acc_x: 0.3             # [m/s^2] acceleration limit of the planned velocity
     max_acc_y: 0.2             # [m/s^2]
     max_acc_yaw: 1.0           # [rad/s^2]

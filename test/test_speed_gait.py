@@ -232,3 +232,29 @@ def test_turning_level_keeps_colliding_feet_apart() -> None:
             command_limits=WIDE,
         )
         assert log.fell is falls
+
+
+def test_stance_widens_with_turning_so_colliding_feet_walk_the_filters_limit() -> None:
+    """Closed loop, the sim's soles colliding: at the filter's ``omega`` (0.5 rad/s, the base
+    gait, 0.38 rad per step) the stance that widens with the opening walks; on the fixed
+    0.10 m stance (``turn_width_gain`` 0) the opened heel lands on the other sole and the
+    robot falls (docs/speed.md, Turning). Below the widening's opening nothing changes."""
+    from dataclasses import replace
+
+    from sim_bridge.params import load_sim_params
+    from walk_control.core.velocity_command import VelocityCommandParams
+    from walk_control.walk_loop import run_walk
+
+    wp = load_walk_params()
+    p = wp.pattern
+    omega = VelocityCommandParams.from_file().omega
+    assert p.step_width((0.0, 0.0, omega)) > p.foot_width == p.step_width((0.0, 0.0, 0.3))
+    fixed = replace(wp, pattern=replace(p, turn_width_gain=0.0))
+    assert _steps(p, lambda k: (0.0, 0.0, 0.3), 900) == _steps(
+        fixed.pattern, lambda k: (0.0, 0.0, 0.3), 900
+    )
+    sim = replace(load_sim_params(), foot_collision=True)
+    for params, falls in ((wp, False), (fixed, True)):
+        log = run_walk(lambda t: (0.0, 0.0, omega), 5.0, sim_params=sim, planner_params=params)
+        assert log.fell is falls
+        assert np.allclose(np.asarray(log.cmd), (0.0, 0.0, omega))  # the filter's limit

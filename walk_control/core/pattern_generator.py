@@ -27,7 +27,9 @@ Footstep rule (per step, ``T = T_ss + T_ds``, ``σ = +1`` left / ``−1`` right 
   velocity: steps lengthen first, the cadence rises only where the step length ends. Below the
   base level's limits (0.21 m/s forward with the shipped values) the walk is exactly the base
   gait; the step length is ``v_x T`` of the step's own level, and ``w`` its own width
-  (``speed_foot_width``: a turning level stands wider so the opened heel clears the other sole),
+  (``speed_foot_width``: a turning level stands wider so the opened heel clears the other sole);
+  a step that opens more than ``turn_width_opening`` also widens the stance with its opening
+  (``turn_width_gain``, :meth:`PatternParams.step_width`: one home for a step's width),
 - a zero command makes the next *newly planned* step the closing step (feet side by side at the
   nominal width) with no deceleration limit (5.1, "Stoppen ist jederzeit möglich").
 
@@ -177,6 +179,22 @@ class PatternParams:
             "foot_width for every level)"
         },
     )
+    turn_width_opening: float = field(
+        default=0.30,
+        metadata={
+            "doc": "[rad] per-step opening 2 |ω| T above which the stance widens (turn_width_gain)"
+        },
+    )
+    turn_width_gain: float = field(
+        default=0.0,
+        metadata={
+            "doc": "[m/rad] extra stance width per rad of opening above turn_width_opening "
+            "(0: off), so the opened heel clears the other sole"
+        },
+    )
+    turn_width_max: float = field(
+        default=0.14, metadata={"doc": "[m] the widest stance the widening reaches"}
+    )
     max_acc_x: float = field(
         default=0.3, metadata={"doc": "[m/s²] limit of the planned v_x change"}
     )
@@ -214,8 +232,16 @@ class PatternParams:
             "stop_threshold",
         ):
             require_positive(name, getattr(self, name))
-        for name in ("max_step_x", "max_step_x_backward", "max_step_y", "max_step_yaw"):
+        for name in (
+            "max_step_x",
+            "max_step_x_backward",
+            "max_step_y",
+            "max_step_yaw",
+            "turn_width_opening",
+            "turn_width_gain",
+        ):
             require_nonnegative(name, getattr(self, name))
+        require_positive("turn_width_max", self.turn_width_max)
         if not (self.max_step_yaw < math.pi / 2):
             raise ParameterError(f"max_step_yaw must be < pi/2, got {self.max_step_yaw!r}")
         self._validate_speed_gait()
@@ -305,6 +331,20 @@ class PatternParams:
                 return lvl
         return levels[-1]
 
+    def step_width(self, v: np.ndarray | tuple[float, float, float]) -> float:
+        """Lateral distance ``w`` of the sole origins for a step of planned velocity ``v``:
+        its level's width, widened by ``turn_width_gain`` per rad of the step's opening
+        ``2 |ω| T`` above ``turn_width_opening`` (at most to ``turn_width_max``, never below
+        the level's own width): the opened outer foot turns its inner heel towards the other
+        sole, and on the 0.10 m stance the two overlap from ~0.38 rad on (docs/speed.md,
+        Turning). At or below ``turn_width_opening`` exactly the level's width."""
+        level = self.level_for(v)
+        excess = 2.0 * abs(float(v[2])) * level.period - self.turn_width_opening
+        if self.turn_width_gain <= 0.0 or excess <= 0.0:
+            return level.foot_width
+        widest = max(level.foot_width, self.turn_width_max)
+        return min(widest, level.foot_width + self.turn_width_gain * excess)
+
     @property
     def n_ss(self) -> int:
         return round(self.t_ss / self.dt)
@@ -390,7 +430,7 @@ class PatternGenerator:
         p = self.params
         level = p.level_for(v)
         T = level.period
-        half = level.foot_width / 2  # the step's own width (a turning level may be wider)
+        half = p.step_width(v) / 2  # the step's own width (wider when turning fast)
         swing = stance.side.other
         sigma = int(swing)
         cx, cy, cyaw = _pose_compose(
