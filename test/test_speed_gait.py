@@ -209,8 +209,8 @@ def test_fast_turning_opens_the_outer_foot_on_the_wide_stance() -> None:
 
 def test_turning_level_keeps_colliding_feet_apart() -> None:
     """Closed loop, the sim's soles colliding (``foot_collision``): at 1.5 rad/s the turning
-    level's wide stance walks; the same level on the 0.10 m stance steps on its own foot and
-    falls (docs/speed.md, Turning to 1.5 rad/s)."""
+    level's wide stance walks; the same level on the 0.10 m stance (no widening) steps on its
+    own foot and falls (docs/speed.md, Turning to 1.5 rad/s)."""
     from dataclasses import replace
 
     from sim_bridge.params import load_sim_params
@@ -220,8 +220,11 @@ def test_turning_level_keeps_colliding_feet_apart() -> None:
     sim = replace(load_sim_params(), foot_collision=True)
     wp = load_walk_params()
     n = len(wp.pattern.speed_t_ss)
-    narrow = replace(
-        wp, pattern=replace(wp.pattern, speed_foot_width=(wp.pattern.foot_width,) * n)
+    narrow = replace(  # every level on 0.10 m, and no widening with the opening
+        wp,
+        pattern=replace(
+            wp.pattern, speed_foot_width=(wp.pattern.foot_width,) * n, turn_width_gain=0.0
+        ),
     )
     for params, falls in ((wp, False), (narrow, True)):
         log = run_walk(
