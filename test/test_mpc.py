@@ -3,6 +3,7 @@ constraints, footstep bounds, stance foot, fallbacks, and closed-loop walking on
 
 from __future__ import annotations
 
+import dataclasses
 import math
 from pathlib import Path
 
@@ -410,6 +411,39 @@ def test_state_offset_poses_the_qp_from_the_offset_state_and_integrates_the_mode
     assert res.feet[j, 0] - sch.foot_center[j, 0] < -0.01  # the pushed state steps back
     with pytest.raises(ValueError, match="state_offset"):
         c_off.step(sch, X, V, state_offset=np.full((3, 2), np.nan))
+
+
+def test_jerk_from_model_keeps_the_offset_feet_and_plans_the_jerk_from_the_model() -> None:
+    """``jerk_from_model``: the feet are the offset QP's (as without it); the jerk that drives
+    the model is the QP's posed from ``x̂`` with those feet fixed (a controller without offset
+    whose feet are held there), so the model's predicted ZMP lies in the support of those feet;
+    without an offset nothing changes."""
+    push = (-0.37, 0.0)
+    on = load_mpc_params().replace(jerk_from_model=True)
+    offset = np.array([[0.0, 0.0], list(push), [0.0, 0.0]])
+    c_first, sch, X, V = _pushed_problem()
+    c_on, _, _, _ = _pushed_problem(params=on)
+    x = c_on.state
+    first = c_first.step(sch, X, V, state_offset=offset)
+    res = c_on.step(sch, X, V, state_offset=offset)
+    np.testing.assert_allclose(res.feet, first.feet, atol=1e-9)
+    assert np.abs(res.jerk - first.jerk).max() > 1.0  # a different jerk drives the model
+    A, B = c_on.pred.A, c_on.pred.B
+    np.testing.assert_allclose(res.state_next, A @ x + np.outer(B, res.jerk[0]), atol=1e-12)
+    # the same jerk: the QP from x̂ with every free foot's d^F box shrunk onto those feet
+    c_fix, _, _, _ = _pushed_problem()
+    held = dataclasses.replace(sch, foot_center=first.feet.copy())
+    c_fix.params = c_fix.params.replace(
+        step_forward=1e-9, step_backward=1e-9, step_outward=1e-9, step_inward=1e-9
+    )
+    c_fix._cache.clear()  # the cached geometry holds the d^F boxes
+    fixed = c_fix.step(held, X, V)
+    np.testing.assert_allclose(res.jerk, fixed.jerk, atol=1e-3 * np.abs(fixed.jerk).max())
+    assert c_on.counts["model_failed"] == 0
+    # no offset: one QP, as without the switch
+    c_a, _, _, _ = _pushed_problem(push)
+    c_b, _, _, _ = _pushed_problem(push, params=on)
+    np.testing.assert_array_equal(c_a.step(sch, X, V).jerk, c_b.step(sch, X, V).jerk)
 
 
 def test_stage_offset_is_the_tipping_deviation_times_the_gain() -> None:

@@ -213,6 +213,21 @@ class MpcParams:
             "footstep's touchdown (0: off)"
         },
     )
+    jerk_from_model: bool = field(
+        default=False,
+        metadata={
+            "doc": "with a state offset: the QP posed from x̂ + offset decides the footsteps, "
+            "the model's jerk comes from a second QP posed from x̂ with those footsteps fixed "
+            "(false: the first QP's jerk drives the model too)"
+        },
+    )
+    one_sided_footsteps: bool = field(
+        default=False,
+        metadata={
+            "doc": "a footstep in swing is only moved further from its plan, per axis: the QP's "
+            "taking back of its own change is not applied until the foot has landed"
+        },
+    )
     observer_q: tuple[float, ...] = (1.0, 1.0, 1.0)  # Q_L diagonal (4.2)
     observer_r: tuple[float, ...] = (1.0, 1.0)  # R_L diagonal
 
@@ -247,8 +262,9 @@ class MpcParams:
             raise ParameterError("zmp_y_inner + zmp_y_outer must be > 0")
         if not (isinstance(self.deviation_pole, int | float) and 0.0 <= self.deviation_pole < 1):
             raise ParameterError(f"deviation_pole must be in [0, 1), got {self.deviation_pole!r}")
-        if not isinstance(self.warm_start, bool):
-            raise ParameterError(f"warm_start must be true or false, got {self.warm_start!r}")
+        for name in ("warm_start", "jerk_from_model", "one_sided_footsteps"):
+            if not isinstance(getattr(self, name), bool):
+                raise ParameterError(f"{name} must be true or false, got {getattr(self, name)!r}")
         if not isinstance(self.solver, str) or not self.solver:
             raise ParameterError(f"solver must be a backend name, got {self.solver!r}")
         for name in ("observer_q", "observer_r", "deviation_gain"):
@@ -461,6 +477,7 @@ def support_schedule(
     *,
     swing_deadline_samples: int = 0,
     modifications: Mapping[tuple[int, int], Any] | None = None,
+    ds_transfer: float = 1.0,
 ) -> SupportSchedule:
     """The support of samples ``k+1 .. k+N`` from the foot timeline (the plan, 5.1).
 
@@ -559,7 +576,7 @@ def support_schedule(
             else:  # STAND
                 w = [0.5] * n
         elif pa.k_lift < _NEVER:  # DS of a step: weight from a to b
-            w = ramp(n, 0.0, landed, t0, max(pa.k_lift - landed, 1), 1.0)
+            w = ramp(n, 0.0, landed, t0, max(ds_transfer * (pa.k_lift - landed), 1.0), 1.0)
         else:  # STOP: from the last stance foot to the middle, until the STAND mark
             nxt = bisect.bisect_right(mark_k, landed)
             k_stand = mark_k[nxt] if nxt < len(mark_k) else None
@@ -725,7 +742,14 @@ class MpcController:
         self._cache_size = cache_size
         self.cache_hits = 0
         self.cache_misses = 0
-        self.counts = {"cycles": 0, "optimal": 0, "soft": 0, "shifted": 0, "infeasible": 0}
+        self.counts = {
+            "cycles": 0,
+            "optimal": 0,
+            "soft": 0,
+            "shifted": 0,
+            "infeasible": 0,
+            "model_failed": 0,
+        }
         self.last_cause = ""
         self.last_problems: list[tuple[str, LdpProblem, np.ndarray | None]] = []
         self.reset((0.0, 0.0))
@@ -1028,6 +1052,35 @@ class MpcController:
                 feet[i] = feet_by_id[fid]
         return j, feet
 
+    def _model_jerk(
+        self,
+        schedule: SupportSchedule,
+        com_ref: np.ndarray,
+        com_vel_ref: np.ndarray,
+        y: np.ndarray,
+        foot_offset: np.ndarray | None,
+    ) -> tuple[np.ndarray | None, float, float]:
+        """``jerk_from_model``: the jerks of the QP posed from the model state ``x̂_k`` with
+        every foot fixed where the solution ``y`` (posed from the offset state) put it; the
+        same frame (the stance foot's), so the foot rows of ``y`` carry over. ``None`` if that
+        QP fails (counted; the first QP's jerk is used)."""
+        hard, fr = self.build_problem(schedule, com_ref, com_vel_ref, None, foot_offset)
+        n2 = 2 * self.N
+        r = hard.A[n2:] @ y
+        tol = 0.1 * self.params.feasibility_tol
+        lo, hi = hard.lo.copy(), hard.hi.copy()
+        lo[n2:] = r - tol
+        hi[n2:] = r + tol
+        fixed = LdpProblem(f=hard.f, A=hard.A, lo=lo, hi=hi, lb=hard.lb, ub=hard.ub)
+        self.last_problems.append(("model", fixed, None))
+        sol = self.solver.solve(fixed)
+        if not sol.ok or sol.y is None:
+            self.counts["model_failed"] += 1
+            self.last_cause = f"model-jerk QP {sol.status}: the offset QP's jerk is used"
+            _LOG.warning("MPC cycle %d: %s", self._k, self.last_cause)
+            return None, sol.solve_time, sol.cpu_time
+        return self.decode(sol.y, fr)[0], sol.solve_time, sol.cpu_time
+
     def step(
         self,
         schedule: SupportSchedule,
@@ -1096,6 +1149,12 @@ class MpcController:
                 )
         if y is not None:
             jerk, feet = self.decode(y, fr)
+            if x0 is not None and self.params.jerk_from_model and np.any(x0 != self._x):
+                jerk2, t2, c2 = self._model_jerk(schedule, com_ref, com_vel_ref, y, foot_offset)
+                solve_time += t2
+                solve_cpu += c2
+                if jerk2 is not None:
+                    jerk = jerk2
         elif warm is not None:
             jerk, feet = warm
             jerk = jerk.copy()
