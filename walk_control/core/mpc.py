@@ -221,13 +221,6 @@ class MpcParams:
             "(false: the first QP's jerk drives the model too)"
         },
     )
-    one_sided_footsteps: bool = field(
-        default=False,
-        metadata={
-            "doc": "a footstep in swing is only moved further from its plan, per axis: the QP's "
-            "taking back of its own change is not applied until the foot has landed"
-        },
-    )
     observer_q: tuple[float, ...] = (1.0, 1.0, 1.0)  # Q_L diagonal (4.2)
     observer_r: tuple[float, ...] = (1.0, 1.0)  # R_L diagonal
 
@@ -262,7 +255,7 @@ class MpcParams:
             raise ParameterError("zmp_y_inner + zmp_y_outer must be > 0")
         if not (isinstance(self.deviation_pole, int | float) and 0.0 <= self.deviation_pole < 1):
             raise ParameterError(f"deviation_pole must be in [0, 1), got {self.deviation_pole!r}")
-        for name in ("warm_start", "jerk_from_model", "one_sided_footsteps"):
+        for name in ("warm_start", "jerk_from_model"):
             if not isinstance(getattr(self, name), bool):
                 raise ParameterError(f"{name} must be true or false, got {getattr(self, name)!r}")
         if not isinstance(self.solver, str) or not self.solver:
@@ -477,7 +470,6 @@ def support_schedule(
     *,
     swing_deadline_samples: int = 0,
     modifications: Mapping[tuple[int, int], Any] | None = None,
-    ds_transfer: float = 1.0,
 ) -> SupportSchedule:
     """The support of samples ``k+1 .. k+N`` from the foot timeline (the plan, 5.1).
 
@@ -576,7 +568,7 @@ def support_schedule(
             else:  # STAND
                 w = [0.5] * n
         elif pa.k_lift < _NEVER:  # DS of a step: weight from a to b
-            w = ramp(n, 0.0, landed, t0, max(ds_transfer * (pa.k_lift - landed), 1.0), 1.0)
+            w = ramp(n, 0.0, landed, t0, max(pa.k_lift - landed, 1), 1.0)
         else:  # STOP: from the last stance foot to the middle, until the STAND mark
             nxt = bisect.bisect_right(mark_k, landed)
             k_stand = mark_k[nxt] if nxt < len(mark_k) else None

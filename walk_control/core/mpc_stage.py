@@ -386,11 +386,8 @@ class MpcStage:
         mod = None
         if feet and sch.foot_free[1]:
             d = feet[0].adapted - feet[0].planned
-            key = (feet[0].side, feet[0].k_touchdown)
-            if p.one_sided_footsteps and timeline.swing(Side(key[0]), self.k + 1) is not None:
-                acc = self._mods.get(key, np.zeros(2))
-                d = np.where(d * acc < 0, 0.0, d)  # no taking back during the swing
             if math.hypot(*d) >= max(p.min_modification, 1e-12):
+                key = (feet[0].side, feet[0].k_touchdown)
                 self._mods[key] = self._mods.get(key, np.zeros(2)) + d
                 mod = FootModification(key[0], key[1], d)
                 self.modifications_applied += 1
