@@ -51,5 +51,10 @@ zmp_controller:
                                # grown until the next touchdown (the d^F boxes stay). 0.3-1.0 did
                                # not save the left 1.6 / 135°, 225° 2.6 N s pushes (5-6 of 12
                                # runs, as with 0), docs/chapter6.md §19
+      jerk_from_model: false   # true: the QP posed from x̂ + deviation decides the footsteps only,
+                               # the model's jerk comes from a second QP posed from x̂ with them
+                               # fixed (the offset plan's jerk no longer throws the model after a
+                               # push). Left 1.6 N s 4/4 (off: 3/4), right 1.4 3/4 (off: 4/4),
+                               # back diagonals 2.6 unchanged, docs/chapter6.md §19 round 6
       observer_q: [1.0, 1.0, 1.0]  # Q_L (diagonal) of the MPC observer (4.2)
       observer_r: [1.0, 1.0]       # R_L (diagonal)
