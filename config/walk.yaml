@@ -118,6 +118,11 @@ swing_leg:
     catch_step:                # the catching step (walk_control.core.catch_step, chapter6.md §18)
       enabled: true            # re-time the next step after a late push (with step modification)
       threshold: 0.03          # [m] |capture-point deviation| of the tipping observer that triggers
+      step_knee: 0.04          # [m] planned forward step up to which threshold holds (0.1 m/s: 0.038)
+      step_slope: 2.0          # [m/m] threshold added per metre of forward step above step_knee:
+                               # undisturbed walking's own deviation grows with the step (max
+                               # 0 mm at 0.1 m/s, 7.5 mm at 0.15, 62 mm at 0.2: chapter6.md §23);
+                               # 0.2 m/s (0.076 m) -> 0.102 m
       single_support: 0.16     # [s] single support of the catching step (planned 0.30)
       double_support: 0.08     # [s] at most this double support before it
       only_in_swing: false     # also trigger in double support (a push late in a swing is seen

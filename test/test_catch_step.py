@@ -12,6 +12,8 @@ from walk_control.core.catch_step import (
     Retime,
     decide_catch,
     load_catch_step_params,
+    planned_forward_step,
+    trigger_threshold,
 )
 from walk_control.core.foot_timeline import FootTimeline
 from walk_control.core.gait import Side
@@ -30,10 +32,10 @@ ON = CatchStepParams(
 BACK = np.array([-0.05, 0.0])  # a capture point 5 cm behind the model's
 
 
-def _walk(n: int) -> tuple[PatternStage, FootTimeline]:
+def _walk(n: int, v: float = 0.1) -> tuple[PatternStage, FootTimeline]:
     ps = PatternStage(load_walk_params())
     for k in range(n):
-        _, tl = ps.tick(k, (0.1, 0.0, 0.0))
+        _, tl = ps.tick(k, (v, 0.0, 0.0))
     return ps, tl
 
 
@@ -52,6 +54,10 @@ def test_params_validation_and_file() -> None:
         {"sector": 0.0},
         {"sector": 3.2},
         {"follow_up": -0.1},
+        {"step_knee": 0.0},
+        {"step_slope": -1.0},
+        {"step_slope": float("inf")},
+        {"threshold": True},
     ):
         with pytest.raises(ParameterError, match="catch_step"):
             CatchStepParams(**bad)
@@ -188,3 +194,32 @@ def test_the_mpc_gets_the_catching_step_too() -> None:
         k, tl.at(k), np.zeros((3, 2)), None, None, True, imu_com=np.zeros(2), model_com=np.zeros(2)
     )
     assert out.retime is None
+
+
+def test_the_threshold_follows_the_planned_forward_step() -> None:
+    """``step_slope``: the threshold rises with the plan's forward step above ``step_knee``
+    (the command's step: the horizon's last footstep, not moved by Fig. 5.5 relative to the
+    one before it); at 0.1 m/s (0.038 m steps) it is ``threshold``; slope 0: every speed."""
+    rising = CatchStepParams(**{**vars(ON), "step_knee": 0.04, "step_slope": 2.0})
+    ps, tl = _walk(400)
+    k = next(k for k in range(399, 440) if _in_swing(tl.at(k), k))
+    tl = tl.at(k)
+    assert planned_forward_step(tl, k + 1) == pytest.approx(0.1 * 0.38, abs=1e-9)
+    assert trigger_threshold(rising, tl, k + 1) == 0.03
+    assert decide_catch(rising, k, tl, BACK, DT) == decide_catch(ON, k, tl, BACK, DT)
+    # a modification of the next footstep moves the later ones with it: same threshold
+    _, td, _ = tl.future_keyframes(k + 1)[0]
+    ps.apply_modification(td.side, td.k, (td.x + 0.03, td.y))
+    _, tl_mod = ps.tick(k + 1, (0.1, 0.0, 0.0))
+    assert planned_forward_step(tl_mod, k + 2) == pytest.approx(0.038, abs=1e-9)
+    _, fast = _walk(600, v=0.2)
+    k = next(k for k in range(599, 640) if _in_swing(fast.at(k), k))
+    fast = fast.at(k)
+    step = planned_forward_step(fast, k + 1)
+    assert step == pytest.approx(0.2 * 0.38, abs=1e-9)
+    assert trigger_threshold(rising, fast, k + 1) == pytest.approx(0.03 + 2.0 * (step - 0.04))
+    assert trigger_threshold(ON, fast, k + 1) == 0.03  # slope 0 (the dataclass default)
+    dev = np.array([-0.08, 0.0])  # above 0.03, below 0.102
+    assert decide_catch(ON, k, fast, dev, DT) is not None
+    assert decide_catch(rising, k, fast, dev, DT) is None
+    assert decide_catch(rising, k, fast, np.array([-0.11, 0.0]), DT) is not None

@@ -8,7 +8,10 @@ the next step instead:
 
 - trigger: while walking (with ``only_in_swing`` only while a foot swings) the tipping
   observer's capture-point deviation ``|c_δ + ċ_δ/ω|``
-  (:attr:`TippingObserver.capture_point_error`) exceeds ``threshold``, and its direction in
+  (:attr:`TippingObserver.capture_point_error`) exceeds the threshold of the gait being
+  walked (:func:`trigger_threshold`: ``threshold`` up to a forward step of ``step_knee``,
+  rising by ``step_slope`` per metre of forward step above it, as undisturbed walking's own
+  deviation does: docs/chapter6.md §23), and its direction in
   the robot frame lies within ``sector`` of straight back — unless the last catching step
   was triggered at most ``follow_up`` ago (a catch sequence follows the deviation wherever it
   turns). Shipped: ``sector`` π (any direction). A sector of 120° helped the forward pushes
@@ -43,6 +46,7 @@ from walk_control.core.gait import Side, SupportPhase
 from walk_control.core.params import (
     ParameterError,
     from_mapping,
+    require_nonnegative,
     require_positive,
     walk_section,
 )
@@ -50,7 +54,14 @@ from walk_control.core.params import (
 SECTION = "swing_leg"
 PREFIX = "catch_step."
 
-__all__ = ["CatchStepParams", "Retime", "decide_catch", "load_catch_step_params"]
+__all__ = [
+    "CatchStepParams",
+    "Retime",
+    "decide_catch",
+    "load_catch_step_params",
+    "planned_forward_step",
+    "trigger_threshold",
+]
 
 
 @dataclass(frozen=True)
@@ -62,7 +73,21 @@ class CatchStepParams:
     )
     threshold: float = field(
         default=0.03,
-        metadata={"doc": "[m] capture-point deviation |c_δ + ċ_δ/ω| that triggers it"},
+        metadata={
+            "doc": "[m] capture-point deviation |c_δ + ċ_δ/ω| that triggers it (forward steps"
+            " up to step_knee)"
+        },
+    )
+    step_knee: float = field(
+        default=0.04,
+        metadata={"doc": "[m] planned forward step up to which threshold holds"},
+    )
+    step_slope: float = field(
+        default=0.0,
+        metadata={
+            "doc": "[m/m] threshold added per metre of planned forward step above step_knee"
+            " (0: the same threshold at every speed)"
+        },
     )
     single_support: float = field(
         default=0.16, metadata={"doc": "[s] single support of the catching step"}
@@ -104,11 +129,16 @@ class CatchStepParams:
             "single_support",
             "double_support",
             "follow_up",
+            "step_knee",
+            "step_slope",
         ):
             v = getattr(self, name)
-            if not isinstance(v, int | float) or not math.isfinite(v):
+            if not isinstance(v, int | float) or isinstance(v, bool) or not math.isfinite(v):
                 raise ParameterError(f"catch_step.{name} must be a finite number, got {v!r}")
-            require_positive(f"catch_step.{name}", v)
+            if name == "step_slope":
+                require_nonnegative(f"catch_step.{name}", v)
+            else:
+                require_positive(f"catch_step.{name}", v)
         if not (
             isinstance(self.sector, int | float) and 0.0 < self.sector <= math.pi
         ) or isinstance(self.sector, bool):
@@ -155,9 +185,9 @@ def decide_catch(
     if not params.enabled:
         return None
     cp = np.asarray(capture_point_error, dtype=float).reshape(2)
-    if not (math.hypot(float(cp[0]), float(cp[1])) > params.threshold):
-        return None
     kk = k + 1  # the sample whose feet this tick commands
+    if not (math.hypot(float(cp[0]), float(cp[1])) > trigger_threshold(params, timeline, kk)):
+        return None
     follows = last_trigger_k is not None and (k - last_trigger_k) * dt <= params.follow_up + 1e-9
     if not follows and params.sector < math.pi:
         if not _within_sector(params.sector, timeline, kk, cp):
@@ -178,6 +208,32 @@ def decide_catch(
             return None
         return Retime(td.side, td.k, liftoff, touchdown)
     return None
+
+
+def planned_forward_step(timeline: FootTimeline, kk: int) -> float:
+    """[m] The forward step of the plan's last footstep at ``kk``: its touchdown along the
+    foot it is placed from (that foot's yaw), ``0.0`` if none is planned.
+
+    The last footstep of the horizon (1.2 s ahead) is the command's step: Fig. 5.5 moves a
+    footstep and every later one by the same offset (4.3), a catching step re-times it, so
+    neither changes the distance between the two last footsteps."""
+    future = timeline.future_keyframes(kk)
+    if not future:
+        return 0.0
+    _, td, stance = future[-1]
+    c, s = math.cos(stance.yaw), math.sin(stance.yaw)
+    return c * (td.x - stance.x) + s * (td.y - stance.y)
+
+
+def trigger_threshold(params: CatchStepParams, timeline: FootTimeline, kk: int) -> float:
+    """[m] The capture-point deviation above which a catching step triggers at ``kk``:
+    ``threshold + step_slope · max(0, step - step_knee)`` with ``step`` the plan's forward
+    step (:func:`planned_forward_step`). Undisturbed walking deviates more with longer
+    forward steps (docs/chapter6.md §23: at most 0 mm at 0.1 m/s, 62 mm at 0.2 m/s)."""
+    if params.step_slope == 0.0:
+        return params.threshold
+    excess = planned_forward_step(timeline, kk) - params.step_knee
+    return params.threshold + params.step_slope * max(excess, 0.0)
 
 
 def _within_sector(sector: float, timeline: FootTimeline, kk: int, cp: np.ndarray) -> bool:
