@@ -129,11 +129,11 @@ swing_leg:
                                # only after its touchdown)
       orientation_yields: false  # true: no phase-1 tilt compensation (5.5) of the catching
                                # foot (measured: no better, chapter6.md §18)
-      sector: 3.141592653589793  # [rad] a first trigger needs the deviation within this angle of
+      sector: 2.1              # [rad] a first trigger needs the deviation within this angle of
                                # straight back (robot frame); pi = any direction. 2.1 (120 deg)
-                               # raised the forward grid values 0.1-0.5 N s (chapter6.md §21) but
-                               # undisturbed 0.2 m/s forward then fell at 21.8 s (5 catching
-                               # steps; pi: walks 25 s): not shipped
+                               # raises the forward grid values 0.1-0.5 N s (chapter6.md §21,
+                               # §23); with the step-following threshold undisturbed walking
+                               # triggers no catching step (it did at 0.2 m/s and fell, §21.3)
       follow_up: 0.3           # [s] this long after a trigger any direction triggers (a catch
                                # sequence follows the deviation; triggers come 0.17-0.28 s apart)
       for_mpc: false           # also with controller: mpc (its next QP sees the shorter step).
