@@ -14,8 +14,9 @@ the next step instead:
   deviation does: docs/chapter6.md §23), and its direction in
   the robot frame lies within ``sector`` of straight back — unless the last catching step
   was triggered at most ``follow_up`` ago (a catch sequence follows the deviation wherever it
-  turns). Shipped: ``sector`` π (any direction). A sector of 120° helped the forward pushes
-  but made the undisturbed 0.2 m/s walk fall (docs/chapter6.md §21);
+  turns). Shipped: ``sector`` 2.1 (120°): it raises the forward pushes' grid values; with
+  the 3 cm threshold at every speed it made the undisturbed 0.2 m/s walk fall, with the
+  step-following threshold undisturbed walking triggers none (docs/chapter6.md §21, §23);
 - the step re-timed is the first footstep that has not lifted off (after a swinging foot,
   the next one): its double support ends ``double_support`` after the other foot's
   touchdown (at most as planned), its single support lasts ``single_support`` instead of
