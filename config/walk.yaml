@@ -122,17 +122,22 @@ swing_leg:
     catch_step:                # the catching step (walk_control.core.catch_step, chapter6.md §18)
       enabled: true            # re-time the next step after a late push (with step modification)
       threshold: 0.03          # [m] |capture-point deviation| of the tipping observer that triggers
+      step_knee: 0.04          # [m] planned forward step up to which threshold holds (0.1 m/s: 0.038)
+      step_slope: 2.0          # [m/m] threshold added per metre of forward step above step_knee:
+                               # undisturbed walking's own deviation grows with the step (max
+                               # 0 mm at 0.1 m/s, 7.5 mm at 0.15, 62 mm at 0.2: chapter6.md §23);
+                               # 0.2 m/s (0.076 m) -> 0.102 m
       single_support: 0.16     # [s] single support of the catching step (planned 0.30)
       double_support: 0.08     # [s] at most this double support before it
       only_in_swing: false     # also trigger in double support (a push late in a swing is seen
                                # only after its touchdown)
       orientation_yields: false  # true: no phase-1 tilt compensation (5.5) of the catching
                                # foot (measured: no better, chapter6.md §18)
-      sector: 3.141592653589793  # [rad] a first trigger needs the deviation within this angle of
+      sector: 2.1              # [rad] a first trigger needs the deviation within this angle of
                                # straight back (robot frame); pi = any direction. 2.1 (120 deg)
-                               # raised the forward grid values 0.1-0.5 N s (chapter6.md §21) but
-                               # undisturbed 0.2 m/s forward then fell at 21.8 s (5 catching
-                               # steps; pi: walks 25 s): not shipped
+                               # raises the forward grid values 0.1-0.5 N s (chapter6.md §21,
+                               # §23); with the step-following threshold undisturbed walking
+                               # triggers no catching step (it did at 0.2 m/s and fell, §21.3)
       follow_up: 0.3           # [s] this long after a trigger any direction triggers (a catch
                                # sequence follows the deviation; triggers come 0.17-0.28 s apart)
       for_mpc: false           # also with controller: mpc (its next QP sees the shorter step).
