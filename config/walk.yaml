@@ -136,11 +136,14 @@ swing_leg:
                                # as without, but left and right 1.5 N s fall at one push time
                                # each (without: 4/4), chapter6.md §19
     sole_height:               # the soles' height difference from the IMU roll (gait cycle)
-      enabled: false           # (walk_control.core.sole_height; docs/chapter6.md §20, §22: the 6.4
-                               # model-error arm with sensors turns it on; on here, the push
-                               # experiment falls 6/20 instead of 3/20 with modification)
-      gain: 0.02               # [1/tick] integrator gain on (sole distance) * sin(roll), every
-                               # phase (0.05 in double support only: late lateral sways, §22)
+      enabled: true            # (walk_control.core.sole_height; docs/chapter6.md §20, §22, §23:
+                               # compensates a leg-length error, the 6.4 model error)
+      gain: 0.01               # [1/tick] integrator gain on the cycle's mean (sole distance) *
+                               # sin(roll) (0.02: push with modification 6/20; 0.005: too slow
+                               # for the model error, §22)
+      window: 76               # [ticks] the mean over one gait cycle 2 (T_ss + T_ds); 1 (per
+                               # tick) moved the leg lengths with every step: a sideways walk
+                               # lost 10 % of its speed (§23)
       max_offset: 0.03         # [m] clip of the estimate
       max_roll: 0.35           # [rad] a larger roll is a fall, not a height difference
     orientation:               # 5.5

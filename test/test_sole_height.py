@@ -23,7 +23,7 @@ def _soles(yaw: float = 0.0, width: float = 0.1) -> tuple[np.ndarray, np.ndarray
 def test_integrates_the_roll() -> None:
     """Δh grows by gain · w · sin(roll) per tick, whatever the heading; no IMU and a fall-sized
     roll leave it."""
-    p = SoleHeightParams(enabled=True, gain=0.05)
+    p = SoleHeightParams(enabled=True, gain=0.05, window=1)
     for yaw in (0.0, 1.0, -2.5):
         est = SoleHeightEstimator(p)
         left, right = _soles(yaw)
@@ -41,7 +41,7 @@ def test_off_and_clipped() -> None:
     off = SoleHeightEstimator(SoleHeightParams(enabled=False))
     off.update(0.1, left, right)
     assert off.offset == 0.0
-    est = SoleHeightEstimator(SoleHeightParams(enabled=True, gain=1.0, max_offset=0.01))
+    est = SoleHeightEstimator(SoleHeightParams(gain=1.0, max_offset=0.01, window=1))
     for _ in range(100):
         est.update(-0.3, left, right)
     assert est.offset == -0.01
@@ -64,6 +64,9 @@ def test_bad_params() -> None:
         ({"max_offset": 0.0}, "max_offset"),
         ({"max_roll": -1.0}, "max_roll"),
         ({"enabled": 1}, "enabled"),
+        ({"window": 0}, "window"),
+        ({"window": 7.5}, "window"),
+        ({"window": True}, "window"),
     ):
         with pytest.raises(ParameterError, match=f"sole_height.{name}"):
             SoleHeightParams(**kw)
@@ -71,17 +74,46 @@ def test_bad_params() -> None:
 
 def test_swing_leg_stage_applies_the_estimate() -> None:
     """The stage's feet carry the estimate (both arms of the offset), fed by ``imu_roll``; off
-    (the shipped default) the feet are the plan's."""
+    the feet are the plan's."""
     from walk_control.core.stages import PatternStage
 
-    params = WalkParams()
+    params = WalkParams(sole_height=SoleHeightParams(enabled=False))
     pattern = PatternStage(params)
     _, timeline = pattern.tick(0, (0.0, 0.0, 0.0))
     plain = SwingLegStage(params).step(0, timeline, None, None, imu_roll=0.1)
-    on = WalkParams(sole_height=SoleHeightParams(enabled=True, gain=0.05))
+    on = WalkParams(sole_height=SoleHeightParams(gain=0.05, window=1))
     stage = SwingLegStage(on)
     out = stage.step(0, timeline, None, None, imu_roll=0.1)
     assert stage.sole_height.offset > 0.0
     h = stage.sole_height.offset
     assert out.left[2] == pytest.approx(plain.left[2] + 0.5 * h)
     assert out.right[2] == pytest.approx(plain.right[2] - 0.5 * h)
+
+
+def test_the_cycle_mean_is_integrated() -> None:
+    """With ``window`` N the increment is gain · mean of the last N samples of w · sin(roll),
+    nothing before N samples: a roll that alternates within the cycle (the steps' sway)
+    leaves Δh where it was, a constant lean moves it at the per-tick rate."""
+    left, right = _soles()
+    est = SoleHeightEstimator(SoleHeightParams(gain=0.05, window=4))
+    for _ in range(3):
+        est.update(0.05, left, right)
+        assert est.offset == 0.0
+    est.update(0.05, left, right)
+    step = 0.05 * 0.1 * math.sin(0.05)
+    assert est.offset == pytest.approx(step, rel=1e-9)
+    sway = SoleHeightEstimator(SoleHeightParams(gain=0.05, window=4))
+    for i in range(40):
+        sway.update(0.05 if i % 4 < 2 else -0.05, left, right)
+    assert abs(sway.offset) < 1e-15
+    est.reset()
+    est.update(0.05, left, right)
+    assert est.offset == 0.0  # the cycle starts again
+
+
+def test_shipped_config_has_it_on() -> None:
+    """config/walk.yaml ships the estimate on, with the dataclass's values."""
+    from walk_control.core.sole_height import load_sole_height_params
+
+    assert load_sole_height_params() == SoleHeightParams()
+    assert SoleHeightParams().enabled

@@ -31,6 +31,7 @@ here it does not, docs/chapter6.md §20).
 from __future__ import annotations
 
 import math
+from collections import deque
 from dataclasses import dataclass, field
 from pathlib import Path
 
@@ -55,12 +56,12 @@ class SoleHeightParams:
     """``swing_leg: sole_height.*`` of ``config/walk.yaml``."""
 
     enabled: bool = field(
-        default=False,
+        default=True,
         metadata={"doc": "estimate the soles' height difference from the IMU roll"},
     )
     gain: float = field(
-        default=0.02,
-        metadata={"doc": "[1/tick] integrator gain on w sin(roll), every phase"},
+        default=0.01,
+        metadata={"doc": "[1/tick] integrator gain on the cycle's mean of w sin(roll)"},
     )
     max_offset: float = field(
         default=0.03, metadata={"doc": "[m] clip of the estimated height difference"}
@@ -68,6 +69,10 @@ class SoleHeightParams:
     max_roll: float = field(
         default=0.35,
         metadata={"doc": "[rad] a larger roll is a fall, not a height difference: ignored"},
+    )
+    window: int = field(
+        default=76,
+        metadata={"doc": "[ticks] w sin(roll) averaged over this many ticks (a gait cycle)"},
     )
 
     def __post_init__(self) -> None:
@@ -78,6 +83,8 @@ class SoleHeightParams:
             raise ParameterError(f"sole_height.gain must be in [0, 1], got {self.gain!r}")
         require_positive("sole_height.max_offset", self.max_offset)
         require_positive("sole_height.max_roll", self.max_roll)
+        if isinstance(self.window, bool) or not isinstance(self.window, int) or self.window < 1:
+            raise ParameterError(f"sole_height.window must be an int >= 1, got {self.window!r}")
 
 
 def load_sole_height_params(
@@ -95,9 +102,11 @@ class SoleHeightEstimator:
         self.params = params or SoleHeightParams()
         self.offset = 0.0
         self.rejected = 0
+        self._samples: deque[float] = deque()  # w sin(roll) of the last `window` ticks
 
     def reset(self) -> None:
         self.offset = 0.0
+        self._samples.clear()
 
     def update(self, roll: float | None, left: np.ndarray, right: np.ndarray) -> float:
         """One cycle: ``roll`` [rad] the torso roll measured at ``k`` (``None``: no IMU),
@@ -115,7 +124,15 @@ class SoleHeightEstimator:
         )
         dx, dy = float(left[0] - right[0]), float(left[1] - right[1])
         width = -math.sin(yaw) * dx + math.cos(yaw) * dy
-        h = self.offset + p.gain * width * math.sin(roll)
+        sample = width * math.sin(roll)
+        self._samples.append(sample)
+        while len(self._samples) > p.window:  # also when `window` shrank at run time
+            self._samples.popleft()
+        if len(self._samples) < p.window:
+            return self.offset  # not a whole cycle yet
+        # the cycle's mean: the roll of the steps (the walk's sway, a sideways walk's stepping)
+        # cancels within the cycle and does not move the leg lengths back and forth
+        h = self.offset + p.gain * math.fsum(self._samples) / p.window
         self.offset = min(max(h, -p.max_offset), p.max_offset)
         return self.offset
 

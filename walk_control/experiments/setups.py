@@ -225,7 +225,7 @@ IN_PLACE = {"pattern_generator": {"step_in_place": True}}
 #: observer alone, in any tried configuration, falls within 60 s; it even destabilises the
 #: walk on level ground with the FSR-only gains that last longest with the model error).
 MODEL_ERROR_SETUP = {"swing_leg": {"use_imu_tilt": False, "step_modification.enabled": False}}
-MODEL_ERROR_SENSORS = {"swing_leg": {"sole_height.enabled": True}}
+MODEL_ERROR_SENSORS: dict[str, dict[str, object]] = {}  # the shipped config (sole height on)
 MODEL_ERROR_NO_IMU = {"swing_leg": {"sole_height.enabled": False}}  # "ohne Sensoren": none
 
 
