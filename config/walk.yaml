@@ -144,6 +144,15 @@ swing_leg:
       window: 76               # [ticks] the mean over one gait cycle 2 (T_ss + T_ds); 1 (per
                                # tick) moved the leg lengths with every step: a sideways walk
                                # lost 10 % of its speed (§23)
+      max_width_change: 0.005  # [m] integrate only while the planned soles' lateral distance
+                               # varied less than this over the cycle, and
+      max_yaw_difference: 0.02 # [rad] their yaws differed less: a mirror-symmetric walk (not
+                               # sideways steps or turns, whose mean roll is not zero, §23)
+      deadband: 0.002          # [m] |estimate| up to this is not applied: on level ground it
+                               # wanders within +-1.1 mm (demo), which moved a marginal push
+                               # time to a fall (§23); a real difference is applied in full
+      hold_time: 1.5           # [s] no update this long after a step modification or catching
+                               # step (a push's recovery rolls the torso; §23)
       max_offset: 0.03         # [m] clip of the estimate
       max_roll: 0.35           # [rad] a larger roll is a fall, not a height difference
     orientation:               # 5.5

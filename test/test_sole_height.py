@@ -48,7 +48,7 @@ def test_off_and_clipped() -> None:
 
 
 def test_apply_moves_the_soles_apart_in_z() -> None:
-    est = SoleHeightEstimator(SoleHeightParams(enabled=True))
+    est = SoleHeightEstimator(SoleHeightParams(deadband=0.0))
     left, right = _soles()
     assert est.apply(left, right)[0] is left  # nothing estimated: unchanged
     est.offset = 0.01
@@ -67,6 +67,9 @@ def test_bad_params() -> None:
         ({"window": 0}, "window"),
         ({"window": 7.5}, "window"),
         ({"window": True}, "window"),
+        ({"deadband": -0.001}, "deadband"),
+        ({"deadband": 0.03}, "deadband"),
+        ({"hold_time": -1.0}, "hold_time"),
     ):
         with pytest.raises(ParameterError, match=f"sole_height.{name}"):
             SoleHeightParams(**kw)
@@ -81,7 +84,7 @@ def test_swing_leg_stage_applies_the_estimate() -> None:
     pattern = PatternStage(params)
     _, timeline = pattern.tick(0, (0.0, 0.0, 0.0))
     plain = SwingLegStage(params).step(0, timeline, None, None, imu_roll=0.1)
-    on = WalkParams(sole_height=SoleHeightParams(gain=0.05, window=1))
+    on = WalkParams(sole_height=SoleHeightParams(gain=0.05, window=1, deadband=0.0))
     stage = SwingLegStage(on)
     out = stage.step(0, timeline, None, None, imu_roll=0.1)
     assert stage.sole_height.offset > 0.0
@@ -117,3 +120,48 @@ def test_shipped_config_has_it_on() -> None:
 
     assert load_sole_height_params() == SoleHeightParams()
     assert SoleHeightParams().enabled
+
+
+def test_holds_after_a_rejection() -> None:
+    """Within ``hold_time`` of a step modification or catching step Δh stays and the cycle
+    starts again (a push's recovery rolls the torso); after it, it integrates again."""
+    left, right = _soles()
+    est = SoleHeightEstimator(SoleHeightParams(gain=0.05, window=2, hold_time=0.5))
+    for _ in range(3):
+        est.update(0.05, left, right)
+    h = est.offset
+    assert h > 0.0
+    est.update(0.3, left, right, since_rejection=0.0)
+    est.update(0.3, left, right, since_rejection=0.5)
+    assert est.offset == h and est.held == 2
+    est.update(0.05, left, right, since_rejection=0.51)
+    assert est.offset == h  # the window refills first
+    est.update(0.05, left, right, since_rejection=0.52)
+    assert est.offset == pytest.approx(h + 0.05 * 0.1 * math.sin(0.05), rel=1e-9)
+
+
+def test_stage_holds_after_its_modification() -> None:
+    """The stage hands the time since its last modification / catching step to the estimate."""
+    from walk_control.core.stages import PatternStage
+
+    params = WalkParams(
+        sole_height=SoleHeightParams(gain=0.05, window=1, hold_time=0.05, deadband=0.0)
+    )
+    _, timeline = PatternStage(params).tick(0, (0.0, 0.0, 0.0))
+    stage = SwingLegStage(params)
+    stage._last_rejection_k = 0  # as step() records a modification at tick 0
+    stage.feet(3, timeline, None, imu_roll=0.1)
+    assert stage.sole_height.offset == 0.0 and stage.sole_height.held == 1
+    stage.feet(6, timeline, None, imu_roll=0.1)
+    assert stage.sole_height.offset > 0.0
+
+
+def test_deadband() -> None:
+    """Up to ``deadband`` nothing is applied, beyond it the excess (either sign)."""
+    est = SoleHeightEstimator(SoleHeightParams(deadband=0.002))
+    left, right = _soles()
+    for h, applied in ((0.0015, 0.0), (-0.002, 0.0), (0.012, 0.010), (-0.005, -0.003)):
+        est.offset = h
+        assert est.applied == pytest.approx(applied, abs=1e-15)
+        lz, rz = (a[2] for a in est.apply(left, right))
+        assert (lz, rz) == (pytest.approx(0.5 * applied), pytest.approx(-0.5 * applied))

@@ -74,6 +74,22 @@ class SoleHeightParams:
         default=76,
         metadata={"doc": "[ticks] w sin(roll) averaged over this many ticks (a gait cycle)"},
     )
+    max_width_change: float = field(
+        default=0.005,
+        metadata={"doc": "[m] integrate only while the soles' distance varied less in the cycle"},
+    )
+    max_yaw_difference: float = field(
+        default=0.02,
+        metadata={"doc": "[rad] integrate only while the soles' yaws differed less in the cycle"},
+    )
+    deadband: float = field(
+        default=0.002,
+        metadata={"doc": "[m] |Δh| up to this is not applied (level ground's wander)"},
+    )
+    hold_time: float = field(
+        default=1.5,
+        metadata={"doc": "[s] no update this long after a step modification or catching step"},
+    )
 
     def __post_init__(self) -> None:
         if not isinstance(self.enabled, bool):
@@ -83,6 +99,14 @@ class SoleHeightParams:
             raise ParameterError(f"sole_height.gain must be in [0, 1], got {self.gain!r}")
         require_positive("sole_height.max_offset", self.max_offset)
         require_positive("sole_height.max_roll", self.max_roll)
+        require_nonnegative("sole_height.max_width_change", self.max_width_change)
+        require_nonnegative("sole_height.max_yaw_difference", self.max_yaw_difference)
+        require_nonnegative("sole_height.deadband", self.deadband)
+        if not self.deadband < self.max_offset:
+            raise ParameterError(
+                f"sole_height.deadband must be below max_offset, got {self.deadband!r}"
+            )
+        require_nonnegative("sole_height.hold_time", self.hold_time)
         if isinstance(self.window, bool) or not isinstance(self.window, int) or self.window < 1:
             raise ParameterError(f"sole_height.window must be an int >= 1, got {self.window!r}")
 
@@ -102,18 +126,34 @@ class SoleHeightEstimator:
         self.params = params or SoleHeightParams()
         self.offset = 0.0
         self.rejected = 0
-        self._samples: deque[float] = deque()  # w sin(roll) of the last `window` ticks
+        self.held = 0  # ticks not integrated: a disturbance being rejected (`hold`)
+        # (w sin(roll), w, |yaw_l - yaw_r|) of the last `window` ticks
+        self._samples: deque[tuple[float, float, float]] = deque()
 
     def reset(self) -> None:
         self.offset = 0.0
         self._samples.clear()
 
-    def update(self, roll: float | None, left: np.ndarray, right: np.ndarray) -> float:
+    def update(
+        self,
+        roll: float | None,
+        left: np.ndarray,
+        right: np.ndarray,
+        since_rejection: float | None = None,
+    ) -> float:
         """One cycle: ``roll`` [rad] the torso roll measured at ``k`` (``None``: no IMU),
         ``left``/``right`` the planned soles (6-D world: x, y, z, roll, pitch, yaw) of that
-        sample (their distance across the heading is ``w``). Returns ``Δh``."""
+        sample (their distance across the heading is ``w``), ``since_rejection`` [s] the time
+        since the last step modification or catching step (``None``: none yet). Returns
+        ``Δh``."""
         p = self.params
         if not p.enabled or roll is None:
+            return self.offset
+        if since_rejection is not None and since_rejection <= p.hold_time:
+            # a push being rejected: its roll (the recovery's steps) is not a leg-length
+            # difference; the cycle starts again after it
+            self.held += 1
+            self._samples.clear()
             return self.offset
         if not (math.isfinite(roll) and abs(roll) <= p.max_roll):
             self.rejected += 1
@@ -124,23 +164,43 @@ class SoleHeightEstimator:
         )
         dx, dy = float(left[0] - right[0]), float(left[1] - right[1])
         width = -math.sin(yaw) * dx + math.cos(yaw) * dy
-        sample = width * math.sin(roll)
-        self._samples.append(sample)
+        dyaw = abs(math.remainder(float(left[5] - right[5]), math.tau))
+        self._samples.append((width * math.sin(roll), width, dyaw))
         while len(self._samples) > p.window:  # also when `window` shrank at run time
             self._samples.popleft()
         if len(self._samples) < p.window:
             return self.offset  # not a whole cycle yet
-        # the cycle's mean: the roll of the steps (the walk's sway, a sideways walk's stepping)
-        # cancels within the cycle and does not move the leg lengths back and forth
-        h = self.offset + p.gain * math.fsum(self._samples) / p.window
+        widths = [s[1] for s in self._samples]
+        if (
+            max(widths) - min(widths) > p.max_width_change
+            or max(s[2] for s in self._samples) > p.max_yaw_difference
+        ):
+            # sideways steps, turns: the walk is not mirror-symmetric and its roll does not
+            # average to zero with equal legs (measured: +0.09° mean roll turning in place)
+            self.held += 1
+            return self.offset
+        # the cycle's mean: the roll of the steps (the walk's sway) cancels within the cycle
+        # and does not move the leg lengths back and forth
+        h = self.offset + p.gain * math.fsum(s[0] for s in self._samples) / p.window
         self.offset = min(max(h, -p.max_offset), p.max_offset)
         return self.offset
 
+    @property
+    def applied(self) -> float:
+        """``Δh`` beyond the deadband [m]: what the legs are changed by. The integrator goes on
+        until the roll is zero on average, so a real difference ends up applied in full
+        (``Δh`` settles one deadband beyond it); the estimate's wander on level ground (turns,
+        sideways steps: ±1 mm measured) changes nothing."""
+        db = self.params.deadband
+        return math.copysign(max(abs(self.offset) - db, 0.0), self.offset)
+
     def apply(self, left: np.ndarray, right: np.ndarray) -> tuple[np.ndarray, np.ndarray]:
-        """The sole targets with the estimate: left ``+Δh/2``, right ``−Δh/2`` in z (copies)."""
-        if self.offset == 0.0:
+        """The sole targets with the estimate: left ``+Δh/2``, right ``−Δh/2`` in z (copies),
+        ``Δh`` the :attr:`applied` one."""
+        h = self.applied
+        if h == 0.0:
             return left, right
         left, right = left.copy(), right.copy()
-        left[2] += 0.5 * self.offset
-        right[2] -= 0.5 * self.offset
+        left[2] += 0.5 * h
+        right[2] -= 0.5 * h
         return left, right

@@ -856,6 +856,7 @@ class SwingLegStage:
         self._accumulated: dict[tuple[Side, int], np.ndarray] = {}
         self._catching: set[tuple[Side, int]] = set()  # (foot, touchdown) of catching steps
         self._last_catch_k: int | None = None  # tick of the last catching step's trigger
+        self._last_rejection_k: int | None = None  # last modification or catching step
         # last step's details (for the nodes and tests)
         self.support_side: Side = Side.LEFT
         self.swing_phase: float | None = None
@@ -918,7 +919,8 @@ class SwingLegStage:
         (the torso roll at ``k``) feeds the sole-height estimate (:mod:`.sole_height`)."""
         kk = k + 1
         left, right, sw = timeline.feet(kk)
-        self.sole_height.update(imu_roll, left, right)
+        since = None if self._last_rejection_k is None else (k - self._last_rejection_k) * self.dt
+        self.sole_height.update(imu_roll, left, right, since)
         self.left_planned, self.right_planned = left.copy(), right.copy()
         s = None
         if sw is not None:
@@ -995,6 +997,8 @@ class SwingLegStage:
             mod = self.decide(k, timeline, e_T)
             if self.params.tipping.enabled:
                 retime = self.catch(k, timeline)
+        if mod is not None or retime is not None:
+            self._last_rejection_k = k  # the sole-height estimate holds (sole_height.hold_time)
         return SwingLegOutput(left, right, com_height, mod, retime)
 
     def catch(self, k: int, timeline: FootTimeline) -> Retime | None:
