@@ -163,7 +163,17 @@ def test_sole_height_from_the_imu_roll(graph) -> None:
     for the estimate only, and its foot targets are the stage's fed the same roll (the
     soles moved apart in z by the estimate)."""
     executor, make = graph
-    sl, drv = make(**{"use_imu_tilt": False, "sole_height.enabled": True})
+    # per tick, no deadband: 100 ticks move the soles (the shipped cycle mean and deadband
+    # are the core's, test_sole_height.py)
+    sl, drv = make(
+        **{
+            "use_imu_tilt": False,
+            "sole_height.enabled": True,
+            "sole_height.gain": 0.05,
+            "sole_height.window": 1,
+            "sole_height.deadband": 0.0,
+        }
+    )
     assert sl.planner_params.sole_height.enabled
     ps = PatternStage(sl.planner_params)
     ref_stage = SwingLegStage(sl.planner_params, sl.gain_table)

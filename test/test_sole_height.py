@@ -165,3 +165,25 @@ def test_deadband() -> None:
         assert est.applied == pytest.approx(applied, abs=1e-15)
         lz, rz = (a[2] for a in est.apply(left, right))
         assert (lz, rz) == (pytest.approx(0.5 * applied), pytest.approx(-0.5 * applied))
+
+
+def test_integrates_only_a_mirror_symmetric_walk() -> None:
+    """A cycle whose planned soles changed their lateral distance (sideways steps) or had
+    different yaws (a turn) is not integrated; a straight one is."""
+    p = SoleHeightParams(gain=0.05, window=3, max_width_change=0.005, max_yaw_difference=0.02)
+    left, right = _soles()
+    wide = _soles(width=0.13)
+    sideways = SoleHeightEstimator(p)
+    for i in range(12):
+        sideways.update(0.05, *(wide if i % 4 < 2 else (left, right)))
+    assert sideways.offset == 0.0 and sideways.held > 0
+    turning = SoleHeightEstimator(p)
+    right_turned = right.copy()
+    right_turned[5] = 0.1
+    for _ in range(12):
+        turning.update(0.05, left, right_turned)
+    assert turning.offset == 0.0
+    straight = SoleHeightEstimator(p)
+    for _ in range(12):
+        straight.update(0.05, left, right)
+    assert straight.offset == pytest.approx(10 * 0.05 * 0.1 * math.sin(0.05), rel=1e-9)
