@@ -9,20 +9,28 @@ short leg late. None of the Ch. 4 measurements sees this as what it is: the join
 follows the command, and the ZMP innovation it causes is the same size as that of undisturbed
 walking (docs/chapter6.md §4, §20).
 
-The IMU sees it. With equally long legs the walk is mirror-symmetric, so the torso roll
-averages to zero over a gait cycle; a height difference leans it to the short side in every
-phase. The estimate is an integrator on the roll of every cycle:
+The IMU sees it. With equally long legs a straight walk is mirror-symmetric, so the torso
+roll averages to zero over a gait cycle; a height difference leans it to the short side in
+every phase. The estimate is an integrator on the cycle's mean roll:
 
-    Δh_{k+1} = clip(Δh_k + gain · w_k · sin φ_k, ±max_offset)   (φ_k torso roll)
+    Δh_{k+1} = clip(Δh_k + gain · mean_{last N ticks}(w sin φ), ±max_offset)   (φ torso roll)
 
-that stops when the roll is zero on average. ``gain`` is small (time constant of the order of
-a gait cycle): ``Δh`` is a property of the robot, not a feedback on the lateral sway.
-Integrating only in double support (the first design) settled 40 % above the true
-difference and, at ``gain`` 0.05, fed the sway back into the leg lengths (docs/chapter6.md
-§22). ``Δh`` > 0: the left sole stands higher than the model says (the torso rolls right,
-positive roll). The swing leg stage lifts the left sole target by ``Δh/2`` and lowers the
-right one by ``Δh/2`` in every phase, so that the IK makes the left leg shorter by ``Δh`` and
-the CoM height stays.
+(``N`` = ``window``, one gait cycle) that stops when the roll is zero on average. ``gain`` is
+small (time constant of several gait cycles): ``Δh`` is a property of the robot, not a
+feedback on the lateral sway. Integrating only in double support (the first design) settled
+40 % above the true difference and, at ``gain`` 0.05, fed the sway back into the leg lengths
+(docs/chapter6.md §22); integrating every tick moved the leg lengths with every step by up to
+±0.5 mm, which a sideways walk's speed is sensitive to (§23). The mean is integrated only
+while the walk is mirror-symmetric: the planned soles' lateral distance varied less than
+``max_width_change`` and their yaws differed less than ``max_yaw_difference`` over the whole
+cycle (sideways steps and turns roll the torso on average with equal legs too), and not
+within ``hold_time`` of a step modification or catching step (a push's recovery). Only
+``Δh`` beyond ``deadband`` moves the soles (:attr:`SoleHeightEstimator.applied`): the
+estimate's wander on level ground changes nothing, a real difference is applied in full.
+``Δh`` > 0: the left sole stands higher than the model says (the torso rolls right, positive
+roll). The swing leg stage lifts the left sole target by half the applied ``Δh`` and lowers
+the right one by as much in every phase, so that the IK makes the left leg shorter and the
+CoM height stays.
 
 Not in the dissertation (its observer alone compensated this model error in its simulation;
 here it does not, docs/chapter6.md §20).
