@@ -25,6 +25,11 @@ zmp_controller:
     zmp_source: fsr        # fsr (eq. 4.2) | accelerometer (eq. 2.1) | none
     com_source: joints     # joints (eq. 4.1) | imu (Fig. 4.2) | none
     min_fsr_force: 5.0     # [N] below this summed force the FSR ZMP is undefined
+    # The accelerometer ZMP (eq. 2.1) rotates the specific force into the world with the IMU's
+    # orientation (imu) or with the torso orientation the joint angles give on the flat planned
+    # stance sole (kinematic, 4.1): then a robot leaning on a pitched foot keeps g sin(tilt) in
+    # it, the ZMP shift of its lean, which the kinematic CoM does not show (chapter6.md §23).
+    accelerometer_frame: imu
     # e_k is scaled by this factor. With the reference design (Q_L = I, R_L = I) the observer
     # and the position-controlled simulated robot form an unstable loop (measured: divergence
     # within 0.1 s standing; a ZMP error moves the CoM velocity estimate, whose change of

@@ -143,6 +143,13 @@ swing_leg:
                                # phase (0.05 in double support only: late lateral sways, §22)
       max_offset: 0.03         # [m] clip of the estimate
       max_roll: 0.35           # [rad] a larger roll is a fall, not a height difference
+    sole_pitch:                # the ground's pitch under the feet from the IMU pitch (fore/aft
+      enabled: false           # counterpart of sole_height; walk_control.core.sole_pitch,
+                               # docs/chapter6.md §23: a foot on the obstacle's edge)
+      gain: 0.005              # [1/tick] integrator gain on sin(pitch), every phase (0.01 and
+                               # 0.02: both obstacle arms fall earlier, §23)
+      max_pitch: 0.3           # [rad] clip of the estimate
+      max_tilt: 0.35           # [rad] a larger pitch is a fall, not a ground pitch
     orientation:               # 5.5
       lambda1: 0.7             # decay of the stored tilt per control sample (6.5: 0.7)
       lambda2: 0.1             # [m/rad] CoM lowering per tilt (6.5: 0.1)

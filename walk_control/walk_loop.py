@@ -156,10 +156,13 @@ def run_walk(
             tilt = None
             if use_imu_tilt:
                 tilt = quaternion_roll_pitch(*obs.imu_orientation.tolist()) or (0.0, 0.0)
-            roll = None  # the sole-height estimate reads the IMU whatever use_imu_tilt says
-            if params.sole_height.enabled:
+            # the sole-height and sole-pitch estimates read the IMU whatever use_imu_tilt says
+            roll = pitch = None
+            if params.sole_height.enabled or params.sole_pitch.enabled:
                 rp = quaternion_roll_pitch(*obs.imu_orientation.tolist())
-                roll = None if rp is None else rp[0]
+                if rp is not None:
+                    roll = rp[0] if params.sole_height.enabled else None
+                    pitch = rp[1] if params.sole_pitch.enabled else None
             out = swing.step(
                 k,
                 received,
@@ -170,6 +173,7 @@ def run_walk(
                 imu_com=c.com_imu,
                 model_com=c.state_next[0],
                 imu_roll=roll,
+                imu_pitch=pitch,
             )
             if out.modification is not None:
                 pattern.apply_modification(*out.modification.target)

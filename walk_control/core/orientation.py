@@ -185,13 +185,27 @@ class OrientationController:
         stance foot by the stored tilt, the other foot by ``ground + w (measured − ground)``
         (``w = 1``: in the air, phase 1; ``w = 0``: on the ground, phase 2). The tilt's axes
         are the robot's: its heading is the mean yaw of the two feet."""
-        pivot = np.asarray(stance_pose, dtype=float)[:3]
-        ys, yo = float(stance_pose[5]), float(other_pose[5])
-        heading = math.atan2(math.sin(ys) + math.sin(yo), math.cos(ys) + math.cos(yo))
-        st = compensate(stance_pose, pivot, *out.ground_tilt, heading)
         (g0, g1), (m0, m1), w = out.ground_tilt, out.swing_tilt, float(swing_weight)
-        ot = compensate(other_pose, pivot, g0 + w * (m0 - g0), g1 + w * (m1 - g1), heading)
-        return st, ot
+        return compensate_pair(
+            stance_pose, other_pose, out.ground_tilt, (g0 + w * (m0 - g0), g1 + w * (m1 - g1))
+        )
+
+
+def compensate_pair(
+    stance_pose: np.ndarray,
+    other_pose: np.ndarray,
+    stance_tilt: tuple[float, float],
+    other_tilt: tuple[float, float],
+) -> tuple[np.ndarray, np.ndarray]:
+    """Both feet rotated about the stance foot's origin by :func:`compensate`, each by its own
+    tilt (roll, pitch); the tilt's axes are the robot's: its heading is the mean yaw of the
+    two feet."""
+    pivot = np.asarray(stance_pose, dtype=float)[:3]
+    ys, yo = float(stance_pose[5]), float(other_pose[5])
+    heading = math.atan2(math.sin(ys) + math.sin(yo), math.cos(ys) + math.cos(yo))
+    st = compensate(stance_pose, pivot, *stance_tilt, heading)
+    ot = compensate(other_pose, pivot, *other_tilt, heading)
+    return st, ot
 
 
 def load_orientation_params(

@@ -58,6 +58,7 @@ from walk_control.core.observer import Observer
 from walk_control.core.orientation import (
     OrientationController,
     OrientationParams,
+    compensate_pair,
     load_orientation_params,
 )
 from walk_control.core.params import (
@@ -100,6 +101,11 @@ from walk_control.core.sole_height import (
     SoleHeightParams,
     load_sole_height_params,
 )
+from walk_control.core.sole_pitch import (
+    SolePitchEstimator,
+    SolePitchParams,
+    load_sole_pitch_params,
+)
 from walk_control.core.step_modification import (
     Candidate,
     Modification,
@@ -119,6 +125,7 @@ from walk_control.core.zmp_reference import ZmpParams, ZmpReference, load_zmp_pa
 _LOG = logging.getLogger(__name__)
 
 __all__ = [
+    "ACCELEROMETER_FRAMES",
     "COM_SOURCES",
     "PHASE_NAMES",
     "ZMP_SOURCES",
@@ -161,6 +168,7 @@ class WalkParams:
     tipping: TippingParams = field(default_factory=TippingParams)
     catch: CatchStepParams = field(default_factory=CatchStepParams)
     sole_height: SoleHeightParams = field(default_factory=SoleHeightParams)
+    sole_pitch: SolePitchParams = field(default_factory=SolePitchParams)
     preview_samples: int = 100
     com_height: float = 0.26
     gravity: float = 9.8
@@ -203,6 +211,7 @@ def load_walk_params(
         tipping=load_tipping_params(path, controller_path),
         catch=load_catch_step_params(path, controller_path),
         sole_height=load_sole_height_params(path, controller_path),
+        sole_pitch=load_sole_pitch_params(path, controller_path),
         preview_samples=n,
         com_height=float(shared.get("com_height", 0.26)),  # type: ignore[arg-type]
         gravity=float(shared.get("gravity", 9.8)),  # type: ignore[arg-type]
@@ -212,6 +221,7 @@ def load_walk_params(
 
 ZMP_SOURCES = ("fsr", "accelerometer", "none")
 COM_SOURCES = ("joints", "imu", "none")
+ACCELEROMETER_FRAMES = ("imu", "kinematic")
 
 
 @dataclass(frozen=True)
@@ -244,8 +254,20 @@ class FeedbackParams:
             "range": (0, 20),
         },
     )
+    accelerometer_frame: str = field(
+        default="imu",
+        metadata={
+            "doc": "orientation that rotates the accelerometer (eq. 2.1): imu (measured) or "
+            "kinematic (joint angles on the planned stance sole, 4.1)"
+        },
+    )
 
     def __post_init__(self) -> None:
+        if self.accelerometer_frame not in ACCELEROMETER_FRAMES:
+            raise ParameterError(
+                f"accelerometer_frame must be one of {ACCELEROMETER_FRAMES}, "
+                f"got {self.accelerometer_frame!r}"
+            )
         if self.zmp_source not in ZMP_SOURCES:
             raise ParameterError(
                 f"zmp_source must be one of {ZMP_SOURCES}, got {self.zmp_source!r}"
@@ -701,9 +723,20 @@ class ControllerStage:
         if fb.zmp_source == "fsr":
             zmp = zmp_from_fsr(m.fsr, left_world, right_world, min_total_force=fb.min_fsr_force)
         elif fb.zmp_source == "accelerometer":
+            orientation = m.imu_orientation
+            if fb.accelerometer_frame == "kinematic":
+                # the torso as the joints put it on the flat planned stance sole (4.1): a tilt
+                # of the whole robot then stays in the specific force as g sin(tilt), the ZMP
+                # shift c_z sin(tilt) of a robot that leans (the kinematic CoM does not
+                # show it), to first order the fZMP of the IMU CoM (Fig. 4.2)
+                orientation = (
+                    np.full((3, 3), np.nan)
+                    if st is None
+                    else planned[:3, :3] @ st.sole_in_torso[stance][:3, :3].T
+                )
             zmp = zmp_from_accelerometer(
                 m.imu_acc,
-                m.imu_orientation,
+                orientation,
                 com_world,
                 self.params.com_height,
                 self.params.gravity,
@@ -849,6 +882,7 @@ class SwingLegStage:
             p.tipping, p.measurement_delay, self.dt, p.com_height, p.gravity
         )
         self.sole_height = SoleHeightEstimator(p.sole_height)
+        self.sole_pitch = SolePitchEstimator(p.sole_pitch)
         self.gain_table = None if gain_table is None else np.array(gain_table, dtype=float)
         if self.gain_table is not None:
             self.gain_table.setflags(write=False)  # constant: its finiteness checked once
@@ -913,12 +947,16 @@ class SwingLegStage:
         timeline: FootTimeline,
         torso_tilt: tuple[float, float] | None,
         imu_roll: float | None = None,
+        imu_pitch: float | None = None,
     ) -> tuple[np.ndarray, np.ndarray, float]:
         """Feet (world 6-D) and CoM height ``c_z`` for sample ``k+1``; ``imu_roll`` [rad]
-        (the torso roll at ``k``) feeds the sole-height estimate (:mod:`.sole_height`)."""
+        (the torso roll at ``k``) feeds the sole-height estimate (:mod:`.sole_height`),
+        ``imu_pitch`` (the torso pitch at ``k``) the ground-pitch estimate
+        (:mod:`.sole_pitch`)."""
         kk = k + 1
         left, right, sw = timeline.feet(kk)
         self.sole_height.update(imu_roll, left, right)
+        self.sole_pitch.update(imu_pitch)
         self.left_planned, self.right_planned = left.copy(), right.copy()
         s = None
         if sw is not None:
@@ -941,6 +979,12 @@ class SwingLegStage:
                 w = 0.0  # the catching foot lands early and unlevelled (catch_step)
             st, ot = OrientationController.apply(ori, stance, other, swing_weight=w)
             left, right = (st, ot) if support is Side.LEFT else (ot, st)
+        if self.sole_pitch.pitch != 0.0:
+            stance, other = (left, right) if support is Side.LEFT else (right, left)
+            air = None if sw is None else s * (sw.touchdown.k - sw.liftoff.k) * self.dt
+            ts, to = self.sole_pitch.tilts(self.orientation.swing_weight(air))
+            st, ot = compensate_pair(stance, other, ts, to)
+            left, right = (st, ot) if support is Side.LEFT else (ot, st)
         left, right = self.sole_height.apply(left, right)
         for key in [key for key in self._swings if key[1] <= kk]:
             del self._swings[key]
@@ -961,6 +1005,7 @@ class SwingLegStage:
         imu_com: np.ndarray | None = None,
         model_com: np.ndarray | None = None,
         imu_roll: float | None = None,
+        imu_pitch: float | None = None,
     ) -> SwingLegOutput:
         """Feet and CoM height for sample ``k+1``, then the modification: decided by Fig. 5.5
         from ``e_T`` (``None`` ``controller_error``: no decision this tick), or — for a
@@ -971,8 +1016,9 @@ class SwingLegStage:
         observer's increment from ``imu_com`` (Fig. 4.2, at ``k``) and ``model_com`` (the CoM
         of ``x̂_{k+1}``) when ``params.tipping.enabled``, else ``controller_error`` (``e_k``,
         4.5). Both CoMs are fed every tick they come. ``imu_roll``: the torso roll at ``k``
-        for the sole-height estimate (``None``: none)."""
-        left, right, com_height = self.feet(k, timeline, torso_tilt, imu_roll)
+        for the sole-height estimate, ``imu_pitch`` the torso pitch for the ground-pitch
+        estimate (``None``: none)."""
+        left, right, com_height = self.feet(k, timeline, torso_tilt, imu_roll, imu_pitch)
         e_T = None if controller_error is None else np.asarray(controller_error, dtype=float)
         if model_com is not None:
             e_tip = self.tipping.update(imu_com, model_com, self._fast_step(k, timeline))

@@ -148,6 +148,7 @@ def node_parameter_classes() -> dict[str, tuple[tuple[type, str], ...]]:
     from walk_control.core.preview_control import ControllerParams
     from walk_control.core.robot_frame import ArmSwingParams
     from walk_control.core.sole_height import SoleHeightParams
+    from walk_control.core.sole_pitch import SolePitchParams
     from walk_control.core.stages import FeedbackParams
     from walk_control.core.step_modification import StepModificationParams
     from walk_control.core.swing_trajectory import SwingParams
@@ -181,6 +182,7 @@ def node_parameter_classes() -> dict[str, tuple[tuple[type, str], ...]]:
             (TippingParams, "tipping."),
             (CatchStepParams, "catch_step."),
             (SoleHeightParams, "sole_height."),
+            (SolePitchParams, "sole_pitch."),
         ),
         "ik": ((IkNodeParams, ""), (LegIKParams, "leg_ik."), (ArmSwingParams, "arm_swing.")),
     }

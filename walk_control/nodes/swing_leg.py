@@ -22,7 +22,8 @@ The ``G_e`` table is designed at start-up from the controller weights of
 Fig. 5.5 on/off), ``orientation.*`` (:class:`OrientationParams`), ``tipping.*``
 (:class:`TippingParams`; ``measurement_delay`` from ``/**``), ``sole_height.*``
 (:class:`SoleHeightParams`: the soles' height difference from the ``/imu`` roll over the
-gait cycle, whatever ``use_imu_tilt`` says), all changeable at run time
+gait cycle, whatever ``use_imu_tilt`` says), ``sole_pitch.*`` (:class:`SolePitchParams`: the
+ground's pitch under the feet from the ``/imu`` pitch, likewise), all changeable at run time
 (validated); ``use_imu_tilt`` feeds the measured tilt to the orientation controller (off: no
 compensation, as :func:`walk_control.walk_loop.run_walk` with ``use_imu_tilt=False``).
 
@@ -50,6 +51,7 @@ from walk_control.core.params import require_int_at_least, require_positive
 from walk_control.core.pattern_generator import PatternParams
 from walk_control.core.preview_control import design, load_controller_params
 from walk_control.core.sole_height import SoleHeightParams
+from walk_control.core.sole_pitch import SolePitchParams
 from walk_control.core.stages import SwingLegStage, WalkParams
 from walk_control.core.step_modification import StepModificationParams
 from walk_control.core.swing_trajectory import SwingParams, SwingShape
@@ -170,6 +172,13 @@ class SwingLegNode(LockstepNode):
             prefix="sole_height.",
             on_change=self._on_sole_height,
         ).value
+        sole_pitch = declare_dataclass_parameters(
+            self,
+            SolePitchParams,
+            defaults=defaults,
+            prefix="sole_pitch.",
+            on_change=self._on_sole_pitch,
+        ).value
         p = self.node_params
         self.dt = p.dt
         ctrl = load_controller_params(
@@ -187,6 +196,7 @@ class SwingLegNode(LockstepNode):
             tipping=tipping,
             catch=catch,
             sole_height=sole_height,
+            sole_pitch=sole_pitch,
             preview_samples=p.preview_samples,
             com_height=p.com_height,
             gravity=ctrl.gravity,
@@ -229,6 +239,9 @@ class SwingLegNode(LockstepNode):
     def _on_sole_height(self, value: SoleHeightParams) -> None:
         self.stage.sole_height.params = value
 
+    def _on_sole_pitch(self, value: SolePitchParams) -> None:
+        self.stage.sole_pitch.params = value
+
     def on_restart(self, stamp_ns: int) -> None:
         self.stage = SwingLegStage(self.planner_params, self.gain_table)
         self._timeline = None
@@ -265,13 +278,18 @@ class SwingLegNode(LockstepNode):
                 self.counters["bad_imu"] += 1
                 self.log.warning("imu", "imu orientation unusable: no tilt compensation")
                 tilt = (0.0, 0.0)
-        roll = None  # the sole-height estimate reads the IMU whatever use_imu_tilt says
-        if self.stage.sole_height.params.enabled:
+        # the sole-height and sole-pitch estimates read the IMU whatever use_imu_tilt says
+        roll = pitch = None
+        height_on = self.stage.sole_height.params.enabled
+        pitch_on = self.stage.sole_pitch.params.enabled
+        if height_on or pitch_on:
             rp = tilt_from_imu(msgs["/imu"])
-            roll = None if rp is None else rp[0]
+            if rp is not None:
+                roll = rp[0] if height_on else None
+                pitch = rp[1] if pitch_on else None
         try:
             out = self.stage.step(
-                k, self._timeline, error, tilt, footstep, adapts, imu_com, model_com, roll
+                k, self._timeline, error, tilt, footstep, adapts, imu_com, model_com, roll, pitch
             )
         except ValueError as exc:  # a timeline that does not cover k+1 (stale)
             self.log.warning("step", f"swing-leg step failed: {exc}")
