@@ -145,8 +145,9 @@ swing_leg:
       max_roll: 0.35           # [rad] a larger roll is a fall, not a height difference
     sole_pitch:                # the ground's pitch under the feet from the IMU pitch (fore/aft
       enabled: false           # counterpart of sole_height; walk_control.core.sole_pitch,
-                               # docs/chapter6.md §23: a foot on the obstacle's edge)
-      gain: 0.005              # [1/tick] integrator gain on sin(pitch), every phase (0.01 and
+                               # docs/chapter6.md §23: a foot on the obstacle's edge; the
+                               # obstacle experiment turns it on in both arms)
+      gain: 0.003              # [1/tick] integrator gain on sin(pitch), every phase (0.01 and
                                # 0.02: both obstacle arms fall earlier, §23)
       max_pitch: 0.3           # [rad] clip of the estimate
       max_tilt: 0.35           # [rad] a larger pitch is a fall, not a ground pitch

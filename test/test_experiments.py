@@ -99,6 +99,27 @@ def test_model_error_arms_differ_only_in_the_sensors() -> None:
     assert not without.feedback.observer_on
 
 
+def test_obstacle_arms_differ_only_in_the_observer() -> None:
+    """6.3: both arms estimate the ground's pitch under the feet, orientation controller and
+    step modification off; "with observer": the accelerometer ZMP in the kinematic frame and no
+    CoM measurement, "without": no observer."""
+    from walk_control.experiments.setups import Options, obstacle
+
+    exp = obstacle(Options(runs=1, duration=1.0))
+    cfgs = {t.specs[0].arm: build_loop_config(t.specs[0].overrides) for t in exp.tasks}
+    with_, without = cfgs["observer"], cfgs["no-observer"]
+    for cfg in (with_, without):
+        assert cfg.use_imu_tilt is False and cfg.modification is False
+        assert cfg.planner.sole_pitch.enabled and cfg.sim.obstacle.kind == "step"
+    fb = with_.feedback
+    assert (fb.zmp_source, fb.com_source, fb.accelerometer_frame) == (
+        "accelerometer",
+        "none",
+        "kinematic",
+    )
+    assert fb.observer_on and not without.feedback.observer_on
+
+
 @pytest.mark.parametrize(
     ("item", "named"),
     [

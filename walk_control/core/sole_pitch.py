@@ -55,7 +55,7 @@ class SolePitchParams:
         metadata={"doc": "estimate the ground's pitch under the feet from the IMU pitch"},
     )
     gain: float = field(
-        default=0.005,
+        default=0.003,
         metadata={"doc": "[1/tick] integrator gain on sin(pitch), every phase"},
     )
     max_pitch: float = field(

@@ -208,6 +208,13 @@ def _direction_deg(direction: Sequence[float]) -> float:
 
 
 SENSORS_OFF = {"zmp_controller": {"zmp_source": "none", "com_source": "none"}}
+#: 6.3: the ZMP from the accelerometer only, rotated by the joints' torso orientation on the
+#: planned sole (4.1; a lean on a pitched foot stays in it), the CoM assumed to follow the model
+OBSTACLE_SENSORS = {
+    "zmp_source": "accelerometer",
+    "com_source": "none",
+    "accelerometer_frame": "kinematic",
+}
 #: 6.5: CoM from the IMU (the robot turns about a sole edge), ZMP from the FSRs, λ1/λ2
 PUSH_SENSORS = {
     "zmp_controller": {"zmp_source": "fsr", "com_source": "imu"},
@@ -316,7 +323,8 @@ def model_error(o: Options) -> Experiment:
 
 def obstacle(o: Options) -> Experiment:
     """6.3 (simulation): a 1 cm step at 20 mm/s, accelerometer ZMP, CoM assumed to follow the
-    model, no step modification; observer on vs off (Table 6.1)."""
+    model, no step modification; observer on vs off (Table 6.1). Both arms estimate the
+    ground's pitch under the feet (``sole_pitch``) with the orientation controller off."""
     runs = _pick(o.runs, 50, 2, o.quick)
     duration = _pick(o.duration, 18.0, 10.0, o.quick)
     v = _pick(o.speed, 0.02, 0.02, o.quick)
@@ -325,15 +333,22 @@ def obstacle(o: Options) -> Experiment:
     # the toe (sole x range ends at +0.105 m) meets the edge after a few steps
     x0 = _pick(o.obstacle_x, 0.135, 0.12, o.quick)
     spread = _pick(o.obstacle_spread, 0.02, 0.01, o.quick)
+    # both arms: the ground's pitch under the feet from the IMU (a foot on the edge stands
+    # toe-up), the orientation controller off (its phase 2 turns the feet the other way;
+    # 6.5 sets its λ for the push only); docs/chapter6.md §23
     setup = {
         "sim_bridge": {"obstacle.kind": kind, "obstacle.height": height},
-        "swing_leg": {"step_modification.enabled": False},
+        "swing_leg": {
+            "step_modification.enabled": False,
+            "use_imu_tilt": False,
+            "sole_pitch.enabled": True,
+        },
     }
     arms = [
         Arm(
             "observer",
             "with observer (accelerometer ZMP)",
-            {"zmp_controller": {"zmp_source": "accelerometer", "com_source": "none"}},
+            {"zmp_controller": OBSTACLE_SENSORS},
             "with",
             speed=(v, 0.0, 0.0),
         ),
