@@ -188,6 +188,38 @@ def test_sole_height_from_the_imu_roll(graph) -> None:
     assert h > 0.001 and h == ref_stage.sole_height.offset and worst < 1e-9
 
 
+def test_sole_pitch_from_the_imu_pitch(graph) -> None:
+    """``sole_pitch.enabled`` with ``use_imu_tilt`` false: the node reads the pitch from /imu
+    for the estimate only, and its foot targets are the stage's fed the same pitch (the feet
+    on the ground pitched toe-up by the estimate)."""
+    from walk_control.nodes.wire.sensors import tilt_from_imu
+
+    executor, make = graph
+    sl, drv = make(**{"use_imu_tilt": False, "sole_pitch.enabled": True})
+    assert sl.planner_params.sole_pitch.enabled
+    ps = PatternStage(sl.planner_params)
+    ref_stage = SwingLegStage(sl.planner_params, sl.gain_table)
+    worst = 0.0
+    com = np.zeros((3, 2))
+    for k in range(200):
+        _, tl = ps.tick(k, (0.1, 0.0, 0.0))
+        if k < 100:
+            continue
+        steps = timeline_to_path(tl, DT, sample_time(k, DT))
+        com[0] = (0.001 * k, 0.0)
+        imu = imu_msg(k, 0.0, -0.05)
+        assert publish(executor, drv, k, steps, state_msg(k, com, np.zeros((3, 2))), imu)
+        pitch = tilt_from_imu(imu)[1]
+        left, right, _, _, _ = ref_stage.step(
+            k, timeline_from_path(steps, DT), np.zeros((3, 2)), None, imu_pitch=pitch
+        )
+        gl, gr, _ = (pose6(p) for p in drv.targets[k].poses)
+        worst = max(worst, np.abs(gl - left).max(), np.abs(gr - right).max())
+    th = sl.stage.sole_pitch.pitch
+    print(f"100 ticks: ground pitch {np.degrees(th):.2f} deg, worst difference {worst:.2e}")
+    assert th > 0.01 and th == ref_stage.sole_pitch.pitch and worst < 1e-9
+
+
 @pytest.mark.parametrize("enabled", [True, False])
 def test_large_error_gives_a_modification(graph, enabled: bool) -> None:
     """``tipping.enabled: false``: a 1 cm observer error while walking:
