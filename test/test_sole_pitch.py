@@ -72,3 +72,31 @@ def test_swing_leg_stage_pitches_the_feet_on_the_ground() -> None:
     assert out.left[4] == pytest.approx(-th) and out.right[4] == pytest.approx(-th)
     assert np.allclose(out.left[:3], plain.left[:3])
     assert np.allclose(out.right[:3], plain.right[:3])
+
+
+def test_accelerometer_in_the_kinematic_frame_sees_a_lean() -> None:
+    """A robot standing still in the initial pose, the whole of it pitched by θ (a foot on an
+    edge): in the IMU frame eq. 2.1 gives the kinematic CoM (no acceleration), in the
+    kinematic frame the gravity the tilt leaves in the specific force, ``c + c_z sin θ``."""
+    from walk_control.core.rotations import pose_to_matrix
+    from walk_control.core.stages import ControllerStage, Measurement
+    from walk_control.core.walking_pose import initial_walking_pose
+
+    theta, g = 0.1, 9.81
+    lw = pose_to_matrix(np.array([0.0, 0.05, 0, 0, 0, 0]))
+    rw = pose_to_matrix(np.array([0.0, -0.05, 0, 0, 0, 0]))
+    # torso pitched forward by θ about y: quaternion (x, y, z, w); at rest f = Rᵀ g e_z
+    quat = np.array([0.0, math.sin(theta / 2), 0.0, math.cos(theta / 2)])
+    f = g * np.array([-math.sin(theta), 0.0, math.cos(theta)])
+    m = Measurement(initial_walking_pose(0.26), quat, f, np.zeros(8))
+    zmps = {}
+    for frame in ("imu", "kinematic"):
+        stage = ControllerStage(
+            feedback=FeedbackParams(zmp_source="accelerometer", accelerometer_frame=frame)
+        )
+        com, zmps[frame], _ = stage.measure(m, "left", lw, rw)
+        c_z, grav = stage.params.com_height, stage.params.gravity
+    assert np.allclose(zmps["imu"], com, atol=1e-9)
+    expect = com + np.array([c_z * (g / grav) * math.sin(theta), 0.0])
+    assert np.allclose(zmps["kinematic"], expect, atol=2e-3)  # the pose's small torso pitch
+    assert zmps["kinematic"][0] - com[0] > 0.8 * c_z * math.sin(theta)
