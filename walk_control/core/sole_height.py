@@ -20,7 +20,7 @@ small (time constant of several gait cycles): ``Δh`` is a property of the robot
 feedback on the lateral sway. Integrating only in double support (the first design) settled
 40 % above the true difference and, at ``gain`` 0.05, fed the sway back into the leg lengths
 (docs/chapter6.md §22); integrating every tick moved the leg lengths with every step by up to
-±0.5 mm, which a sideways walk's speed is sensitive to (§23). The mean is integrated only
+±0.5 mm, which a sideways walk's speed is sensitive to (§24). The mean is integrated only
 while the walk is mirror-symmetric: the planned soles' lateral distance varied less than
 ``max_width_change`` and their yaws differed less than ``max_yaw_difference`` over the whole
 cycle (sideways steps and turns roll the torso on average with equal legs too), and not
