@@ -28,7 +28,7 @@ zmp_controller:
     # The accelerometer ZMP (eq. 2.1) rotates the specific force into the world with the IMU's
     # orientation (imu) or with the torso orientation the joint angles give on the flat planned
     # stance sole (kinematic, 4.1): then a robot leaning on a pitched foot keeps g sin(tilt) in
-    # it, the ZMP shift of its lean, which the kinematic CoM does not show (chapter6.md §23).
+    # it, the ZMP shift of its lean, which the kinematic CoM does not show (chapter6.md §25).
     accelerometer_frame: imu
     # e_k is scaled by this factor. With the reference design (Q_L = I, R_L = I) the observer
     # and the position-controlled simulated robot form an unstable loop (measured: divergence

@@ -145,31 +145,31 @@ swing_leg:
                                # as without, but left and right 1.5 N s fall at one push time
                                # each (without: 4/4), chapter6.md §19
     sole_height:               # the soles' height difference from the IMU roll (gait cycle)
-      enabled: true            # (walk_control.core.sole_height; docs/chapter6.md §20, §22, §23:
+      enabled: true            # (walk_control.core.sole_height; docs/chapter6.md §20, §22, §24:
                                # compensates a leg-length error, the 6.4 model error)
       gain: 0.01               # [1/tick] integrator gain on the cycle's mean (sole distance) *
                                # sin(roll) (0.02: push with modification 6/20; 0.005: too slow
                                # for the model error, §22)
       window: 76               # [ticks] the mean over one gait cycle 2 (T_ss + T_ds); 1 (per
                                # tick) moved the leg lengths with every step: a sideways walk
-                               # lost 10 % of its speed (§23)
+                               # lost 10 % of its speed (§24)
       max_width_change: 0.005  # [m] integrate only while the planned soles' lateral distance
                                # varied less than this over the cycle, and
       max_yaw_difference: 0.02 # [rad] their yaws differed less: a mirror-symmetric walk (not
-                               # sideways steps or turns, whose mean roll is not zero, §23)
+                               # sideways steps or turns, whose mean roll is not zero, §24)
       deadband: 0.002          # [m] |estimate| up to this is not applied: on level ground it
                                # wanders within +-1.1 mm (demo), which moved a marginal push
-                               # time to a fall (§23); a real difference is applied in full
+                               # time to a fall (§24); a real difference is applied in full
       hold_time: 1.5           # [s] no update this long after a step modification or catching
-                               # step (a push's recovery rolls the torso; §23)
+                               # step (a push's recovery rolls the torso; §24)
       max_offset: 0.03         # [m] clip of the estimate
       max_roll: 0.35           # [rad] a larger roll is a fall, not a height difference
     sole_pitch:                # the ground's pitch under the feet from the IMU pitch (fore/aft
       enabled: false           # counterpart of sole_height; walk_control.core.sole_pitch,
-                               # docs/chapter6.md §23: a foot on the obstacle's edge; the
+                               # docs/chapter6.md §25: a foot on the obstacle's edge; the
                                # obstacle experiment turns it on in both arms)
       gain: 0.003              # [1/tick] integrator gain on sin(pitch), every phase (0.01 and
-                               # 0.02: both obstacle arms fall earlier, §23)
+                               # 0.02: both obstacle arms fall earlier, §25)
       max_pitch: 0.3           # [rad] clip of the estimate
       max_tilt: 0.35           # [rad] a larger pitch is a fall, not a ground pitch
     orientation:               # 5.5
