@@ -15,8 +15,9 @@ sim_bridge:
     init_offset_yaw: 0.0      # random initial yaw, uniform in +-[rad]
     fall_tilt: 0.8            # torso tilt that counts as a fall [rad]
     fall_height: 0.2          # torso height that counts as a fall [m]
-    foot_collision: false     # the two soles collide with each other (no other self-collision;
-                              # off: they pass through each other; docs/speed.md, turning)
+    foot_collision: true      # the two soles collide with each other, as on the Nao (no other
+                              # self-collision; false: they pass through each other, an easier
+                              # robot). Soles apart: bit-identical (docs/speed.md, turning)
     actuator:
       position_gain: 0.2      # PyBullet POSITION_CONTROL positionGain
       velocity_gain: 1.0      # PyBullet velocityGain

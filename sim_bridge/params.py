@@ -195,8 +195,9 @@ class SimParams:
     init_offset_yaw: float = 0.0  # random initial yaw, uniform in ±[rad]
     fall_tilt: float = 0.8  # torso tilt beyond which the robot has fallen [rad]
     fall_height: float = 0.2  # torso height below which the robot has fallen [m]
-    # the two soles collide with each other (no other self-collision); off: they pass through
-    foot_collision: bool = False
+    # the two soles collide with each other, as on the Nao (no other self-collision); off: they
+    # pass through each other
+    foot_collision: bool = True
     actuator: ActuatorParams = field(default_factory=ActuatorParams)
     imu: ImuParams = field(default_factory=ImuParams)
     contact: ContactParams = field(default_factory=ContactParams)

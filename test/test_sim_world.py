@@ -250,9 +250,9 @@ def test_same_seed_bit_identical(pose: dict[str, float]) -> None:
 
 
 def test_foot_collision_changes_nothing_while_the_feet_are_apart(pose: dict[str, float]) -> None:
-    """``foot_collision`` (off by default) only adds the sole-to-sole pair: standing, the
-    streams are bit-identical with and without it."""
-    assert load_sim_params().foot_collision is False
+    """``foot_collision`` (on by default: the Nao's soles collide) only adds the sole-to-sole
+    pair: standing, the streams are bit-identical with and without it."""
+    assert load_sim_params().foot_collision is True
 
     def run(on: bool) -> np.ndarray:
         w = NaoWorld(dataclasses.replace(load_sim_params(), foot_collision=on, settle_time=0.1))
