@@ -86,6 +86,9 @@ def test_acceleration_limit_holds_across_levels() -> None:
         (dict(speed_max_step_y=(-0.01,)), "speed_max_step_y"),
         (dict(speed_foot_width=(0.10, 0.12)), "speed_foot_width"),
         (dict(speed_foot_width=(0.0,)), "speed_foot_width"),
+        (dict(turn_width_gain=-0.1), "turn_width_gain"),
+        (dict(turn_width_opening=float("nan")), "turn_width_opening"),
+        (dict(turn_width_max=0.0), "turn_width_max"),
     ],
 )
 def test_bad_speed_gait_is_a_clear_error(change: dict, match: str) -> None:
@@ -205,6 +208,30 @@ def test_fast_turning_opens_the_outer_foot_on_the_wide_stance() -> None:
     assert np.hypot(stand.left.x - stand.right.x, stand.left.y - stand.right.y) == pytest.approx(
         p.foot_width
     )
+
+
+def test_stance_widens_with_the_opening_up_to_its_limit() -> None:
+    """Shipped: a step's width is its level's up to ``turn_width_opening`` (exactly), then
+    grows by ``turn_width_gain`` per rad of opening ``2 |ω| T`` up to ``turn_width_max``; the
+    turning steps of 0.5 rad/s land at that width from the walk centre."""
+    p = load_walk_params().pattern
+    base = p.levels[0]
+    assert p.step_width((0.0, 0.0, 0.3)) == p.foot_width == p.step_width((0.1, 0.05, -0.3))
+    for w in (0.5, -0.5, 0.6):
+        excess = 2 * abs(w) * base.period - p.turn_width_opening
+        assert p.step_width((0.0, 0.0, w)) == pytest.approx(
+            p.foot_width + p.turn_width_gain * excess
+        )
+    widths = [p.step_width((0.0, 0.0, w)) for w in np.linspace(0.0, 1.6, 33)]
+    assert all(p.foot_width <= w <= p.turn_width_max for w in widths)
+    assert max(widths) == p.turn_width_max == p.levels[-1].foot_width
+    steps = _steps(p, lambda k: (0.0, 0.0, 0.5), 900)[-6:]
+    for s in steps:
+        st, to = s.stance, s.swing_to
+        c = st.yaw + 0.5 * (to.yaw - st.yaw)
+        d = -np.sin(c) * (to.x - st.x) + np.cos(c) * (to.y - st.y)
+        half_opening = 0.5 * (to.yaw - st.yaw)
+        assert abs(d) == pytest.approx(p.step_width((0.0, 0.0, 0.5)) * np.cos(half_opening))
 
 
 def test_turning_level_keeps_colliding_feet_apart() -> None:
