@@ -179,12 +179,14 @@ class LockstepNode(LeanNode):
     #: [s wall] how long a malformed message waits for the real one of its tick (from its
     #: first arrival: more malformed ones of that tick and topic do not renew the wait)
     BAD_GRACE = 0.1
-    #: [s wall] the same in lockstep (``/sim/epoch`` says so): a loaded machine delays the
-    #: real message by more than BAD_GRACE (a producer descheduled for 0.5 s: a forged
-    #: message was used and the same seed gave another walk) — nothing moves while a tick
-    #: waits, so waiting costs wall time only; a real producer that sends a malformed message
-    #: costs its tick this long (docs/operations.md, Fuzzing)
-    BAD_GRACE_LOCKSTEP = 2.0
+    #: [s wall] the same in lockstep (``/sim/epoch`` says so): the bound of a late message,
+    #: as for a previous-tick input (LATE_WAIT_TIMEOUT). A loaded machine delays the real
+    #: message by more than BAD_GRACE: with zmp_controller descheduled for 0.5 s a forged
+    #: controller state was used and the same seed gave another walk; 2 s still let 1.5 s
+    #: stalls through (4 used in swing_leg) — nothing moves while a tick waits, so waiting
+    #: costs wall time only; a real producer that sends a malformed message costs its tick
+    #: this long (docs/operations.md, Fuzzing)
+    BAD_GRACE_LOCKSTEP = LATE_WAIT_TIMEOUT
     #: [s wall] computing nothing this long, a node takes the time of its restart topic
     RESYNC_AFTER = 2.0
     #: [ns] a first tick this long after the run's start: the node joins a running walk (in
