@@ -149,8 +149,9 @@ swing_leg:
       max_yaw_difference: 0.02 # [rad] their yaws differed less: a mirror-symmetric walk (not
                                # sideways steps or turns, whose mean roll is not zero, §23)
       deadband: 0.002          # [m] |estimate| up to this is not applied: on level ground it
-                               # wanders within +-1.1 mm (demo), which moved a marginal push
-                               # time to a fall (§23); a real difference is applied in full
+                               # wanders within +-1.2 mm (demo), which moved a marginal push
+                               # time to a fall (§23); the integrator goes on until the roll
+                               # averages zero, so a real difference is applied all the same
       hold_time: 1.5           # [s] no update this long after a step modification or catching
                                # step (a push's recovery rolls the torso; §23)
       max_offset: 0.03         # [m] clip of the estimate

@@ -26,7 +26,8 @@ while the walk is mirror-symmetric: the planned soles' lateral distance varied l
 cycle (sideways steps and turns roll the torso on average with equal legs too), and not
 within ``hold_time`` of a step modification or catching step (a push's recovery). Only
 ``Δh`` beyond ``deadband`` moves the soles (:attr:`SoleHeightEstimator.applied`): the
-estimate's wander on level ground changes nothing, a real difference is applied in full.
+estimate's wander on level ground changes nothing, a real difference is applied as far as
+the roll asks.
 ``Δh`` > 0: the left sole stands higher than the model says (the torso rolls right, positive
 roll). The swing leg stage lifts the left sole target by half the applied ``Δh`` and lowers
 the right one by as much in every phase, so that the IK makes the left leg shorter and the
@@ -134,7 +135,7 @@ class SoleHeightEstimator:
         self.params = params or SoleHeightParams()
         self.offset = 0.0
         self.rejected = 0
-        self.held = 0  # ticks not integrated: a disturbance being rejected (`hold`)
+        self.held = 0  # ticks not integrated: after a push (hold_time), a walk not symmetric
         # (w sin(roll), w, |yaw_l - yaw_r|) of the last `window` ticks
         self._samples: deque[tuple[float, float, float]] = deque()
 
@@ -196,9 +197,9 @@ class SoleHeightEstimator:
     @property
     def applied(self) -> float:
         """``Δh`` beyond the deadband [m]: what the legs are changed by. The integrator goes on
-        until the roll is zero on average, so a real difference ends up applied in full
-        (``Δh`` settles one deadband beyond it); the estimate's wander on level ground (turns,
-        sideways steps: ±1 mm measured) changes nothing."""
+        until the roll is zero on average, so a real difference is applied as far as the roll
+        asks whatever the deadband (left sole +1 cm: 8.7 mm applied, docs/chapter6.md §23);
+        the estimate's wander on level ground (within ±1.2 mm measured) changes nothing."""
         db = self.params.deadband
         return math.copysign(max(abs(self.offset) - db, 0.0), self.offset)
 
