@@ -86,26 +86,6 @@ class ViewerProcess:
         return int(self.proc.returncode)
 
 
-def _wait_viewer_in_graph(domain: int, timeout: float) -> None:
-    """Until the viewer's ``/joint_states`` subscription is in the DDS graph of ``domain``."""
-    import rclpy
-    from rclpy.context import Context
-
-    context = Context()
-    rclpy.init(args=[], context=context, domain_id=domain)
-    try:
-        node = rclpy.create_node("viewer_probe", context=context)
-        t0 = time.monotonic()
-        while time.monotonic() - t0 < timeout:
-            subs = node.get_subscriptions_info_by_topic("/joint_states")
-            if any(i.node_name == "walk_viewer" for i in subs):
-                return
-            time.sleep(0.1)
-        raise AssertionError(f"the viewer's subscriptions did not appear within {timeout} s")
-    finally:
-        context.try_shutdown()
-
-
 @dataclass
 class LiveRun:
     viewer: ViewerProcess
@@ -122,7 +102,6 @@ def live_run(tmp_path_factory: pytest.TempPathFactory):
     out = tmp_path_factory.mktemp("viewer")
     viewer = ViewerProcess(["--domain-id", str(DOMAIN)])
     viewer.wait_url(120)
-    _wait_viewer_in_graph(DOMAIN, 60)  # a walk started before it is known would be half seen
     t0 = time.monotonic()
     res = record_walk(
         [Segment("stand", 0.5, (0.0, 0.0, 0.0)), Segment("walk", 3.5, (0.1, 0.0, 0.0))],
@@ -131,6 +110,7 @@ def live_run(tmp_path_factory: pytest.TempPathFactory):
         seed=0,
         domain_id=DOMAIN,
         progress=False,
+        listeners=1,  # tick 0 once the viewer is matched: it sees the run from its start
     )
     print(
         f"lockstep walk with the live viewer: {res.ticks} ticks in {time.monotonic() - t0:.1f} s"
@@ -451,6 +431,7 @@ def test_browser_live(live_run: LiveRun, browser: Browser):
             "the stopped-graph note",
         )
         assert "Torso pose: ground truth" in text
+        assert "Recorded: 0.00 – " in text, text  # the whole run (it waited for the viewer)
         move = _slider_moves_robot(b, "HOME")
         print(f"slider to the start moved the shin by {move:.3f} m")
         b.dismiss_notifications()

@@ -84,10 +84,13 @@ def run_gated_walk(
     stall_timeout: float = 60.0,
     progress: bool = True,
     record: bool = True,
+    listeners: int = 0,
 ) -> SessionResult:
     """Run simulator + walk nodes until sim time ``end_ns``; ``commands`` = (stamp, message or
     serialized bytes) in stamp order, each published once ``/clock`` ≥ stamp − lead (the
-    :class:`~walk_control.driver.LockstepDriver`), the first ones before the bridge starts."""
+    :class:`~walk_control.driver.LockstepDriver`), the first ones before the bridge starts.
+    ``listeners``: further ``/joint_states`` subscribers (e.g. a viewer started beside the run)
+    to match before tick 0, so that they see the run from its start."""
     from geometry_msgs.msg import TwistStamped
     from rclpy.node import Node
     from rclpy.parameter import Parameter
@@ -174,7 +177,8 @@ def run_gated_walk(
             if pub.get_subscription_count() < n_cmd:
                 out.append(f"/cmd_vel subscribers: {pub.get_subscription_count()} of {n_cmd}")
             # zmp_controller and ik (and the recorder); one missing would get tick 0 re-published
-            n, n_js = bridge.pub_joints.get_subscription_count(), 2 + (recorder is not None)
+            n = bridge.pub_joints.get_subscription_count()
+            n_js = 2 + (recorder is not None) + listeners
             if n < n_js:
                 out.append(f"/joint_states subscribers: {n} of {n_js}")
             return out

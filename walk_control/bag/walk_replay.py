@@ -37,8 +37,10 @@ def record_walk(
     params: Mapping[str, Mapping[str, Any]] | None = None,
     domain_id: int | None = None,
     progress: bool = True,
+    listeners: int = 0,
 ) -> SessionResult:
-    """Record a profile walk (``walk_report.Segment`` list) from tick 0 into ``out_bag``."""
+    """Record a profile walk (``walk_report.Segment`` list) from tick 0 into ``out_bag``
+    (``listeners``: see :func:`~walk_control.bag.session.run_gated_walk`)."""
     from walk_control.bringup import default_domain_id
 
     out_bag = Path(out_bag)
@@ -62,6 +64,7 @@ def record_walk(
         logs=out_bag.parent / (out_bag.name + "-logs"),
         custom_data={GRAPH_KEY: json.dumps(meta, sort_keys=True)},
         progress=progress,
+        listeners=listeners,
     )
 
 
