@@ -467,13 +467,14 @@ class SimBridgeNode(LeanNode):
     def _targets(self, msg: JointState) -> dict[str, float] | None:
         names: Sequence[str] = list(msg.name)
         positions = list(msg.position)
-        if len(names) != len(positions):
+        if not names or len(names) != len(positions):  # an empty one commands nothing: a
+            # forged empty one with the tick's stamp stepped the walk's tick
             self.world.command_filter.counters.malformed += 1
             self.log.warning(
                 "malformed", f"command rejected: {len(names)} names, {len(positions)} positions"
             )
             return None
-        return dict(zip(names, positions, strict=True)) if names else {}
+        return dict(zip(names, positions, strict=True))
 
     def _apply_targets(self, targets: dict[str, float]) -> None:
         for key, text in self.world.set_targets(targets):
@@ -551,9 +552,7 @@ class SimBridgeNode(LeanNode):
             if ns < 0 or (self.started and ns > self.tick_ns + 2 * self.dt_ns):
                 self.counts["future_commands" if ns > 0 else "stale_commands"] += 1
                 return
-            if not targets:  # malformed (None) or empty: commands nothing, not a sign of life
-                if targets is not None:
-                    self._command_problem(targets)  # counted
+            if targets is None:  # malformed or empty: commands nothing, not a sign of life
                 return
             self._last_cmd_wall = time.monotonic()
             if self._holding:
@@ -629,10 +628,7 @@ class SimBridgeNode(LeanNode):
         current stamp must neither drive the robot nor advance it (one with a single 1e308
         among zeros, clamped and applied, toppled it)."""
         if targets is None:
-            return "names and positions differ in length"
-        if not targets:  # no joint at all: not a command (a forged empty one stepped the walk)
-            self.world.command_filter.counters.malformed += 1
-            return "no joint names"
+            return "no joint names, or names and positions differ in length"
         limits = self.world.command_filter.limits
         for name, value in targets.items():
             if name not in limits:
